@@ -1,0 +1,1 @@
+"""Speed and memory measurements, each printing its figures; run them with `cogad bench`."""

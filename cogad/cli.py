@@ -1,0 +1,196 @@
+"""The `cogad` command line.
+
+Exit codes: 0 success; 1 unexpected internal error; 2 bad arguments; 3 bad input data or files.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_DATA = 0, 1, 2, 3
+
+
+class UsageError(ValueError):
+    """Arguments that cannot be used; the message says which and why."""
+
+
+def _scenes(text: str) -> tuple[str, ...]:
+    from cogad.data.scenes import scene_spec
+
+    names = tuple(s.strip() for s in text.split(",") if s.strip())
+    for name in names:
+        scene_spec(name)
+    return names
+
+
+def _generator_config(args):
+    from cogad.data.generate import GeneratorConfig
+    from cogad.data.raster import BevSpec
+
+    bev = BevSpec(x_range=(-args.range_x / 2, args.range_x / 2), y_range=(-args.range_y / 2, args.range_y / 2),
+                  height=args.bev_size[0], width=args.bev_size[1])
+    return GeneratorConfig(scenes=args.scenes, episodes={"train": args.train, "val": args.val, "test": args.test},
+                           density=args.density, episodes_per_shard=args.episodes_per_shard, bev=bev)
+
+
+def cmd_data_generate(args) -> int:
+    from cogad.data.generate import describe, generate, rejected_total
+
+    config = _generator_config(args)
+    manifest = generate(Path(args.out), config, workers=args.workers, progress=not args.quiet)
+    print(describe(manifest))
+    rejected = rejected_total(manifest)
+    print(f"episodes kept out (expert crashed or left the road): {sum(rejected.values())} {rejected or ''}".rstrip())
+    print(f"manifest: {Path(args.out) / 'manifest.json'}")
+    return EXIT_OK
+
+
+def cmd_data_stats(args) -> int:
+    from cogad.data.shards import ShardReader, load_manifest
+    from cogad.data.stats import format_stats, split_stats
+
+    manifest = load_manifest(Path(args.dataset))
+    splits = [args.split] if args.split else list(manifest["splits"])
+    report = {}
+    for split in splits:
+        reader = ShardReader(Path(args.dataset), split, verify=args.verify)
+        report[split] = split_stats(reader)
+        print(format_stats(split, report[split]))
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+    return EXIT_OK
+
+
+def cmd_data_show(args) -> int:
+    from cogad.data.raster import BevSpec
+    from cogad.data.shards import ShardReader
+    from cogad.data.show import render_sample_png
+
+    reader = ShardReader(Path(args.dataset), args.split)
+    if not len(reader):
+        raise UsageError(f"split {args.split!r} of {args.dataset} holds no samples")
+    if not 0 <= args.index < len(reader):
+        raise UsageError(f"--index {args.index} out of range: split {args.split!r} has {len(reader)} samples (0..{len(reader) - 1})")
+    bev = reader.manifest["generator"]["bev"]
+    spec = BevSpec(x_range=tuple(bev["x_range"]), y_range=tuple(bev["y_range"]), height=bev["height"],
+                   width=bev["width"], history_s=tuple(bev["history_s"]))
+    path = render_sample_png(reader[args.index], spec, Path(args.out))
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
+def cmd_bench_data(args) -> int:
+    from benchmarks.bench_data import run
+
+    run(episodes=args.episodes, workers=args.workers, markdown=args.markdown)
+    return EXIT_OK
+
+
+def cmd_demo(args) -> int:
+    out = Path(args.out)
+    gen = argparse.Namespace(out=str(out / "dataset"), scenes=tuple(_scenes("highway,merge,roundabout,intersection,exit")),
+                             train=args.episodes, val=1, test=1, density=1.0, episodes_per_shard=2, workers=args.workers,
+                             range_x=60.0, range_y=30.0, bev_size=(100, 100), quiet=False)
+    cmd_data_generate(gen)
+    cmd_data_stats(argparse.Namespace(dataset=gen.out, split=None, verify=True, json=str(out / "stats.json")))
+    cmd_data_show(argparse.Namespace(dataset=gen.out, split="train", index=args.index, out=str(out / "sample.png")))
+    print(f"demo outputs in {out}: dataset/, stats.json, sample.png")
+    return EXIT_OK
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _scene_list(text: str) -> tuple[str, ...]:
+    from cogad.data.scenes import UnknownSceneError
+
+    try:
+        return _scenes(text)
+    except UnknownSceneError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cogad", description="CogAD planning stack")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    data = sub.add_parser("data", help="record, inspect and render driving data").add_subparsers(dest="data_command", required=True)
+    gen = data.add_parser("generate", help="record expert driving from highway-env into shards (parallel, resumable)")
+    gen.add_argument("--out", required=True, help="dataset folder (created; an existing one is resumed)")
+    gen.add_argument("--scenes", type=_scene_list, default=("highway", "merge", "roundabout", "intersection", "exit"),
+                     help="comma-separated scene names (default: all five)")
+    gen.add_argument("--train", type=_non_negative_int, default=40, help="training episodes per scene (seeds 0..)")
+    gen.add_argument("--val", type=_non_negative_int, default=4, help="validation episodes per scene (seeds 1000000..)")
+    gen.add_argument("--test", type=_non_negative_int, default=4, help="test episodes per scene (seeds 2000000..)")
+    gen.add_argument("--density", type=float, default=1.0, help="traffic density multiplier in [0.05, 5]")
+    gen.add_argument("--episodes-per-shard", type=_positive_int, default=4)
+    gen.add_argument("--workers", type=_positive_int, default=2, help="worker processes")
+    gen.add_argument("--range-x", type=float, default=60.0, help="BEV longitudinal extent [m], centred on the ego")
+    gen.add_argument("--range-y", type=float, default=30.0, help="BEV lateral extent [m], centred on the ego")
+    gen.add_argument("--bev-size", type=_positive_int, nargs=2, default=(100, 100), metavar=("H", "W"))
+    gen.add_argument("--quiet", action="store_true", help="no progress bar")
+    gen.set_defaults(func=cmd_data_generate)
+
+    stats = data.add_parser("stats", help="counts per scene and command, speed and curvature distributions")
+    stats.add_argument("dataset")
+    stats.add_argument("--split", default=None)
+    stats.add_argument("--verify", action="store_true", help="also check every file's checksum")
+    stats.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    stats.set_defaults(func=cmd_data_stats)
+
+    show = data.add_parser("show", help="render one sample to a PNG")
+    show.add_argument("dataset")
+    show.add_argument("--split", default="train")
+    show.add_argument("--index", type=int, default=0)
+    show.add_argument("--out", default="sample.png")
+    show.set_defaults(func=cmd_data_show)
+
+    bench = sub.add_parser("bench", help="benchmarks").add_subparsers(dest="bench_command", required=True)
+    bdata = bench.add_parser("data", help="data generation speed per worker")
+    bdata.add_argument("--episodes", type=_positive_int, default=3, help="episodes per scene measured")
+    bdata.add_argument("--workers", type=_positive_int, default=2, help="workers assumed for the 20k-sample estimate")
+    bdata.add_argument("--markdown", default=None, help="also write the table to this Markdown file")
+    bdata.set_defaults(func=cmd_bench_data)
+
+    demo = sub.add_parser("demo", help="the main job: a small dataset, its statistics and a rendered sample")
+    demo.add_argument("--out", default="out/demo")
+    demo.add_argument("--episodes", type=_positive_int, default=2, help="training episodes per scene")
+    demo.add_argument("--index", type=int, default=10, help="training sample to render")
+    demo.add_argument("--workers", type=_positive_int, default=2)
+    demo.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from cogad.data.scenes import UnknownSceneError
+    from cogad.data.shards import DatasetError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (UsageError, UnknownSceneError, ValueError) as exc:
+        print(f"cogad: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except DatasetError as exc:
+        print(f"cogad: data error: {exc}", file=sys.stderr)
+        return EXIT_DATA
+    except KeyboardInterrupt:
+        print("cogad: interrupted; rerun the same command to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

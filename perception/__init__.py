@@ -1,0 +1,1 @@
+"""Hierarchical perception: BEV encoder, per-task BEV adapters, DetTransformer, MapTransformer (issue 3)."""

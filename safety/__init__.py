@@ -1,0 +1,1 @@
+"""The torch-free safety layer after any multi-modal planner (issue 4). Never imports torch."""

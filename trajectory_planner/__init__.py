@@ -1,0 +1,1 @@
+"""Trajectory planning: shared mode embeddings, cross-task instance interaction, WTA heads (issue 3)."""
