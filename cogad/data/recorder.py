@@ -49,7 +49,9 @@ def _past_road_end(vehicle) -> bool:
     return s > lane.length - 1.0
 
 
-def _snapshot(road, expert, tracks: dict[int, int], classes: list[int]) -> dict[int, np.ndarray]:
+def _snapshot(road, expert, tracks: dict[int, tuple[int, object]], classes: list[int]) -> dict[int, np.ndarray]:
+    """States of every road user now, by track index. tracks keeps each user alive so that its id()
+    is never reused by a vehicle spawned later (intersection removes and spawns vehicles)."""
     from highway_env.vehicle.kinematics import Vehicle
 
     users = [expert] + [v for v in road.vehicles if v is not expert] + list(road.objects)
@@ -57,10 +59,10 @@ def _snapshot(road, expert, tracks: dict[int, int], classes: list[int]) -> dict[
     for user in users:
         key = id(user)
         if key not in tracks:
-            tracks[key] = len(tracks)
+            tracks[key] = (len(tracks), user)
             classes.append(AgentClass.VEHICLE if isinstance(user, Vehicle) else AgentClass.OBSTACLE)
         xy, yaw = from_highway_env(np.asarray(user.position, dtype=float), float(user.heading))
-        snap[tracks[key]] = np.array([xy[0], xy[1], float(yaw), float(user.speed), float(user.LENGTH), float(user.WIDTH)])
+        snap[tracks[key][0]] = np.array([xy[0], xy[1], float(yaw), float(user.speed), float(user.LENGTH), float(user.WIDTH)])
     return snap
 
 
@@ -70,7 +72,7 @@ def record_episode(scene: str, seed: int, density: float = 1.0, duration_s: floa
     duration_s = spec.duration_s if duration_s is None else duration_s
     env, expert = make_scene(scene, seed, density)
     road = env.road
-    tracks: dict[int, int] = {}
+    tracks: dict[int, tuple[int, object]] = {}
     classes: list[int] = []
     snaps = [_snapshot(road, expert, tracks, classes)]
     outcome = "ok"

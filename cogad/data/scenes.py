@@ -11,6 +11,7 @@ import warnings
 from typing import Callable
 
 import numpy as np
+from highway_env.vehicle.behavior import IDMVehicle
 
 SIM_DT_S = 0.1
 
@@ -43,8 +44,6 @@ def _replace_ego(env, expert) -> None:
 
 
 def _idm_expert(env, route=None, target_lane_index=None):
-    from highway_env.vehicle.behavior import IDMVehicle
-
     ego = env.vehicle
     expert = IDMVehicle(
         env.road,
@@ -132,6 +131,19 @@ def scene_spec(name: str) -> SceneSpec:
         raise UnknownSceneError(f"unknown scene {name!r}; valid scenes: {', '.join(SCENES)}") from None
 
 
+# intersection-v0 writes IDM parameters onto the IDMVehicle *class* (DISTANCE_WANTED, COMFORT_ACC_*),
+# so every scene built later in the same process drove differently. We restore the class defaults
+# before each build, which makes an episode depend on its (scene, seed) only.
+# The defaults are read when this module is imported, before any scene can have been built by it.
+_IDM_CLASS_PARAMS = ("DISTANCE_WANTED", "TIME_WANTED", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN", "DELTA", "ACC_MAX")
+_IDM_DEFAULTS = {key: getattr(IDMVehicle, key) for key in _IDM_CLASS_PARAMS}
+
+
+def _restore_idm_class_defaults() -> None:
+    for key, value in _IDM_DEFAULTS.items():
+        setattr(IDMVehicle, key, value)
+
+
 def make_scene(name: str, seed: int, density: float = 1.0):
     """Build and reset a scene's environment with its expert ego. Returns (env, expert)."""
     import gymnasium as gym
@@ -140,6 +152,7 @@ def make_scene(name: str, seed: int, density: float = 1.0):
     spec = scene_spec(name)
     if not (0.05 <= density <= 5.0):
         raise ValueError(f"traffic density must be in [0.05, 5.0], got {density}")
+    _restore_idm_class_defaults()
     config = {"simulation_frequency": 10, "policy_frequency": 10, **spec.config(density)}
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*is out of date.*")
