@@ -1,0 +1,41 @@
+import json
+
+import pytest
+
+from cogad.cli import EXIT_DATA, EXIT_OK, EXIT_USAGE, main
+
+
+def test_help_on_every_subcommand(capsys):
+    for argv in (["--help"], ["data", "--help"], ["data", "generate", "--help"], ["data", "stats", "--help"],
+                 ["data", "show", "--help"], ["bench", "data", "--help"], ["demo", "--help"]):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 0
+        assert "usage: cogad" in capsys.readouterr().out
+
+
+def test_unknown_scene_exits_2_listing_valid(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["data", "generate", "--out", "x", "--scenes", "highway,parking"])
+    assert exc.value.code == EXIT_USAGE
+    assert "valid scenes: highway, merge, roundabout, intersection, exit" in capsys.readouterr().err
+
+
+def test_missing_dataset_exits_3(tmp_path, capsys):
+    assert main(["data", "stats", str(tmp_path / "none")]) == EXIT_DATA
+    assert "no manifest" in capsys.readouterr().err
+
+
+def test_generate_stats_show_end_to_end(tmp_path, capsys):
+    out = tmp_path / "ds"
+    assert main(["data", "generate", "--out", str(out), "--scenes", "merge", "--train", "1", "--val", "0", "--test", "1",
+                 "--workers", "1", "--quiet"]) == EXIT_OK
+    assert "train: 21 samples from 1 episodes" in capsys.readouterr().out
+    assert main(["data", "stats", str(out), "--json", str(tmp_path / "s.json")]) == EXIT_OK
+    stats = json.loads((tmp_path / "s.json").read_text())
+    assert stats["train"]["samples"] == 21 and sum(stats["train"]["scene_by_command"]["merge"].values()) == 21
+    png = tmp_path / "s.png"
+    assert main(["data", "show", str(out), "--index", "3", "--out", str(png)]) == EXIT_OK
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    assert main(["data", "show", str(out), "--index", "999"]) == EXIT_USAGE
+    assert "out of range" in capsys.readouterr().err
