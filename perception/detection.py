@@ -1,0 +1,92 @@
+"""DetTransformer: agent queries read the agent adapter's BEV; heads give class, box, heading, speed."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from perception.decoder import QueryBevDecoder
+from perception.matching import hungarian_match
+
+
+@dataclass(frozen=True)
+class Detections:
+    """Agent set predictions, ego frame.
+
+    logits: (B, Q, num_classes + 1) [last = no object]; boxes: (B, Q, 4) [x m, y m, length m, width m];
+    heading: (B, Q, 2) [cos, sin]; speed: (B, Q) [m/s]; features: (B, Q, D) agent instances I_agent.
+    """
+
+    logits: torch.Tensor
+    boxes: torch.Tensor
+    heading: torch.Tensor
+    speed: torch.Tensor
+    features: torch.Tensor
+
+    @property
+    def scores(self) -> torch.Tensor:
+        """(B, Q) probability that each query is an object of any class."""
+        return 1.0 - self.logits.softmax(-1)[..., -1]
+
+    @property
+    def yaw(self) -> torch.Tensor:
+        return torch.atan2(self.heading[..., 1], self.heading[..., 0])
+
+
+def _mlp(dim: int, out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(dim, dim), nn.GELU(), nn.Linear(dim, out))
+
+
+class DetTransformer(nn.Module):
+    def __init__(self, dim: int, heads: int, layers: int, num_queries: int, num_classes: int,
+                 xy_scale: tuple[float, float]):
+        super().__init__()
+        self.queries = nn.Parameter(torch.randn(num_queries, dim) * 0.02)
+        self.decoder = QueryBevDecoder(dim, heads, layers)
+        self.cls_head = nn.Linear(dim, num_classes + 1)
+        self.box_head = _mlp(dim, 4)
+        self.heading_head = _mlp(dim, 2)
+        self.speed_head = _mlp(dim, 1)
+        self.register_buffer("xy_scale", torch.tensor(xy_scale, dtype=torch.float32))
+
+    def forward(self, bev_tokens: torch.Tensor) -> Detections:
+        q = self.decoder(self.queries.expand(bev_tokens.shape[0], -1, -1), bev_tokens)
+        raw = self.box_head(q)
+        xy = torch.tanh(raw[..., :2]) * self.xy_scale  # inside the BEV range
+        size = F.softplus(raw[..., 2:]) + 0.5
+        return Detections(self.cls_head(q), torch.cat([xy, size], -1), F.normalize(self.heading_head(q), dim=-1),
+                          self.speed_head(q).squeeze(-1), q)
+
+
+def detection_loss(det: Detections, agents: torch.Tensor, mask: torch.Tensor, no_object_weight: float = 0.1
+                   ) -> tuple[torch.Tensor, list[tuple[torch.Tensor, torch.Tensor]]]:
+    """Matched set loss and the matching.
+
+    agents: (B, A, 7) [x, y, yaw, length, width, speed, class]; mask: (B, A). Cost = class probability
+    + L1 on centre, as DETR; loss = cross-entropy (no-object down-weighted) + L1 box + heading + speed.
+    """
+    num_classes = det.logits.shape[-1] - 1
+    prob = det.logits.softmax(-1)
+    cls_t = agents[..., 6].long().clamp(0, num_classes - 1)
+    cost = -prob.gather(-1, cls_t[:, None, :].expand(-1, prob.shape[1], -1)) \
+        + 0.2 * torch.cdist(det.boxes[..., :2], agents[..., :2], p=1)
+    matches = hungarian_match(cost, mask)
+    target_cls = torch.full(det.logits.shape[:2], num_classes, dtype=torch.long, device=det.logits.device)
+    box_l, head_l, speed_l, n = det.boxes.sum() * 0.0, det.heading.sum() * 0.0, det.speed.sum() * 0.0, 0
+    for b, (qi, ti) in enumerate(matches):
+        if len(qi) == 0:
+            continue
+        target_cls[b, qi] = cls_t[b, ti]
+        tgt = agents[b, ti]
+        box_l = box_l + (det.boxes[b, qi] - tgt[:, [0, 1, 3, 4]]).abs().sum()
+        head_t = torch.stack([torch.cos(tgt[:, 2]), torch.sin(tgt[:, 2])], -1)
+        head_l = head_l + (det.heading[b, qi] - head_t).abs().sum()
+        speed_l = speed_l + (det.speed[b, qi] - tgt[:, 5]).abs().sum()
+        n += len(qi)
+    weight = torch.ones(num_classes + 1, device=det.logits.device)
+    weight[-1] = no_object_weight
+    cls_l = F.cross_entropy(det.logits.flatten(0, 1), target_cls.flatten(), weight=weight)
+    n = max(n, 1)
+    return cls_l + (0.25 * box_l + head_l + 0.2 * speed_l) / n, matches
