@@ -11,6 +11,7 @@ from cogad.data.road_map import MAP_CLASS_NAMES
 from cogad.data.sample import COMMAND_NAMES, DrivingSample
 from cogad.data.scenes import SCENES
 
+SCENE_NAMES = tuple(SCENES)
 MAP_COLOURS = {"divider": "#f5c542", "boundary": "#d62728", "centreline": "#7f7f7f"}
 
 
@@ -63,7 +64,7 @@ def render_sample_png(sample: DrivingSample, spec: BevSpec, path: Path, title: s
                                  plt.Line2D([], [], color="#1f77b4", marker=".", label="agent futures")], loc="lower left", fontsize=8)
     speed, acc, yaw_rate = sample.ego_state
     ax.set_title(f"ground truth, ego frame\ncommand {COMMAND_NAMES[int(sample.command)]}, speed {speed:.1f} m/s")
-    fig.suptitle(title or f"{SCENES_NAMES[int(sample.scene)]} seed {int(sample.seed)} t={float(sample.time_s):.1f} s")
+    fig.suptitle(title or f"{SCENE_NAMES[int(sample.scene)]} seed {int(sample.seed)} t={float(sample.time_s):.1f} s")
     fig.tight_layout()
     tmp = path.with_name(f".{path.name}.tmp.png")
     fig.savefig(tmp, dpi=90)
@@ -71,5 +72,3 @@ def render_sample_png(sample: DrivingSample, spec: BevSpec, path: Path, title: s
     tmp.replace(path)
     return path
 
-
-SCENES_NAMES = tuple(SCENES)
