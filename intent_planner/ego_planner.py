@@ -10,6 +10,7 @@ from torch import nn
 
 from intent_planner.anchors import OnlineKMeansAnchors
 from perception.decoder import QueryBevDecoder
+from perception.layers import mlp
 
 NUM_COMMANDS = 3
 
@@ -37,10 +38,9 @@ class IntentPlanner(nn.Module):
         self.anchors = OnlineKMeansAnchors(num_intents if intent_uncertainty else 1, steps)
         self.ego_embedding = nn.Parameter(torch.randn(1, 1, dim) * 0.02)  # E_ego
         self.command_embedding = nn.Embedding(NUM_COMMANDS, dim)  # E_cmd
-        self.intent_encoder = nn.Sequential(nn.Linear(steps * 2, dim), nn.GELU(), nn.Linear(dim, dim))  # E_intent
+        self.intent_encoder = nn.Sequential(nn.Linear(steps * 2, dim), nn.GELU(), nn.Linear(dim, dim))  # E_intent from anchor points
         self.decoder = QueryBevDecoder(dim, heads, layers) if bev_interaction else None
-        self.intent_head = nn.Sequential(nn.Linear(dim, dim), nn.GELU(), nn.Linear(dim, num_intents)) \
-            if intent_uncertainty else None
+        self.intent_head = mlp(dim, num_intents) if intent_uncertainty else None
 
     def forward(self, ego_bev_tokens: torch.Tensor, command: torch.Tensor) -> IntentOutput:
         b = ego_bev_tokens.shape[0]

@@ -8,6 +8,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from perception.decoder import QueryBevDecoder
+from perception.layers import mlp
 from perception.matching import hungarian_match
 
 
@@ -35,10 +36,6 @@ class Detections:
         return torch.atan2(self.heading[..., 1], self.heading[..., 0])
 
 
-def _mlp(dim: int, out: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(dim, dim), nn.GELU(), nn.Linear(dim, out))
-
-
 class DetTransformer(nn.Module):
     def __init__(self, dim: int, heads: int, layers: int, num_queries: int, num_classes: int,
                  xy_scale: tuple[float, float]):
@@ -46,9 +43,9 @@ class DetTransformer(nn.Module):
         self.queries = nn.Parameter(torch.randn(num_queries, dim) * 0.02)
         self.decoder = QueryBevDecoder(dim, heads, layers)
         self.cls_head = nn.Linear(dim, num_classes + 1)
-        self.box_head = _mlp(dim, 4)
-        self.heading_head = _mlp(dim, 2)
-        self.speed_head = _mlp(dim, 1)
+        self.box_head = mlp(dim, 4)
+        self.heading_head = mlp(dim, 2)
+        self.speed_head = mlp(dim, 1)
         self.register_buffer("xy_scale", torch.tensor(xy_scale, dtype=torch.float32))
 
     def forward(self, bev_tokens: torch.Tensor) -> Detections:

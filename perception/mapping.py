@@ -9,6 +9,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from perception.decoder import QueryBevDecoder
+from perception.layers import mlp
 from perception.matching import hungarian_match
 
 
@@ -34,7 +35,7 @@ class MapTransformer(nn.Module):
         self.element_queries = nn.Parameter(torch.randn(num_elements, 1, dim) * 0.02)
         self.point_queries = nn.Parameter(torch.randn(1, points_per_element, dim) * 0.02)
         self.decoder = QueryBevDecoder(dim, heads, layers)
-        self.point_head = nn.Sequential(nn.Linear(dim, dim), nn.GELU(), nn.Linear(dim, 2))
+        self.point_head = mlp(dim, 2)
         self.cls_head = nn.Linear(dim, num_classes + 1)
         self.register_buffer("xy_scale", torch.tensor(xy_scale, dtype=torch.float32))
 

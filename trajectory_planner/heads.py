@@ -4,6 +4,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from perception.layers import mlp
+
 
 class TrajectoryHead(nn.Module):
     """(B, I, M, D) instances + anchors (I, T, 2) -> trajectories (B, I, M, T, 2) [m], mode logits (B, I, M)."""
@@ -11,8 +13,8 @@ class TrajectoryHead(nn.Module):
     def __init__(self, dim: int, steps: int):
         super().__init__()
         self.steps = steps
-        self.offset = nn.Sequential(nn.Linear(dim, dim), nn.GELU(), nn.Linear(dim, steps * 2))
-        self.score = nn.Sequential(nn.Linear(dim, dim), nn.GELU(), nn.Linear(dim, 1))
+        self.offset = mlp(dim, steps * 2)
+        self.score = mlp(dim, 1)
 
     def forward(self, instances: torch.Tensor, anchors: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         offsets = self.offset(instances).unflatten(-1, (self.steps, 2))
@@ -26,8 +28,8 @@ class MotionHead(nn.Module):
     def __init__(self, dim: int, steps: int):
         super().__init__()
         self.steps = steps
-        self.delta = nn.Sequential(nn.Linear(dim, dim), nn.GELU(), nn.Linear(dim, steps * 2))
-        self.score = nn.Sequential(nn.Linear(dim, dim), nn.GELU(), nn.Linear(dim, 1))
+        self.delta = mlp(dim, steps * 2)
+        self.score = mlp(dim, 1)
 
     def forward(self, instances: torch.Tensor, centres: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         steps = self.delta(instances).unflatten(-1, (self.steps, 2)).cumsum(-2)
