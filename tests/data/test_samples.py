@@ -6,7 +6,7 @@ from cogad.data.keyframes import episode_samples, keyframe_steps
 from cogad.data.raster import BevRenderer, BevSpec, SensorFrame
 from cogad.data.road_map import MapClass, RoadMap
 from cogad.data.sample import Command, SampleLayout, driving_command
-from data.synthetic import constant_velocity_log, straight_road
+from data.synthetic import constant_velocity_log
 
 EMPTY_MAP = RoadMap((), np.zeros(0, np.int8), np.zeros((0, 4, 2)), np.zeros((0, 2, 2)))
 
