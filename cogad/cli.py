@@ -64,7 +64,6 @@ def cmd_data_stats(args) -> int:
 
 
 def cmd_data_show(args) -> int:
-    from cogad.data.raster import BevSpec
     from cogad.data.shards import ShardReader
     from cogad.data.show import render_sample_png
 
@@ -73,10 +72,7 @@ def cmd_data_show(args) -> int:
         raise UsageError(f"split {args.split!r} of {args.dataset} holds no samples")
     if not 0 <= args.index < len(reader):
         raise UsageError(f"--index {args.index} out of range: split {args.split!r} has {len(reader)} samples (0..{len(reader) - 1})")
-    bev = reader.manifest["generator"]["bev"]
-    spec = BevSpec(x_range=tuple(bev["x_range"]), y_range=tuple(bev["y_range"]), height=bev["height"],
-                   width=bev["width"], history_s=tuple(bev["history_s"]))
-    path = render_sample_png(reader[args.index], spec, Path(args.out))
+    path = render_sample_png(reader[args.index], reader.bev_spec, Path(args.out))
     print(f"wrote {path}")
     return EXIT_OK
 

@@ -1,6 +1,7 @@
 """`cogad data generate`: parallel, deterministic, resumable recording of expert driving."""
 from __future__ import annotations
 
+import json
 import multiprocessing as mp
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -151,8 +152,6 @@ def build_manifest(root: Path, config: GeneratorConfig, jobs: list[ShardJob]) ->
 
 
 def _check_resumable(root: Path, config: GeneratorConfig) -> None:
-    import json
-
     path = root / MANIFEST_NAME
     if not path.exists():
         return

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from cogad.data.frames import wrap_angle, world_to_ego
-from cogad.data.raster import BevRenderer, BevSpec, SensorFrame
+from cogad.data.raster import SAMPLE_MARGIN_M, BevRenderer, BevSpec, SensorFrame
 from cogad.data.recorder import EpisodeLog
 from cogad.data.road_map import clip_polyline_runs, resample_polyline
 from cogad.data.sample import DrivingSample, SampleLayout, driving_command
@@ -46,7 +46,7 @@ def map_elements(renderer: BevRenderer, ego_xy: np.ndarray, ego_yaw: float, layo
     mask = np.zeros(layout.max_map_elements, bool)
     found: list[tuple[float, int, np.ndarray]] = []
     for line, cls in zip(renderer.road_map.lines, renderer.road_map.line_classes):
-        near = np.linalg.norm(line - ego_xy, axis=1) < spec.radius + 2.0
+        near = np.linalg.norm(line - ego_xy, axis=1) < spec.radius + SAMPLE_MARGIN_M
         if not near.any():
             continue
         local = world_to_ego(line[near], ego_xy, ego_yaw)

@@ -37,6 +37,11 @@ class BevSpec:
     width: int = 100
     history_s: tuple[float, ...] = (0.3, 0.2, 0.1, 0.0)
 
+    @classmethod
+    def from_json(cls, values: dict) -> "BevSpec":
+        """The spec stored in a manifest (lists for tuples; absent keys take the defaults)."""
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
     def validate(self) -> None:
         if not (self.x_range[0] < self.x_range[1] and self.y_range[0] < self.y_range[1]):
             raise ValueError(f"BevSpec: ranges must be increasing, got x {self.x_range}, y {self.y_range}")

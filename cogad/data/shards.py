@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cogad.data.raster import BevSpec
 from cogad.data.sample import SAMPLE_FIELDS, DrivingSample
 
 SCHEMA_VERSION = 1
@@ -143,8 +144,8 @@ class ShardReader:
         splits = self.manifest["splits"]
         if split not in splits:
             raise DatasetError(f"{self.root}: no split {split!r}; it has {', '.join(splits) or 'none'}")
-        raster = self.manifest["generator"]["bev"]
-        self.raster_shape = (len(self.manifest["channel_names"]), raster["height"], raster["width"])
+        self.bev_spec = BevSpec.from_json(self.manifest["generator"]["bev"])
+        self.raster_shape = (len(self.manifest["channel_names"]), self.bev_spec.height, self.bev_spec.width)
         self._open()
 
     def _open(self) -> None:
