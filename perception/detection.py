@@ -9,7 +9,7 @@ from torch import nn
 
 from perception.decoder import QueryBevDecoder
 from perception.layers import mlp
-from perception.matching import hungarian_match
+from perception.matching import class_cost, clamp_classes, hungarian_match, object_probability, set_classification_loss
 
 
 @dataclass(frozen=True)
@@ -29,7 +29,7 @@ class Detections:
     @property
     def scores(self) -> torch.Tensor:
         """(B, Q) probability that each query is an object of any class."""
-        return 1.0 - self.logits.softmax(-1)[..., -1]
+        return object_probability(self.logits)
 
     @property
     def yaw(self) -> torch.Tensor:
@@ -64,26 +64,19 @@ def detection_loss(det: Detections, agents: torch.Tensor, mask: torch.Tensor, no
     agents: (B, A, 7) [x, y, yaw, length, width, speed, class]; mask: (B, A). Cost = class probability
     + L1 on centre, as DETR; loss = cross-entropy (no-object down-weighted) + L1 box + heading + speed.
     """
-    num_classes = det.logits.shape[-1] - 1
-    prob = det.logits.softmax(-1)
-    cls_t = agents[..., 6].long().clamp(0, num_classes - 1)
-    cost = -prob.gather(-1, cls_t[:, None, :].expand(-1, prob.shape[1], -1)) \
-        + 0.2 * torch.cdist(det.boxes[..., :2], agents[..., :2], p=1)
+    cls_t = clamp_classes(agents[..., 6], det.logits)
+    cost = class_cost(det.logits, cls_t) + 0.2 * torch.cdist(det.boxes[..., :2], agents[..., :2], p=1)
     matches = hungarian_match(cost, mask)
-    target_cls = torch.full(det.logits.shape[:2], num_classes, dtype=torch.long, device=det.logits.device)
     box_l, head_l, speed_l, n = det.boxes.sum() * 0.0, det.heading.sum() * 0.0, det.speed.sum() * 0.0, 0
     for b, (qi, ti) in enumerate(matches):
         if len(qi) == 0:
             continue
-        target_cls[b, qi] = cls_t[b, ti]
         tgt = agents[b, ti]
         box_l = box_l + (det.boxes[b, qi] - tgt[:, [0, 1, 3, 4]]).abs().sum()
         head_t = torch.stack([torch.cos(tgt[:, 2]), torch.sin(tgt[:, 2])], -1)
         head_l = head_l + (det.heading[b, qi] - head_t).abs().sum()
         speed_l = speed_l + (det.speed[b, qi] - tgt[:, 5]).abs().sum()
         n += len(qi)
-    weight = torch.ones(num_classes + 1, device=det.logits.device)
-    weight[-1] = no_object_weight
-    cls_l = F.cross_entropy(det.logits.flatten(0, 1), target_cls.flatten(), weight=weight)
+    cls_l = set_classification_loss(det.logits, matches, cls_t, no_object_weight)
     n = max(n, 1)
     return cls_l + (0.25 * box_l + head_l + 0.2 * speed_l) / n, matches

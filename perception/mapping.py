@@ -5,12 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from perception.decoder import QueryBevDecoder
 from perception.layers import mlp
-from perception.matching import hungarian_match
+from perception.matching import class_cost, clamp_classes, hungarian_match, object_probability, set_classification_loss
 
 
 @dataclass(frozen=True)
@@ -24,7 +23,7 @@ class MapElements:
 
     @property
     def scores(self) -> torch.Tensor:
-        return 1.0 - self.logits.softmax(-1)[..., -1]
+        return object_probability(self.logits)
 
 
 class MapTransformer(nn.Module):
@@ -59,20 +58,13 @@ def polyline_distance(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 def map_loss(pred: MapElements, points: torch.Tensor, classes: torch.Tensor, mask: torch.Tensor,
              no_object_weight: float = 0.1) -> tuple[torch.Tensor, list[tuple[torch.Tensor, torch.Tensor]]]:
     """Matched loss: cross-entropy on classes + order-free polyline L1. points (B, T, P, 2), classes (B, T)."""
-    num_classes = pred.logits.shape[-1] - 1
-    prob = pred.logits.softmax(-1)
-    cls_t = classes.long().clamp(0, num_classes - 1)
+    cls_t = clamp_classes(classes, pred.logits)
     dist = polyline_distance(pred.points, points)
-    cost = -prob.gather(-1, cls_t[:, None, :].expand(-1, prob.shape[1], -1)) + 0.2 * dist
-    matches = hungarian_match(cost, mask)
-    target_cls = torch.full(pred.logits.shape[:2], num_classes, dtype=torch.long, device=pred.logits.device)
+    matches = hungarian_match(class_cost(pred.logits, cls_t) + 0.2 * dist, mask)
     reg, n = pred.points.sum() * 0.0, 0
     for b, (qi, ti) in enumerate(matches):
         if len(qi):
-            target_cls[b, qi] = cls_t[b, ti]
             reg = reg + dist[b, qi, ti].sum()
             n += len(qi)
-    weight = torch.ones(num_classes + 1, device=pred.logits.device)
-    weight[-1] = no_object_weight
-    cls_l = F.cross_entropy(pred.logits.flatten(0, 1), target_cls.flatten(), weight=weight)
+    cls_l = set_classification_loss(pred.logits, matches, cls_t, no_object_weight)
     return cls_l + 0.5 * reg / max(n, 1), matches
