@@ -96,6 +96,38 @@ def cmd_demo(args) -> int:
     return EXIT_OK
 
 
+ABLATIONS = ("bev_interaction", "instance_interaction", "intent_uncertainty", "trajectory_uncertainty", "bev_adapter",
+             "mode_sharing", "bidirectional")
+
+
+def _model_config(args):
+    from cogad.config import ModelConfig, preset
+
+    if args.model_config:
+        config = ModelConfig.load(args.model_config)
+    else:
+        config = preset(args.preset)
+    overrides = {name: False for name in ABLATIONS if getattr(args, f"no_{name}")}
+    if args.ego_speed:
+        overrides["ego_speed_input"] = True
+    return ModelConfig.from_json({**config.to_json(), **overrides})
+
+
+def cmd_train(args) -> int:
+    from cogad.training import TrainConfig, train
+
+    config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                         num_workers=args.loader_workers, max_samples_per_epoch=args.max_samples_per_epoch,
+                         max_val_samples=args.max_val_samples, threads=args.threads,
+                         save_every_steps=args.save_every)
+    metrics = train(Path(args.data), Path(args.out), _model_config(args), config, resume=not args.restart,
+                    device=args.device, progress=not args.quiet)
+    if metrics:
+        print(json.dumps(metrics, indent=1))
+    print(f"checkpoint: {Path(args.out) / 'final'} (resumable state in {Path(args.out) / 'last'})")
+    return EXIT_OK
+
+
 def _positive_int(text: str) -> int:
     value = int(text)
     if value < 1:
@@ -161,6 +193,28 @@ def build_parser() -> argparse.ArgumentParser:
     bdata.add_argument("--markdown", default=None, help="also write the table to this Markdown file")
     bdata.set_defaults(func=cmd_bench_data)
 
+    tr = sub.add_parser("train", help="train the CogAD network (resumable; DDP under torchrun)")
+    tr.add_argument("--data", required=True, help="dataset folder from `cogad data generate`")
+    tr.add_argument("--out", required=True, help="run folder: last/ (resumable), final/, tensorboard/")
+    tr.add_argument("--preset", choices=("small", "paper"), default="small")
+    tr.add_argument("--model-config", default=None, help="JSON file of ModelConfig fields (instead of --preset)")
+    for name in ABLATIONS:
+        tr.add_argument(f"--no-{name.replace('_', '-')}", action="store_true", help=f"ablation: switch off {name.replace('_', ' ')}")
+    tr.add_argument("--ego-speed", action="store_true", help="feed the ego speed to the ego query (not the paper's setting)")
+    tr.add_argument("--epochs", type=_positive_int, default=8)
+    tr.add_argument("--batch-size", type=_positive_int, default=32, help="per process")
+    tr.add_argument("--lr", type=float, default=4e-4)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--loader-workers", type=_non_negative_int, default=1)
+    tr.add_argument("--threads", type=_non_negative_int, default=0, help="torch threads (0: torch's default)")
+    tr.add_argument("--max-samples-per-epoch", type=_non_negative_int, default=0, help="cap per epoch (0: all)")
+    tr.add_argument("--max-val-samples", type=_non_negative_int, default=0, help="cap on validation samples (0: all)")
+    tr.add_argument("--save-every", type=_positive_int, default=200, help="steps between resumable checkpoints")
+    tr.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
+    tr.add_argument("--restart", action="store_true", help="ignore out/last and start afresh")
+    tr.add_argument("--quiet", action="store_true")
+    tr.set_defaults(func=cmd_train)
+
     demo = sub.add_parser("demo", help="the main job: a small dataset, its statistics and a rendered sample")
     demo.add_argument("--out", default="out/demo")
     demo.add_argument("--episodes", type=_positive_int, default=2, help="training episodes per scene")
@@ -171,12 +225,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from cogad.checkpoint import CheckpointError
     from cogad.data.scenes import UnknownSceneError
     from cogad.data.shards import DatasetError
 
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
+    except CheckpointError as exc:
+        print(f"cogad: checkpoint error: {exc}", file=sys.stderr)
+        return EXIT_DATA
     except (UsageError, UnknownSceneError, ValueError) as exc:
         print(f"cogad: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

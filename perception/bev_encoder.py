@@ -26,15 +26,26 @@ class _ResBlock(nn.Module):
 class RasterBevEncoder(nn.Module):
     """in_channels raster channels -> dim features on a (bev_h, bev_w) grid.
 
-    The raster is resized to the BEV grid first, then `stages` stride-1 residual blocks refine it.
+    Stride-2 convolutions halve the raster while it is at least twice the BEV grid (the first one
+    reads the raster at full resolution, so the few-pixel shift of the dashes between history frames
+    is seen before any pooling), an adaptive pooling lands exactly on the grid, and `stages`
+    residual blocks refine it.
     """
 
-    def __init__(self, in_channels: int, dim: int, bev_h: int, bev_w: int, stages: int = 2):
+    def __init__(self, in_channels: int, dim: int, bev_h: int, bev_w: int, stages: int = 2,
+                 raster_hw: tuple[int, int] = (100, 100), stem_channels: int = 32):
         super().__init__()
-        if dim % 8:
-            raise ValueError(f"RasterBevEncoder: dim must be a multiple of 8 (GroupNorm), got {dim}")
+        if dim % 8 or stem_channels % 8:
+            raise ValueError(f"RasterBevEncoder: dim and stem_channels must be multiples of 8 (GroupNorm), got {dim}, {stem_channels}")
         self.bev_h, self.bev_w = bev_h, bev_w
-        self.stem = nn.Sequential(nn.Conv2d(in_channels, dim, 3, padding=1, bias=False), nn.GroupNorm(8, dim), nn.GELU())
+        layers: list[nn.Module] = []
+        h, w, ch, out = raster_hw[0], raster_hw[1], in_channels, stem_channels
+        while h >= 2 * bev_h and w >= 2 * bev_w:
+            layers += [nn.Conv2d(ch, out, 3, stride=2, padding=1, bias=False), nn.GroupNorm(8, out), nn.GELU()]
+            h, w, ch, out = (h + 1) // 2, (w + 1) // 2, out, dim
+        if ch != dim:
+            layers += [nn.Conv2d(ch, dim, 3, padding=1, bias=False), nn.GroupNorm(8, dim), nn.GELU()]
+        self.stem = nn.Sequential(*layers)
         self.blocks = nn.Sequential(*[_ResBlock(dim) for _ in range(stages)])
         self.pos = nn.Parameter(torch.zeros(1, dim, bev_h, bev_w))
         nn.init.trunc_normal_(self.pos, std=0.02)
@@ -43,9 +54,10 @@ class RasterBevEncoder(nn.Module):
         """raster (B, C, H, W) float -> F_bev (B, dim, bev_h, bev_w)."""
         if raster.ndim != 4:
             raise ValueError(f"RasterBevEncoder expects (B, C, H, W), got {tuple(raster.shape)}")
-        if raster.shape[-2:] != (self.bev_h, self.bev_w):
-            raster = nn.functional.interpolate(raster, size=(self.bev_h, self.bev_w), mode="area")
-        return self.blocks(self.stem(raster)) + self.pos
+        x = self.stem(raster)
+        if x.shape[-2:] != (self.bev_h, self.bev_w):
+            x = nn.functional.adaptive_avg_pool2d(x, (self.bev_h, self.bev_w))
+        return self.blocks(x) + self.pos
 
 
 class BevAdapter(nn.Module):

@@ -1,0 +1,1 @@
+"""Evaluation: open-loop metrics under named protocols (and, later, closed-loop driving)."""
