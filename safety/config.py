@@ -1,0 +1,59 @@
+"""The safety layer's settings, one frozen dataclass beside the code it configures."""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+
+@dataclass(frozen=True)
+class ScoreWeights:
+    """Soft-score weights (PDM-Closed's 5 progress : 5 TTC : 2 comfort, plus the planner's own belief).
+
+    The score of a candidate = hard gates (no collision, on road) x weighted mean of the soft terms,
+    each in [0, 1]: probability (relative to the most likely candidate), progress (path length
+    relative to the longest gated one), clearance (minimum distance to agents over the
+    comfortable_clearance_m) and comfort (share of samples within the comfort bounds)."""
+
+    probability: float = 4.0
+    progress: float = 5.0
+    clearance: float = 5.0
+    comfort: float = 2.0
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """dt: screening and refinement step [s]; horizon_s: planned horizon; handoff_dt / handoff_horizon_s:
+    the controller's sampling and the minimum length of the hand-off (Autoware wants >= 5 s).
+    margins inflate the ego box; agent modes below min_mode_prob and agents below min_confidence are
+    not screened. near_distance_m: pairs closer than this get an exact FCL distance for the clearance.
+    max_refine_attempts: how many candidates refinement may try before the fallback.
+    time_budget_s: the whole tick's budget; when spent, the best verified result so far is returned."""
+
+    dt: float = 0.1
+    horizon_s: float = 3.0
+    handoff_dt: float = 0.05
+    handoff_horizon_s: float = 5.0
+    longitudinal_margin_m: float = 0.5
+    lateral_margin_m: float = 0.3
+    min_mode_prob: float = 0.05
+    min_confidence: float = 0.3
+    near_distance_m: float = 2.0
+    comfortable_clearance_m: float = 2.0
+    corridor_m: float = 1.0
+    max_refine_attempts: int = 3
+    time_budget_s: float = 0.08
+    use_mpc: bool = True
+    weights: ScoreWeights = ScoreWeights()
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.horizon_s / self.dt))
+
+    def validate(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, (int, float)) and not isinstance(value, bool) and value < 0:
+                raise ValueError(f"SafetyConfig.{f.name} must be >= 0, got {value}")
+        if self.dt <= 0 or self.handoff_dt <= 0 or self.horizon_s <= 0:
+            raise ValueError("SafetyConfig.dt, handoff_dt and horizon_s must be > 0")
+        if self.handoff_horizon_s < self.horizon_s:
+            raise ValueError("SafetyConfig.handoff_horizon_s must be >= horizon_s")

@@ -1,0 +1,104 @@
+"""Step 2: densify candidates from the current ego state to dt samples with heading, speed,
+acceleration and curvature.
+
+A cubic spline in time per axis runs through the ego now (origin, velocity (v0, 0): the ego frame's
+x axis is the heading) and through every waypoint; the far end is natural. Heading, speed and
+curvature come from its derivatives; below a crawl speed the heading is held, since the direction of
+a near-zero velocity is noise.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+CRAWL_SPEED = 0.2  # [m/s]
+
+
+@dataclass(frozen=True)
+class DenseTrajectories:
+    """N trajectories at S + 1 samples, t = 0, dt, ..., S dt (index 0 is the ego now).
+
+    t: (S+1,) [s]; xy: (N, S+1, 2) [m]; yaw: (N, S+1) [rad]; speed: (N, S+1) [m/s];
+    accel: (N, S+1) [m/s^2] along the path; jerk: (N, S+1) [m/s^3]; curvature: (N, S+1) [1/m];
+    lateral_accel: (N, S+1) [m/s^2] = speed^2 * curvature.
+    """
+
+    t: np.ndarray
+    xy: np.ndarray
+    yaw: np.ndarray
+    speed: np.ndarray
+    accel: np.ndarray
+    jerk: np.ndarray
+    curvature: np.ndarray
+
+    @property
+    def lateral_accel(self) -> np.ndarray:
+        return self.speed ** 2 * self.curvature
+
+    @property
+    def count(self) -> int:
+        return int(self.xy.shape[0])
+
+    def take(self, index) -> "DenseTrajectories":
+        return DenseTrajectories(self.t, self.xy[index], self.yaw[index], self.speed[index], self.accel[index],
+                                 self.jerk[index], self.curvature[index])
+
+    def path_length(self) -> np.ndarray:
+        """(N,) [m] length travelled over the horizon."""
+        return np.linalg.norm(np.diff(self.xy, axis=1), axis=-1).sum(-1)
+
+
+def headings_from_velocity(vx: np.ndarray, vy: np.ndarray, speed: np.ndarray, initial: float | np.ndarray = 0.0) -> np.ndarray:
+    """Heading (N, S) of velocities, holding the last heading while the speed is below a crawl."""
+    yaw = np.arctan2(vy, vx)
+    slow = speed < CRAWL_SPEED
+    if slow.any():
+        yaw = yaw.copy()
+        previous = np.broadcast_to(np.asarray(initial, float), yaw.shape[:1]).copy()
+        for k in range(yaw.shape[1]):
+            yaw[:, k] = np.where(slow[:, k], previous, yaw[:, k])
+            previous = yaw[:, k]
+    return np.unwrap(yaw, axis=1)
+
+
+def from_positions(t: np.ndarray, xy: np.ndarray, initial_yaw: float | np.ndarray = 0.0) -> DenseTrajectories:
+    """Derive heading, speed, acceleration, jerk and curvature from sampled positions (N, S+1, 2)."""
+    dt = float(t[1] - t[0])
+    vel = np.gradient(xy, dt, axis=1)
+    acc = np.gradient(vel, dt, axis=1)
+    speed = np.linalg.norm(vel, axis=-1)
+    yaw = headings_from_velocity(vel[..., 0], vel[..., 1], speed, initial_yaw)
+    cross = vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]
+    curvature = np.where(speed > CRAWL_SPEED, cross / np.maximum(speed, CRAWL_SPEED) ** 3, 0.0)
+    along = np.gradient(speed, dt, axis=1)
+    jerk = np.gradient(along, dt, axis=1)
+    return DenseTrajectories(t, xy, yaw, speed, along, jerk, curvature)
+
+
+def densify(waypoints: np.ndarray, waypoint_dt: float, speed0: float, dt: float, horizon_s: float) -> DenseTrajectories:
+    """waypoints (N, T, 2) at waypoint_dt .. T waypoint_dt -> DenseTrajectories at dt up to horizon_s
+    (or the waypoints' own horizon, if shorter)."""
+    n, t_count, _ = waypoints.shape
+    horizon = min(horizon_s, t_count * waypoint_dt)
+    steps = max(int(round(horizon / dt)), 1)
+    t = np.arange(steps + 1) * dt
+    if n == 0:
+        empty = np.zeros((0, steps + 1))
+        return DenseTrajectories(t, np.zeros((0, steps + 1, 2)), empty, empty, empty, empty, empty)
+    knots_t = np.concatenate([[0.0], np.arange(1, t_count + 1) * waypoint_dt])
+    knots = np.concatenate([np.zeros((n, 1, 2)), waypoints], axis=1)  # (N, T+1, 2)
+    start_velocity = np.zeros((n, 2))
+    start_velocity[:, 0] = speed0
+    spline = CubicSpline(knots_t, knots, axis=1, bc_type=((1, start_velocity), (2, np.zeros((n, 2)))))
+    xy = spline(t)
+    vel, acc = spline(t, 1), spline(t, 2)
+    speed = np.linalg.norm(vel, axis=-1)
+    yaw = headings_from_velocity(vel[..., 0], vel[..., 1], speed)
+    cross = vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]
+    safe_speed = np.maximum(speed, CRAWL_SPEED)
+    curvature = np.where(speed > CRAWL_SPEED, cross / safe_speed ** 3, 0.0)
+    along = np.where(speed > CRAWL_SPEED, (vel * acc).sum(-1) / safe_speed, np.linalg.norm(acc, axis=-1))
+    jerk = np.gradient(along, dt, axis=1)
+    return DenseTrajectories(t, xy, yaw, speed, along, jerk, curvature)

@@ -1,0 +1,121 @@
+"""Step 8: the hand-off to a controller: a dense trajectory with its status, verdicts and timings,
+mappings to Autoware and Apollo fields, JSON export, and a tick-by-tick feed."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+
+class PlanStatus(str, Enum):
+    REFINED_NOMINAL = "refined_nominal"  # the best-scored candidate, refined and verified
+    OTHER_CANDIDATE = "other_candidate"  # a lower-ranked candidate, refined and verified
+    FALLBACK = "fallback"  # minimal-risk stop along the current path
+
+
+POINT_FIELDS = ("t", "x", "y", "yaw", "speed", "accel", "jerk", "curvature", "steering")
+
+
+@dataclass(frozen=True)
+class CandidateVerdict:
+    """What the layer concluded about one input candidate (JSON-ready plain values)."""
+
+    index: int
+    intent: int
+    mode: int
+    probability: float
+    verdict: str  # "selected", "passed", "collision", "off_road", "dropped:<reason>", "refine_failed:<why>"
+    score: float = 0.0
+    first_collision_s: float = float("inf")
+    hit_agent: int = -1
+    risk: float = 0.0
+    min_clearance_m: float = float("inf")
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """The hand-off: arrays (P,) at the controller rate, ego frame at planning time.
+
+    t [s] from now; x, y [m]; yaw [rad]; speed [m/s]; accel [m/s^2]; jerk [m/s^3]; curvature [1/m];
+    steering [rad] front wheel angle. status and reasons say what this is and why; verdicts hold one
+    entry per input candidate; timings_s the wall time of each stage."""
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    speed: np.ndarray
+    accel: np.ndarray
+    jerk: np.ndarray
+    curvature: np.ndarray
+    steering: np.ndarray
+    status: PlanStatus
+    reasons: tuple[str, ...] = ()
+    selected: int = -1  # index of the input candidate followed (-1 for the fallback)
+    verdicts: tuple[CandidateVerdict, ...] = ()
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1]) if len(self.t) else 0.0
+
+    @property
+    def is_fallback(self) -> bool:
+        return self.status == PlanStatus.FALLBACK
+
+    def is_finite(self) -> bool:
+        return all(np.isfinite(getattr(self, f)).all() for f in POINT_FIELDS)
+
+    def sample(self, time_s: float) -> dict[str, float]:
+        """The point at time_s [s] (linear interpolation, clamped to the ends; yaw unwrapped)."""
+        t = float(np.clip(time_s, self.t[0], self.t[-1]))
+        return {f: float(np.interp(t, self.t, getattr(self, f))) for f in POINT_FIELDS}
+
+    def feed(self, controller_dt: float | None = None):
+        """Iterate the points a controller polls, one per tick of controller_dt (default: the
+        trajectory's own rate)."""
+        dt = controller_dt or float(self.t[1] - self.t[0])
+        for k in range(int(np.floor(self.duration / dt + 1e-9)) + 1):
+            yield self.sample(k * dt)
+
+    def to_autoware(self) -> list[dict]:
+        """autoware_planning_msgs/TrajectoryPoint fields (pose as x, y and a yaw quaternion)."""
+        points = []
+        for k in range(len(self.t)):
+            half = 0.5 * float(self.yaw[k])
+            points.append({
+                "time_from_start": float(self.t[k]),
+                "pose": {"position": {"x": float(self.x[k]), "y": float(self.y[k]), "z": 0.0},
+                         "orientation": {"x": 0.0, "y": 0.0, "z": float(np.sin(half)), "w": float(np.cos(half))}},
+                "longitudinal_velocity_mps": float(self.speed[k]),
+                "lateral_velocity_mps": 0.0,
+                "acceleration_mps2": float(self.accel[k]),
+                "heading_rate_rps": float(self.speed[k] * self.curvature[k]),
+                "front_wheel_angle_rad": float(self.steering[k]),
+                "rear_wheel_angle_rad": 0.0,
+            })
+        return points
+
+    def to_apollo(self) -> dict:
+        """apollo.planning.ADCTrajectory: trajectory_point with path_point and timing, plus estop,
+        gear and the trajectory type."""
+        s = np.r_[0.0, np.cumsum(np.hypot(np.diff(self.x), np.diff(self.y)))]
+        dkappa = np.gradient(self.curvature, s, edge_order=1) if len(s) > 1 and np.all(np.diff(s) > 1e-9) else np.zeros_like(s)
+        points = [{"path_point": {"x": float(self.x[k]), "y": float(self.y[k]), "theta": float(self.yaw[k]),
+                                  "kappa": float(self.curvature[k]), "s": float(s[k]), "dkappa": float(dkappa[k])},
+                   "v": float(self.speed[k]), "a": float(self.accel[k]), "relative_time": float(self.t[k]),
+                   "steer": float(self.steering[k])} for k in range(len(self.t))]
+        kind = "SPEED_FALLBACK" if self.is_fallback else "NORMAL"
+        return {"trajectory_point": points, "estop": {"is_estop": False, "reason": ";".join(self.reasons)},
+                "gear": "GEAR_DRIVE", "trajectory_type": kind}
+
+    def to_json(self) -> str:
+        def clean(v):
+            return None if isinstance(v, float) and not np.isfinite(v) else v
+        body = {f: [float(v) for v in getattr(self, f)] for f in POINT_FIELDS}
+        body.update(status=self.status.value, reasons=list(self.reasons), selected=self.selected,
+                    timings_s=self.timings_s,
+                    verdicts=[{k: clean(v) for k, v in vars(vd).items()} for vd in self.verdicts])
+        return json.dumps(body)

@@ -1,0 +1,107 @@
+"""Step 5c: a casadi nonlinear MPC with a kinematic bicycle, so that the hand-off is a trajectory the
+car can drive and comes with its controls (acceleration, steering angle).
+
+    state (x, y, yaw, v), control (a, delta), Euler steps of dt:
+      x' = v cos yaw, y' = v sin yaw, yaw' = v tan(delta) / wheelbase, v' = a
+    minimise  sum w_pos |p - r|^2 + w_v (v - v_r)^2 + w_a a^2 + w_d delta^2 + w_da da^2 + w_dd ddelta^2
+    subject to a in [-brake, accel], |delta| <= max_steer, |ddelta| <= steer_rate dt, |da| <= jerk dt,
+               0 <= v <= max_speed, |v^2 tan(delta) / wheelbase| <= max_lateral_accel
+The problem is built once per horizon as a casadi Function (SQP with the qrqp QP solver on an
+expanded graph, ~3 ms warm) and warm-started from the previous solution.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from safety.solvers import SolverResult, SolverStatus
+from safety.types import VehicleParams
+
+
+@dataclass(frozen=True)
+class MpcWeights:
+    position: float = 4.0
+    speed: float = 1.0
+    accel: float = 0.1
+    steer: float = 1.0
+    accel_rate: float = 1.0
+    steer_rate: float = 20.0
+
+
+class BicycleMpc:
+    def __init__(self, steps: int, dt: float, vehicle: VehicleParams, weights: MpcWeights = MpcWeights(),
+                 max_iterations: int = 15):
+        self.steps, self.dt, self.vehicle = steps, dt, vehicle
+        opti = ca.Opti()
+        X = opti.variable(4, steps + 1)
+        U = opti.variable(2, steps)
+        x0 = opti.parameter(4)
+        u_prev = opti.parameter(2)
+        ref = opti.parameter(3, steps)  # x, y, v at steps 1..N
+        w = weights
+        L = vehicle.wheelbase
+        cost = 0
+        opti.subject_to(X[:, 0] == x0)
+        for k in range(steps):
+            xk, uk = X[:, k], U[:, k]
+            nxt = ca.vertcat(xk[0] + dt * xk[3] * ca.cos(xk[2]), xk[1] + dt * xk[3] * ca.sin(xk[2]),
+                             xk[2] + dt * xk[3] * ca.tan(uk[1]) / L, xk[3] + dt * uk[0])
+            opti.subject_to(X[:, k + 1] == nxt)
+            before = u_prev if k == 0 else U[:, k - 1]
+            du = uk - before
+            cost += (w.position * ca.sumsqr(X[0:2, k + 1] - ref[0:2, k]) + w.speed * (X[3, k + 1] - ref[2, k]) ** 2
+                     + w.accel * uk[0] ** 2 + w.steer * uk[1] ** 2 + w.accel_rate * du[0] ** 2 + w.steer_rate * du[1] ** 2)
+            opti.subject_to(opti.bounded(-vehicle.max_jerk * dt, du[0], vehicle.max_jerk * dt))
+            opti.subject_to(opti.bounded(-vehicle.max_steer_rate * dt, du[1], vehicle.max_steer_rate * dt))
+        opti.subject_to(opti.bounded(-vehicle.max_brake, U[0, :], vehicle.max_accel))
+        opti.subject_to(opti.bounded(-vehicle.max_steer, U[1, :], vehicle.max_steer))
+        opti.subject_to(opti.bounded(0.0, X[3, :], vehicle.max_speed))
+        lateral = X[3, 1:] ** 2 * ca.tan(U[1, :]) / L
+        opti.subject_to(opti.bounded(-vehicle.max_lateral_accel, lateral, vehicle.max_lateral_accel))
+        opti.minimize(cost)
+        opti.solver("sqpmethod", {"expand": True, "qpsol": "qrqp", "max_iter": max_iterations, "print_header": False,
+                                  "print_iteration": False, "print_time": False, "print_status": False, "error_on_fail": False,
+                                  "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False}})
+        self._function = opti.to_function("bicycle_mpc", [x0, u_prev, ref, X, U], [X, U])
+        self._warm: tuple[np.ndarray, np.ndarray] | None = None
+
+    def solve(self, speed0: float, accel0: float, steer0: float, reference_xy: np.ndarray,
+              reference_speed: np.ndarray) -> SolverResult:
+        """reference_xy (N, 2), reference_speed (N,) at dt..N dt; the ego starts at the origin, yaw 0.
+        Returns states (N+1, 4) [x, y, yaw, v] and controls (N, 2) [a, delta]."""
+        started = time.perf_counter()
+        x0 = np.array([0.0, 0.0, 0.0, max(speed0, 0.0)])
+        ref = np.vstack([reference_xy.T, reference_speed[None]])
+        if self._warm is None:
+            x_init = np.vstack([np.c_[np.zeros(2), reference_xy.T], np.zeros((1, self.steps + 1)),
+                                np.r_[speed0, reference_speed][None]])
+            x_init[2, 1:] = np.arctan2(np.diff(np.c_[np.zeros(2), reference_xy.T][1]), np.diff(np.c_[np.zeros(2), reference_xy.T][0]))
+            u_init = np.zeros((2, self.steps))
+        else:
+            x_init, u_init = self._warm
+        try:
+            X, U = self._function(x0, np.array([accel0, steer0]), ref, x_init, u_init)
+            stats = self._function.stats()
+        except Exception as exc:
+            self._warm = None
+            return SolverResult("casadi", SolverStatus.FAILED, reason=f"{type(exc).__name__}: {exc}",
+                                time_s=time.perf_counter() - started)
+        X, U = np.asarray(X), np.asarray(U)
+        success = bool(stats.get("success", False))
+        iterations = int(stats.get("iter_count", 0))
+        if not np.isfinite(X).all() or not np.isfinite(U).all():
+            self._warm = None
+            return SolverResult("casadi", SolverStatus.FAILED, reason="non-finite solution",
+                                time_s=time.perf_counter() - started, iterations=iterations)
+        # shift the solution by one step for the next cycle's warm start
+        self._warm = (np.c_[X[:, 1:], X[:, -1:]], np.c_[U[:, 1:], U[:, -1:]])
+        status = SolverStatus.SOLVED if success else SolverStatus.SOLVED_INACCURATE
+        reason = "" if success else str(stats.get("return_status", "not converged"))
+        return SolverResult("casadi", status, {"states": X.T.copy(), "controls": U.T.copy()}, reason,
+                            time.perf_counter() - started, iterations)
+
+    def reset(self) -> None:
+        self._warm = None

@@ -1,0 +1,263 @@
+"""Step 3: collision screening of every candidate against every likely agent mode with python-fcl.
+
+The Python cost of FCL is in setting transforms (~9 us each), not in the collision test itself, so
+vectorised numpy decides which pairs FCL must see, in three conservative stages:
+  1. per step, the axis-aligned box of each candidate against the box around all modes of an agent;
+  2. per step, the circumscribed circles of the two boxes;
+  3. per step, a separating-axis test on the four box axes, which no overlapping pair can fail.
+Only pairs left after stage 3 go to `fcl.collide`, in time order, stopping at the first confirmed
+hit of each (candidate, agent mode). Stages 1 and 2 over-approximate the boxes and stage 3 is exact
+up to rounding (pairs within 1 mm of touching are passed on), so no collision is lost; the oracle
+tests check the verdicts against shapely on random scenes, and the benchmark against a plain FCL loop.
+
+The minimum clearance is exact where it matters: a cover of each box by discs along its length
+gives a lower bound of the distance for every near pair, and `fcl.distance` is called on a candidate's nearest pairs in order of that bound until no
+remaining bound can beat the best exact distance (branch and bound, capped).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import fcl
+import numpy as np
+
+from safety.densify import DenseTrajectories
+from safety.types import PredictedAgents
+
+DISCS = 3
+MAX_DISTANCE_QUERIES = 6
+BOX_HEIGHT = 1.0
+
+
+@dataclass(frozen=True)
+class AgentTracks:
+    """The screened agent modes, resampled to the candidates' times.
+
+    xy: (M, S+1, 2); yaw: (M, S+1); length, width: (M,); agent, mode: (M,) indices into the
+    PredictedAgents; weight: (M,) confidence x mode probability."""
+
+    xy: np.ndarray
+    yaw: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+    agent: np.ndarray
+    mode: np.ndarray
+    weight: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(self.xy.shape[0])
+
+
+def agent_tracks(agents: PredictedAgents, t: np.ndarray, min_confidence: float, min_mode_prob: float) -> AgentTracks:
+    """Agent modes above the thresholds (each confident agent's most likely mode always), linearly
+    resampled at times t (t[0] = 0 is the box now; beyond the forecast the last pose is held)."""
+    a, k = agents.futures.shape[:2] if agents.count else (0, 0)
+    if a == 0:
+        z = np.zeros(0)
+        return AgentTracks(np.zeros((0, len(t), 2)), np.zeros((0, len(t))), z, z, z.astype(int), z.astype(int), z)
+    confident = agents.confidence >= min_confidence
+    keep = (agents.mode_probs >= min_mode_prob) | (np.arange(k)[None] == agents.mode_probs.argmax(1)[:, None])
+    keep &= confident[:, None]
+    ai, mi = np.nonzero(keep)
+    steps = agents.futures.shape[2]
+    knots_t = np.arange(steps + 1) * agents.dt
+    now = np.broadcast_to(agents.boxes[ai, None, :3], (len(ai), 1, 3))
+    path = np.concatenate([now, agents.futures[ai, mi]], axis=1)  # (M, steps+1, 3)
+    yaw_path = np.unwrap(path[..., 2], axis=1)
+    tt = np.clip(t, 0.0, knots_t[-1])
+    idx = np.clip(np.searchsorted(knots_t, tt, side="right") - 1, 0, steps - 1)
+    frac = ((tt - knots_t[idx]) / agents.dt)[None, :]
+    xy = path[:, idx, :2] * (1 - frac[..., None]) + path[:, idx + 1, :2] * frac[..., None]
+    yaw = yaw_path[:, idx] * (1 - frac) + yaw_path[:, idx + 1] * frac
+    weight = agents.confidence[ai] * agents.mode_probs[ai, mi]
+    return AgentTracks(xy, yaw, agents.boxes[ai, 3], agents.boxes[ai, 4], ai, mi, weight)
+
+
+@dataclass(frozen=True)
+class ScreeningResult:
+    """Per candidate (N,): collides; first_collision_s (inf if none); hit_agent, hit_mode (-1 if none);
+    risk: probability-weighted chance of collision, 1 - prod over agents (1 - conf x sum of hit mode
+    probabilities); min_clearance_m: distance beyond the margins to the nearest screened agent (0 when
+    colliding, inf when none is near); ttc_s: time to the first collision along the plan (inf if none).
+    fcl_calls and timing_s describe the work done."""
+
+    collides: np.ndarray
+    first_collision_s: np.ndarray
+    hit_agent: np.ndarray
+    hit_mode: np.ndarray
+    risk: np.ndarray
+    min_clearance_m: np.ndarray
+    ttc_s: np.ndarray
+    fcl_calls: int
+    timing_s: float
+
+
+def _disc_centres(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """Centres (..., DISCS, 2) of the discs that cover boxes along their length."""
+    offsets = (np.arange(DISCS) + 0.5) / DISCS - 0.5  # -1/3, 0, 1/3 of the length
+    along = np.asarray(length)[..., None] * offsets  # (..., DISCS)
+    heading = np.stack([np.cos(yaw), np.sin(yaw)], -1)  # (..., 2)
+    return xy[..., None, :] + along[..., None] * heading[..., None, :]
+
+
+def _boxes_may_touch(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b, slack: float = 1e-3) -> np.ndarray:
+    """Separating-axis test for P box pairs on the boxes' own axes: False only where some axis
+    separates them by more than slack [m]."""
+    axes = np.stack([np.stack([np.cos(yaw_a), np.sin(yaw_a)], -1), np.stack([-np.sin(yaw_a), np.cos(yaw_a)], -1),
+                     np.stack([np.cos(yaw_b), np.sin(yaw_b)], -1), np.stack([-np.sin(yaw_b), np.cos(yaw_b)], -1)], 1)  # (P, 4, 2)
+    delta = np.abs(np.einsum("pj,paj->pa", xy_b - xy_a, axes))  # centre distance along each axis
+
+    def extent(yaw, length, width):  # half extent of a box along each axis
+        u = np.stack([np.cos(yaw), np.sin(yaw)], -1)
+        v = np.stack([-np.sin(yaw), np.cos(yaw)], -1)
+        return (0.5 * np.asarray(length)[..., None] * np.abs(np.einsum("pj,paj->pa", u, axes))
+                + 0.5 * np.asarray(width)[..., None] * np.abs(np.einsum("pj,paj->pa", v, axes)))
+
+    reach = extent(yaw_a, np.broadcast_to(length_a, yaw_a.shape), np.broadcast_to(width_a, yaw_a.shape)) \
+        + extent(yaw_b, length_b, width_b)
+    return (delta <= reach + slack).all(-1)
+
+
+def _disc_radius(length, width) -> np.ndarray:
+    return np.hypot(np.asarray(length) / (2 * DISCS), np.asarray(width) / 2)
+
+
+class _FclWorld:
+    """Reusable FCL objects: one for the (inflated) ego, one per agent track."""
+
+    def __init__(self, ego_length: float, ego_width: float, tracks: AgentTracks):
+        self.ego = fcl.CollisionObject(fcl.Box(ego_length, ego_width, BOX_HEIGHT), fcl.Transform())
+        self.agents = [fcl.CollisionObject(fcl.Box(float(l), float(w), BOX_HEIGHT), fcl.Transform())
+                       for l, w in zip(tracks.length, tracks.width)]
+        self.request = fcl.CollisionRequest()
+        self.distance_request = fcl.DistanceRequest()
+        self.calls = 0
+
+    @staticmethod
+    def _transform(x: float, y: float, yaw: float) -> fcl.Transform:
+        half = 0.5 * yaw
+        return fcl.Transform(np.array([np.cos(half), 0.0, 0.0, np.sin(half)]), np.array([x, y, 0.0]))
+
+    def place(self, obj: fcl.CollisionObject, x: float, y: float, yaw: float) -> None:
+        obj.setTransform(self._transform(x, y, yaw))
+
+    def collide(self, track: int) -> bool:
+        self.calls += 1
+        return fcl.collide(self.ego, self.agents[track], self.request, fcl.CollisionResult()) > 0
+
+    def distance(self, track: int) -> float:
+        self.calls += 1
+        return float(fcl.distance(self.ego, self.agents[track], self.distance_request, fcl.DistanceResult()))
+
+
+def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_width: float,
+           near_distance: float = 2.0) -> ScreeningResult:
+    """Screen every candidate (N) against every track (M) at every step but the present."""
+    started = time.perf_counter()
+    n, s1 = ego.xy.shape[:2]
+    steps = s1 - 1
+    m = tracks.count
+    collides = np.zeros(n, bool)
+    first = np.full(n, np.inf)
+    hit_agent = np.full(n, -1)
+    hit_mode = np.full(n, -1)
+    risk = np.zeros(n)
+    clearance = np.full(n, np.inf)
+    if n == 0 or m == 0 or steps < 1:
+        return ScreeningResult(collides, first, hit_agent, hit_mode, risk, clearance, first.copy(), 0,
+                               time.perf_counter() - started)
+    ego_r = 0.5 * np.hypot(ego_length, ego_width)
+    agent_r = 0.5 * np.hypot(tracks.length, tracks.width)
+    reach = near_distance  # pairs this close are kept for the clearance
+
+    # 1. per step, each candidate's box (grown by the near distance, so near pairs survive too)
+    # against the box that holds all screened modes of one agent; tracks are grouped by agent
+    starts = np.flatnonzero(np.r_[True, tracks.agent[1:] != tracks.agent[:-1]])
+    counts = np.diff(np.r_[starts, m])
+    lo = np.minimum.reduceat(tracks.xy[:, 1:] - agent_r[:, None, None], starts, axis=0)  # (G, S, 2)
+    hi = np.maximum.reduceat(tracks.xy[:, 1:] + agent_r[:, None, None], starts, axis=0)
+    e = ego.xy[:, 1:, None, :]  # (N, S, 1, 2)
+    grow = ego_r + reach
+    overlap = ((e + grow >= lo[None].transpose(0, 2, 1, 3)) & (e - grow <= hi[None].transpose(0, 2, 1, 3))).all(-1)
+    ci, si, gi = np.nonzero(overlap)  # (candidate, step - 1, agent group)
+    world = _FclWorld(ego_length, ego_width, tracks)
+    if len(ci):
+        # 2. per step circles, for every screened mode of the agents that passed
+        reps = counts[gi]
+        first_track = np.repeat(starts[gi], reps)
+        ti = first_track + (np.arange(reps.sum()) - np.repeat(np.cumsum(reps) - reps, reps))
+        ci = np.repeat(ci, reps)
+        si = np.repeat(si, reps) + 1
+        gap = np.linalg.norm(ego.xy[ci, si] - tracks.xy[ti, si], axis=-1) - ego_r - agent_r[ti]
+        # 3. exact separating-axis test where the circles touch, then FCL confirms
+        t_ = np.flatnonzero(gap <= 0.0)
+        touching = t_[_boxes_may_touch(ego.xy[ci[t_], si[t_]], ego.yaw[ci[t_], si[t_]], ego_length, ego_width,
+                                       tracks.xy[ti[t_], si[t_]], tracks.yaw[ti[t_], si[t_]], tracks.length[ti[t_]],
+                                       tracks.width[ti[t_]])]
+        _confirm_collisions(world, ego, tracks, ci[touching], ti[touching], si[touching], collides, first, hit_agent,
+                            hit_mode, risk)
+        # clearance of the collision-free candidates: disc-cover lower bounds for their near pairs
+        near = np.flatnonzero((gap < reach) & ~collides[ci])
+        ci, ti, si = ci[near], ti[near], si[near]
+        ego_d = _disc_centres(ego.xy[ci, si], ego.yaw[ci, si], np.full(len(ci), ego_length))  # (P, D, 2)
+        agt_d = _disc_centres(tracks.xy[ti, si], tracks.yaw[ti, si], tracks.length[ti])
+        centre_gap = np.sqrt(((ego_d[:, :, None] - agt_d[:, None]) ** 2).sum(-1).min((1, 2)))
+        bound = np.maximum(centre_gap - _disc_radius(ego_length, ego_width) - _disc_radius(tracks.length[ti], tracks.width[ti]), 0.0)
+        _clearances(world, ego, tracks, ci, ti, si, bound, collides, clearance)
+    clearance[collides] = 0.0
+    return ScreeningResult(collides, first, hit_agent, hit_mode, risk, clearance, first.copy(), world.calls,
+                           time.perf_counter() - started)
+
+
+def _confirm_collisions(world: _FclWorld, ego: DenseTrajectories, tracks: AgentTracks, ci, ti, si, collides, first,
+                        hit_agent, hit_mode, risk) -> None:
+    """FCL on the disc-touching pairs in time order; one confirmed hit per (candidate, track) suffices."""
+    if len(ci) == 0:
+        return
+    order = np.lexsort((si, ti, ci))
+    hit_weight: dict[int, dict[int, float]] = {}
+    done = set()
+    last_pose = None
+    dt = float(ego.t[1] - ego.t[0])
+    for c, tr, s in zip(ci[order].tolist(), ti[order].tolist(), si[order].tolist()):
+        if (c, tr) in done:
+            continue
+        if last_pose != (c, s):
+            world.place(world.ego, *ego.xy[c, s], ego.yaw[c, s])
+            last_pose = (c, s)
+        world.place(world.agents[tr], *tracks.xy[tr, s], tracks.yaw[tr, s])
+        if world.collide(tr):
+            done.add((c, tr))
+            agent = int(tracks.agent[tr])
+            per_agent = hit_weight.setdefault(c, {})
+            per_agent[agent] = per_agent.get(agent, 0.0) + float(tracks.weight[tr])
+            t_hit = s * dt
+            if t_hit < first[c]:
+                first[c], hit_agent[c], hit_mode[c] = t_hit, agent, int(tracks.mode[tr])
+            collides[c] = True
+    for c, per_agent in hit_weight.items():
+        risk[c] = 1.0 - np.prod([1.0 - min(w, 1.0) for w in per_agent.values()])
+
+
+def _clearances(world: _FclWorld, ego: DenseTrajectories, tracks: AgentTracks, ci, ti, si, bound, collides,
+                clearance) -> None:
+    """Exact minimum FCL distance per collision-free candidate, branch and bound over the lower bounds."""
+    free = ~collides[ci]
+    ci, ti, si, bound = ci[free], ti[free], si[free], bound[free]
+    if len(ci) == 0:
+        return
+    order = np.lexsort((bound, ci))
+    ci, ti, si, bound = ci[order], ti[order], si[order], bound[order]
+    starts = np.flatnonzero(np.r_[True, ci[1:] != ci[:-1]])
+    ends = np.r_[starts[1:], len(ci)]
+    for a, b in zip(starts.tolist(), ends.tolist()):
+        best = np.inf
+        for j in range(a, min(b, a + MAX_DISTANCE_QUERIES)):
+            if bound[j] >= best:
+                break
+            world.place(world.ego, *ego.xy[ci[j], si[j]], ego.yaw[ci[j], si[j]])
+            world.place(world.agents[ti[j]], *tracks.xy[ti[j], si[j]], tracks.yaw[ti[j], si[j]])
+            best = min(best, max(world.distance(int(ti[j])), 0.0))
+        clearance[ci[a]] = best if np.isfinite(best) else float(bound[a])

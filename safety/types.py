@@ -1,0 +1,131 @@
+"""The safety layer's input containers. Numpy only; ego frame at the current time (x forward, y left,
+yaw counter-clockwise [rad]), SI units, times in seconds from now.
+
+Nothing here knows about CogAD: any planner that proposes N candidate trajectories and any predictor
+that forecasts agents as K modes can fill these.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Ego geometry [m] and limits. Defaults: a mid-size car (highway-env's 5 x 2 m vehicle), with
+    braking and jerk inside the nuPlan comfort bounds for normal driving."""
+
+    length: float = 5.0
+    width: float = 2.0
+    wheelbase: float = 3.0
+    max_speed: float = 35.0  # [m/s]
+    max_accel: float = 2.4  # [m/s^2] nuPlan comfort bound
+    max_brake: float = 4.05  # [m/s^2] comfortable braking (nuPlan bound)
+    emergency_brake: float = 8.0  # [m/s^2] what the fallback may use
+    max_jerk: float = 4.13  # [m/s^3] nuPlan longitudinal jerk bound
+    emergency_jerk: float = 15.0  # [m/s^3]
+    max_steer: float = 0.6  # [rad]
+    max_steer_rate: float = 0.8  # [rad/s]
+    max_lateral_accel: float = 4.89  # [m/s^2] nuPlan bound
+    max_curvature: float = 0.2  # [1/m] (minimum turning radius 5 m)
+
+    def validate(self) -> None:
+        for name, value in self.__dict__.items():
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"VehicleParams.{name} must be finite and > 0, got {value}")
+
+
+@dataclass(frozen=True)
+class EgoState:
+    """The ego now. Its pose is the origin of the ego frame by definition, so only the motion is
+    given: speed [m/s] (>= 0), longitudinal acceleration [m/s^2], curvature [1/m] of the current
+    path, steering angle [rad]."""
+
+    speed: float
+    accel: float = 0.0
+    curvature: float = 0.0
+    steering: float = 0.0
+
+    def sanitised(self, vehicle: VehicleParams) -> tuple["EgoState", list[str]]:
+        """A finite state inside the vehicle's envelope, and the reasons for each change made."""
+        reasons, values = [], {}
+        for name, limit in (("speed", vehicle.max_speed), ("accel", vehicle.emergency_brake),
+                            ("curvature", vehicle.max_curvature), ("steering", vehicle.max_steer)):
+            value = getattr(self, name)
+            if not np.isfinite(value):
+                reasons.append(f"ego_{name}_not_finite")
+                value = 0.0
+            low = 0.0 if name == "speed" else -limit
+            clipped = float(np.clip(value, low, limit))
+            if clipped != value:
+                reasons.append(f"ego_{name}_clipped")
+            values[name] = clipped
+        return EgoState(**values), reasons
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """N proposed trajectories.
+
+    waypoints: (N, T, 2) [m] at times dt, 2 dt, ..., T dt (not including now);
+    probabilities: (N,) the planner's confidence (need not sum to one);
+    intent_ids, mode_ids: (N,) int, where each candidate came from (e.g. 30 intents x 6 modes).
+    """
+
+    waypoints: np.ndarray
+    probabilities: np.ndarray
+    intent_ids: np.ndarray
+    mode_ids: np.ndarray
+    dt: float = 0.5
+
+    @staticmethod
+    def from_grid(trajectories: np.ndarray, intent_probs: np.ndarray, mode_probs: np.ndarray, dt: float = 0.5) -> "Candidates":
+        """From an (I, M, T, 2) grid with intent probabilities (I,) and mode probabilities (I, M)
+        given the intent: probability = p(intent) * p(mode | intent)."""
+        i, m = trajectories.shape[:2]
+        ids = np.indices((i, m)).reshape(2, -1)
+        prob = (np.asarray(intent_probs, float)[:, None] * np.asarray(mode_probs, float)).reshape(-1)
+        return Candidates(np.asarray(trajectories, float).reshape(i * m, *trajectories.shape[2:]), prob, ids[0], ids[1], dt)
+
+    @property
+    def count(self) -> int:
+        return int(self.waypoints.shape[0]) if self.waypoints.ndim == 3 else 0
+
+
+@dataclass(frozen=True)
+class PredictedAgents:
+    """A agents with K forecast modes each.
+
+    boxes: (A, 5) [x, y, yaw, length, width] now; confidence: (A,) detection confidence in [0, 1];
+    classes: (A,) int (0 vehicle, 1 static obstacle, ... : the caller's labels, kept for reports);
+    futures: (A, K, T, 3) [x, y, yaw] at times dt .. T dt; mode_probs: (A, K).
+    """
+
+    boxes: np.ndarray
+    confidence: np.ndarray
+    classes: np.ndarray
+    futures: np.ndarray
+    mode_probs: np.ndarray
+    dt: float = 0.5
+
+    @staticmethod
+    def empty(modes: int = 6, steps: int = 6, dt: float = 0.5) -> "PredictedAgents":
+        return PredictedAgents(np.zeros((0, 5)), np.zeros(0), np.zeros(0, int), np.zeros((0, modes, steps, 3)),
+                               np.zeros((0, modes)), dt)
+
+    @property
+    def count(self) -> int:
+        return int(self.boxes.shape[0]) if self.boxes.ndim == 2 else 0
+
+
+@dataclass(frozen=True)
+class RoadBoundaries:
+    """Road boundary polylines: points (E, P, 2) [m] with a validity mask (E,). Optional input."""
+
+    points: np.ndarray
+    mask: np.ndarray = field(default=None)
+
+    def valid_points(self) -> list[np.ndarray]:
+        mask = np.ones(len(self.points), bool) if self.mask is None else np.asarray(self.mask, bool)
+        return [np.asarray(p, float) for p, keep in zip(self.points, mask) if keep]
