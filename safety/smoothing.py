@@ -52,13 +52,15 @@ class QPProblem:
     l: np.ndarray
     u: np.ndarray
 
-    def inequality_form(self) -> tuple[np.ndarray, ...]:
-        """(P, q, G, h) with G z <= h: the qpsolvers form (dense rows stacked as [A; -A])."""
-        a = self.A.toarray()
+    def inequality_form(self, sparse: bool) -> tuple:
+        """(P, q, G, h) with G z <= h, the qpsolvers form (rows of A stacked as [A; -A]); csc matrices
+        for sparse backends, arrays for dense ones."""
         finite_u, finite_l = np.isfinite(self.u), np.isfinite(self.l)
-        g = np.vstack([a[finite_u], -a[finite_l]])
+        g = sp.vstack([self.A[finite_u], -self.A[finite_l]], format="csc")
         h = np.concatenate([self.u[finite_u], -self.l[finite_l]])
-        return self.P.toarray(), self.q, g, h
+        if sparse:
+            return self.P, self.q, g, h
+        return self.P.toarray(), self.q, g.toarray(), h
 
 
 def _difference_maps(steps: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -160,7 +162,7 @@ class TrajectorySmoother:
                                    warm_starting=True, polishing=False, eps_abs=1e-6, eps_rel=1e-6, max_iter=4000)
             else:
                 self._solver.update(q=problem.q, l=problem.l, u=problem.u, Ax=problem.A.data)
-            res = self._solver.solve()
+            res = self._solver.solve(raise_error=False)
         except Exception as exc:  # the adapter's contract: a result, never an exception
             self._solver = None
             return SolverResult("osqp", SolverStatus.FAILED, reason=f"osqp raised {type(exc).__name__}: {exc}",
@@ -180,7 +182,7 @@ def solve_with_qpsolvers(problem: QPProblem, steps: int, solver: str) -> SolverR
         if solver not in qpsolvers.available_solvers:
             return SolverResult(solver, SolverStatus.FAILED,
                                 reason=f"qpsolvers backend {solver!r} is not installed; available: {qpsolvers.available_solvers}")
-        P, q, G, h = problem.inequality_form()
+        P, q, G, h = problem.inequality_form(sparse=solver in qpsolvers.sparse_solvers)
         x = qpsolvers.solve_qp(P, q, G, h, solver=solver)
     except Exception as exc:
         return SolverResult(solver, SolverStatus.FAILED, reason=f"{type(exc).__name__}: {exc}", time_s=time.perf_counter() - started)
@@ -188,3 +190,27 @@ def solve_with_qpsolvers(problem: QPProblem, steps: int, solver: str) -> SolverR
         return SolverResult(solver, SolverStatus.INFEASIBLE, reason="no solution returned", time_s=time.perf_counter() - started)
     return SolverResult(solver, SolverStatus.SOLVED, {"xy": np.asarray(x).reshape(2, steps).T.copy()},
                         time_s=time.perf_counter() - started)
+
+
+def solve_with_casadi(problem: QPProblem, steps: int) -> SolverResult:
+    """The same QP through casadi's qrqp active-set solver (a third, independent implementation)."""
+    started = time.perf_counter()
+    try:
+        import casadi as ca
+
+        n = problem.P.shape[0]
+        H = ca.DM(problem.P.toarray())
+        A = ca.DM(problem.A.toarray())
+        solver = ca.conic("smoothing_qp", "qrqp", {"h": H.sparsity(), "a": A.sparsity()},
+                          {"print_iter": False, "print_header": False, "error_on_fail": False})
+        big = 1e20
+        out = solver(h=H, g=problem.q, a=A, lba=np.nan_to_num(problem.l, neginf=-big), uba=np.nan_to_num(problem.u, posinf=big),
+                     lbx=-big * np.ones(n), ubx=big * np.ones(n))
+        ok = bool(solver.stats().get("success", False))
+    except Exception as exc:
+        return SolverResult("casadi_qrqp", SolverStatus.FAILED, reason=f"{type(exc).__name__}: {exc}",
+                            time_s=time.perf_counter() - started)
+    if not ok:
+        return SolverResult("casadi_qrqp", SolverStatus.FAILED, reason="qrqp did not converge", time_s=time.perf_counter() - started)
+    x = np.asarray(out["x"]).reshape(-1)
+    return SolverResult("casadi_qrqp", SolverStatus.SOLVED, {"xy": x.reshape(2, steps).T.copy()}, time_s=time.perf_counter() - started)
