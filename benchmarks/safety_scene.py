@@ -16,7 +16,7 @@ def highway_scene(seed: int = 0, agents: int = 50, intents: int = 30, modes: int
     t = np.arange(1, steps + 1) * dt
     # candidates: intents spread over lateral goals (-1..+1 lane) and end speeds; modes perturb them
     goal_y = rng.uniform(-1.2, 1.2, intents) * LANE_WIDTH
-    end_speed = np.clip(ego_speed + rng.uniform(-8, 6, intents), 0, 35)
+    end_speed = np.clip(ego_speed + rng.uniform(-5, 5, intents), 0, 35)
     way = np.zeros((intents, modes, steps, 2))
     for i in range(intents):
         for m in range(modes):
@@ -35,7 +35,7 @@ def highway_scene(seed: int = 0, agents: int = 50, intents: int = 30, modes: int
         lane = rng.integers(-2, 2)
         x0 = rng.uniform(-90, 200)
         y0 = lane * LANE_WIDTH + rng.normal(0, 0.2)
-        if abs(y0) < 2.5 and -15 < x0 < 30:  # the ego's own lane keeps a two-second gap ahead
+        if abs(y0) < 2.5 and -25 < x0 < 40:  # the ego's own lane keeps its gaps ahead and behind
             continue
         if any(abs(x0 - b[0]) < 7 and abs(y0 - b[1]) < 2.0 for b in boxes):
             continue

@@ -84,6 +84,20 @@ def cmd_bench_data(args) -> int:
     return EXIT_OK
 
 
+def cmd_bench_safety(args) -> int:
+    from benchmarks.bench_safety import run
+
+    run(repeats=args.repeats, memory_cycles=args.memory_cycles, naive=not args.no_naive, markdown=args.markdown)
+    return EXIT_OK
+
+
+def cmd_bench_model(args) -> int:
+    from benchmarks.bench_model import run
+
+    run(repeats=args.repeats, markdown=args.markdown)
+    return EXIT_OK
+
+
 def cmd_demo(args) -> int:
     out = Path(args.out)
     gen = argparse.Namespace(out=str(out / "dataset"), scenes=tuple(_scenes("highway,merge,roundabout,intersection,exit")),
@@ -192,6 +206,16 @@ def build_parser() -> argparse.ArgumentParser:
     bdata.add_argument("--workers", type=_positive_int, default=2, help="workers assumed for the 20k-sample estimate")
     bdata.add_argument("--markdown", default=None, help="also write the table to this Markdown file")
     bdata.set_defaults(func=cmd_bench_data)
+    bsafe = bench.add_parser("safety", help="safety layer: screening vs a plain FCL loop, pipeline, OSQP, MPC, memory")
+    bsafe.add_argument("--repeats", type=_positive_int, default=200)
+    bsafe.add_argument("--memory-cycles", type=_positive_int, default=10_000)
+    bsafe.add_argument("--no-naive", action="store_true", help="skip the plain FCL loop reference (about 20 s)")
+    bsafe.add_argument("--markdown", default=None)
+    bsafe.set_defaults(func=cmd_bench_safety)
+    bmodel = bench.add_parser("model", help="network forward latency, parameters and training throughput")
+    bmodel.add_argument("--repeats", type=_positive_int, default=100)
+    bmodel.add_argument("--markdown", default=None)
+    bmodel.set_defaults(func=cmd_bench_model)
 
     tr = sub.add_parser("train", help="train the CogAD network (resumable; DDP under torchrun)")
     tr.add_argument("--data", required=True, help="dataset folder from `cogad data generate`")

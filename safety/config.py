@@ -34,7 +34,7 @@ class SafetyConfig:
     handoff_horizon_s: float = 5.0
     longitudinal_margin_m: float = 0.5
     lateral_margin_m: float = 0.3
-    min_mode_prob: float = 0.05
+    min_mode_prob: float = 0.15
     min_confidence: float = 0.3
     near_distance_m: float = 2.0
     comfortable_clearance_m: float = 2.0

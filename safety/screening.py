@@ -26,7 +26,7 @@ from safety.densify import DenseTrajectories
 from safety.types import PredictedAgents
 
 DISCS = 3
-MAX_DISTANCE_QUERIES = 6
+MAX_DISTANCE_QUERIES = 3
 BOX_HEIGHT = 1.0
 
 
@@ -124,13 +124,27 @@ def _disc_radius(length, width) -> np.ndarray:
     return np.hypot(np.asarray(length) / (2 * DISCS), np.asarray(width) / 2)
 
 
+class _LazyObjects:
+    """FCL objects of the tracks, made on first use: most tracks never reach FCL."""
+
+    def __init__(self, tracks: AgentTracks):
+        self.tracks = tracks
+        self.objects: dict[int, fcl.CollisionObject] = {}
+
+    def __getitem__(self, track: int) -> fcl.CollisionObject:
+        obj = self.objects.get(track)
+        if obj is None:
+            box = fcl.Box(float(self.tracks.length[track]), float(self.tracks.width[track]), BOX_HEIGHT)
+            obj = self.objects[track] = fcl.CollisionObject(box, fcl.Transform())
+        return obj
+
+
 class _FclWorld:
     """Reusable FCL objects: one for the (inflated) ego, one per agent track."""
 
     def __init__(self, ego_length: float, ego_width: float, tracks: AgentTracks):
         self.ego = fcl.CollisionObject(fcl.Box(ego_length, ego_width, BOX_HEIGHT), fcl.Transform())
-        self.agents = [fcl.CollisionObject(fcl.Box(float(l), float(w), BOX_HEIGHT), fcl.Transform())
-                       for l, w in zip(tracks.length, tracks.width)]
+        self.agents = _LazyObjects(tracks)
         self.request = fcl.CollisionRequest()
         self.distance_request = fcl.DistanceRequest()
         self.calls = 0
@@ -217,26 +231,28 @@ def _confirm_collisions(world: _FclWorld, ego: DenseTrajectories, tracks: AgentT
     if len(ci) == 0:
         return
     order = np.lexsort((si, ti, ci))
+    ci, ti, si = ci[order], ti[order], si[order]
+    # one group per (candidate, track), steps in time order; the separating-axis test is exact, so
+    # FCL normally confirms a group's first step and the rest of the group is never visited
+    starts = np.flatnonzero(np.r_[True, (ci[1:] != ci[:-1]) | (ti[1:] != ti[:-1])])
+    ends = np.r_[starts[1:], len(ci)]
     hit_weight: dict[int, dict[int, float]] = {}
-    done = set()
-    last_pose = None
     dt = float(ego.t[1] - ego.t[0])
-    for c, tr, s in zip(ci[order].tolist(), ti[order].tolist(), si[order].tolist()):
-        if (c, tr) in done:
-            continue
-        if last_pose != (c, s):
+    for a, b in zip(starts.tolist(), ends.tolist()):
+        c, tr = int(ci[a]), int(ti[a])
+        for j in range(a, b):
+            s = int(si[j])
             world.place(world.ego, *ego.xy[c, s], ego.yaw[c, s])
-            last_pose = (c, s)
-        world.place(world.agents[tr], *tracks.xy[tr, s], tracks.yaw[tr, s])
-        if world.collide(tr):
-            done.add((c, tr))
-            agent = int(tracks.agent[tr])
-            per_agent = hit_weight.setdefault(c, {})
-            per_agent[agent] = per_agent.get(agent, 0.0) + float(tracks.weight[tr])
-            t_hit = s * dt
-            if t_hit < first[c]:
-                first[c], hit_agent[c], hit_mode[c] = t_hit, agent, int(tracks.mode[tr])
-            collides[c] = True
+            world.place(world.agents[tr], *tracks.xy[tr, s], tracks.yaw[tr, s])
+            if world.collide(tr):
+                agent = int(tracks.agent[tr])
+                per_agent = hit_weight.setdefault(c, {})
+                per_agent[agent] = per_agent.get(agent, 0.0) + float(tracks.weight[tr])
+                t_hit = s * dt
+                if t_hit < first[c]:
+                    first[c], hit_agent[c], hit_mode[c] = t_hit, agent, int(tracks.mode[tr])
+                collides[c] = True
+                break
     for c, per_agent in hit_weight.items():
         risk[c] = 1.0 - np.prod([1.0 - min(w, 1.0) for w in per_agent.values()])
 

@@ -1,0 +1,90 @@
+"""Network speed on this machine: forward latency at batch 1 (median, p99) of the `small` and `paper`
+presets, their parameter counts, and training throughput (samples per second of forward, losses,
+backward and optimiser step) on random well-formed batches."""
+from __future__ import annotations
+
+import os
+import platform
+import time
+
+import numpy as np
+import torch
+
+from cogad.config import preset
+from cogad.data.dataset import DrivingBatch
+from cogad.losses import compute_losses
+from cogad.model import CogAD
+from cogad.training import TrainConfig, _param_groups
+
+
+def _batch(config, batch: int, seed: int = 0) -> DrivingBatch:
+    gen = torch.Generator().manual_seed(seed)
+    t = config.future_steps
+    steps = torch.arange(1, t + 1) * 0.5
+    future = torch.zeros(batch, t, 3)
+    future[..., 0] = 20.0 * steps
+    agents = torch.zeros(batch, 8, 7)
+    agents[..., :2] = (torch.rand(batch, 8, 2, generator=gen) - 0.5) * 40
+    agents[..., 3:5] = torch.tensor([5.0, 2.0])
+    agent_future = agents[:, :, None, :3].repeat(1, 1, t, 1)
+    map_points = (torch.rand(batch, 20, 20, 2, generator=gen) - 0.5) * 40
+    return DrivingBatch(
+        raster=(torch.rand(batch, config.raster_channels, *config.raster_hw, generator=gen) > 0.9).float(),
+        command=torch.full((batch,), 2, dtype=torch.long), ego_future=future, ego_future_mask=torch.ones(batch, t, dtype=torch.bool),
+        ego_state=torch.zeros(batch, 3), agents=agents, agents_mask=torch.ones(batch, 8, dtype=torch.bool),
+        agent_future=agent_future, agent_future_mask=torch.ones(batch, 8, t, dtype=torch.bool), map_points=map_points,
+        map_classes=torch.zeros(batch, 20, dtype=torch.long), map_mask=torch.ones(batch, 20, dtype=torch.bool),
+        scene=torch.zeros(batch, dtype=torch.long), seed=torch.zeros(batch, dtype=torch.long), time_s=torch.zeros(batch))
+
+
+def _latency(model: CogAD, repeats: int) -> dict:
+    batch = _batch(model.config, 1)
+    model.eval()
+    with torch.inference_mode():
+        for _ in range(3):
+            model(batch.raster, batch.command)
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            model(batch.raster, batch.command)
+            times.append(time.perf_counter() - start)
+    a = np.asarray(times) * 1e3
+    return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)), "n": repeats}
+
+
+def _train_rate(model: CogAD, batch_size: int, steps: int) -> float:
+    model.train()
+    batch = _batch(model.config, batch_size)
+    opt = torch.optim.AdamW(_param_groups(model, TrainConfig()))
+    for k in range(steps + 1):
+        if k == 1:
+            start = time.perf_counter()
+        terms = compute_losses(model, model(batch.raster, batch.command), batch)
+        opt.zero_grad()
+        terms.total.backward()
+        opt.step()
+    return steps * batch_size / (time.perf_counter() - start)
+
+
+def run(repeats: int = 100, train_steps: int = 5, markdown: str | None = None) -> dict:
+    torch.manual_seed(0)
+    figures = {}
+    for name, latency_repeats, train_batch in (("small", repeats, 32), ("paper", max(repeats // 10, 5), 2)):
+        model = CogAD(preset(name))
+        figures[name] = {"parameters": model.num_parameters(), "latency": _latency(model, latency_repeats),
+                         "train_batch": train_batch, "train_samples_per_s": _train_rate(model, train_batch, train_steps)}
+    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} " \
+              f"({torch.get_num_threads()} threads), Python {platform.python_version()}"
+    lines = [f"machine: {machine}", "", "| preset | parameters | forward batch 1 median | p99 | training samples/s (batch) |",
+             "|---|---|---|---|---|"]
+    for name in ("small", "paper"):
+        f = figures[name]
+        lines.append(f"| {name} | {f['parameters']:,} | {f['latency']['median_ms']:.1f} ms | {f['latency']['p99_ms']:.1f} ms | "
+                     f"{f['train_samples_per_s']:.1f} ({f['train_batch']}) |")
+    lines.append(f"\ntarget: small forward < 30 ms -> {'met' if figures['small']['latency']['median_ms'] < 30 else 'missed'}")
+    text = "\n".join(lines)
+    print(text)
+    if markdown:
+        with open(markdown, "w") as fh:
+            fh.write(text + "\n")
+    return figures

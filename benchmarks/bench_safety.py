@@ -1,0 +1,149 @@
+"""Safety-layer speed on the standard scene (180 candidates, 3 s at 0.1 s, 50 agents x 6 modes on a
+four-lane highway, benchmarks/safety_scene.py), each against a reference measured in the same run:
+
+- screening: the layer's prefiltered FCL screening vs a plain loop of `fcl.collide` over every
+  (candidate, step, agent mode) pair; verdicts must be identical;
+- the whole pipeline per tick: median and p99 over seeded scenes;
+- OSQP: warm-started solve vs setup plus solve of the same problem;
+- casadi MPC: warm solve;
+- memory: resident set size over many cycles (it must stay flat).
+"""
+from __future__ import annotations
+
+import os
+import platform
+import resource
+import time
+
+import numpy as np
+
+from benchmarks.safety_scene import highway_scene
+from safety.config import SafetyConfig
+from safety.densify import densify
+from safety.mpc import BicycleMpc
+from safety.pipeline import SafetyLayer
+from safety.screening import _FclWorld, agent_tracks, screen
+from safety.smoothing import SmoothingLimits, TrajectorySmoother
+from safety.types import VehicleParams
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+
+
+def _naive_screen(dense, tracks, length, width) -> np.ndarray:
+    world = _FclWorld(length, width, tracks)
+    hit = np.zeros(dense.count, bool)
+    for n in range(dense.count):
+        for s in range(1, dense.xy.shape[1]):
+            world.place(world.ego, *dense.xy[n, s], dense.yaw[n, s])
+            for m in range(tracks.count):
+                world.place(world.agents[m], *tracks.xy[m, s], tracks.yaw[m, s])
+                if world.collide(m):
+                    hit[n] = True
+    return hit
+
+
+def _stats(values) -> dict:
+    a = np.asarray(values) * 1e3
+    return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)), "n": len(a)}
+
+
+def run(repeats: int = 200, memory_cycles: int = 10_000, naive: bool = True, markdown: str | None = None) -> dict:
+    vehicle, config = VehicleParams(), SafetyConfig()
+    length, width = vehicle.length + 2 * config.longitudinal_margin_m, vehicle.width + 2 * config.lateral_margin_m
+    candidates, agents, ego = highway_scene(0)
+    dense = densify(candidates.waypoints, candidates.dt, ego.speed, config.dt, config.horizon_s)
+    tracks = agent_tracks(agents, dense.t, config.min_confidence, config.min_mode_prob)
+    screen(dense, tracks, length, width)  # warm-up
+    screen_times, result = [], None
+    for _ in range(repeats):
+        result = screen(dense, tracks, length, width, config.near_distance_m)
+        screen_times.append(result.timing_s)
+    figures = {"screening": _stats(screen_times), "screen_fcl_calls": result.fcl_calls,
+               "colliding_candidates": int(result.collides.sum()), "candidates": dense.count, "tracks": tracks.count}
+    if naive:
+        start = time.perf_counter()
+        reference = _naive_screen(dense, tracks, length, width)
+        naive_s = time.perf_counter() - start
+        figures["naive_screening_ms"] = naive_s * 1e3
+        figures["naive_speedup"] = naive_s * 1e3 / figures["screening"]["median_ms"]
+        figures["verdicts_identical"] = bool(np.array_equal(reference, result.collides))
+        figures["naive_fcl_calls"] = dense.count * (dense.xy.shape[1] - 1) * tracks.count
+
+    # whole pipeline over different seeded scenes (a fresh scene each tick, as traffic moves)
+    layer = SafetyLayer(vehicle, config)
+    scenes = [highway_scene(seed) for seed in range(20)]
+    warm_c, warm_a, warm_e = scenes[0]
+    layer.plan(warm_c, warm_e, warm_a)
+    ticks, statuses = [], {}
+    stage_times: dict[str, list[float]] = {}
+    for k in range(repeats):
+        c, a, e = scenes[k % len(scenes)]
+        start = time.perf_counter()
+        traj = layer.plan(c, e, a)
+        ticks.append(time.perf_counter() - start)
+        statuses[traj.status.value] = statuses.get(traj.status.value, 0) + 1
+        for name, value in traj.timings_s.items():
+            stage_times.setdefault(name, []).append(value)
+    figures["pipeline"] = _stats(ticks)
+    figures["pipeline_statuses"] = statuses
+    figures["pipeline_stages_median_ms"] = {k: float(np.median(v) * 1e3) for k, v in stage_times.items()}
+
+    # OSQP: warm update + solve against a cold setup + solve of the same problem
+    smoother = TrajectorySmoother(config.steps, config.dt, SmoothingLimits(vehicle.max_accel, vehicle.max_brake,
+                                  vehicle.max_jerk, vehicle.max_lateral_accel, vehicle.max_curvature))
+    one = dense.take(np.array([int(np.argmax(~result.collides))]))
+    problem = smoother.build(one.xy[0, 1:], np.full(config.steps, 0.5), ego.speed, 0.0, 0.0, one.speed[0, 1:], one.yaw[0, 1:])
+    smoother.solve(problem)
+    warm = [smoother.solve(problem).time_s for _ in range(repeats)]
+    cold = []
+    for _ in range(min(repeats, 50)):
+        fresh = TrajectorySmoother(config.steps, config.dt, smoother.limits)
+        cold.append(fresh.solve(problem).time_s)
+    figures["osqp_warm"] = _stats(warm)
+    figures["osqp_cold_setup_and_solve"] = _stats(cold)
+
+    mpc = BicycleMpc(int(round(config.handoff_horizon_s / config.dt)), config.dt, vehicle)
+    ref_xy = np.stack([np.arange(1, 51) * 0.1 * ego.speed, np.zeros(50)], -1)
+    mpc.solve(ego.speed, 0.0, 0.0, ref_xy, np.full(50, ego.speed))
+    figures["mpc_warm"] = _stats([mpc.solve(ego.speed, 0.0, 0.0, ref_xy, np.full(50, ego.speed)).time_s
+                                  for _ in range(repeats)])
+
+    # memory: resident set over many pipeline cycles
+    rss = [_rss_mb()]
+    for k in range(memory_cycles):
+        c, a, e = scenes[k % len(scenes)]
+        layer.plan(c, e, a)
+        if (k + 1) % max(memory_cycles // 10, 1) == 0:
+            rss.append(_rss_mb())
+    figures["memory_rss_mb"] = rss
+    figures["memory_growth_mb_second_half"] = rss[-1] - rss[len(rss) // 2]
+    figures["max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    text = format_report(figures, memory_cycles)
+    print(text)
+    if markdown:
+        with open(markdown, "w") as fh:
+            fh.write(text + "\n")
+    return figures
+
+
+def format_report(f: dict, cycles: int) -> str:
+    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    lines = [f"machine: {machine}", "",
+             "| measurement | median | p99 | target | reference in the same run |", "|---|---|---|---|---|",
+             f"| screening, {f['candidates']} candidates x {f['tracks']} agent modes x 30 steps | "
+             f"{f['screening']['median_ms']:.2f} ms | {f['screening']['p99_ms']:.2f} ms | < 10 ms | "
+             + (f"plain fcl.collide loop {f['naive_screening_ms']:.0f} ms ({f['naive_fcl_calls']} calls): "
+                f"{f['naive_speedup']:.0f}x faster, verdicts identical: {f['verdicts_identical']} |" if "naive_speedup" in f else "not run |"),
+             f"| whole pipeline per tick | {f['pipeline']['median_ms']:.2f} ms | {f['pipeline']['p99_ms']:.2f} ms | "
+             f"median < 25 ms, p99 < 50 ms | statuses {f['pipeline_statuses']} |",
+             f"| OSQP warm-started solve | {f['osqp_warm']['median_ms']:.3f} ms | {f['osqp_warm']['p99_ms']:.3f} ms | < 1 ms | "
+             f"cold setup + solve {f['osqp_cold_setup_and_solve']['median_ms']:.3f} ms |",
+             f"| casadi bicycle MPC (50 steps) warm solve | {f['mpc_warm']['median_ms']:.2f} ms | {f['mpc_warm']['p99_ms']:.2f} ms | < 10 ms | |",
+             "", "pipeline stages (median ms): " + ", ".join(f"{k} {v:.2f}" for k, v in f["pipeline_stages_median_ms"].items()),
+             f"FCL calls in screening: {f['screen_fcl_calls']}; colliding candidates: {f['colliding_candidates']} of {f['candidates']}",
+             f"memory over {cycles} cycles (RSS MB at each tenth): " + ", ".join(f"{v:.0f}" for v in f["memory_rss_mb"])
+             + f"; growth over the second half {f['memory_growth_mb_second_half']:.1f} MB"]
+    return "\n".join(lines)
