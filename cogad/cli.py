@@ -10,6 +10,8 @@ import sys
 from pathlib import Path
 
 EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_DATA = 0, 1, 2, 3
+# the shipped checkpoint of the `small` preset (README: how it was trained)
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "small"
 
 
 class UsageError(ValueError):
@@ -81,6 +83,20 @@ def cmd_bench_data(args) -> int:
     from benchmarks.bench_data import run
 
     run(episodes=args.episodes, workers=args.workers, markdown=args.markdown)
+    return EXIT_OK
+
+
+def cmd_eval_open_loop(args) -> int:
+    from cogad.checkpoint import load_model
+    from cogad.evaluation.open_loop import evaluate, format_table, write_json_atomic
+
+    model, _ = load_model(args.checkpoint)
+    result = evaluate(model, args.data, args.split, args.mode, args.batch_size, args.max_samples, args.seed,
+                      progress=not args.quiet)
+    result["checkpoint"] = str(args.checkpoint)
+    print(format_table(result))
+    if args.out:
+        print(f"wrote {write_json_atomic(result, args.out)}")
     return EXIT_OK
 
 
@@ -238,6 +254,20 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--restart", action="store_true", help="ignore out/last and start afresh")
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser("eval", help="evaluation").add_subparsers(dest="eval_command", required=True)
+    ol = ev.add_parser("open-loop", help="L2 and collisions (ST-P3 and UniAD protocols), intent accuracy, perception AP")
+    ol.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT), help="checkpoint folder (default: the shipped one)")
+    ol.add_argument("--data", required=True, help="dataset folder")
+    ol.add_argument("--split", default="test")
+    ol.add_argument("--mode", default="deterministic",
+                    choices=("deterministic", "intent-sampling", "trajectory-sampling", "dual-sampling"))
+    ol.add_argument("--batch-size", type=_positive_int, default=32)
+    ol.add_argument("--max-samples", type=_non_negative_int, default=0)
+    ol.add_argument("--seed", type=int, default=0, help="seed of the sampling modes")
+    ol.add_argument("--out", default=None, help="JSON file for the figures")
+    ol.add_argument("--quiet", action="store_true")
+    ol.set_defaults(func=cmd_eval_open_loop)
 
     demo = sub.add_parser("demo", help="the main job: a small dataset, its statistics and a rendered sample")
     demo.add_argument("--out", default="out/demo")

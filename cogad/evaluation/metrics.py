@@ -78,10 +78,13 @@ def open_loop_metrics(x: OpenLoopInputs) -> dict[str, dict[str, dict[str, float]
     """{protocol: {'l2_m': {...}, 'collision_pct': {...}}} for both protocols."""
     truth = x.ego_future[..., :2]
     l2 = l2_per_step(x.plan, truth)
-    plan_hit = collision_per_step(x.plan, x.agents, x.agent_future, x.agent_future_mask)
-    truth_hit = collision_per_step(truth, x.agents, x.agent_future, x.agent_future_mask)
     result = {}
     for protocol in PROTOCOLS:
+        present = x.agent_future_mask
+        if protocol == "uniad":  # UniAD's occupancy holds vehicles only
+            present = present & (x.agents[..., 6] == 0)[..., None]
+        plan_hit = collision_per_step(x.plan, x.agents, x.agent_future, present)
+        truth_hit = collision_per_step(truth, x.agents, x.agent_future, present)
         # ST-P3 ignores steps where the recorded ego itself overlaps an agent (label noise)
         counted = x.ego_future_mask & ~truth_hit if protocol == "stp3" else x.ego_future_mask
         col = at_horizons(plan_hit.astype(float) * counted, x.ego_future_mask, protocol)

@@ -1,0 +1,117 @@
+"""Open-loop evaluation of the network on a dataset split, beside a constant-velocity baseline.
+
+For every sample: the network's plan under one of the four inference modes (deterministic by
+default), and the constant-velocity extrapolation of the true ego speed along the current heading.
+Both are scored under the ST-P3/VAD and the UniAD protocols (cogad/evaluation/metrics.py), with
+intent top-1/top-3 accuracy against the nearest-anchor label, and the perception heads' matching-based
+scores (cogad/evaluation/perception_scores.py).
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Subset
+from tqdm import tqdm
+
+from cogad.data.dataset import DrivingDataset, collate_samples
+from cogad.data.road_map import MapClass
+from cogad.evaluation.metrics import OpenLoopInputs, open_loop_metrics
+from cogad.evaluation.perception_scores import DET_THRESHOLDS_M, MAP_THRESHOLDS_M, ApAccumulator, chamfer
+from cogad.model import CogAD
+
+SCHEMA = "cogad.open_loop/1"
+
+
+def constant_velocity_plan(speed: np.ndarray, steps: int, dt: float) -> np.ndarray:
+    """(N, T, 2): straight ahead at the true current speed."""
+    t = np.arange(1, steps + 1) * dt
+    return np.stack([speed[:, None] * t, np.zeros((len(speed), steps))], -1)
+
+
+@torch.no_grad()
+def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str = "deterministic",
+             batch_size: int = 32, max_samples: int = 0, seed: int = 0, progress: bool = True) -> dict:
+    model.eval()
+    dataset = DrivingDataset(data_root, split)
+    model.config.check_against(dataset.reader.bev_spec)
+    indices = list(range(len(dataset) if not max_samples else min(max_samples, len(dataset))))
+    loader = DataLoader(Subset(dataset, indices), batch_size=batch_size, collate_fn=collate_samples)
+    generator = torch.Generator().manual_seed(seed)
+    plans, truth = [], {k: [] for k in ("ego_future", "ego_future_mask", "agents", "agent_future", "agent_future_mask", "speed")}
+    top1 = top3 = counted = 0
+    det_ap = ApAccumulator(DET_THRESHOLDS_M)
+    map_ap = {c: ApAccumulator(MAP_THRESHOLDS_M) for c in MapClass}
+    started = time.perf_counter()
+    for batch in tqdm(loader, desc=f"open-loop {split}", disable=not progress):
+        speed = batch.ego_state[:, 0] if model.config.ego_speed_input else None
+        out = model(batch.raster, batch.command, speed)
+        _, _, plan = out.select(mode, generator=generator)
+        plans.append(plan.numpy())
+        for key in truth:
+            truth[key].append((batch.ego_state[:, 0] if key == "speed" else getattr(batch, key)).numpy())
+        has = batch.ego_future_mask.any(-1)
+        labels = model.anchors.assign(batch.ego_future[..., :2], batch.ego_future_mask)
+        ranked = out.intent_logits.argsort(-1, descending=True)
+        top1 += int((ranked[:, 0] == labels)[has].sum())
+        top3 += int((ranked[:, :3] == labels[:, None]).any(-1)[has].sum())
+        counted += int(has.sum())
+        det_scores, boxes = out.detections.scores.numpy(), out.detections.boxes.numpy()
+        map_probs = out.map.logits.softmax(-1).numpy()
+        map_pts = out.map.points.numpy()
+        for b in range(batch.batch_size):
+            gt = batch.agents[b][batch.agents_mask[b]].numpy()
+            det_ap.add(np.linalg.norm(boxes[b, :, None, :2] - gt[None, :, :2], axis=-1), det_scores[b])
+            for cls in MapClass:
+                keep = (batch.map_mask[b] & (batch.map_classes[b] == cls)).numpy()
+                gt_lines = batch.map_points[b].numpy()[keep]
+                map_ap[cls].add(chamfer(map_pts[b], gt_lines), map_probs[b, :, cls])
+    seconds = time.perf_counter() - started
+    arrays = {k: np.concatenate(v) for k, v in truth.items()}
+    plan = np.concatenate(plans)
+    steps, dt = plan.shape[1], 0.5
+    baseline = constant_velocity_plan(arrays["speed"], steps, dt)
+    result = {"schema": SCHEMA, "split": split, "samples": int(len(plan)), "inference_mode": mode,
+              "seconds": seconds, "planners": {}}
+    for name, p in (("cogad", plan), ("constant_velocity", baseline)):
+        result["planners"][name] = open_loop_metrics(OpenLoopInputs(p, arrays["ego_future"], arrays["ego_future_mask"],
+                                                                    arrays["agents"], arrays["agent_future"],
+                                                                    arrays["agent_future_mask"]))
+    result["intent"] = {"top1": top1 / max(counted, 1), "top3": top3 / max(counted, 1), "samples": counted}
+    result["detection"] = det_ap.result()
+    per_class = {cls.name.lower(): map_ap[cls].result() for cls in MapClass}
+    result["map"] = {"per_class": per_class,
+                     "mAP": float(np.nanmean([v["mAP"] for v in per_class.values()]))}
+    return result
+
+
+def format_table(result: dict) -> str:
+    lines = [f"open-loop, split {result['split']}, {result['samples']} samples, inference {result['inference_mode']}", ""]
+    for protocol, title in (("stp3", "ST-P3/VAD protocol (mean over the first k s)"), ("uniad", "UniAD protocol (value at k s)")):
+        lines += [title, "| planner | L2 1s | L2 2s | L2 3s | L2 avg | coll 1s % | coll 2s % | coll 3s % | coll avg % |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for name, metrics in result["planners"].items():
+            m = metrics[protocol]
+            l2, col = m["l2_m"], m["collision_pct"]
+            lines.append(f"| {name} | " + " | ".join(f"{l2[k]:.3f}" for k in ("1s", "2s", "3s", "avg")) + " | "
+                         + " | ".join(f"{col[k]:.2f}" for k in ("1s", "2s", "3s", "avg")) + " |")
+        lines.append("")
+    i = result["intent"]
+    lines.append(f"intent accuracy (nearest-anchor label): top-1 {i['top1']:.3f}, top-3 {i['top3']:.3f}")
+    d = result["detection"]
+    lines.append("detection AP (centre distance): " + ", ".join(f"{k} {v:.3f}" for k, v in d.items()))
+    lines.append(f"map mAP (Chamfer, 0.5/1.0/1.5 m): {result['map']['mAP']:.3f} ("
+                 + ", ".join(f"{k} {v['mAP']:.3f}" for k, v in result["map"]["per_class"].items()) + ")")
+    return "\n".join(lines)
+
+
+def write_json_atomic(result: dict, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(result, indent=1, allow_nan=True))
+    tmp.replace(path)
+    return path
