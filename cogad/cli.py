@@ -100,6 +100,38 @@ def cmd_eval_open_loop(args) -> int:
     return EXIT_OK
 
 
+def cmd_plan(args) -> int:
+    from cogad.data.road_map import MapClass
+    from cogad.data.shards import ShardReader
+    from cogad.evaluation.open_loop import write_json_atomic
+    from cogad.stack import NetworkPlanner
+    from safety.types import EgoState, RoadBoundaries
+
+    reader = ShardReader(Path(args.data), args.split)
+    if not 0 <= args.index < len(reader):
+        raise UsageError(f"--index {args.index} out of range: split {args.split!r} has {len(reader)} samples")
+    sample = reader[args.index]
+    planner = NetworkPlanner.from_checkpoint(args.checkpoint, inference_mode=args.mode, seed=args.seed)
+    planner.model.config.check_against(reader.bev_spec)
+    boundaries = None
+    if args.boundaries == "ground-truth":
+        keep = sample.map_mask & (sample.map_classes == MapClass.BOUNDARY)
+        boundaries = RoadBoundaries(sample.map_points[keep].astype(float))
+    speed, accel, yaw_rate = (float(v) for v in sample.ego_state)
+    ego = EgoState(speed=speed, accel=accel, curvature=yaw_rate / speed if speed > 0.5 else 0.0)
+    result = planner.plan(sample.raster, int(sample.command), ego, boundaries)
+    h = result.handoff
+    body = {"schema": "cogad.plan/1", "data": str(args.data), "split": args.split, "index": args.index,
+            "scene": int(sample.scene), "seed": int(sample.seed), "time_s": float(sample.time_s),
+            "command": int(sample.command), "raw": {"xy": result.raw.tolist(), "intent": result.intent, "mode": result.mode},
+            "ground_truth": sample.ego_future[:, :2].tolist(), "handoff": json.loads(h.to_json())}
+    print(f"status {h.status.value} {list(h.reasons)}; selected candidate {h.selected}; "
+          f"{len(h.t)} points over {h.duration:.2f} s; network {result.network_s * 1e3:.1f} ms, "
+          f"safety {h.timings_s.get('total', sum(v for k, v in h.timings_s.items() if k != 'network')) * 1e3:.1f} ms")
+    print(f"wrote {write_json_atomic(body, args.out)}")
+    return EXIT_OK
+
+
 def cmd_bench_safety(args) -> int:
     from benchmarks.bench_safety import run
 
@@ -268,6 +300,19 @@ def build_parser() -> argparse.ArgumentParser:
     ol.add_argument("--out", default=None, help="JSON file for the figures")
     ol.add_argument("--quiet", action="store_true")
     ol.set_defaults(func=cmd_eval_open_loop)
+
+    pl = sub.add_parser("plan", help="plan one dataset sample with the network and the safety layer; write JSON")
+    pl.add_argument("--data", required=True)
+    pl.add_argument("--split", default="test")
+    pl.add_argument("--index", type=int, default=0)
+    pl.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT))
+    pl.add_argument("--mode", default="deterministic",
+                    choices=("deterministic", "intent-sampling", "trajectory-sampling", "dual-sampling"))
+    pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--boundaries", choices=("none", "ground-truth"), default="none",
+                    help="road boundaries for the safety layer's road check")
+    pl.add_argument("--out", default="plan.json")
+    pl.set_defaults(func=cmd_plan)
 
     demo = sub.add_parser("demo", help="the main job: a small dataset, its statistics and a rendered sample")
     demo.add_argument("--out", default="out/demo")

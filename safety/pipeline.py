@@ -75,6 +75,23 @@ class SafetyLayer:
         self.mpc = BicycleMpc(self.handoff_steps, config.dt, vehicle) if config.use_mpc else None
         self.profile_limits = ProfileLimits(v.max_speed, v.max_accel, v.max_brake, v.max_jerk)
         self._screen_box = (v.length + 2 * config.longitudinal_margin_m, v.width + 2 * config.lateral_margin_m)
+        self._budget_s = float("inf")
+        self._warm_up()
+        self._budget_s = config.time_budget_s
+
+    def _warm_up(self) -> None:
+        """One tick through every stage, so that the first real tick does not pay for imports, FCL's and
+        casadi's first calls and solver set-up (10-100x a warm call) inside its time budget."""
+        t = np.arange(1, 7) * 0.5
+        way = np.stack([np.stack([10.0 * t, np.zeros(6)], -1), np.stack([10.0 * t, 0.5 * t], -1)])
+        box = np.array([[25.0, 3.5, 0.0, 4.5, 2.0]])
+        fut = np.stack([np.c_[25.0 + 10 * t, np.full(6, 3.5), np.zeros(6)]])[:, None]
+        agents = PredictedAgents(box, np.ones(1), np.zeros(1, int), fut, np.ones((1, 1)))
+        line = np.stack([np.linspace(-10, 60, 30), np.full(30, -5.0)], -1)[None]
+        self.plan(Candidates(way, np.array([0.6, 0.4]), np.arange(2), np.zeros(2, int)), EgoState(10.0), agents,
+                  RoadBoundaries(line))
+        if self.mpc is not None:
+            self.mpc.reset()
 
     # ---- the pipeline -------------------------------------------------------------------------
     def plan(self, candidates: Candidates, ego: EgoState, agents: PredictedAgents | None = None,
@@ -122,7 +139,7 @@ class SafetyLayer:
         failures: dict[int, str] = {}
         gated = [int(i) for i in scores.ranking if scores.score[i] > 0]
         for attempt, local in enumerate(gated[:cfg.max_refine_attempts]):
-            if time.perf_counter() - started > cfg.time_budget_s:
+            if time.perf_counter() - started > self._budget_s:
                 reasons.append("time_budget_exceeded")
                 break
             refined, why = self._refine(dense.take(np.array([local])), ego,
