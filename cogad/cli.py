@@ -129,6 +129,10 @@ def cmd_plan(args) -> int:
           f"{len(h.t)} points over {h.duration:.2f} s; network {result.network_s * 1e3:.1f} ms, "
           f"safety {h.timings_s.get('total', sum(v for k, v in h.timings_s.items() if k != 'network')) * 1e3:.1f} ms")
     print(f"wrote {write_json_atomic(body, args.out)}")
+    if args.figure:
+        from cogad.visualise import plot_plan
+
+        print(f"wrote {plot_plan(sample, reader.bev_spec, result.output, h, args.figure, f'{args.split} sample {args.index}')}")
     return EXIT_OK
 
 
@@ -147,14 +151,22 @@ def cmd_bench_model(args) -> int:
 
 
 def cmd_demo(args) -> int:
+    """The main job on the embedded default: a fresh highway-env test set (seeds no training run saw),
+    its statistics, the shipped checkpoint's open-loop figures beside the constant-velocity baseline,
+    and one sample planned end to end through the safety layer, drawn."""
     out = Path(args.out)
     gen = argparse.Namespace(out=str(out / "dataset"), scenes=tuple(_scenes("highway,merge,roundabout,intersection,exit")),
-                             train=args.episodes, val=1, test=1, density=1.0, episodes_per_shard=2, workers=args.workers,
+                             train=0, val=0, test=args.episodes, density=1.0, episodes_per_shard=1, workers=args.workers,
                              range_x=60.0, range_y=30.0, bev_size=(100, 100), quiet=False)
     cmd_data_generate(gen)
     cmd_data_stats(argparse.Namespace(dataset=gen.out, split=None, verify=True, json=str(out / "stats.json")))
-    cmd_data_show(argparse.Namespace(dataset=gen.out, split="train", index=args.index, out=str(out / "sample.png")))
-    print(f"demo outputs in {out}: dataset/, stats.json, sample.png")
+    cmd_data_show(argparse.Namespace(dataset=gen.out, split="test", index=args.index, out=str(out / "sample.png")))
+    cmd_eval_open_loop(argparse.Namespace(checkpoint=args.checkpoint, data=gen.out, split="test", mode="deterministic",
+                                          batch_size=32, max_samples=0, seed=0, out=str(out / "open_loop.json"), quiet=True))
+    cmd_plan(argparse.Namespace(data=gen.out, split="test", index=args.index, checkpoint=args.checkpoint,
+                                mode="deterministic", seed=0, boundaries="ground-truth", out=str(out / "plan.json"),
+                                figure=str(out / "plan.png")))
+    print(f"demo outputs in {out}: dataset/, stats.json, sample.png, open_loop.json, plan.json, plan.png")
     return EXIT_OK
 
 
@@ -312,12 +324,15 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--boundaries", choices=("none", "ground-truth"), default="none",
                     help="road boundaries for the safety layer's road check")
     pl.add_argument("--out", default="plan.json")
+    pl.add_argument("--figure", default=None, help="also draw the BEV plan figure to this PNG")
     pl.set_defaults(func=cmd_plan)
 
-    demo = sub.add_parser("demo", help="the main job: a small dataset, its statistics and a rendered sample")
+    demo = sub.add_parser("demo", help="the main job: fresh test data, open-loop figures of the shipped checkpoint, "
+                                       "one sample planned through the safety layer")
     demo.add_argument("--out", default="out/demo")
-    demo.add_argument("--episodes", type=_positive_int, default=2, help="training episodes per scene")
-    demo.add_argument("--index", type=int, default=10, help="training sample to render")
+    demo.add_argument("--episodes", type=_positive_int, default=1, help="test episodes per scene")
+    demo.add_argument("--index", type=int, default=10, help="test sample to render and plan")
+    demo.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT))
     demo.add_argument("--workers", type=_positive_int, default=2)
     demo.set_defaults(func=cmd_demo)
     return parser

@@ -8,6 +8,7 @@ beside the hand-off, so that the two can be compared.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,13 +52,14 @@ def to_safety_inputs(out: PlanOutput, index: int = 0, dt: float = 0.5,
 @dataclass(frozen=True)
 class SafePlan:
     """raw: the network's trajectory under the inference mode (T, 2) [m], with its intent and mode;
-    handoff: the safety layer's result."""
+    handoff: the safety layer's result; output: the network's whole PlanOutput (batch of one)."""
 
     raw: np.ndarray
     intent: int
     mode: int
     handoff: Trajectory
     network_s: float
+    output: PlanOutput
 
 
 class NetworkPlanner:
@@ -91,8 +93,6 @@ class NetworkPlanner:
              agents: PredictedAgents | None = None) -> SafePlan:
         """One tick. agents: screen against these (e.g. the simulator's ground truth, for diagnosis)
         instead of the network's own predictions."""
-        import time
-
         start = time.perf_counter()
         out = self.network(raster, command, ego.speed)
         intent, mode, traj = out.select(self.mode, self.temperature, self.generator)
@@ -100,4 +100,4 @@ class NetworkPlanner:
         candidates, predicted = to_safety_inputs(out)
         handoff = self.safety.plan(candidates, ego, agents if agents is not None else predicted, boundaries)
         handoff.timings_s["network"] = network_s
-        return SafePlan(traj[0].numpy().astype(float), int(intent[0]), int(mode[0]), handoff, network_s)
+        return SafePlan(traj[0].numpy().astype(float), int(intent[0]), int(mode[0]), handoff, network_s, out)

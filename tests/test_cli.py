@@ -39,3 +39,24 @@ def test_generate_stats_show_end_to_end(tmp_path, capsys):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     assert main(["data", "show", str(out), "--index", "999"]) == EXIT_USAGE
     assert "out of range" in capsys.readouterr().err
+
+
+def test_help_on_network_and_safety_subcommands(capsys):
+    for argv in (["train", "--help"], ["eval", "open-loop", "--help"], ["plan", "--help"], ["bench", "safety", "--help"],
+                 ["bench", "model", "--help"]):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 0
+        assert "usage: cogad" in capsys.readouterr().out
+
+
+def test_missing_checkpoint_exits_3_naming_the_file(tmp_path, capsys):
+    assert main(["eval", "open-loop", "--checkpoint", str(tmp_path / "nothing"), "--data", str(tmp_path)]) == EXIT_DATA
+    assert "config.json is missing" in capsys.readouterr().err
+
+
+def test_train_with_bad_model_config_exits_2(tmp_path, capsys):
+    cfg = tmp_path / "m.json"
+    cfg.write_text('{"dim": 30}')
+    assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "run"), "--model-config", str(cfg)]) == EXIT_USAGE
+    assert "dim" in capsys.readouterr().err
