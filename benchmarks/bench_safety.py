@@ -15,6 +15,7 @@ import platform
 import resource
 import time
 
+import fcl
 import numpy as np
 
 from benchmarks.safety_scene import highway_scene
@@ -22,7 +23,7 @@ from safety.config import SafetyConfig
 from safety.densify import densify
 from safety.mpc import BicycleMpc
 from safety.pipeline import SafetyLayer
-from safety.screening import _FclWorld, agent_tracks, screen
+from safety.screening import agent_tracks, screen
 from safety.smoothing import SmoothingLimits, TrajectorySmoother
 from safety.types import VehicleParams
 
@@ -32,15 +33,22 @@ def _rss_mb() -> float:
         return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
 
 
+def _transform(x: float, y: float, yaw: float) -> fcl.Transform:
+    return fcl.Transform(np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]), np.array([x, y, 0.0]))
+
+
 def _naive_screen(dense, tracks, length, width) -> np.ndarray:
-    world = _FclWorld(length, width, tracks)
+    """The reference: every (candidate, step, agent mode) pair through fcl.collide, objects reused."""
+    ego = fcl.CollisionObject(fcl.Box(length, width, 1.0), fcl.Transform())
+    agents = [fcl.CollisionObject(fcl.Box(float(l), float(w), 1.0), fcl.Transform()) for l, w in zip(tracks.length, tracks.width)]
+    request = fcl.CollisionRequest()
     hit = np.zeros(dense.count, bool)
     for n in range(dense.count):
         for s in range(1, dense.xy.shape[1]):
-            world.place(world.ego, *dense.xy[n, s], dense.yaw[n, s])
-            for m in range(tracks.count):
-                world.place(world.agents[m], *tracks.xy[m, s], tracks.yaw[m, s])
-                if world.collide(m):
+            ego.setTransform(_transform(*dense.xy[n, s], dense.yaw[n, s]))
+            for m, agent in enumerate(agents):
+                agent.setTransform(_transform(*tracks.xy[m, s], tracks.yaw[m, s]))
+                if fcl.collide(ego, agent, request, fcl.CollisionResult()) > 0:
                     hit[n] = True
     return hit
 

@@ -119,5 +119,10 @@ class CogAD(nn.Module):
         return PlanOutput(intent.intent_logits, intent.anchors, trajectories, mode_logits, detections, forecasts,
                           forecast_logits, map_elements)
 
+    def run(self, batch) -> PlanOutput:
+        """Forward on a DrivingBatch, passing the ego speed only where the config asks for it."""
+        speed = batch.ego_state[:, 0] if self.config.ego_speed_input else None
+        return self(batch.raster, batch.command, speed)
+
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())

@@ -22,7 +22,8 @@ from tqdm import tqdm
 
 from cogad.checkpoint import load_trainer_state, load_weights, read_config, save_checkpoint
 from cogad.config import ConfigError, ModelConfig
-from cogad.data.dataset import DrivingBatch, DrivingDataset, collate_samples
+from cogad.data.dataset import DrivingDataset, collate_samples
+from cogad.evaluation.intent import IntentAccuracy
 from cogad.evaluation.metrics import HORIZONS_S, STEPS_PER_S
 from cogad.losses import LossWeights, compute_losses
 from cogad.model import CogAD
@@ -110,33 +111,25 @@ def lr_factor(step: int, total: int, warmup: int) -> float:
     return 0.5 * (1.0 + math.cos(math.pi * min(progress, 1.0)))
 
 
-def _speed(model: CogAD, batch: DrivingBatch) -> torch.Tensor | None:
-    return batch.ego_state[:, 0] if model.config.ego_speed_input else None
-
-
 @torch.no_grad()
 def validate_model(model: CogAD, loader: DataLoader, device: torch.device) -> dict[str, float]:
     """Deterministic-plan L2 (ST-P3 protocol) at 1/2/3 s and intent top-1 / top-3 accuracy."""
     model.eval()
-    errors, full_masks, top1, top3, count = [], [], 0, 0, 0
+    errors, full_masks, intent = [], [], IntentAccuracy()
     for batch in loader:
         batch = batch.to(device)
-        out = model(batch.raster, batch.command, _speed(model, batch))
+        out = model.run(batch)
         _, _, plan = out.select("deterministic")
         errors.append((plan - batch.ego_future[..., :2]).norm(dim=-1).cpu())
         full_masks.append(batch.ego_future_mask.all(-1).cpu())
-        has = batch.ego_future_mask.any(-1)
-        labels = model.anchors.assign(batch.ego_future[..., :2], batch.ego_future_mask)
-        ranked = out.intent_logits.argsort(-1, descending=True)
-        top1 += int((ranked[:, 0] == labels)[has].sum())
-        top3 += int((ranked[:, :3] == labels[:, None]).any(-1)[has].sum())
-        count += int(has.sum())
+        intent.add(out.intent_logits, model.anchors.assign(batch.ego_future[..., :2], batch.ego_future_mask),
+                   batch.ego_future_mask.any(-1))
     model.train()
     err = torch.cat(errors)[torch.cat(full_masks)]
     result = {f"l2_{k}s": float(err[:, :STEPS_PER_S * k].mean()) for k in HORIZONS_S}
     result["l2_avg"] = float(np.mean([result[f"l2_{k}s"] for k in HORIZONS_S]))
-    result["intent_top1"] = top1 / max(count, 1)
-    result["intent_top3"] = top3 / max(count, 1)
+    accuracy = intent.result()
+    result["intent_top1"], result["intent_top3"] = accuracy["top1"], accuracy["top3"]
     return result
 
 
@@ -230,7 +223,8 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
             factor = lr_factor(step, total_steps, config.warmup_steps)
             for group in optimizer.param_groups:
                 group["lr"] = group["base_lr"] * factor
-            out = wrapped(batch.raster, batch.command, _speed(model, batch))
+            speed = batch.ego_state[:, 0] if model_config.ego_speed_input else None
+            out = wrapped(batch.raster, batch.command, speed)  # through the DDP wrapper, not model.run
             terms = compute_losses(model, out, batch, weights)
             optimizer.zero_grad(set_to_none=True)
             terms.total.backward()

@@ -150,12 +150,19 @@ class _FclWorld:
         self.calls = 0
 
     @staticmethod
-    def _transform(x: float, y: float, yaw: float) -> fcl.Transform:
-        half = 0.5 * yaw
-        return fcl.Transform(np.array([np.cos(half), 0.0, 0.0, np.sin(half)]), np.array([x, y, 0.0]))
+    def poses(xy: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Translations (P, 3) and rotation quaternions (P, 4) [w, x, y, z] of planar poses, computed
+        in one vectorised pass: building them per call in Python is what makes FCL loops slow."""
+        trans = np.zeros((len(yaw), 3))
+        trans[:, :2] = xy
+        quat = np.zeros((len(yaw), 4))
+        quat[:, 0], quat[:, 3] = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+        return trans, quat
 
-    def place(self, obj: fcl.CollisionObject, x: float, y: float, yaw: float) -> None:
-        obj.setTransform(self._transform(x, y, yaw))
+    @staticmethod
+    def place(obj: fcl.CollisionObject, translation: np.ndarray, quaternion: np.ndarray) -> None:
+        obj.setTranslation(translation)
+        obj.setQuatRotation(quaternion)
 
     def collide(self, track: int) -> bool:
         self.calls += 1
@@ -192,10 +199,15 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
     counts = np.diff(np.r_[starts, m])
     lo = np.minimum.reduceat(tracks.xy[:, 1:] - agent_r[:, None, None], starts, axis=0)  # (G, S, 2)
     hi = np.maximum.reduceat(tracks.xy[:, 1:] + agent_r[:, None, None], starts, axis=0)
-    e = ego.xy[:, 1:, None, :]  # (N, S, 1, 2)
     grow = ego_r + reach
-    overlap = ((e + grow >= lo[None].transpose(0, 2, 1, 3)) & (e - grow <= hi[None].transpose(0, 2, 1, 3))).all(-1)
-    ci, si, gi = np.nonzero(overlap)  # (candidate, step - 1, agent group)
+    # first per step against the box around all candidates, which drops most (step, agent) pairs
+    all_lo = ego.xy[:, 1:].min(0) - grow  # (S, 2)
+    all_hi = ego.xy[:, 1:].max(0) + grow
+    live_s, live_g = np.nonzero(((all_lo[None] <= hi) & (lo <= all_hi[None])).all(-1).T)  # (step - 1, group)
+    e = ego.xy[:, 1 + live_s]  # (N, L, 2)
+    overlap = ((e + grow >= lo[live_g, live_s][None]) & (e - grow <= hi[live_g, live_s][None])).all(-1)  # (N, L)
+    ci, li = np.nonzero(overlap)
+    si, gi = live_s[li], live_g[li]  # (candidate, step - 1, agent group)
     world = _FclWorld(ego_length, ego_width, tracks)
     if len(ci):
         # 2. per step circles, for every screened mode of the agents that passed
@@ -215,9 +227,12 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
         # clearance of the collision-free candidates: disc-cover lower bounds for their near pairs
         near = np.flatnonzero((gap < reach) & ~collides[ci])
         ci, ti, si = ci[near], ti[near], si[near]
-        ego_d = _disc_centres(ego.xy[ci, si], ego.yaw[ci, si], np.full(len(ci), ego_length))  # (P, D, 2)
-        agt_d = _disc_centres(tracks.xy[ti, si], tracks.yaw[ti, si], tracks.length[ti])
-        centre_gap = np.sqrt(((ego_d[:, :, None] - agt_d[:, None]) ** 2).sum(-1).min((1, 2)))
+        # float32 halves the cost; the bound only orders the exact FCL queries, which use float64
+        ego_d = _disc_centres(ego.xy[ci, si].astype(np.float32), ego.yaw[ci, si].astype(np.float32),
+                              np.full(len(ci), ego_length, np.float32))  # (P, D, 2)
+        agt_d = _disc_centres(tracks.xy[ti, si].astype(np.float32), tracks.yaw[ti, si].astype(np.float32),
+                              tracks.length[ti].astype(np.float32))
+        centre_gap = np.sqrt(((ego_d[:, :, None] - agt_d[:, None]) ** 2).sum(-1).min((1, 2))).astype(float)
         bound = np.maximum(centre_gap - _disc_radius(ego_length, ego_width) - _disc_radius(tracks.length[ti], tracks.width[ti]), 0.0)
         _clearances(world, ego, tracks, ci, ti, si, bound, collides, clearance)
     clearance[collides] = 0.0
@@ -238,12 +253,16 @@ def _confirm_collisions(world: _FclWorld, ego: DenseTrajectories, tracks: AgentT
     ends = np.r_[starts[1:], len(ci)]
     hit_weight: dict[int, dict[int, float]] = {}
     dt = float(ego.t[1] - ego.t[0])
+    ego_t, ego_q = world.poses(ego.xy[ci, si], ego.yaw[ci, si])
+    agent_t, agent_q = world.poses(tracks.xy[ti, si], tracks.yaw[ti, si])
+    steps = si.tolist()
     for a, b in zip(starts.tolist(), ends.tolist()):
         c, tr = int(ci[a]), int(ti[a])
+        obj = world.agents[tr]
         for j in range(a, b):
-            s = int(si[j])
-            world.place(world.ego, *ego.xy[c, s], ego.yaw[c, s])
-            world.place(world.agents[tr], *tracks.xy[tr, s], tracks.yaw[tr, s])
+            s = steps[j]
+            world.place(world.ego, ego_t[j], ego_q[j])
+            world.place(obj, agent_t[j], agent_q[j])
             if world.collide(tr):
                 agent = int(tracks.agent[tr])
                 per_agent = hit_weight.setdefault(c, {})
@@ -268,12 +287,20 @@ def _clearances(world: _FclWorld, ego: DenseTrajectories, tracks: AgentTracks, c
     ci, ti, si, bound = ci[order], ti[order], si[order], bound[order]
     starts = np.flatnonzero(np.r_[True, ci[1:] != ci[:-1]])
     ends = np.r_[starts[1:], len(ci)]
+    # only each candidate's first MAX_DISTANCE_QUERIES pairs (by bound) can be queried
+    rank = np.arange(len(ci)) - np.repeat(starts, ends - starts)
+    head = np.flatnonzero(rank < MAX_DISTANCE_QUERIES)
+    ego_t, ego_q = world.poses(ego.xy[ci[head], si[head]], ego.yaw[ci[head], si[head]])
+    agent_t, agent_q = world.poses(tracks.xy[ti[head], si[head]], tracks.yaw[ti[head], si[head]])
+    slot = {int(j): k for k, j in enumerate(head)}
+    bounds, track_list = bound.tolist(), ti.tolist()
     for a, b in zip(starts.tolist(), ends.tolist()):
         best = np.inf
         for j in range(a, min(b, a + MAX_DISTANCE_QUERIES)):
-            if bound[j] >= best:
+            if bounds[j] >= best:
                 break
-            world.place(world.ego, *ego.xy[ci[j], si[j]], ego.yaw[ci[j], si[j]])
-            world.place(world.agents[ti[j]], *tracks.xy[ti[j], si[j]], tracks.yaw[ti[j], si[j]])
-            best = min(best, max(world.distance(int(ti[j])), 0.0))
-        clearance[ci[a]] = best if np.isfinite(best) else float(bound[a])
+            k = slot[j]
+            world.place(world.ego, ego_t[k], ego_q[k])
+            world.place(world.agents[track_list[j]], agent_t[k], agent_q[k])
+            best = min(best, max(world.distance(track_list[j]), 0.0))
+        clearance[ci[a]] = best if np.isfinite(best) else bounds[a]

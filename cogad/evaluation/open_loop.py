@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from cogad.data.dataset import DrivingDataset, collate_samples
 from cogad.data.road_map import MapClass
+from cogad.evaluation.intent import IntentAccuracy
 from cogad.evaluation.metrics import OpenLoopInputs, open_loop_metrics
 from cogad.evaluation.perception_scores import DET_THRESHOLDS_M, MAP_THRESHOLDS_M, ApAccumulator, chamfer
 from cogad.model import CogAD
@@ -42,23 +43,18 @@ def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str
     loader = DataLoader(Subset(dataset, indices), batch_size=batch_size, collate_fn=collate_samples)
     generator = torch.Generator().manual_seed(seed)
     plans, truth = [], {k: [] for k in ("ego_future", "ego_future_mask", "agents", "agent_future", "agent_future_mask", "speed")}
-    top1 = top3 = counted = 0
+    intent = IntentAccuracy()
     det_ap = ApAccumulator(DET_THRESHOLDS_M)
     map_ap = {c: ApAccumulator(MAP_THRESHOLDS_M) for c in MapClass}
     started = time.perf_counter()
     for batch in tqdm(loader, desc=f"open-loop {split}", disable=not progress):
-        speed = batch.ego_state[:, 0] if model.config.ego_speed_input else None
-        out = model(batch.raster, batch.command, speed)
+        out = model.run(batch)
         _, _, plan = out.select(mode, generator=generator)
         plans.append(plan.numpy())
         for key in truth:
             truth[key].append((batch.ego_state[:, 0] if key == "speed" else getattr(batch, key)).numpy())
-        has = batch.ego_future_mask.any(-1)
-        labels = model.anchors.assign(batch.ego_future[..., :2], batch.ego_future_mask)
-        ranked = out.intent_logits.argsort(-1, descending=True)
-        top1 += int((ranked[:, 0] == labels)[has].sum())
-        top3 += int((ranked[:, :3] == labels[:, None]).any(-1)[has].sum())
-        counted += int(has.sum())
+        intent.add(out.intent_logits, model.anchors.assign(batch.ego_future[..., :2], batch.ego_future_mask),
+                   batch.ego_future_mask.any(-1))
         det_scores, boxes = out.detections.scores.numpy(), out.detections.boxes.numpy()
         map_probs = out.map.logits.softmax(-1).numpy()
         map_pts = out.map.points.numpy()
@@ -80,7 +76,7 @@ def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str
         result["planners"][name] = open_loop_metrics(OpenLoopInputs(p, arrays["ego_future"], arrays["ego_future_mask"],
                                                                     arrays["agents"], arrays["agent_future"],
                                                                     arrays["agent_future_mask"]))
-    result["intent"] = {"top1": top1 / max(counted, 1), "top3": top3 / max(counted, 1), "samples": counted}
+    result["intent"] = intent.result()
     result["detection"] = det_ap.result()
     per_class = {cls.name.lower(): map_ap[cls].result() for cls in MapClass}
     result["map"] = {"per_class": per_class,
