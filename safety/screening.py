@@ -1,18 +1,23 @@
 """Step 3: collision screening of every candidate against every likely agent mode with python-fcl.
 
-The Python cost of FCL is in setting transforms (~9 us each), not in the collision test itself, so
-vectorised numpy decides which pairs FCL must see, in three conservative stages:
+A box-box `fcl.collide` costs a few microseconds, but a Python loop over the 1.6 million
+(candidate, step, agent mode) pairs of a busy scene costs seconds, so vectorised numpy decides which
+pairs FCL must see, in four stages:
   1. per step, the axis-aligned box of each candidate against the box around all modes of an agent;
   2. per step, the circumscribed circles of the two boxes;
-  3. per step, a separating-axis test on the four box axes, which no overlapping pair can fail.
-Only pairs left after stage 3 go to `fcl.collide`, in time order, stopping at the first confirmed
-hit of each (candidate, agent mode). Stages 1 and 2 over-approximate the boxes and stage 3 is exact
+  3. per step, a cover of each box by discs along its length (a 5 x 2 m box by three discs of 1.3 m),
+     whose distance is a lower bound of the boxes' distance;
+  4. a separating-axis test on the four box axes, which no overlapping pair can fail.
+Only pairs left after stage 4 go to `fcl.collide`, in time order, stopping at the first confirmed
+hit of each (candidate, agent mode). Stages 1 to 3 over-approximate the boxes and stage 4 is exact
 up to rounding (pairs within 1 mm of touching are passed on), so no collision is lost; the oracle
 tests check the verdicts against shapely on random scenes, and the benchmark against a plain FCL loop.
 
-The minimum clearance is exact where it matters: a cover of each box by discs along its length
-gives a lower bound of the distance for every near pair, and `fcl.distance` is called on a candidate's nearest pairs in order of that bound until no
-remaining bound can beat the best exact distance (branch and bound, capped).
+The minimum clearance comes from FCL too. Each near (candidate, agent mode) pair is taken at its step
+of closest approach (by circle gap, which follows the box distance closely for smooth motion); the
+disc bounds order a candidate's pairs, and `fcl.distance` is called on them in that order until no
+remaining bound can beat the best exact distance (branch and bound, capped at MAX_DISTANCE_QUERIES
+queries a candidate).
 """
 from __future__ import annotations
 
@@ -103,21 +108,31 @@ def _disc_centres(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray) -> np.nda
 
 
 def _boxes_may_touch(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b, slack: float = 1e-3) -> np.ndarray:
-    """Separating-axis test for P box pairs on the boxes' own axes: False only where some axis
+    """Separating-axis test for P box pairs on the four box axes, written out (for two rectangles the
+    projections reduce to the cosine and sine of the relative yaw): False only where some axis
     separates them by more than slack [m]."""
-    axes = np.stack([np.stack([np.cos(yaw_a), np.sin(yaw_a)], -1), np.stack([-np.sin(yaw_a), np.cos(yaw_a)], -1),
-                     np.stack([np.cos(yaw_b), np.sin(yaw_b)], -1), np.stack([-np.sin(yaw_b), np.cos(yaw_b)], -1)], 1)  # (P, 4, 2)
-    delta = np.abs(np.einsum("pj,paj->pa", xy_b - xy_a, axes))  # centre distance along each axis
+    la, wa = 0.5 * np.asarray(length_a), 0.5 * np.asarray(width_a)
+    lb, wb = 0.5 * np.asarray(length_b), 0.5 * np.asarray(width_b)
+    dx, dy = xy_b[:, 0] - xy_a[:, 0], xy_b[:, 1] - xy_a[:, 1]
+    ca, sa, cb, sb = np.cos(yaw_a), np.sin(yaw_a), np.cos(yaw_b), np.sin(yaw_b)
+    c = np.abs(ca * cb + sa * sb)  # |cos(b - a)|
+    s = np.abs(sa * cb - ca * sb)  # |sin(b - a)|
+    return ((np.abs(dx * ca + dy * sa) <= la + lb * c + wb * s + slack)
+            & (np.abs(-dx * sa + dy * ca) <= wa + lb * s + wb * c + slack)
+            & (np.abs(dx * cb + dy * sb) <= lb + la * c + wa * s + slack)
+            & (np.abs(-dx * sb + dy * cb) <= wb + la * s + wa * c + slack))
 
-    def extent(yaw, length, width):  # half extent of a box along each axis
-        u = np.stack([np.cos(yaw), np.sin(yaw)], -1)
-        v = np.stack([-np.sin(yaw), np.cos(yaw)], -1)
-        return (0.5 * np.asarray(length)[..., None] * np.abs(np.einsum("pj,paj->pa", u, axes))
-                + 0.5 * np.asarray(width)[..., None] * np.abs(np.einsum("pj,paj->pa", v, axes)))
 
-    reach = extent(yaw_a, np.broadcast_to(length_a, yaw_a.shape), np.broadcast_to(width_a, yaw_a.shape)) \
-        + extent(yaw_b, length_b, width_b)
-    return (delta <= reach + slack).all(-1)
+def _disc_bound(ego: DenseTrajectories, tracks: AgentTracks, ci, ti, si, ego_length: float, ego_width: float) -> np.ndarray:
+    """Lower bound (P,) [m] of the distance between the ego box and the agent box of pairs
+    (candidate ci, track ti, step si), from disc covers. float32 halves the cost; it only filters
+    and orders, the verdicts and distances come from FCL in float64."""
+    ego_d = _disc_centres(ego.xy[ci, si].astype(np.float32), ego.yaw[ci, si].astype(np.float32),
+                          np.full(len(ci), ego_length, np.float32))  # (P, D, 2)
+    agt_d = _disc_centres(tracks.xy[ti, si].astype(np.float32), tracks.yaw[ti, si].astype(np.float32),
+                          tracks.length[ti].astype(np.float32))
+    centre_gap = np.sqrt(((ego_d[:, :, None] - agt_d[:, None]) ** 2).sum(-1).min((1, 2))).astype(float)
+    return np.maximum(centre_gap - _disc_radius(ego_length, ego_width) - _disc_radius(tracks.length[ti], tracks.width[ti]), 0.0)
 
 
 def _disc_radius(length, width) -> np.ndarray:
@@ -217,23 +232,22 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
         ci = np.repeat(ci, reps)
         si = np.repeat(si, reps) + 1
         gap = np.linalg.norm(ego.xy[ci, si] - tracks.xy[ti, si], axis=-1) - ego_r - agent_r[ti]
-        # 3. exact separating-axis test where the circles touch, then FCL confirms
+        # 3-4. where the circles touch: disc covers, then the separating-axis test, then FCL confirms
         t_ = np.flatnonzero(gap <= 0.0)
+        bound_t = _disc_bound(ego, tracks, ci[t_], ti[t_], si[t_], ego_length, ego_width)
+        t_ = t_[bound_t <= 1e-3]
         touching = t_[_boxes_may_touch(ego.xy[ci[t_], si[t_]], ego.yaw[ci[t_], si[t_]], ego_length, ego_width,
                                        tracks.xy[ti[t_], si[t_]], tracks.yaw[ti[t_], si[t_]], tracks.length[ti[t_]],
                                        tracks.width[ti[t_]])]
         _confirm_collisions(world, ego, tracks, ci[touching], ti[touching], si[touching], collides, first, hit_agent,
                             hit_mode, risk)
-        # clearance of the collision-free candidates: disc-cover lower bounds for their near pairs
+        # clearance of the collision-free candidates: each near (candidate, agent mode) pair at its
+        # step of closest approach (by circle gap), with its disc bound
         near = np.flatnonzero((gap < reach) & ~collides[ci])
-        ci, ti, si = ci[near], ti[near], si[near]
-        # float32 halves the cost; the bound only orders the exact FCL queries, which use float64
-        ego_d = _disc_centres(ego.xy[ci, si].astype(np.float32), ego.yaw[ci, si].astype(np.float32),
-                              np.full(len(ci), ego_length, np.float32))  # (P, D, 2)
-        agt_d = _disc_centres(tracks.xy[ti, si].astype(np.float32), tracks.yaw[ti, si].astype(np.float32),
-                              tracks.length[ti].astype(np.float32))
-        centre_gap = np.sqrt(((ego_d[:, :, None] - agt_d[:, None]) ** 2).sum(-1).min((1, 2))).astype(float)
-        bound = np.maximum(centre_gap - _disc_radius(ego_length, ego_width) - _disc_radius(tracks.length[ti], tracks.width[ti]), 0.0)
+        order = near[np.lexsort((gap[near], ti[near], ci[near]))]
+        keep = order[np.r_[True, (ci[order][1:] != ci[order][:-1]) | (ti[order][1:] != ti[order][:-1])]] if len(order) else order
+        ci, ti, si = ci[keep], ti[keep], si[keep]
+        bound = _disc_bound(ego, tracks, ci, ti, si, ego_length, ego_width)
         _clearances(world, ego, tracks, ci, ti, si, bound, collides, clearance)
     clearance[collides] = 0.0
     return ScreeningResult(collides, first, hit_agent, hit_mode, risk, clearance, first.copy(), world.calls,
