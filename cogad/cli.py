@@ -136,6 +136,48 @@ def cmd_plan(args) -> int:
     return EXIT_OK
 
 
+def _seed_range(text: str) -> tuple[int, ...]:
+    """'2000000-2000004' or '2000000,2000007' -> seeds."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if "-" in part:
+            lo, hi = (int(v) for v in part.split("-", 1))
+            if hi < lo:
+                raise argparse.ArgumentTypeError(f"empty seed range {part!r}")
+            seeds += range(lo, hi + 1)
+        elif part:
+            seeds.append(int(part))
+    if not seeds:
+        raise argparse.ArgumentTypeError("no seeds given")
+    return tuple(seeds)
+
+
+def cmd_eval_closed_loop(args) -> int:
+    from cogad.closed_loop.runner import format_summary, run
+    from cogad.data.generate import SPLIT_SEED_BASE
+
+    train_hi = SPLIT_SEED_BASE["val"]
+    if any(SPLIT_SEED_BASE["train"] <= s < train_hi for s in args.seeds) and not args.allow_training_seeds:
+        raise UsageError(f"seeds below {train_hi} are the data engine's training seeds; evaluate on seeds from "
+                         f"{SPLIT_SEED_BASE['test']} (test) or pass --allow-training-seeds to override")
+    summary = run(args.scenes, args.seeds, args.planners, args.checkpoint, args.out, args.workers, args.mode,
+                  args.truth_agents, args.record, progress=not args.quiet)
+    print(format_summary(summary))
+    print(f"wrote {Path(args.out) / 'summary.json'} and one JSON per episode in {Path(args.out) / 'episodes'}")
+    return EXIT_OK
+
+
+def _planner_list(text: str) -> tuple[str, ...]:
+    from cogad.closed_loop.planners import PLANNERS
+
+    names = tuple(p.strip() for p in text.split(",") if p.strip())
+    bad = [p for p in names if p not in PLANNERS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown planners {bad}; choose from {', '.join(PLANNERS)}")
+    return names
+
+
 def cmd_bench_safety(args) -> int:
     from benchmarks.bench_safety import run
 
@@ -326,6 +368,21 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", default="plan.json")
     pl.add_argument("--figure", default=None, help="also draw the BEV plan figure to this PNG")
     pl.set_defaults(func=cmd_plan)
+
+    cl = ev.add_parser("closed-loop", help="drive highway-env with each planner at 10 Hz; per-episode JSON and a summary")
+    cl.add_argument("--scenes", type=_scene_list, default=("highway", "merge", "roundabout", "intersection", "exit"))
+    cl.add_argument("--seeds", type=_seed_range, default=(2_000_000, 2_000_001), help="e.g. 2000000-2000009 (test range)")
+    cl.add_argument("--planners", type=_planner_list, default=("expert", "constant-velocity", "cogad-raw", "cogad-safe"))
+    cl.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT))
+    cl.add_argument("--mode", default="deterministic",
+                    choices=("deterministic", "intent-sampling", "trajectory-sampling", "dual-sampling"))
+    cl.add_argument("--truth-agents", action="store_true", help="cogad-safe screens the simulator's agents (diagnosis)")
+    cl.add_argument("--workers", type=_positive_int, default=2)
+    cl.add_argument("--record", type=_non_negative_int, default=0, help="GIFs of the first N (scene, seed) pairs per planner")
+    cl.add_argument("--out", default="out/closed_loop")
+    cl.add_argument("--allow-training-seeds", action="store_true")
+    cl.add_argument("--quiet", action="store_true")
+    cl.set_defaults(func=cmd_eval_closed_loop)
 
     demo = sub.add_parser("demo", help="the main job: fresh test data, open-loop figures of the shipped checkpoint, "
                                        "one sample planned through the safety layer")

@@ -22,6 +22,7 @@ LON_ACCEL_BOUNDS = (-4.05, 2.40)
 MAX_LAT_ACCEL = 4.89
 MAX_LON_JERK = 4.13
 MAX_YAW_RATE = 0.95
+MAX_YAW_ACCEL = 1.93
 
 
 def comfort_share(dense: DenseTrajectories) -> np.ndarray:
