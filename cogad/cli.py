@@ -90,9 +90,16 @@ def cmd_eval_open_loop(args) -> int:
     from cogad.checkpoint import load_model
     from cogad.evaluation.open_loop import evaluate, format_table, write_json_atomic
 
+    from safety.pipeline import SafetyLayer
+
     model, _ = load_model(args.checkpoint)
+    from safety.config import SafetyConfig
+
+    # offline, the budget is generous so that machine load cannot turn refinements into fallbacks;
+    # the latencies are reported beside the figures
+    safety = None if args.no_refine else SafetyLayer(config=SafetyConfig(time_budget_s=args.time_budget))
     result = evaluate(model, args.data, args.split, args.mode, args.batch_size, args.max_samples, args.seed,
-                      progress=not args.quiet)
+                      progress=not args.quiet, safety=safety)
     result["checkpoint"] = str(args.checkpoint)
     print(format_table(result))
     if args.out:
@@ -204,7 +211,8 @@ def cmd_demo(args) -> int:
     cmd_data_stats(argparse.Namespace(dataset=gen.out, split=None, verify=True, json=str(out / "stats.json")))
     cmd_data_show(argparse.Namespace(dataset=gen.out, split="test", index=args.index, out=str(out / "sample.png")))
     cmd_eval_open_loop(argparse.Namespace(checkpoint=args.checkpoint, data=gen.out, split="test", mode="deterministic",
-                                          batch_size=32, max_samples=0, seed=0, out=str(out / "open_loop.json"), quiet=True))
+                                          batch_size=32, max_samples=0, seed=0, out=str(out / "open_loop.json"), quiet=True,
+                                          no_refine=False, time_budget=1.0))
     cmd_plan(argparse.Namespace(data=gen.out, split="test", index=args.index, checkpoint=args.checkpoint,
                                 mode="deterministic", seed=0, boundaries="ground-truth", out=str(out / "plan.json"),
                                 figure=str(out / "plan.png")))
@@ -352,6 +360,8 @@ def build_parser() -> argparse.ArgumentParser:
     ol.add_argument("--max-samples", type=_non_negative_int, default=0)
     ol.add_argument("--seed", type=int, default=0, help="seed of the sampling modes")
     ol.add_argument("--out", default=None, help="JSON file for the figures")
+    ol.add_argument("--no-refine", action="store_true", help="skip the safety layer (raw network and baseline only)")
+    ol.add_argument("--time-budget", type=float, default=1.0, help="safety layer budget per sample [s] (default 1.0)")
     ol.add_argument("--quiet", action="store_true")
     ol.set_defaults(func=cmd_eval_open_loop)
 

@@ -53,7 +53,9 @@ def comfort_share(speed: np.ndarray, yaw: np.ndarray, dt: float = DT, window: in
 def episode_scores(trace: EpisodeTrace, collided: bool, off_road: bool, reference_distance_m: float | None) -> dict:
     x, y = np.asarray(trace.x), np.asarray(trace.y)
     travelled = float(np.hypot(np.diff(x), np.diff(y)).sum()) if len(x) > 1 else 0.0
-    completion = min(1.0, travelled / reference_distance_m) if reference_distance_m else float("nan")
+    # without a reference (the expert, which defines the route length) the episode is its own reference
+    reference = reference_distance_m if reference_distance_m else max(travelled, 1e-6)
+    completion = min(1.0, travelled / reference)
     penalty = (VEHICLE_PENALTY if collided else 1.0) * (OFF_ROAD_PENALTY if off_road else 1.0)
     speed = np.asarray(trace.speed)
     traffic = np.asarray([v for v in trace.traffic_speed if np.isfinite(v)])
@@ -61,8 +63,8 @@ def episode_scores(trace: EpisodeTrace, collided: bool, off_road: bool, referenc
     return {
         "collision": bool(collided), "off_road": bool(off_road), "travelled_m": travelled,
         "route_completion": completion,
-        "driving_score": 100.0 * completion * penalty if np.isfinite(completion) else float("nan"),
-        "success": bool(np.isfinite(completion) and completion >= 0.99 and not collided and not off_road),
+        "driving_score": 100.0 * completion * penalty,
+        "success": bool(completion >= 0.99 and not collided and not off_road),
         "efficiency": 100.0 * float(speed.mean()) / float(traffic.mean()) if len(traffic) and traffic.mean() > 0.1 else float("nan"),
         "comfort": comfort_share(speed, np.asarray(trace.yaw)),
         "ttc_violation_share": float((ttc < TTC_THRESHOLD_S).mean()) if len(ttc) else 0.0,

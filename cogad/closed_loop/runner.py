@@ -181,9 +181,6 @@ def run(scenes, seeds, planners, checkpoint: str, out_dir: str | Path, workers: 
         others = [(spec(p, s, d, k), reference[(s, d)], out_dir) for p in planners if p != "expert"
                   for k, (s, d) in enumerate(pairs)]
         results += list(tqdm(pool.imap(_worker, others), total=len(others), desc="planners", disable=not progress))
-    for r in results:
-        if r["episode"]["planner"] == "expert":
-            r["route_completion"] = 1.0 if not (r["collision"] or r["off_road"]) else r["route_completion"]
     summary = summarise(results, [p for p in planners])
     write_json_atomic({"schema": SCHEMA, "summary": summary, "episodes": results}, out_dir / "summary.json")
     return summary

@@ -23,6 +23,12 @@ from cogad.evaluation.intent import IntentAccuracy
 from cogad.evaluation.metrics import OpenLoopInputs, open_loop_metrics
 from cogad.evaluation.perception_scores import DET_THRESHOLDS_M, MAP_THRESHOLDS_M, ApAccumulator, chamfer
 from cogad.model import CogAD
+from cogad.stack import to_safety_inputs
+from safety.densify import DenseTrajectories, densify
+from safety.pipeline import SafetyLayer
+from safety.scoring import comfort_share
+from safety.screening import agent_tracks, screen
+from safety.types import EgoState
 
 SCHEMA = "cogad.open_loop/1"
 
@@ -33,9 +39,63 @@ def constant_velocity_plan(speed: np.ndarray, steps: int, dt: float) -> np.ndarr
     return np.stack([speed[:, None] * t, np.zeros((len(speed), steps))], -1)
 
 
+def _dense_from_handoff(h, dt: float = 0.1, horizon_s: float = 3.0) -> DenseTrajectories:
+    """The hand-off over the plan horizon at dt, as DenseTrajectories (a batch of one)."""
+    t = np.arange(int(round(horizon_s / dt)) + 1) * dt
+    f = {k: np.interp(t, h.t, getattr(h, k))[None] for k in ("x", "y", "yaw", "speed", "accel", "jerk", "curvature")}
+    return DenseTrajectories(t, np.stack([f["x"], f["y"]], -1), f["yaw"], f["speed"], f["accel"], f["jerk"], f["curvature"])
+
+
+def feasibility(dense: DenseTrajectories) -> dict[str, float]:
+    """Peak magnitudes over the horizon and the share of samples within the nuPlan bounds."""
+    return {"max_accel": float(np.abs(dense.accel[:, 1:]).max()), "max_jerk": float(np.abs(dense.jerk[:, 1:]).max()),
+            "max_lateral_accel": float(np.abs(dense.lateral_accel[:, 1:]).max()),
+            "max_yaw_rate": float(np.abs(dense.speed[:, 1:] * dense.curvature[:, 1:]).max()),
+            "max_curvature": float(np.abs(dense.curvature[:, 1:]).max()),
+            "within_bounds": float(comfort_share(dense).mean())}
+
+
+class _RefinedRecorder:
+    """Runs the safety layer on every sample's network output and keeps what the comparison needs."""
+
+    def __init__(self, safety: SafetyLayer):
+        self.safety = safety
+        self.plans, self.statuses, self.timings = [], {}, {}
+        self.feasible = {"raw": [], "refined": []}
+        self.predicted_hits = {"raw": [], "refined": []}
+
+    def add(self, out, b: int, raw_xy: np.ndarray, ego_state: np.ndarray) -> None:
+        speed, accel, yaw_rate = (float(v) for v in ego_state)
+        ego = EgoState(speed=max(speed, 0.0), accel=accel, curvature=yaw_rate / speed if speed > 0.5 else 0.0)
+        candidates, agents = to_safety_inputs(out, b)
+        h = self.safety.plan(candidates, ego, agents)
+        self.statuses[h.status.value] = self.statuses.get(h.status.value, 0) + 1
+        for k, v in h.timings_s.items():
+            self.timings.setdefault(k, []).append(v)
+        steps = raw_xy.shape[0]
+        t = np.arange(1, steps + 1) * 0.5
+        self.plans.append(np.stack([np.interp(t, h.t, h.x), np.interp(t, h.t, h.y)], -1))
+        raw_dense = densify(raw_xy[None], 0.5, ego.speed, 0.1, 3.0)
+        refined_dense = _dense_from_handoff(h)
+        veh = self.safety.vehicle
+        for name, dense in (("raw", raw_dense), ("refined", refined_dense)):
+            self.feasible[name].append(feasibility(dense))
+            tracks = agent_tracks(agents, dense.t, self.safety.config.min_confidence, self.safety.config.min_mode_prob)
+            self.predicted_hits[name].append(bool(screen(dense, tracks, veh.length, veh.width).collides[0]))
+
+    def summary(self) -> dict:
+        return {"statuses": self.statuses,
+                "feasibility": {k: {m: float(np.mean([f[m] for f in v])) for m in v[0]} for k, v in self.feasible.items() if v},
+                "predicted_agent_collision_pct": {k: 100.0 * float(np.mean(v)) for k, v in self.predicted_hits.items() if v},
+                "safety_latency_ms": {k: {"median": 1e3 * float(np.median(v)), "p99": 1e3 * float(np.percentile(v, 99))}
+                                      for k, v in self.timings.items()}}
+
+
 @torch.no_grad()
 def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str = "deterministic",
-             batch_size: int = 32, max_samples: int = 0, seed: int = 0, progress: bool = True) -> dict:
+             batch_size: int = 32, max_samples: int = 0, seed: int = 0, progress: bool = True,
+             safety: SafetyLayer | None = None) -> dict:
+    """With a SafetyLayer, every sample is also refined and the refined plans are scored beside the raw ones."""
     model.eval()
     dataset = DrivingDataset(data_root, split)
     model.config.check_against(dataset.reader.bev_spec)
@@ -46,11 +106,18 @@ def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str
     intent = IntentAccuracy()
     det_ap = ApAccumulator(DET_THRESHOLDS_M)
     map_ap = {c: ApAccumulator(MAP_THRESHOLDS_M) for c in MapClass}
+    refined = _RefinedRecorder(safety) if safety is not None else None
+    network_ms = []
     started = time.perf_counter()
     for batch in tqdm(loader, desc=f"open-loop {split}", disable=not progress):
+        t0 = time.perf_counter()
         out = model.run(batch)
+        network_ms.append(1e3 * (time.perf_counter() - t0) / batch.batch_size)
         _, _, plan = out.select(mode, generator=generator)
         plans.append(plan.numpy())
+        if refined is not None:
+            for b in range(batch.batch_size):
+                refined.add(out, b, plan[b].numpy().astype(float), batch.ego_state[b].numpy())
         for key in truth:
             truth[key].append((batch.ego_state[:, 0] if key == "speed" else getattr(batch, key)).numpy())
         intent.add(out.intent_logits, model.anchors.assign(batch.ego_future[..., :2], batch.ego_future_mask),
@@ -72,7 +139,12 @@ def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str
     baseline = constant_velocity_plan(arrays["speed"], steps, dt)
     result = {"schema": SCHEMA, "split": split, "samples": int(len(plan)), "inference_mode": mode,
               "seconds": seconds, "planners": {}}
-    for name, p in (("cogad", plan), ("constant_velocity", baseline)):
+    planners = [("cogad", plan), ("constant_velocity", baseline)]
+    if refined is not None:
+        planners.insert(1, ("cogad_refined", np.stack(refined.plans)))
+        result["refinement"] = refined.summary()
+    result["network_ms_per_sample_batched"] = float(np.median(network_ms))
+    for name, p in planners:
         result["planners"][name] = open_loop_metrics(OpenLoopInputs(p, arrays["ego_future"], arrays["ego_future_mask"],
                                                                     arrays["agents"], arrays["agent_future"],
                                                                     arrays["agent_future_mask"]))
@@ -94,6 +166,20 @@ def format_table(result: dict) -> str:
             l2, col = m["l2_m"], m["collision_pct"]
             lines.append(f"| {name} | " + " | ".join(f"{l2[k]:.3f}" for k in ("1s", "2s", "3s", "avg")) + " | "
                          + " | ".join(f"{col[k]:.2f}" for k in ("1s", "2s", "3s", "avg")) + " |")
+        lines.append("")
+    if "refinement" in result:
+        r = result["refinement"]
+        lines.append("raw vs refined: feasibility (mean over samples of the peaks over 3 s) and collisions with the "
+                     "network's own predicted agents")
+        lines += ["| plan | max accel | max jerk | max lat accel | max yaw rate | max curvature | within nuPlan bounds | "
+                  "collides with predicted agents % |", "|---|---|---|---|---|---|---|---|"]
+        for name, f in r["feasibility"].items():
+            lines.append(f"| {name} | {f['max_accel']:.2f} | {f['max_jerk']:.2f} | {f['max_lateral_accel']:.2f} | "
+                         f"{f['max_yaw_rate']:.3f} | {f['max_curvature']:.4f} | {100 * f['within_bounds']:.1f} % | "
+                         f"{r['predicted_agent_collision_pct'][name]:.2f} |")
+        lines.append(f"safety statuses: {r['statuses']}")
+        lines.append("safety latency (median / p99 ms): " + ", ".join(
+            f"{k} {v['median']:.1f}/{v['p99']:.1f}" for k, v in r["safety_latency_ms"].items()))
         lines.append("")
     i = result["intent"]
     lines.append(f"intent accuracy (nearest-anchor label): top-1 {i['top1']:.3f}, top-3 {i['top3']:.3f}")
