@@ -118,7 +118,11 @@ def cmd_plan(args) -> int:
     if not 0 <= args.index < len(reader):
         raise UsageError(f"--index {args.index} out of range: split {args.split!r} has {len(reader)} samples")
     sample = reader[args.index]
-    planner = NetworkPlanner.from_checkpoint(args.checkpoint, inference_mode=args.mode, seed=args.seed)
+    from safety.config import SafetyConfig
+    from safety.pipeline import SafetyLayer
+
+    planner = NetworkPlanner.from_checkpoint(args.checkpoint, inference_mode=args.mode, seed=args.seed,
+                                             safety=SafetyLayer(config=SafetyConfig(time_budget_s=args.time_budget)))
     planner.model.config.check_against(reader.bev_spec)
     boundaries = None
     if args.boundaries == "ground-truth":
@@ -130,7 +134,7 @@ def cmd_plan(args) -> int:
     h = result.handoff
     body = {"schema": "cogad.plan/1", "data": str(args.data), "split": args.split, "index": args.index,
             "scene": int(sample.scene), "seed": int(sample.seed), "time_s": float(sample.time_s),
-            "command": int(sample.command), "raw": {"xy": result.raw.tolist(), "intent": result.intent, "mode": result.mode},
+            "command": int(sample.command), "ego_state": [float(v) for v in sample.ego_state], "raw": {"xy": result.raw.tolist(), "intent": result.intent, "mode": result.mode},
             "ground_truth": sample.ego_future[:, :2].tolist(), "handoff": json.loads(h.to_json())}
     print(f"status {h.status.value} {list(h.reasons)}; selected candidate {h.selected}; "
           f"{len(h.t)} points over {h.duration:.2f} s; network {result.network_s * 1e3:.1f} ms, "
@@ -169,7 +173,7 @@ def cmd_eval_closed_loop(args) -> int:
         raise UsageError(f"seeds below {train_hi} are the data engine's training seeds; evaluate on seeds from "
                          f"{SPLIT_SEED_BASE['test']} (test) or pass --allow-training-seeds to override")
     summary = run(args.scenes, args.seeds, args.planners, args.checkpoint, args.out, args.workers, args.mode,
-                  args.truth_agents, args.record, progress=not args.quiet)
+                  args.truth_agents, args.record, progress=not args.quiet, time_budget_s=args.time_budget)
     print(format_summary(summary))
     print(f"wrote {Path(args.out) / 'summary.json'} and one JSON per episode in {Path(args.out) / 'episodes'}")
     return EXIT_OK
@@ -183,6 +187,18 @@ def _planner_list(text: str) -> tuple[str, ...]:
     if bad or not names:
         raise argparse.ArgumentTypeError(f"unknown planners {bad}; choose from {', '.join(PLANNERS)}")
     return names
+
+
+def cmd_report(args) -> int:
+    from cogad.report import write_report
+
+    if not (args.open_loop or args.closed_loop or args.plan):
+        raise UsageError("give at least one of --open-loop, --closed-loop, --plan")
+    for path in [args.open_loop, args.closed_loop, *args.plan]:
+        if path and not Path(path).exists():
+            raise UsageError(f"{path} does not exist; write it with cogad eval open-loop/closed-loop or cogad plan")
+    print(f"wrote {write_report(args.out, args.open_loop, args.closed_loop, tuple(args.plan))}")
+    return EXIT_OK
 
 
 def cmd_bench_safety(args) -> int:
@@ -215,7 +231,7 @@ def cmd_demo(args) -> int:
                                           no_refine=False, time_budget=1.0))
     cmd_plan(argparse.Namespace(data=gen.out, split="test", index=args.index, checkpoint=args.checkpoint,
                                 mode="deterministic", seed=0, boundaries="ground-truth", out=str(out / "plan.json"),
-                                figure=str(out / "plan.png")))
+                                figure=str(out / "plan.png"), time_budget=1.0))
     print(f"demo outputs in {out}: dataset/, stats.json, sample.png, open_loop.json, plan.json, plan.png")
     return EXIT_OK
 
@@ -377,6 +393,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="road boundaries for the safety layer's road check")
     pl.add_argument("--out", default="plan.json")
     pl.add_argument("--figure", default=None, help="also draw the BEV plan figure to this PNG")
+    pl.add_argument("--time-budget", type=float, default=1.0,
+                    help="safety layer budget [s]; offline the default is generous (the closed loop uses 0.08)")
     pl.set_defaults(func=cmd_plan)
 
     cl = ev.add_parser("closed-loop", help="drive highway-env with each planner at 10 Hz; per-episode JSON and a summary")
@@ -391,8 +409,16 @@ def build_parser() -> argparse.ArgumentParser:
     cl.add_argument("--record", type=_non_negative_int, default=0, help="GIFs of the first N (scene, seed) pairs per planner")
     cl.add_argument("--out", default="out/closed_loop")
     cl.add_argument("--allow-training-seeds", action="store_true")
+    cl.add_argument("--time-budget", type=float, default=0.08, help="safety layer budget per tick [s]")
     cl.add_argument("--quiet", action="store_true")
     cl.set_defaults(func=cmd_eval_closed_loop)
+
+    rp = sub.add_parser("report", help="evaluation JSON to a Markdown report with figures")
+    rp.add_argument("--open-loop", default=None, help="JSON from cogad eval open-loop --out")
+    rp.add_argument("--closed-loop", default=None, help="summary.json from cogad eval closed-loop")
+    rp.add_argument("--plan", action="append", default=[], help="JSON from cogad plan (its --figure PNG beside it)")
+    rp.add_argument("--out", default="out/report")
+    rp.set_defaults(func=cmd_report)
 
     demo = sub.add_parser("demo", help="the main job: fresh test data, open-loop figures of the shipped checkpoint, "
                                        "one sample planned through the safety layer")

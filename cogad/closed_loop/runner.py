@@ -34,6 +34,7 @@ class EpisodeSpec:
     truth_agents: bool = False
     density: float = 1.0
     record: str = ""  # GIF path, or "" for none
+    time_budget_s: float = 0.08
 
     @property
     def name(self) -> str:
@@ -43,12 +44,16 @@ class EpisodeSpec:
 _NETWORK_CACHE: dict = {}
 
 
-def _network(checkpoint: str, mode: str):
+def _network(checkpoint: str, mode: str, time_budget_s: float):
+    """One network and safety layer per worker process, built on first use."""
     from cogad.stack import NetworkPlanner
+    from safety.config import SafetyConfig
+    from safety.pipeline import SafetyLayer
 
-    key = (checkpoint, mode)
+    key = (checkpoint, mode, time_budget_s)
     if key not in _NETWORK_CACHE:
-        _NETWORK_CACHE[key] = NetworkPlanner.from_checkpoint(checkpoint, inference_mode=mode)
+        _NETWORK_CACHE[key] = NetworkPlanner.from_checkpoint(
+            checkpoint, inference_mode=mode, safety=SafetyLayer(config=SafetyConfig(time_budget_s=time_budget_s)))
     return _NETWORK_CACHE[key]
 
 
@@ -58,9 +63,10 @@ def make_planner(spec: EpisodeSpec):
     if spec.planner == "constant-velocity":
         return ConstantVelocityPlanner()
     if spec.planner == "cogad-raw":
-        return CogadRawPlanner(_network(spec.checkpoint, spec.inference_mode))
+        return CogadRawPlanner(_network(spec.checkpoint, spec.inference_mode, spec.time_budget_s))
     if spec.planner == "cogad-safe":
-        return CogadSafePlanner(_network(spec.checkpoint, spec.inference_mode), truth_agents=spec.truth_agents)
+        return CogadSafePlanner(_network(spec.checkpoint, spec.inference_mode, spec.time_budget_s),
+                                truth_agents=spec.truth_agents)
     raise ValueError(f"unknown planner {spec.planner!r}; choose from {PLANNERS}")
 
 
@@ -160,7 +166,7 @@ def _worker(args):
 
 
 def run(scenes, seeds, planners, checkpoint: str, out_dir: str | Path, workers: int = 2, inference_mode: str = "deterministic",
-        truth_agents: bool = False, record: int = 0, progress: bool = True) -> dict:
+        truth_agents: bool = False, record: int = 0, progress: bool = True, time_budget_s: float = 0.08) -> dict:
     """Run every planner on every (scene, seed); returns the summary (also written to out_dir/summary.json).
     record: how many (scene, seed) pairs to save as GIFs per planner."""
     out_dir = Path(out_dir)
@@ -169,7 +175,8 @@ def run(scenes, seeds, planners, checkpoint: str, out_dir: str | Path, workers: 
 
     def spec(planner, scene, seed, k):
         gif = str(out_dir / f"{planner}_{scene}_{seed}.gif") if k < record else ""
-        return EpisodeSpec(planner, scene, int(seed), str(checkpoint), inference_mode, truth_agents, record=gif)
+        return EpisodeSpec(planner, scene, int(seed), str(checkpoint), inference_mode, truth_agents, record=gif,
+                           time_budget_s=time_budget_s)
 
     ctx = mp.get_context("spawn")
     results: list[dict] = []
