@@ -217,8 +217,9 @@ def cmd_bench_model(args) -> int:
 
 def cmd_demo(args) -> int:
     """The main job on the embedded default: a fresh highway-env test set (seeds no training run saw),
-    its statistics, the shipped checkpoint's open-loop figures beside the constant-velocity baseline,
-    and one sample planned end to end through the safety layer, drawn."""
+    its statistics, the shipped checkpoint's open-loop figures (raw and refined) beside the
+    constant-velocity baseline, one sample planned end to end and drawn, one closed-loop episode per
+    scene with every planner, and the Markdown report."""
     out = Path(args.out)
     gen = argparse.Namespace(out=str(out / "dataset"), scenes=tuple(_scenes("highway,merge,roundabout,intersection,exit")),
                              train=0, val=0, test=args.episodes, density=1.0, episodes_per_shard=1, workers=args.workers,
@@ -232,7 +233,15 @@ def cmd_demo(args) -> int:
     cmd_plan(argparse.Namespace(data=gen.out, split="test", index=args.index, checkpoint=args.checkpoint,
                                 mode="deterministic", seed=0, boundaries="ground-truth", out=str(out / "plan.json"),
                                 figure=str(out / "plan.png"), time_budget=1.0))
-    print(f"demo outputs in {out}: dataset/, stats.json, sample.png, open_loop.json, plan.json, plan.png")
+    cmd_eval_closed_loop(argparse.Namespace(
+        scenes=("highway", "merge", "roundabout", "intersection", "exit"), seeds=(2_000_000,),
+        planners=("expert", "constant-velocity", "cogad-raw", "cogad-safe"), checkpoint=args.checkpoint, out=str(out / "closed_loop"),
+        workers=args.workers, mode="deterministic", truth_agents=False, record=1, quiet=False, allow_training_seeds=False,
+        time_budget=0.08))
+    cmd_report(argparse.Namespace(open_loop=str(out / "open_loop.json"), closed_loop=str(out / "closed_loop" / "summary.json"),
+                                  plan=[str(out / "plan.json")], out=str(out / "report")))
+    print(f"demo outputs in {out}: dataset/, stats.json, sample.png, open_loop.json, plan.json, plan.png, "
+          f"closed_loop/ (episode JSON, GIFs, summary.json), report/report.md")
     return EXIT_OK
 
 

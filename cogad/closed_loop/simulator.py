@@ -145,10 +145,13 @@ class HighwayEnvSimulator:
         return world_to_ego(from_highway_env(pts), np.array([pose.x, pose.y]), pose.yaw)
 
     def command(self) -> Command:
-        """Right/left/straight from the route: where the route's lane centre lies COMMAND_HORIZON_S ahead."""
+        """Right/left/straight from the route: where the route's lane centre lies COMMAND_HORIZON_S ahead,
+        seen from the lane (not from the ego, whose heading in a lane change would read as a turn)."""
         target = self._route_point(max(self.ego.speed * COMMAND_HORIZON_S, 5.0))
-        pose = self.pose()
-        local = world_to_ego(from_highway_env(target[None]), np.array([pose.x, pose.y]), pose.yaw)[0]
+        lane = self.road.network.get_lane(self.ego.lane_index)
+        s, _ = lane.local_coordinates(self.ego.position)
+        origin, heading = from_highway_env(np.asarray(lane.position(s, 0.0), float), float(lane.heading_at(s)))
+        local = world_to_ego(from_highway_env(target[None]), origin, heading)[0]
         return driving_command(local[None], np.array([True]))
 
     def _route_point(self, distance: float) -> np.ndarray:

@@ -1,0 +1,75 @@
+"""Closed loop: the controller, the scores, and whole (short) episodes through the same hand-off."""
+import json
+
+import numpy as np
+import pytest
+
+from cogad.cli import EXIT_USAGE, main
+from cogad.closed_loop.controller import PurePursuit, TrackedPath
+from cogad.closed_loop.metrics import EpisodeTrace, comfort_share, episode_scores
+from cogad.closed_loop.runner import EpisodeSpec, run_episode
+from cogad.closed_loop.simulator import HighwayEnvSimulator
+from cogad.data.sample import Command
+
+CHECKPOINT = "cogad/checkpoints/small"
+
+
+def _arc(curvature, speed=10.0):
+    t = np.arange(0, 5.0001, 0.05)
+    s = speed * t
+    if curvature == 0:
+        x, y = s, np.zeros_like(s)
+    else:
+        x, y = np.sin(curvature * s) / curvature, (1 - np.cos(curvature * s)) / curvature
+    return TrackedPath(t, x, y, np.full_like(t, speed), np.zeros_like(t))
+
+
+def test_pure_pursuit_steers_toward_the_path_and_holds_speed():
+    pp = PurePursuit()
+    a, left = pp.control(_arc(0.05), 10.0)
+    _, right = pp.control(_arc(-0.05), 10.0)
+    _, straight = pp.control(_arc(0.0), 10.0)
+    assert left > 0 > right and straight == 0.0 and abs(a) < 1e-9
+    faster, _ = pp.control(_arc(0.0, speed=15.0), 10.0)
+    assert faster > 0  # behind the path's speed: accelerate
+
+
+def test_comfort_and_driving_score_golden():
+    t = np.arange(40) * 0.1
+    assert comfort_share(np.full(40, 20.0), np.zeros(40)) == 1.0
+    jerky = np.full(40, 20.0)
+    jerky[25] = 26.0  # one 60 m/s^2 spike spoils the windows that hold it
+    share = comfort_share(jerky, np.zeros(40))
+    assert 0.0 < share < 0.5
+    trace = EpisodeTrace(list(t * 20.0), [0.0] * 40, [0.0] * 40, [20.0] * 40, [25.0] * 40, [np.inf] * 40)
+    scores = episode_scores(trace, collided=True, off_road=False, reference_distance_m=78.0)
+    assert scores["route_completion"] == pytest.approx(1.0) and scores["driving_score"] == pytest.approx(60.0)
+    assert scores["efficiency"] == pytest.approx(80.0) and not scores["success"]
+
+
+def test_simulator_command_follows_the_route():
+    sim = HighwayEnvSimulator("highway", 2_000_000)
+    obs = sim.observe()
+    assert obs.raster.shape == (11, 100, 100) and obs.command == Command.STRAIGHT
+    assert abs(obs.centreline[0, 1]) < 2.5 and obs.centreline[-1, 0] > 60  # the lane ahead, ego frame
+    speed = obs.ego.speed
+    sim.step(2.0, 0.0)
+    assert sim.ego.speed == pytest.approx(speed + 0.2, abs=1e-6)
+    sim.close()
+
+
+@pytest.mark.parametrize("planner", ["constant-velocity", "cogad-safe"])
+def test_a_whole_episode_through_the_handoff(planner, tmp_path):
+    gif = tmp_path / "ep.gif"
+    result = run_episode(EpisodeSpec(planner, "merge", 2_000_000, CHECKPOINT, record=str(gif), time_budget_s=1.0), 250.0)
+    assert result["duration_s"] > 5.0
+    assert 0.0 <= result["route_completion"] <= 1.0 and 0.0 <= result["driving_score"] <= 100.0
+    assert result["latency_ms"]["tick"]["median"] > 0 and gif.read_bytes()[:3] == b"GIF"
+    json.dumps(result)  # the episode record is JSON as it is
+    if planner == "cogad-safe":
+        assert "network" in result["latency_ms"] and sum(result["statuses"].values()) > 40
+
+
+def test_training_seeds_are_refused_for_evaluation(capsys):
+    assert main(["eval", "closed-loop", "--seeds", "0-3", "--out", "/tmp/never"]) == EXIT_USAGE
+    assert "training seeds" in capsys.readouterr().err
