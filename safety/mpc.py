@@ -84,24 +84,36 @@ class BicycleMpc:
             x_init, u_init = self._warm
         try:
             X, U = self._function(x0, np.array([accel0, steer0]), ref, x_init, u_init)
-            stats = self._function.stats()
         except Exception as exc:
             self._warm = None
             return SolverResult("casadi", SolverStatus.FAILED, reason=f"{type(exc).__name__}: {exc}",
                                 time_s=time.perf_counter() - started)
         X, U = np.asarray(X), np.asarray(U)
-        success = bool(stats.get("success", False))
-        iterations = int(stats.get("iter_count", 0))
         if not np.isfinite(X).all() or not np.isfinite(U).all():
             self._warm = None
             return SolverResult("casadi", SolverStatus.FAILED, reason="non-finite solution",
-                                time_s=time.perf_counter() - started, iterations=iterations)
+                                time_s=time.perf_counter() - started)
+        # judged by the model's own residual rather than Function.stats(), which keeps ~0.7 KB per call
+        # in casadi 3.8 and so grows a long-running planner's memory
+        residual = self.dynamics_residual(X, U)
+        status = (SolverStatus.SOLVED if residual < 1e-4 else SolverStatus.SOLVED_INACCURATE if residual < 0.05
+                  else SolverStatus.FAILED)
+        if status == SolverStatus.FAILED:
+            self._warm = None
+            return SolverResult("casadi", status, reason=f"dynamics residual {residual:.3g}",
+                                time_s=time.perf_counter() - started)
         # shift the solution by one step for the next cycle's warm start
         self._warm = (np.c_[X[:, 1:], X[:, -1:]], np.c_[U[:, 1:], U[:, -1:]])
-        status = SolverStatus.SOLVED if success else SolverStatus.SOLVED_INACCURATE
-        reason = "" if success else str(stats.get("return_status", "not converged"))
-        return SolverResult("casadi", status, {"states": X.T.copy(), "controls": U.T.copy()}, reason,
-                            time.perf_counter() - started, iterations)
+        return SolverResult("casadi", status, {"states": X.T.copy(), "controls": U.T.copy()},
+                            f"dynamics residual {residual:.2g}", time.perf_counter() - started)
+
+    def dynamics_residual(self, X: np.ndarray, U: np.ndarray) -> float:
+        """Largest violation of the bicycle model between consecutive states (4, N+1) under controls (2, N)."""
+        dt, L = self.dt, self.vehicle.wheelbase
+        x, y, yaw, v = X[:, :-1]
+        predicted = np.stack([x + dt * v * np.cos(yaw), y + dt * v * np.sin(yaw), yaw + dt * v * np.tan(U[1]) / L,
+                              v + dt * U[0]])
+        return float(np.abs(X[:, 1:] - predicted).max())
 
     def reset(self) -> None:
         self._warm = None

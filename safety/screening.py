@@ -139,8 +139,30 @@ def _disc_radius(length, width) -> np.ndarray:
     return np.hypot(np.asarray(length) / (2 * DISCS), np.asarray(width) / 2)
 
 
+class _ObjectPool:
+    """FCL box objects kept for the life of the process and resized in place (Box.side) for each
+    use: python-fcl keeps a few dozen bytes of every CollisionObject it ever built, so making them
+    per tick grows the memory of a long-running planner without bound. Not thread-safe: one safety
+    layer per thread of control."""
+
+    def __init__(self):
+        self.objects: list[tuple[fcl.Box, fcl.CollisionObject]] = []
+
+    def get(self, slot: int, length: float, width: float) -> fcl.CollisionObject:
+        while len(self.objects) <= slot:
+            box = fcl.Box(1.0, 1.0, BOX_HEIGHT)
+            self.objects.append((box, fcl.CollisionObject(box, fcl.Transform())))
+        box, obj = self.objects[slot]
+        box.side = np.array([length, width, BOX_HEIGHT])
+        box.computeLocalAABB()
+        return obj
+
+
+_POOL = _ObjectPool()
+
+
 class _LazyObjects:
-    """FCL objects of the tracks, made on first use: most tracks never reach FCL."""
+    """The tracks' FCL objects, taken from the pool on first use: most tracks never reach FCL."""
 
     def __init__(self, tracks: AgentTracks):
         self.tracks = tracks
@@ -149,16 +171,16 @@ class _LazyObjects:
     def __getitem__(self, track: int) -> fcl.CollisionObject:
         obj = self.objects.get(track)
         if obj is None:
-            box = fcl.Box(float(self.tracks.length[track]), float(self.tracks.width[track]), BOX_HEIGHT)
-            obj = self.objects[track] = fcl.CollisionObject(box, fcl.Transform())
+            obj = self.objects[track] = _POOL.get(len(self.objects) + 1, float(self.tracks.length[track]),
+                                                  float(self.tracks.width[track]))
         return obj
 
 
 class _FclWorld:
-    """Reusable FCL objects: one for the (inflated) ego, one per agent track."""
+    """FCL objects of one screening call: slot 0 of the pool for the (inflated) ego, the next for the tracks."""
 
     def __init__(self, ego_length: float, ego_width: float, tracks: AgentTracks):
-        self.ego = fcl.CollisionObject(fcl.Box(ego_length, ego_width, BOX_HEIGHT), fcl.Transform())
+        self.ego = _POOL.get(0, ego_length, ego_width)
         self.agents = _LazyObjects(tracks)
         self.request = fcl.CollisionRequest()
         self.distance_request = fcl.DistanceRequest()
