@@ -1,11 +1,11 @@
 """Step 5a: smooth a trajectory with a quadratic program, solved by OSQP (warm-started, one solver per
 problem shape) or by any qpsolvers backend (for users and for cross-checks).
 
-Variables: the positions p_1..p_S (x then y) at dt. The ego now is p_0 = 0 and a virtual p_-1 =
+Variables: the positions p_1..p_S (x then y) at dt, then one longitudinal slack e_i per step. The ego now is p_0 = 0 and a virtual p_-1 =
 (-v0 dt, 0) carries the current velocity, so the first accelerations and jerks join the present.
-  minimise   w_track |p - r|^2 + w_accel |a|^2 + w_jerk |j|^2      (a, j: finite differences)
+  minimise   w_track |p - r|^2 + w_accel |a|^2 + w_jerk |j|^2 + w_slack |e|^2  (a, j: finite differences)
   subject to |n_i . (p_i - r_i)| <= corridor_i       lateral corridor around the reference r
-             |t_i . (p_i - r_i)| <= corridor_lon      keeps the timing, hence the screened schedule
+             |t_i . (p_i - r_i)| <= corridor_lon + e_i  keeps the timing (soft: e_i >= 0, penalised)
              -max_brake <= t_i . a_i <= max_accel
              |n_i . a_i| <= min(max_lateral_accel, max_curvature v_i^2)
              |t_i . j_i| <= max_jerk
@@ -44,7 +44,7 @@ class SmoothingLimits:
 
 @dataclass(frozen=True)
 class QPProblem:
-    """min 1/2 z'Pz + q'z s.t. l <= Az <= u, the form OSQP takes; z = [x_1..x_S, y_1..y_S]."""
+    """min 1/2 z'Pz + q'z s.t. l <= Az <= u, the form OSQP takes; z = [x_1..x_S, y_1..y_S, e_1..e_S]."""
 
     P: sp.csc_matrix
     q: np.ndarray
@@ -75,81 +75,113 @@ def _difference_maps(steps: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
     return d2, d3
 
 
-class TrajectorySmoother:
-    """One OSQP solver per horizon length, warm-started from the previous cycle."""
+# constraint blocks of S rows each: (name, direction of the positions' coefficients, difference
+# operator, coefficient of the step's longitudinal slack)
+_BLOCKS = (("lateral_corridor", "normal", None, 0.0), ("longitudinal_upper", "tangent", None, -1.0),
+           ("longitudinal_lower", "tangent", None, 1.0), ("longitudinal_accel", "tangent", "d2", 0.0),
+           ("lateral_accel", "normal", "d2", 0.0), ("jerk", "tangent", "d3", 0.0), ("slack", None, None, 1.0))
+_SLACK_AXIS = 2
 
-    def __init__(self, steps: int, dt: float, limits: SmoothingLimits, weights: SmoothingWeights = SmoothingWeights()):
+
+MAX_ITERATE_RESIDUAL = 1e-3  # [m], on the corridor rows; accelerations and jerks are scaled to match
+
+
+class TrajectorySmoother:
+    """One OSQP solver per horizon length, warm-started from the previous cycle.
+
+    The longitudinal corridor is soft: a slack per step, penalised by slack_weight, lets the timing
+    move as far as the acceleration and jerk limits require (a planner that misjudges the current
+    speed proposes a schedule no car can follow), while the lateral corridor, which keeps the path
+    clear of the agents, and every kinematic limit stay hard. The verification step screens the
+    result again, so a timing that moved is never handed off unchecked."""
+
+    def __init__(self, steps: int, dt: float, limits: SmoothingLimits, weights: SmoothingWeights = SmoothingWeights(),
+                 slack_weight: float = 100.0):
         self.steps, self.dt, self.limits, self.weights = steps, dt, limits, weights
         d2, d3 = _difference_maps(steps, dt)
         self._d2_free, self._d3_free = d2[:, 2:], d3[:, 2:]  # columns of p_1..p_S
         self._d2_fixed, self._d3_fixed = d2[:, :2], d3[:, :2]  # columns of p_-1, p_0
         w = weights
         h = 2 * (w.track * np.eye(steps) + w.accel * self._d2_free.T @ self._d2_free + w.jerk * self._d3_free.T @ self._d3_free)
-        self._hessian_axis = h
-        self.P = sp.csc_matrix(sp.block_diag([h, h]))
+        self.P = sp.csc_matrix(sp.block_diag([h, h, 2 * slack_weight * np.eye(steps)]))
         self._pattern = self._constraint_pattern()
         self._solver: osqp.OSQP | None = None
 
-    def _constraint_pattern(self) -> tuple[np.ndarray, np.ndarray]:
-        """The nonzeros of A in a fixed order: 5 blocks of S rows (lateral corridor, longitudinal
-        corridor, longitudinal and lateral acceleration, jerk), each row touching the x and y columns
-        of the positions it reads. Returns (row, column) of every nonzero and fills the per-entry
-        block, step and difference coefficient used by build()."""
-        s = self.steps
-        rows, cols, blocks, steps, coeffs = [], [], [], [], []
-        for block in range(5):
-            op = {2: self._d2_free, 3: self._d2_free, 4: self._d3_free}.get(block)
-            for i in range(s):
-                span = [i] if op is None else np.flatnonzero(op[i]).tolist()
-                for c in span:
-                    # difference rows are scaled by dt^2 (accelerations) or dt^3 (jerks), as are their
-                    # bounds, so that every coefficient is O(1) and OSQP converges tightly
-                    coeff = 1.0 if op is None else op[i, c] * self._row_scale(block)
-                    rows += [block * s + i] * 2
-                    cols += [c, s + c]
-                    blocks += [block] * 2
-                    steps += [i] * 2
-                    coeffs += [coeff] * 2
-        self._entry_block, self._entry_step, self._entry_coeff = np.array(blocks), np.array(steps), np.array(coeffs)
-        self._entry_axis = np.tile([0, 1], len(rows) // 2)
-        return np.array(rows), np.array(cols)
+    def _row_scale(self, op: str | None) -> float:
+        # difference rows are scaled by dt^2 (accelerations) or dt^3 (jerks), as are their bounds, so
+        # that every coefficient is O(1) and OSQP converges tightly
+        return {"d2": self.dt ** 2, "d3": self.dt ** 3}.get(op, 1.0)
 
-    def _row_scale(self, block: int) -> float:
-        return 1.0 if block < 2 else (self.dt ** 2 if block < 4 else self.dt ** 3)
+    def _constraint_pattern(self) -> tuple[np.ndarray, np.ndarray]:
+        """The nonzeros of A in a fixed order, block by block (_BLOCKS), each row touching the x and y
+        columns of the positions it reads and its step's slack. Returns (row, column) of every nonzero
+        and keeps, per entry, its step, axis (0 x, 1 y, 2 slack), direction and coefficient for build()."""
+        s = self.steps
+        ops = {"d2": self._d2_free, "d3": self._d3_free}
+        rows, cols, steps, axes, dirs, coeffs = [], [], [], [], [], []
+        for block, (_, direction, op_name, slack) in enumerate(_BLOCKS):
+            op = ops.get(op_name)
+            for i in range(s):
+                row = block * s + i
+                if direction is not None:
+                    span = [i] if op is None else np.flatnonzero(op[i]).tolist()
+                    for c in span:
+                        coeff = 1.0 if op is None else op[i, c] * self._row_scale(op_name)
+                        rows += [row, row]
+                        cols += [c, s + c]
+                        steps += [i, i]
+                        axes += [0, 1]
+                        dirs += [direction, direction]
+                        coeffs += [coeff, coeff]
+                if slack:
+                    rows.append(row)
+                    cols.append(2 * s + i)
+                    steps.append(i)
+                    axes.append(_SLACK_AXIS)
+                    dirs.append("none")
+                    coeffs.append(slack)
+        self._entry_step, self._entry_axis = np.array(steps), np.array(axes)
+        self._entry_tangent = np.array([d == "tangent" for d in dirs])
+        self._entry_coeff = np.array(coeffs)
+        return np.array(rows), np.array(cols)
 
     def build(self, reference: np.ndarray, corridor: np.ndarray, speed0: float, accel0: float,
               curvature0: float, ref_speed: np.ndarray, ref_yaw: np.ndarray) -> QPProblem:
         """reference (S, 2) positions at dt..S dt; corridor (S,) lateral half widths [m]; ref_speed,
-        ref_yaw (S,) of the reference."""
+        ref_yaw (S,) of the reference. The current acceleration is clipped into the limits first (the
+        jerk limit could not otherwise bring it inside them in the first step)."""
         s, dt, lim, w = self.steps, self.dt, self.limits, self.weights
         tangent = np.stack([np.cos(ref_yaw), np.sin(ref_yaw)], -1)
         normal = np.stack([-tangent[:, 1], tangent[:, 0]], -1)
         fixed = np.array([[-speed0 * dt, 0.0], [0.0, 0.0]])  # p_-1, p_0
         a_const = self._d2_fixed @ fixed  # (S, 2)
+        accel0 = float(np.clip(accel0, -lim.max_brake, lim.max_accel))
         current_accel = np.array([accel0, speed0 ** 2 * curvature0])
         j_const = self._d3_fixed @ fixed
         j_const[0] -= current_accel / dt
         q_axis = [-2 * w.track * reference[:, k] + 2 * w.accel * self._d2_free.T @ a_const[:, k]
                   + 2 * w.jerk * self._d3_free.T @ j_const[:, k] for k in range(2)]
-        q = np.concatenate(q_axis)
-        # values in the pattern's order: the coefficient times the tangent (longitudinal rows) or the
-        # normal (lateral rows) at the row's step
-        along = np.isin(self._entry_block, (1, 2, 4))
-        direction = np.where(along[:, None], tangent[self._entry_step], normal[self._entry_step])
-        values = self._entry_coeff * direction[np.arange(len(direction)), self._entry_axis]
+        q = np.concatenate(q_axis + [np.zeros(s)])
+        # values in the pattern's order: the coefficient times the tangent or the normal at the row's
+        # step for position entries, the fixed coefficient for slack entries
+        direction = np.where(self._entry_tangent[:, None], tangent[self._entry_step], normal[self._entry_step])
+        is_slack = self._entry_axis == _SLACK_AXIS
+        component = direction[np.arange(len(direction)), np.minimum(self._entry_axis, 1)]
+        values = self._entry_coeff * np.where(is_slack, 1.0, component)
         rows, cols = self._pattern
-        A = sp.csc_matrix(sp.coo_matrix((values, (rows, cols)), shape=(5 * s, 2 * s)))
+        A = sp.csc_matrix(sp.coo_matrix((values, (rows, cols)), shape=(len(_BLOCKS) * s, 3 * s)))
         ref_n = (normal * reference).sum(-1)
         ref_t = (tangent * reference).sum(-1)
         a_t = (tangent * a_const).sum(-1)
         a_n = (normal * a_const).sum(-1)
         j_t = (tangent * j_const).sum(-1)
         lat_limit = np.minimum(lim.max_lateral_accel, lim.max_curvature * np.maximum(ref_speed, 0.5) ** 2)
-        sa, sj = self._row_scale(2), self._row_scale(4)
-        lower = np.concatenate([ref_n - corridor, ref_t - lim.corridor_lon_m, sa * (-lim.max_brake - a_t),
-                                sa * (-lat_limit - a_n), sj * (-lim.max_jerk - j_t)])
-        upper = np.concatenate([ref_n + corridor, ref_t + lim.corridor_lon_m, sa * (lim.max_accel - a_t),
-                                sa * (lat_limit - a_n), sj * (lim.max_jerk - j_t)])
+        sa, sj = self._row_scale("d2"), self._row_scale("d3")
+        inf = np.full(s, np.inf)
+        lower = np.concatenate([ref_n - corridor, -inf, ref_t - lim.corridor_lon_m, sa * (-lim.max_brake - a_t),
+                                sa * (-lat_limit - a_n), sj * (-lim.max_jerk - j_t), np.zeros(s)])
+        upper = np.concatenate([ref_n + corridor, ref_t + lim.corridor_lon_m, inf, sa * (lim.max_accel - a_t),
+                                sa * (lat_limit - a_n), sj * (lim.max_jerk - j_t), inf])
         return QPProblem(self.P, q, A, lower, upper)
 
     def solve(self, problem: QPProblem) -> SolverResult:
@@ -167,10 +199,22 @@ class TrajectorySmoother:
             self._solver = None
             return SolverResult("osqp", SolverStatus.FAILED, reason=f"osqp raised {type(exc).__name__}: {exc}",
                                 time_s=time.perf_counter() - started)
-        status = {1: SolverStatus.SOLVED, 2: SolverStatus.SOLVED_INACCURATE, -2: SolverStatus.MAX_ITERATIONS,
-                  -3: SolverStatus.INFEASIBLE, 3: SolverStatus.INFEASIBLE}.get(res.info.status_val, SolverStatus.FAILED)
-        solution = {"xy": res.x.reshape(2, self.steps).T.copy()} if status.usable and res.x is not None else {}
-        return SolverResult("osqp", status, solution, res.info.status, time.perf_counter() - started, int(res.info.iter))
+        text = str(res.info.status)
+        status = {"solved": SolverStatus.SOLVED, "solved inaccurate": SolverStatus.SOLVED_INACCURATE,
+                  "maximum iterations reached": SolverStatus.MAX_ITERATIONS}.get(
+            text, SolverStatus.INFEASIBLE if "infeasible" in text else SolverStatus.FAILED)
+        if status == SolverStatus.MAX_ITERATIONS and res.x is not None and res.info.prim_res < MAX_ITERATE_RESIDUAL:
+            # a nearly feasible last iterate is still a smoothed path; the MPC and the verification that
+            # follow enforce the limits exactly, so nothing unverified is handed off
+            status = SolverStatus.SOLVED_INACCURATE
+            text = f"maximum iterations reached, primal residual {res.info.prim_res:.2g}"
+        solution = {"xy": positions(res.x, self.steps)} if status.usable and res.x is not None else {}
+        return SolverResult("osqp", status, solution, text, time.perf_counter() - started, int(res.info.iter))
+
+
+def positions(z: np.ndarray, steps: int) -> np.ndarray:
+    """(S, 2) positions from a solution vector [x_1..x_S, y_1..y_S, slacks]."""
+    return np.asarray(z, float)[: 2 * steps].reshape(2, steps).T.copy()
 
 
 def solve_with_qpsolvers(problem: QPProblem, steps: int, solver: str) -> SolverResult:
@@ -188,7 +232,7 @@ def solve_with_qpsolvers(problem: QPProblem, steps: int, solver: str) -> SolverR
         return SolverResult(solver, SolverStatus.FAILED, reason=f"{type(exc).__name__}: {exc}", time_s=time.perf_counter() - started)
     if x is None:
         return SolverResult(solver, SolverStatus.INFEASIBLE, reason="no solution returned", time_s=time.perf_counter() - started)
-    return SolverResult(solver, SolverStatus.SOLVED, {"xy": np.asarray(x).reshape(2, steps).T.copy()},
+    return SolverResult(solver, SolverStatus.SOLVED, {"xy": positions(x, steps)},
                         time_s=time.perf_counter() - started)
 
 
@@ -212,5 +256,5 @@ def solve_with_casadi(problem: QPProblem, steps: int) -> SolverResult:
                             time_s=time.perf_counter() - started)
     if not ok:
         return SolverResult("casadi_qrqp", SolverStatus.FAILED, reason="qrqp did not converge", time_s=time.perf_counter() - started)
-    x = np.asarray(out["x"]).reshape(-1)
-    return SolverResult("casadi_qrqp", SolverStatus.SOLVED, {"xy": x.reshape(2, steps).T.copy()}, time_s=time.perf_counter() - started)
+    return SolverResult("casadi_qrqp", SolverStatus.SOLVED, {"xy": positions(np.asarray(out["x"]).reshape(-1), steps)},
+                        time_s=time.perf_counter() - started)

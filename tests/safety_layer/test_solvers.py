@@ -28,12 +28,15 @@ def test_constant_velocity_reference_is_its_own_smoothing():
     assert np.abs(result.solution["xy"] - ref).max() < 1e-4
 
 
-def test_zero_corridor_pins_the_solution_to_the_reference():
+def test_zero_corridor_pins_the_path_and_the_soft_timing_stays_close():
     smoother = TrajectorySmoother(S, DT, SmoothingLimits(**{**LIMITS.__dict__, "corridor_lon_m": 0.0}))
     d = _lane_change()
     result = smoother.solve(smoother.build(d.xy[0, 1:], np.zeros(S), 20.0, 0.0, 0.0, d.speed[0, 1:], d.yaw[0, 1:]))
     assert result.ok
-    assert np.abs(result.solution["xy"] - d.xy[0, 1:]).max() < 1e-3
+    offset = result.solution["xy"] - d.xy[0, 1:]
+    normal = np.stack([-np.sin(d.yaw[0, 1:]), np.cos(d.yaw[0, 1:])], -1)
+    assert np.abs((offset * normal).sum(-1)).max() < 1e-4  # the lateral corridor is hard
+    assert np.abs(offset).max() < 0.05  # the longitudinal one is soft, and a feasible reference needs little
 
 
 def test_osqp_qpsolvers_and_casadi_agree_on_a_smoothing_problem():
