@@ -165,11 +165,19 @@ class HighwayEnvSimulator:
                 return np.asarray(lane.position(s + remaining, 0.0), float)
             remaining -= max(lane.length - s, 0.0)
             try:
-                index = network.next_lane(index, route=list(self.route), position=self.ego.position)
+                index = network.next_lane(index, route=self._route_from(index), position=self.ego.position)
             except (KeyError, IndexError, ValueError):
                 break
             lane, s = network.get_lane(index), 0.0
         return np.asarray(lane.position(lane.length, 0.0), float)
+
+    def _route_from(self, index) -> list:
+        """The route's lanes from the one at `index` on (highway-env's next_lane expects the route to
+        start at the current road; a route already passed would only make it log complaints)."""
+        for k, lane in enumerate(self.route):
+            if tuple(lane[:2]) == tuple(index[:2]):
+                return list(self.route[k:])
+        return []
 
     def truth_agents(self, steps: int = 6, dt: float = 0.5) -> PredictedAgents:
         """The other road users in the ego frame, with constant-velocity futures (one mode)."""
