@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -155,6 +156,15 @@ def _frame_image(obs: Observation, step):
     return image
 
 
+def _init_worker(threads: int) -> None:
+    """Each episode process gets its share of the cores: torch's default of one thread per core in
+    every process oversubscribes the machine, and its spinning threads then slow a 10 ms forward
+    pass a hundredfold."""
+    import torch
+
+    torch.set_num_threads(threads)
+
+
 def _worker(args):
     spec, reference, out_dir = args
     path = Path(out_dir) / "episodes" / f"{spec.name}.json"
@@ -180,7 +190,8 @@ def run(scenes, seeds, planners, checkpoint: str, out_dir: str | Path, workers: 
 
     ctx = mp.get_context("spawn")
     results: list[dict] = []
-    with ctx.Pool(workers) as pool:
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(threads,)) as pool:
         experts = [(spec("expert", s, d, k), None, out_dir) for k, (s, d) in enumerate(pairs)]
         expert_results = list(tqdm(pool.imap(_worker, experts), total=len(experts), desc="expert", disable=not progress))
         results += expert_results

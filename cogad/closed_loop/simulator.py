@@ -220,6 +220,8 @@ class HighwayEnvSimulator:
         """Apply one 0.1 s control, ego frame convention (steering > 0 turns left) [m/s^2, rad]."""
         if self.ego.__class__.__name__ == "Vehicle":
             a = float(np.clip(accel, -MAX_ACCEL, MAX_ACCEL))
+            # highway-env integrates speed without a floor: braking at a standstill would reverse the car
+            a = max(a, -float(self.ego.speed) / SIM_DT_S)
             # highway-env's heading grows toward its +y, which is our right: the sign flips
             self.ego.act({"acceleration": a, "steering": float(-np.clip(steering, -MAX_STEERING, MAX_STEERING))})
         before = float(self.ego.speed)
