@@ -65,7 +65,7 @@ class BicycleMpc:
         opti.solver("sqpmethod", {"expand": True, "qpsol": "qrqp", "max_iter": max_iterations, "print_header": False,
                                   "print_iteration": False, "print_time": False, "print_status": False, "error_on_fail": False,
                                   "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False,
-                                                    "max_iter": 200}})
+                                                    "max_iter": 50}})
         self._function = opti.to_function("bicycle_mpc", [x0, u_prev, ref, X, U], [X, U])
         self._warm: tuple[np.ndarray, np.ndarray] | None = None
 
