@@ -129,7 +129,7 @@ def cmd_plan(args) -> int:
         keep = sample.map_mask & (sample.map_classes == MapClass.BOUNDARY)
         boundaries = RoadBoundaries(sample.map_points[keep].astype(float))
     speed, accel, yaw_rate = (float(v) for v in sample.ego_state)
-    ego = EgoState(speed=speed, accel=accel, curvature=yaw_rate / speed if speed > 0.5 else 0.0)
+    ego = EgoState.from_yaw_rate(speed, accel, yaw_rate)
     result = planner.plan(sample.raster, int(sample.command), ego, boundaries)
     h = result.handoff
     body = {"schema": "cogad.plan/1", "data": str(args.data), "split": args.split, "index": args.index,

@@ -63,6 +63,13 @@ def headings_from_velocity(vx: np.ndarray, vy: np.ndarray, speed: np.ndarray, in
     return np.unwrap(yaw, axis=1)
 
 
+def curvature_of(vel: np.ndarray, acc: np.ndarray, speed: np.ndarray) -> np.ndarray:
+    """Signed curvature [1/m] of a motion from its velocity and acceleration (..., 2); zero below a
+    crawl, where the heading itself is undefined."""
+    cross = vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]
+    return np.where(speed > CRAWL_SPEED, cross / np.maximum(speed, CRAWL_SPEED) ** 3, 0.0)
+
+
 def from_positions(t: np.ndarray, xy: np.ndarray, initial_yaw: float | np.ndarray = 0.0) -> DenseTrajectories:
     """Derive heading, speed, acceleration, jerk and curvature from sampled positions (N, S+1, 2)."""
     dt = float(t[1] - t[0])
@@ -70,8 +77,7 @@ def from_positions(t: np.ndarray, xy: np.ndarray, initial_yaw: float | np.ndarra
     acc = np.gradient(vel, dt, axis=1)
     speed = np.linalg.norm(vel, axis=-1)
     yaw = headings_from_velocity(vel[..., 0], vel[..., 1], speed, initial_yaw)
-    cross = vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]
-    curvature = np.where(speed > CRAWL_SPEED, cross / np.maximum(speed, CRAWL_SPEED) ** 3, 0.0)
+    curvature = curvature_of(vel, acc, speed)
     along = np.gradient(speed, dt, axis=1)
     jerk = np.gradient(along, dt, axis=1)
     return DenseTrajectories(t, xy, yaw, speed, along, jerk, curvature)
@@ -96,9 +102,7 @@ def densify(waypoints: np.ndarray, waypoint_dt: float, speed0: float, dt: float,
     vel, acc = spline(t, 1), spline(t, 2)
     speed = np.linalg.norm(vel, axis=-1)
     yaw = headings_from_velocity(vel[..., 0], vel[..., 1], speed)
-    cross = vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]
-    safe_speed = np.maximum(speed, CRAWL_SPEED)
-    curvature = np.where(speed > CRAWL_SPEED, cross / safe_speed ** 3, 0.0)
-    along = np.where(speed > CRAWL_SPEED, (vel * acc).sum(-1) / safe_speed, np.linalg.norm(acc, axis=-1))
+    curvature = curvature_of(vel, acc, speed)
+    along = np.where(speed > CRAWL_SPEED, (vel * acc).sum(-1) / np.maximum(speed, CRAWL_SPEED), np.linalg.norm(acc, axis=-1))
     jerk = np.gradient(along, dt, axis=1)
     return DenseTrajectories(t, xy, yaw, speed, along, jerk, curvature)

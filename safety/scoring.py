@@ -25,14 +25,20 @@ MAX_YAW_RATE = 0.95
 MAX_YAW_ACCEL = 1.93
 
 
+def within_comfort_bounds(accel: np.ndarray, jerk: np.ndarray, lateral_accel: np.ndarray, yaw_rate: np.ndarray,
+                          yaw_accel: np.ndarray | None = None) -> np.ndarray:
+    """Elementwise: longitudinal acceleration and jerk, lateral acceleration, yaw rate (and, where
+    given, yaw acceleration) within the nuPlan comfort bounds."""
+    ok = ((accel >= LON_ACCEL_BOUNDS[0]) & (accel <= LON_ACCEL_BOUNDS[1]) & (np.abs(lateral_accel) <= MAX_LAT_ACCEL)
+          & (np.abs(jerk) <= MAX_LON_JERK) & (np.abs(yaw_rate) <= MAX_YAW_RATE))
+    return ok if yaw_accel is None else ok & (np.abs(yaw_accel) <= MAX_YAW_ACCEL)
+
+
 def comfort_share(dense: DenseTrajectories) -> np.ndarray:
     """(N,) share of samples (after the present) within the nuPlan comfort bounds."""
-    a, j = dense.accel[:, 1:], dense.jerk[:, 1:]
-    lat = np.abs(dense.lateral_accel[:, 1:])
-    yaw_rate = np.abs(dense.speed[:, 1:] * dense.curvature[:, 1:])
-    ok = ((a >= LON_ACCEL_BOUNDS[0]) & (a <= LON_ACCEL_BOUNDS[1]) & (lat <= MAX_LAT_ACCEL)
-          & (np.abs(j) <= MAX_LON_JERK) & (yaw_rate <= MAX_YAW_RATE))
-    return ok.mean(1) if ok.shape[1] else np.ones(len(a))
+    ok = within_comfort_bounds(dense.accel[:, 1:], dense.jerk[:, 1:], dense.lateral_accel[:, 1:],
+                               dense.speed[:, 1:] * dense.curvature[:, 1:])
+    return ok.mean(1) if ok.shape[1] else np.ones(len(ok))
 
 
 @dataclass(frozen=True)

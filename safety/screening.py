@@ -270,7 +270,7 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
         keep = order[np.r_[True, (ci[order][1:] != ci[order][:-1]) | (ti[order][1:] != ti[order][:-1])]] if len(order) else order
         ci, ti, si = ci[keep], ti[keep], si[keep]
         bound = _disc_bound(ego, tracks, ci, ti, si, ego_length, ego_width)
-        _clearances(world, ego, tracks, ci, ti, si, bound, collides, clearance)
+        _clearances(world, ego, tracks, ci, ti, si, bound, clearance)
     clearance[collides] = 0.0
     return ScreeningResult(collides, first, hit_agent, hit_mode, risk, clearance, first.copy(), world.calls,
                            time.perf_counter() - started)
@@ -312,11 +312,9 @@ def _confirm_collisions(world: _FclWorld, ego: DenseTrajectories, tracks: AgentT
         risk[c] = 1.0 - np.prod([1.0 - min(w, 1.0) for w in per_agent.values()])
 
 
-def _clearances(world: _FclWorld, ego: DenseTrajectories, tracks: AgentTracks, ci, ti, si, bound, collides,
-                clearance) -> None:
-    """Exact minimum FCL distance per collision-free candidate, branch and bound over the lower bounds."""
-    free = ~collides[ci]
-    ci, ti, si, bound = ci[free], ti[free], si[free], bound[free]
+def _clearances(world: _FclWorld, ego: DenseTrajectories, tracks: AgentTracks, ci, ti, si, bound, clearance) -> None:
+    """Exact minimum FCL distance per candidate of the near pairs given (those of the collision-free
+    candidates), branch and bound over the lower bounds."""
     if len(ci) == 0:
         return
     order = np.lexsort((bound, ci))

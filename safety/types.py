@@ -47,6 +47,12 @@ class EgoState:
     curvature: float = 0.0
     steering: float = 0.0
 
+    @classmethod
+    def from_yaw_rate(cls, speed: float, accel: float, yaw_rate: float) -> "EgoState":
+        """From the speed [m/s] and the measured yaw rate [rad/s]: curvature = yaw rate / speed, and
+        zero below 0.5 m/s, where that quotient is noise."""
+        return cls(speed=speed, accel=accel, curvature=yaw_rate / speed if speed > 0.5 else 0.0)
+
     def sanitised(self, vehicle: VehicleParams) -> tuple["EgoState", list[str]]:
         """A finite state inside the vehicle's envelope, and the reasons for each change made."""
         reasons, values = [], {}

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safety.scoring import LON_ACCEL_BOUNDS, MAX_LAT_ACCEL, MAX_LON_JERK, MAX_YAW_ACCEL, MAX_YAW_RATE
+from safety.scoring import within_comfort_bounds
 
 VEHICLE_PENALTY = 0.6  # Bench2Drive, collision with a vehicle
 OFF_ROAD_PENALTY = 0.65  # Bench2Drive's static-object penalty, our stand-in for leaving the road
@@ -42,10 +42,7 @@ def comfort_share(speed: np.ndarray, yaw: np.ndarray, dt: float = DT, window: in
     jerk = np.gradient(accel, dt)
     yaw_rate = np.gradient(yaw, dt)
     yaw_accel = np.gradient(yaw_rate, dt)
-    lateral = speed * yaw_rate
-    ok = ((accel >= LON_ACCEL_BOUNDS[0]) & (accel <= LON_ACCEL_BOUNDS[1]) & (np.abs(lateral) <= MAX_LAT_ACCEL)
-          & (np.abs(jerk) <= MAX_LON_JERK) & (np.abs(yaw_rate) <= MAX_YAW_RATE)
-          & (np.abs(yaw_accel) <= MAX_YAW_ACCEL))
+    ok = within_comfort_bounds(accel, jerk, speed * yaw_rate, yaw_rate, yaw_accel)
     windows = np.lib.stride_tricks.sliding_window_view(ok, window).all(-1)
     return float(windows.mean())
 

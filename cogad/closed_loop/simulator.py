@@ -133,8 +133,7 @@ class HighwayEnvSimulator:
         yaw_rate = 0.0
         if len(frames) >= 2:
             yaw_rate = float(np.angle(np.exp(1j * (frames[-1].ego_yaw - frames[-2].ego_yaw)))) / SIM_DT_S
-        curvature = yaw_rate / pose.speed if pose.speed > 0.5 else 0.0
-        ego = EgoState(speed=max(pose.speed, 0.0), accel=self._accel, curvature=curvature)
+        ego = EgoState.from_yaw_rate(max(pose.speed, 0.0), self._accel, yaw_rate)
         return Observation(raster, int(self.command()), ego, self.truth_agents(), self.boundaries(), self.centreline(),
                            self.time_s)
 

@@ -66,7 +66,7 @@ class _RefinedRecorder:
 
     def add(self, out, b: int, raw_xy: np.ndarray, ego_state: np.ndarray) -> None:
         speed, accel, yaw_rate = (float(v) for v in ego_state)
-        ego = EgoState(speed=max(speed, 0.0), accel=accel, curvature=yaw_rate / speed if speed > 0.5 else 0.0)
+        ego = EgoState.from_yaw_rate(max(speed, 0.0), accel, yaw_rate)
         candidates, agents = to_safety_inputs(out, b)
         h = self.safety.plan(candidates, ego, agents)
         self.statuses[h.status.value] = self.statuses.get(h.status.value, 0) + 1
