@@ -88,7 +88,8 @@ def cmd_bench_data(args) -> int:
 
 def cmd_eval_open_loop(args) -> int:
     from cogad.checkpoint import load_model
-    from cogad.evaluation.open_loop import evaluate, format_table, write_json_atomic
+    from cogad.data.shards import write_json_atomic
+    from cogad.evaluation.open_loop import evaluate, format_table
 
     from safety.pipeline import SafetyLayer
 
@@ -103,14 +104,14 @@ def cmd_eval_open_loop(args) -> int:
     result["checkpoint"] = str(args.checkpoint)
     print(format_table(result))
     if args.out:
-        print(f"wrote {write_json_atomic(result, args.out)}")
+        print(f"wrote {write_json_atomic(args.out, result)}")
     return EXIT_OK
 
 
 def cmd_plan(args) -> int:
     from cogad.data.road_map import MapClass
     from cogad.data.shards import ShardReader
-    from cogad.evaluation.open_loop import write_json_atomic
+    from cogad.data.shards import write_json_atomic
     from cogad.stack import NetworkPlanner
     from safety.types import EgoState, RoadBoundaries
 
@@ -139,7 +140,7 @@ def cmd_plan(args) -> int:
     print(f"status {h.status.value} {list(h.reasons)}; selected candidate {h.selected}; "
           f"{len(h.t)} points over {h.duration:.2f} s; network {result.network_s * 1e3:.1f} ms, "
           f"safety {h.timings_s.get('total', sum(v for k, v in h.timings_s.items() if k != 'network')) * 1e3:.1f} ms")
-    print(f"wrote {write_json_atomic(body, args.out)}")
+    print(f"wrote {write_json_atomic(args.out, body)}")
     if args.figure:
         from cogad.visualise import plot_plan
 

@@ -20,7 +20,7 @@ from cogad.closed_loop.controller import PurePursuit
 from cogad.closed_loop.metrics import EpisodeTrace, episode_scores
 from cogad.closed_loop.planners import PLANNERS, ConstantVelocityPlanner, CogadRawPlanner, CogadSafePlanner, ExpertPlanner
 from cogad.closed_loop.simulator import HighwayEnvSimulator, Observation
-from cogad.evaluation.open_loop import write_json_atomic
+from cogad.data.shards import write_json_atomic
 
 SCHEMA = "cogad.closed_loop/1"
 
@@ -171,7 +171,7 @@ def _worker(args):
     if path.exists():
         return json.loads(path.read_text())
     result = run_episode(spec, reference)
-    write_json_atomic(result, path)
+    write_json_atomic(path, result)
     return result
 
 
@@ -200,7 +200,7 @@ def run(scenes, seeds, planners, checkpoint: str, out_dir: str | Path, workers: 
                   for k, (s, d) in enumerate(pairs)]
         results += list(tqdm(pool.imap(_worker, others), total=len(others), desc="planners", disable=not progress))
     summary = summarise(results, [p for p in planners])
-    write_json_atomic({"schema": SCHEMA, "summary": summary, "episodes": results}, out_dir / "summary.json")
+    write_json_atomic(out_dir / "summary.json", {"schema": SCHEMA, "summary": summary, "episodes": results})
     return summary
 
 

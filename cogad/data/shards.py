@@ -33,13 +33,15 @@ class DatasetError(RuntimeError):
     """A dataset folder, manifest or shard that cannot be used; the message says what to do."""
 
 
-def write_json_atomic(path: Path, payload: dict) -> None:
-    """Write JSON through a temporary file and an atomic rename."""
+def write_json_atomic(path: Path, payload: dict) -> Path:
+    """Write JSON through a temporary file (unique, so parallel writers never share one) and an atomic
+    rename. Returns the path. The data engine and every evaluation output write through it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
     tmp.write_text(json.dumps(payload, indent=2, sort_keys=True) + "\n")
     os.replace(tmp, path)
+    return path
 
 
 def _sha256(path: Path) -> str:

@@ -8,7 +8,6 @@ scores (cogad/evaluation/perception_scores.py).
 """
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -188,12 +187,3 @@ def format_table(result: dict) -> str:
     lines.append(f"map mAP (Chamfer, 0.5/1.0/1.5 m): {result['map']['mAP']:.3f} ("
                  + ", ".join(f"{k} {v['mAP']:.3f}" for k, v in result["map"]["per_class"].items()) + ")")
     return "\n".join(lines)
-
-
-def write_json_atomic(result: dict, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(result, indent=1, allow_nan=True))
-    tmp.replace(path)
-    return path
