@@ -90,14 +90,17 @@ class NetworkPlanner:
         return self.model(x, cmd, ego_speed)
 
     def plan(self, raster: np.ndarray, command: int, ego: EgoState, boundaries: RoadBoundaries | None = None,
-             agents: PredictedAgents | None = None) -> SafePlan:
+             agents: PredictedAgents | None = None, previous: Trajectory | None = None,
+             lane: np.ndarray | None = None) -> SafePlan:
         """One tick. agents: screen against these (e.g. the simulator's ground truth, for diagnosis)
-        instead of the network's own predictions."""
+        instead of the network's own predictions; previous: the last hand-off moved into this tick;
+        lane: the ego lane's centre line ahead (K, 2), where a fallback stops (see SafetyLayer.plan)."""
         start = time.perf_counter()
         out = self.network(raster, command, ego.speed)
         intent, mode, traj = out.select(self.mode, self.temperature, self.generator)
         network_s = time.perf_counter() - start
         candidates, predicted = to_safety_inputs(out)
-        handoff = self.safety.plan(candidates, ego, agents if agents is not None else predicted, boundaries)
+        handoff = self.safety.plan(candidates, ego, agents if agents is not None else predicted, boundaries,
+                                   previous, lane)
         handoff.timings_s["network"] = network_s
         return SafePlan(traj[0].numpy().astype(float), int(intent[0]), int(mode[0]), handoff, network_s, out)

@@ -26,7 +26,10 @@ class SafetyConfig:
     margins inflate the ego box; agent modes below min_mode_prob and agents below min_confidence are
     not screened. near_distance_m: pairs closer than this get an exact FCL distance for the clearance.
     max_refine_attempts: how many candidates refinement may try before the fallback.
-    time_budget_s: the whole tick's budget; when spent, the best verified result so far is returned."""
+    time_budget_s: the whole tick's budget; when spent, the best verified result so far is returned.
+    max_plan_reuse_s: how long the last verified plan may be followed (stitched and screened again)
+    while no new candidate passes; the ego must be within reuse_tolerance_m and reuse_speed_tolerance
+    [m/s] of it."""
 
     dt: float = 0.1
     horizon_s: float = 3.0
@@ -42,6 +45,9 @@ class SafetyConfig:
     max_refine_attempts: int = 3
     time_budget_s: float = 0.08
     use_mpc: bool = True
+    max_plan_reuse_s: float = 1.5
+    reuse_tolerance_m: float = 0.75
+    reuse_speed_tolerance: float = 1.5
     weights: ScoreWeights = ScoreWeights()
 
     @property
@@ -57,3 +63,6 @@ class SafetyConfig:
             raise ValueError("SafetyConfig.dt, handoff_dt and horizon_s must be > 0")
         if self.handoff_horizon_s < self.horizon_s:
             raise ValueError("SafetyConfig.handoff_horizon_s must be >= horizon_s")
+        if self.max_plan_reuse_s > self.handoff_horizon_s - self.horizon_s:
+            raise ValueError("SafetyConfig.max_plan_reuse_s must leave a whole horizon_s of the reused plan: "
+                             "keep it <= handoff_horizon_s - horizon_s")

@@ -12,7 +12,8 @@ import numpy as np
 class PlanStatus(str, Enum):
     REFINED_NOMINAL = "refined_nominal"  # the best-scored candidate, refined and verified
     OTHER_CANDIDATE = "other_candidate"  # a lower-ranked candidate, refined and verified
-    FALLBACK = "fallback"  # minimal-risk stop along the current path
+    PREVIOUS_PLAN = "previous_plan"  # the last verified plan, stitched into this tick and verified again
+    FALLBACK = "fallback"  # minimal-risk stop, along the lane when one is given, else the current path
 
 
 POINT_FIELDS = ("t", "x", "y", "yaw", "speed", "accel", "jerk", "curvature", "steering")
@@ -53,9 +54,10 @@ class Trajectory:
     steering: np.ndarray
     status: PlanStatus
     reasons: tuple[str, ...] = ()
-    selected: int = -1  # index of the input candidate followed (-1 for the fallback)
+    selected: int = -1  # index of the input candidate followed (-1 for the fallback and a previous plan)
     verdicts: tuple[CandidateVerdict, ...] = ()
     timings_s: dict[str, float] = field(default_factory=dict)
+    age_s: float = 0.0  # how long ago the plan was made (> 0 only for a stitched previous plan)
 
     @property
     def duration(self) -> float:
@@ -72,6 +74,21 @@ class Trajectory:
         """The point at time_s [s] (linear interpolation, clamped to the ends; yaw unwrapped)."""
         t = float(np.clip(time_s, self.t[0], self.t[-1]))
         return {f: float(np.interp(t, self.t, getattr(self, f))) for f in POINT_FIELDS}
+
+    def moved(self, x: float, y: float, yaw: float, elapsed_s: float) -> "Trajectory":
+        """This trajectory seen from a later tick: the ego now stands at (x, y, yaw) of this
+        trajectory's frame, elapsed_s after it was planned. Points before now are dropped, t starts at
+        0 again, and age_s grows by elapsed_s. (Stitching, as Apollo's planner does across cycles.)"""
+        t = self.t[self.t >= elapsed_s - 1e-9]
+        if len(t) == 0 or t[0] > elapsed_s + 1e-9:
+            t = np.r_[elapsed_s, t]
+        values = {f: np.interp(t, self.t, getattr(self, f)) for f in POINT_FIELDS if f not in ("t", "yaw")}
+        plan_yaw = np.interp(t, self.t, np.unwrap(self.yaw))
+        c, s = np.cos(yaw), np.sin(yaw)
+        dx, dy = values.pop("x") - x, values.pop("y") - y
+        return Trajectory(t - elapsed_s, c * dx + s * dy, -s * dx + c * dy, plan_yaw - yaw, status=self.status,
+                          reasons=self.reasons, selected=self.selected, verdicts=(), timings_s={},
+                          age_s=self.age_s + elapsed_s, **values)
 
     def feed(self, controller_dt: float | None = None):
         """Iterate the points a controller polls, one per tick of controller_dt (default: the
@@ -116,6 +133,6 @@ class Trajectory:
             return None if isinstance(v, float) and not np.isfinite(v) else v
         body = {f: [float(v) for v in getattr(self, f)] for f in POINT_FIELDS}
         body.update(status=self.status.value, reasons=list(self.reasons), selected=self.selected,
-                    timings_s=self.timings_s,
+                    timings_s=self.timings_s, age_s=self.age_s,
                     verdicts=[{k: clean(v) for k, v in vars(vd).items()} for vd in self.verdicts])
         return json.dumps(body)

@@ -3,7 +3,9 @@ can be tested alone; this module only runs them in order, keeps time, and never 
 
     1 validate  2 densify  3 screen (FCL, road)  4 score + select
     5 refine (OSQP / qpsolvers path smoothing, ruckig speed profile, casadi bicycle MPC)
-    6 verify (FCL again, every kinematic limit)  7 fall back  8 hand off
+    6 verify (FCL again, every kinematic limit)
+    6b when nothing new passes: the last verified plan, stitched into this tick and verified again
+    7 fall back (a stop in the lane, or along the current path)  8 hand off
 
 Refinement of one candidate: the QP smooths its positions inside a corridor no wider than its
 clearance to the agents; ruckig times the smoothed path from the current speed and acceleration to
@@ -28,6 +30,8 @@ from safety.road import boundary_points, first_boundary_crossing
 from safety.scoring import Scores, score_candidates
 from safety.screening import AgentTracks, ScreeningResult, agent_tracks, screen
 from safety.smoothing import SmoothingLimits, TrajectorySmoother
+from safety.stitching import extended, resampled, reuse_problem
+from safety.stop_path import arc_path, lane_path
 from safety.types import Candidates, EgoState, PredictedAgents, RoadBoundaries, VehicleParams
 from safety.validate import validate_inputs
 
@@ -95,21 +99,28 @@ class SafetyLayer:
 
     # ---- the pipeline -------------------------------------------------------------------------
     def plan(self, candidates: Candidates, ego: EgoState, agents: PredictedAgents | None = None,
-             boundaries: RoadBoundaries | None = None) -> Trajectory:
+             boundaries: RoadBoundaries | None = None, previous: Trajectory | None = None,
+             lane: np.ndarray | None = None) -> Trajectory:
+        """previous: the last hand-off, already moved into this tick (Trajectory.moved), followed
+        again when no new candidate passes; lane: (K, 2) [m] the centre line of the ego's lane ahead,
+        where the fallback stops (else it stops along the current curvature)."""
         started = time.perf_counter()
         timings: dict[str, float] = {}
         try:
-            return self._plan(candidates, ego, agents, boundaries, started, timings)
+            return self._plan(candidates, ego, agents, boundaries, previous, lane, started, timings)
         except Exception as exc:  # the control loop must get a trajectory, whatever happened
             safe_ego = ego.sanitised(self.vehicle)[0] if isinstance(ego, EgoState) else EgoState(0.0)
-            return self.fallback(safe_ego, (f"internal_error:{type(exc).__name__}:{exc}",), (), timings)
+            try:
+                return self.fallback(safe_ego, (f"internal_error:{type(exc).__name__}:{exc}",), (), timings, lane=lane)
+            except Exception:  # not even the lane could be used: stop along the current path
+                return self.fallback(safe_ego, (f"internal_error:{type(exc).__name__}:{exc}",), (), timings)
 
     def _tick(self, timings: dict, name: str, since: float) -> float:
         now = time.perf_counter()
         timings[name] = now - since
         return now
 
-    def _plan(self, candidates, ego, agents, boundaries, started, timings) -> Trajectory:
+    def _plan(self, candidates, ego, agents, boundaries, previous, lane, started, timings) -> Trajectory:
         cfg, veh = self.config, self.vehicle
         ego, reasons = ego.sanitised(veh)
         reasons = list(reasons)
@@ -122,13 +133,15 @@ class SafetyLayer:
         dense = densify(val.candidates.waypoints, val.candidates.dt, ego.speed, cfg.dt, cfg.horizon_s) \
             if val.candidates.count else None
         mark = self._tick(timings, "densify", mark)
+        road_points = boundary_points(boundaries)
         if dense is None or dense.count == 0:
             verdicts = self._verdicts(candidates, val, None, None, None, {})
-            return self.fallback(ego, tuple(reasons + ["no_valid_candidates"]), verdicts, timings)
+            tracks = agent_tracks(val.agents, np.arange(cfg.steps + 1) * cfg.dt, cfg.min_confidence, cfg.min_mode_prob)
+            return self._last_resort(ego, previous, lane, tracks, road_points, reasons + ["no_valid_candidates"],
+                                     verdicts, timings, started, urgent=False)
         # 3 screen
         tracks = agent_tracks(val.agents, dense.t, cfg.min_confidence, cfg.min_mode_prob)
         screening = screen(dense, tracks, *self._screen_box, cfg.near_distance_m)
-        road_points = boundary_points(boundaries)
         crossing = first_boundary_crossing(dense, road_points, veh.length, veh.width)
         mark = self._tick(timings, "screen", mark)
         # 4 score and select
@@ -160,7 +173,35 @@ class SafetyLayer:
             reasons.append("refinement_failed_for_all_attempts")
         verdicts = self._verdicts(candidates, val, screening, scores, crossing, failures)
         urgent = bool(screening.collides.all())
-        return self.fallback(ego, tuple(reasons), verdicts, timings, urgent=urgent)
+        return self._last_resort(ego, previous, lane, tracks, road_points, reasons, verdicts, timings, started, urgent)
+
+    # ---- 6b the previous plan, then 7 ---------------------------------------------------------
+    def _last_resort(self, ego, previous, lane, tracks, road_points, reasons, verdicts, timings, started,
+                     urgent) -> Trajectory:
+        if previous is not None:
+            mark = time.perf_counter()
+            why = self._check_previous(previous, ego, tracks, road_points)
+            self._tick(timings, "previous_plan", mark)
+            if why is None:
+                timings["total"] = time.perf_counter() - started
+                return extended(previous, self.config.handoff_horizon_s, self.config.handoff_dt, PlanStatus.PREVIOUS_PLAN,
+                                tuple(reasons), timings)
+            reasons = list(reasons) + [f"previous_plan_rejected:{why}"]
+        return self.fallback(ego, tuple(reasons), verdicts, timings, urgent=urgent, lane=lane)
+
+    def _check_previous(self, previous: Trajectory, ego: EgoState, tracks: AgentTracks, road_points: np.ndarray) -> str | None:
+        """None when the stitched previous plan is still safe to follow, else why not."""
+        cfg, veh = self.config, self.vehicle
+        why = reuse_problem(previous, ego.speed, cfg.horizon_s, cfg.max_plan_reuse_s, cfg.reuse_tolerance_m,
+                            cfg.reuse_speed_tolerance)
+        if why is not None:
+            return why
+        dense = resampled(previous, np.arange(cfg.steps + 1) * cfg.dt)
+        if screen(dense, tracks, *self._screen_box, cfg.near_distance_m).collides[0]:
+            return "collides"
+        if np.isfinite(first_boundary_crossing(dense, road_points, veh.length, veh.width)[0]):
+            return "leaves_road"
+        return None
 
     # ---- 5 refine ----------------------------------------------------------------------------
     def _refine(self, one: DenseTrajectories, ego: EgoState, screening: ScreeningResult, local: int,
@@ -243,9 +284,10 @@ class SafetyLayer:
 
     # ---- 7 fall back -------------------------------------------------------------------------
     def fallback(self, ego: EgoState, reasons: tuple[str, ...], verdicts: tuple = (), timings: dict | None = None,
-                 urgent: bool = False) -> Trajectory:
-        """Brake to a stop along the current path (its curvature held) with ruckig, under the
-        comfortable limits, or the emergency ones when every candidate collides."""
+                 urgent: bool = False, lane: np.ndarray | None = None) -> Trajectory:
+        """Brake to a stop with ruckig, under the comfortable limits, or the emergency ones when every
+        candidate collides: in the lane when its centre line is given and the ego is on it, else
+        along the current path (its curvature held)."""
         veh, cfg = self.vehicle, self.config
         timings = dict(timings or {})
         mark = time.perf_counter()
@@ -265,14 +307,15 @@ class SafetyLayer:
             j = np.gradient(a, cfg.handoff_dt)
             reasons = reasons + (f"fallback_profile_{profile.reason}",)
         kappa = float(np.clip(ego.curvature, -veh.max_curvature, veh.max_curvature))
-        yaw = kappa * s
-        if abs(kappa) > 1e-6:
-            x, y = np.sin(yaw) / kappa, (1 - np.cos(yaw)) / kappa
-        else:
-            x, y = s, np.zeros_like(s)
-        steer = np.full_like(t, np.arctan(veh.wheelbase * kappa))
+        geometry, why = lane_path(s, lane, ego.speed) if lane is not None else (None, "")
+        if geometry is None:
+            geometry = arc_path(s, kappa)
+            reasons = reasons + ((f"fallback_{why}",) if why else ())
+        x, y, yaw, curvature = geometry
+        curvature = np.clip(curvature, -veh.max_curvature, veh.max_curvature)
+        steer = np.arctan(veh.wheelbase * curvature)
         timings["fallback"] = time.perf_counter() - mark
-        return Trajectory(t, x, y, yaw, v, a, j, np.full_like(t, kappa), steer, PlanStatus.FALLBACK,
+        return Trajectory(t, x, y, yaw, v, a, j, curvature, steer, PlanStatus.FALLBACK,
                           tuple(reasons), -1, tuple(verdicts), timings)
 
     # ---- 8 hand off --------------------------------------------------------------------------

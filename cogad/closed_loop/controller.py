@@ -1,15 +1,22 @@
 """Tracking controller: the hand-off trajectory to the simulator's continuous action, so that every
 planner reaches the simulator through the same hand-off a vehicle would use.
 
-Pure pursuit for steering (look-ahead growing with speed), and the trajectory's own acceleration
-plus a proportional speed correction for the throttle. The curvature becomes highway-env's steering
-through its bicycle model (yaw rate = v sin(beta) / (L / 2), beta = atan(tan(delta) / 2)).
+Pure pursuit for steering (look-ahead growing with speed); for the throttle, the acceleration that
+brings the car to the trajectory's speed a short time ahead (the plan's own acceleration when the car
+is on its profile, a correction when it is not). Both commands are rate-limited against the measured
+state, as a vehicle's controller is: the acceleration by a jerk limit, the curvature by a yaw-
+acceleration limit, both inside the nuPlan comfort bounds, so that a plan that changes from one tick
+to the next does not become a jolt. A plan that brakes harder than comfort allows (an emergency stop)
+lifts the jerk limit. The curvature becomes highway-env's steering through its bicycle model
+(yaw rate = v sin(beta) / (L / 2), beta = atan(tan(delta) / 2)).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+
+from safety.types import EgoState
 
 
 @dataclass(frozen=True)
@@ -28,11 +35,16 @@ class PurePursuit:
     vehicle_length: float = 5.0
     min_lookahead_m: float = 4.0
     lookahead_s: float = 0.8
-    speed_gain: float = 1.0
+    speed_horizon_s: float = 0.2  # reach the plan's speed this far ahead
     control_dt: float = 0.1
+    max_jerk: float = 4.0  # [m/s^3] inside nuPlan's 4.13
+    max_yaw_accel: float = 1.8  # [rad/s^2] inside nuPlan's 1.93
+    comfortable_brake: float = 4.05  # [m/s^2] a plan braking harder is an emergency: no jerk limit
 
-    def control(self, path: TrackedPath, speed: float) -> tuple[float, float]:
-        """(acceleration [m/s^2], steering [rad], left positive) for the next control period."""
+    def control(self, path: TrackedPath, ego: EgoState) -> tuple[float, float]:
+        """(acceleration [m/s^2], steering [rad], left positive) for the next control period, from the
+        measured state (speed, acceleration, curvature of the last period)."""
+        speed = ego.speed
         lookahead = max(self.min_lookahead_m, self.lookahead_s * speed)
         xy = np.stack([path.x, path.y], -1)
         arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=-1))]
@@ -43,10 +55,17 @@ class PurePursuit:
             target = np.array([np.interp(s, arc, path.x), np.interp(s, arc, path.y)])
             distance = max(np.hypot(*target), 1e-3)
             curvature = 2.0 * target[1] / distance ** 2
+        # yaw rate = v * curvature may change by at most max_yaw_accel per second
+        step = self.max_yaw_accel * self.control_dt / max(speed, 1.0)
+        curvature = float(np.clip(curvature, ego.curvature - step, ego.curvature + step))
         half = self.vehicle_length / 2
         beta = np.arcsin(np.clip(curvature * half, -1.0, 1.0))
         steering = float(np.arctan(2.0 * np.tan(beta)))
-        t_ref = self.control_dt
-        v_ref = float(np.interp(2 * t_ref, path.t, path.speed))
-        a_ref = float(np.interp(t_ref, path.t, path.accel))
-        return a_ref + self.speed_gain * (v_ref - speed), steering
+
+        accel = (float(np.interp(self.speed_horizon_s, path.t, path.speed)) - speed) / self.speed_horizon_s
+        soon = path.t <= 0.5 + 1e-9
+        emergency = bool(soon.any() and path.accel[soon].min() < -self.comfortable_brake - 1e-6)
+        if not emergency:
+            jump = self.max_jerk * self.control_dt
+            accel = float(np.clip(accel, ego.accel - jump, ego.accel + jump))
+        return accel, steering

@@ -18,6 +18,7 @@ from cogad.closed_loop.controller import TrackedPath
 from cogad.closed_loop.simulator import Observation
 from cogad.stack import NetworkPlanner
 from safety.densify import densify
+from safety.handoff import Trajectory
 
 PLANNERS = ("expert", "constant-velocity", "cogad-raw", "cogad-safe")
 HANDOFF_DT = 0.05
@@ -95,6 +96,10 @@ class CogadRawPlanner:
 
 
 class CogadSafePlanner:
+    """The network and the safety layer, with the map's road boundaries and the route's lane (where
+    a fallback stops), and the last hand-off carried into each tick by odometry (the layer follows
+    it again when no new candidate passes)."""
+
     name = "cogad-safe"
     drives_itself = False
 
@@ -102,10 +107,21 @@ class CogadSafePlanner:
         self.network = network
         self.truth_agents = truth_agents
         self.use_boundaries = use_boundaries
+        self._last: tuple[Trajectory, Observation] | None = None
+
+    def _previous(self, obs: Observation) -> Trajectory | None:
+        """The last hand-off seen from this tick: the ego's motion since then, in the last frame."""
+        if self._last is None:
+            return None
+        handoff, then = self._last
+        dx, dy = obs.pose.x - then.pose.x, obs.pose.y - then.pose.y
+        c, s = np.cos(then.pose.yaw), np.sin(then.pose.yaw)
+        return handoff.moved(c * dx + s * dy, -s * dx + c * dy, obs.pose.yaw - then.pose.yaw, obs.time_s - then.time_s)
 
     def plan(self, obs: Observation) -> PlannerStep:
         result = self.network.plan(obs.raster, obs.command, obs.ego, obs.boundaries if self.use_boundaries else None,
-                                   obs.truth_agents if self.truth_agents else None)
+                                   obs.truth_agents if self.truth_agents else None, self._previous(obs), obs.centreline)
         h = result.handoff
+        self._last = (h, obs)
         path = TrackedPath(h.t, h.x, h.y, h.speed, h.accel)
         return PlannerStep(path, result.raw, h.status.value, h.reasons, dict(h.timings_s))

@@ -109,7 +109,7 @@ def run_episode(spec: EpisodeSpec, reference_distance_m: float | None = None) ->
         statuses[step.status] = statuses.get(step.status, 0) + 1
         if step.path is not None:
             c_start = time.perf_counter()
-            accel, steering = controller.control(step.path, obs.ego.speed)
+            accel, steering = controller.control(step.path, obs.ego)
             step.timings_s["controller"] = time.perf_counter() - c_start
         else:
             accel, steering = 0.0, 0.0

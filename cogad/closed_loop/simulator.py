@@ -28,11 +28,22 @@ MAX_ACCEL = 5.0
 
 
 @dataclass(frozen=True)
+class EgoPose:
+    """Right-handed world pose and motion of the ego: x, y [m], yaw [rad], speed [m/s]."""
+
+    x: float
+    y: float
+    yaw: float
+    speed: float
+
+
+@dataclass(frozen=True)
 class Observation:
     """What a planner gets each tick, ego frame now. raster (C, H, W) bool; command Command; ego
     EgoState; truth_agents: the simulator's agents with constant-velocity futures (diagnosis only);
     boundaries: the road boundaries near the ego; centreline (K, 2) [m]: the route's lane centre ahead
-    (what a lane-keeping baseline follows); time_s since the episode start."""
+    (what a lane-keeping baseline follows, and where a fallback stops); time_s since the episode
+    start; pose: the ego's world pose (odometry, to carry a plan from one tick into the next)."""
 
     raster: np.ndarray
     command: int
@@ -41,16 +52,7 @@ class Observation:
     boundaries: RoadBoundaries
     centreline: np.ndarray
     time_s: float
-
-
-@dataclass(frozen=True)
-class EgoPose:
-    """Right-handed world pose and motion of the ego: x, y [m], yaw [rad], speed [m/s]."""
-
-    x: float
-    y: float
-    yaw: float
-    speed: float
+    pose: EgoPose
 
 
 class HighwayEnvSimulator:
@@ -135,7 +137,7 @@ class HighwayEnvSimulator:
             yaw_rate = float(np.angle(np.exp(1j * (frames[-1].ego_yaw - frames[-2].ego_yaw)))) / SIM_DT_S
         ego = EgoState.from_yaw_rate(max(pose.speed, 0.0), self._accel, yaw_rate)
         return Observation(raster, int(self.command()), ego, self.truth_agents(), self.boundaries(), self.centreline(),
-                           self.time_s)
+                           self.time_s, pose)
 
     def centreline(self, length: float = 80.0, spacing: float = 2.0) -> np.ndarray:
         """(K, 2) points of the route's lane centre from the ego onward, ego frame."""

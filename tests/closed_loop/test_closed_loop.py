@@ -10,6 +10,7 @@ from cogad.closed_loop.metrics import EpisodeTrace, comfort_share, episode_score
 from cogad.closed_loop.runner import EpisodeSpec, run_episode
 from cogad.closed_loop.simulator import HighwayEnvSimulator
 from cogad.data.sample import Command
+from safety.types import EgoState
 
 CHECKPOINT = "cogad/checkpoints/small"
 
@@ -25,13 +26,31 @@ def _arc(curvature, speed=10.0):
 
 
 def test_pure_pursuit_steers_toward_the_path_and_holds_speed():
-    pp = PurePursuit()
-    a, left = pp.control(_arc(0.05), 10.0)
-    _, right = pp.control(_arc(-0.05), 10.0)
-    _, straight = pp.control(_arc(0.0), 10.0)
+    pp = PurePursuit(max_yaw_accel=100.0)
+    a, left = pp.control(_arc(0.05), EgoState(10.0))
+    _, right = pp.control(_arc(-0.05), EgoState(10.0))
+    _, straight = pp.control(_arc(0.0), EgoState(10.0))
     assert left > 0 > right and straight == 0.0 and abs(a) < 1e-9
-    faster, _ = pp.control(_arc(0.0, speed=15.0), 10.0)
+    faster, _ = pp.control(_arc(0.0, speed=15.0), EgoState(10.0))
     assert faster > 0  # behind the path's speed: accelerate
+
+
+def test_controller_limits_jerk_and_yaw_acceleration_except_in_an_emergency():
+    pp = PurePursuit()
+    # far behind the plan's speed: the command rises by at most max_jerk * dt from the measured accel
+    a, _ = pp.control(_arc(0.0, speed=20.0), EgoState(10.0, accel=0.5))
+    assert a == pytest.approx(0.5 + pp.max_jerk * pp.control_dt)
+    # a sharp turn from straight driving: the yaw rate changes by at most max_yaw_accel * dt
+    _, steering = pp.control(_arc(0.1), EgoState(10.0))
+    beta = np.arctan(np.tan(steering) / 2)
+    yaw_rate = 10.0 * np.sin(beta) / (pp.vehicle_length / 2)
+    assert yaw_rate == pytest.approx(pp.max_yaw_accel * pp.control_dt, rel=1e-6)
+    # a plan that brakes at 8 m/s^2 (an emergency stop) is followed at once
+    t = np.arange(0, 5.0001, 0.05)
+    v = np.maximum(20.0 - 8.0 * t, 0.0)
+    stop = TrackedPath(t, np.cumsum(v) * 0.05, np.zeros_like(t), v, np.gradient(v, t))
+    a, _ = pp.control(stop, EgoState(20.0))
+    assert a == pytest.approx(-8.0, abs=0.1)
 
 
 def test_comfort_and_driving_score_golden():

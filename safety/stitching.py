@@ -1,0 +1,55 @@
+"""Step 6b: plan consistency across ticks. When no new candidate survives refinement and
+verification, the last verified plan, stitched into this tick (Trajectory.moved), is screened again
+against this tick's agents and road and followed if it still passes. This is what keeps one bad tick
+from turning into a stop and a restart (Apollo stitches every cycle for the same reason); a plan is
+reused for at most max_plan_reuse_s, and only while the ego is still on it.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from safety.densify import DenseTrajectories
+from safety.handoff import PlanStatus, Trajectory
+
+
+def reuse_problem(previous: Trajectory, speed: float, horizon_s: float, max_age_s: float, tolerance_m: float,
+                  speed_tolerance: float) -> str | None:
+    """Why the stitched previous plan may not be reused (None when it may)."""
+    if previous.status == PlanStatus.FALLBACK:
+        return "previous_was_fallback"
+    if not previous.is_finite() or len(previous.t) < 2:
+        return "previous_not_finite"
+    if previous.age_s > max_age_s + 1e-9:
+        return "previous_too_old"
+    if previous.duration < horizon_s - 1e-9:
+        return "previous_too_short"
+    if np.hypot(previous.x[0], previous.y[0]) > tolerance_m or abs(previous.speed[0] - speed) > speed_tolerance:
+        return "ego_left_previous_plan"
+    return None
+
+
+def resampled(previous: Trajectory, t: np.ndarray) -> DenseTrajectories:
+    """The stitched plan at times t (within its duration) as one dense trajectory for screening."""
+    def at(name):
+        return np.interp(t, previous.t, getattr(previous, name))[None]
+    xy = np.stack([at("x")[0], at("y")[0]], -1)[None]
+    yaw = np.interp(t, previous.t, np.unwrap(previous.yaw))[None]
+    return DenseTrajectories(t, xy, yaw, at("speed"), at("accel"), at("jerk"), at("curvature"))
+
+
+def extended(previous: Trajectory, horizon_s: float, dt: float, status: PlanStatus, reasons: tuple[str, ...],
+             timings: dict) -> Trajectory:
+    """The stitched plan at the hand-off rate, continued straight at its last speed (and no
+    acceleration) up to horizon_s when it ends earlier, as the refined plans are."""
+    t = np.arange(int(round(max(horizon_s, previous.duration) / dt)) + 1) * dt
+    inside = np.minimum(t, previous.duration)
+    values = {f: np.interp(inside, previous.t, getattr(previous, f)) for f in ("speed", "accel", "jerk", "curvature", "steering")}
+    yaw = np.interp(inside, previous.t, np.unwrap(previous.yaw))
+    beyond = t - inside
+    x = np.interp(inside, previous.t, previous.x) + beyond * values["speed"] * np.cos(yaw)
+    y = np.interp(inside, previous.t, previous.y) + beyond * values["speed"] * np.sin(yaw)
+    past = beyond > 0
+    for name in ("accel", "jerk", "curvature", "steering"):
+        values[name][past] = 0.0
+    return Trajectory(t, x, y, yaw, status=status, reasons=reasons, selected=-1, verdicts=(), timings_s=timings,
+                      age_s=previous.age_s, **values)
