@@ -24,7 +24,7 @@ from safety.densify import densify
 from safety.mpc import BicycleMpc
 from safety.pipeline import SafetyLayer
 from safety.screening import agent_tracks, screen
-from safety.smoothing import SmoothingLimits, TrajectorySmoother
+from safety.smoothing import SmoothingLimits, TrajectorySmoother, solve_with_qpsolvers
 from safety.types import VehicleParams
 
 
@@ -104,14 +104,17 @@ def run(repeats: int = 200, memory_cycles: int = 10_000, naive: bool = True, mar
                                   vehicle.max_jerk, vehicle.max_lateral_accel, vehicle.max_curvature))
     one = dense.take(np.array([int(np.argmax(~result.collides))]))
     problem = smoother.build(one.xy[0, 1:], np.full(config.steps, 0.5), ego.speed, 0.0, 0.0, one.speed[0, 1:], one.yaw[0, 1:])
-    smoother.solve(problem)
-    warm = [smoother.solve(problem).time_s for _ in range(repeats)]
+    smoother.solve_osqp(problem)
+    warm = [smoother.solve_osqp(problem).time_s for _ in range(repeats)]
     cold = []
     for _ in range(min(repeats, 50)):
         fresh = TrajectorySmoother(config.steps, config.dt, smoother.limits)
-        cold.append(fresh.solve(problem).time_s)
+        cold.append(fresh.solve_osqp(problem).time_s)
     figures["osqp_warm"] = _stats(warm)
     figures["osqp_cold_setup_and_solve"] = _stats(cold)
+    # the second solver on the same problem (what a solve costs when OSQP runs out of iterations)
+    figures["second_solver_" + str(smoother.second_solver)] = _stats(
+        [solve_with_qpsolvers(problem, config.steps, smoother.second_solver).time_s for _ in range(min(repeats, 50))])
 
     mpc = BicycleMpc(int(round(config.handoff_horizon_s / config.dt)), config.dt, vehicle)
     ref_xy = np.stack([np.arange(1, 51) * 0.1 * ego.speed, np.zeros(50)], -1)

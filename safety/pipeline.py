@@ -187,7 +187,18 @@ class SafetyLayer:
                 return extended(previous, self.config.handoff_horizon_s, self.config.handoff_dt, PlanStatus.PREVIOUS_PLAN,
                                 tuple(reasons), timings)
             reasons = list(reasons) + [f"previous_plan_rejected:{why}"]
-        return self.fallback(ego, tuple(reasons), verdicts, timings, urgent=urgent, lane=lane)
+        stop = self.fallback(ego, tuple(reasons), verdicts, timings, lane=lane)
+        # every candidate collides: brake with the emergency limits only where the comfortable stop
+        # does not keep clear (a hard stop has its own risks: the traffic behind)
+        if urgent and self._collides(stop, tracks):
+            stop = self.fallback(ego, tuple(reasons) + ("comfortable_stop_collides",), verdicts, timings, urgent=True,
+                                 lane=lane)
+        return stop
+
+    def _collides(self, trajectory: Trajectory, tracks: AgentTracks) -> bool:
+        cfg = self.config
+        dense = resampled(trajectory, np.arange(cfg.steps + 1) * cfg.dt)
+        return bool(screen(dense, tracks, *self._screen_box, cfg.near_distance_m).collides[0])
 
     def _check_previous(self, previous: Trajectory, ego: EgoState, tracks: AgentTracks, road_points: np.ndarray) -> str | None:
         """None when the stitched previous plan is still safe to follow, else why not."""
@@ -196,9 +207,9 @@ class SafetyLayer:
                             cfg.reuse_speed_tolerance)
         if why is not None:
             return why
-        dense = resampled(previous, np.arange(cfg.steps + 1) * cfg.dt)
-        if screen(dense, tracks, *self._screen_box, cfg.near_distance_m).collides[0]:
+        if self._collides(previous, tracks):
             return "collides"
+        dense = resampled(previous, np.arange(cfg.steps + 1) * cfg.dt)
         if np.isfinite(first_boundary_crossing(dense, road_points, veh.length, veh.width)[0]):
             return "leaves_road"
         return None

@@ -84,6 +84,13 @@ _SLACK_AXIS = 2
 
 
 MAX_ITERATE_RESIDUAL = 1e-3  # [m], on the corridor rows; accelerations and jerks are scaled to match
+# OSQP (ADMM) converges in a few hundred warm iterations when the limits are slack, but stalls on
+# problems whose acceleration and jerk limits are active over many steps (a car braking hard whose
+# plan wants it faster: measured in closed loop, most such solves ran to 4000 iterations, 25 ms).
+# It therefore gets a short budget, and what it does not solve goes to DAQP, an exact active-set
+# solver that takes ~2.5 ms on these 90-variable problems whatever their active set.
+OSQP_MAX_ITERATIONS = 400
+SECOND_SOLVER = "daqp"
 
 
 class TrajectorySmoother:
@@ -96,8 +103,10 @@ class TrajectorySmoother:
     result again, so a timing that moved is never handed off unchecked."""
 
     def __init__(self, steps: int, dt: float, limits: SmoothingLimits, weights: SmoothingWeights = SmoothingWeights(),
-                 slack_weight: float = 100.0):
+                 slack_weight: float = 100.0, osqp_max_iterations: int = OSQP_MAX_ITERATIONS,
+                 second_solver: str | None = SECOND_SOLVER):
         self.steps, self.dt, self.limits, self.weights = steps, dt, limits, weights
+        self.osqp_max_iterations, self.second_solver = osqp_max_iterations, second_solver
         d2, d3 = _difference_maps(steps, dt)
         self._d2_free, self._d3_free = d2[:, 2:], d3[:, 2:]  # columns of p_1..p_S
         self._d2_fixed, self._d3_fixed = d2[:, :2], d3[:, :2]  # columns of p_-1, p_0
@@ -185,13 +194,26 @@ class TrajectorySmoother:
         return QPProblem(self.P, q, A, lower, upper)
 
     def solve(self, problem: QPProblem) -> SolverResult:
-        """OSQP, set up once and then updated and warm-started."""
+        """OSQP, warm-started; when it does not reach a solution within its iteration budget, the
+        second solver (through qpsolvers) solves the same problem. The result names the solver that
+        gave it, and its reason says what OSQP reported."""
+        first = self.solve_osqp(problem)
+        if first.status == SolverStatus.SOLVED or self.second_solver is None or first.status == SolverStatus.INFEASIBLE:
+            return first
+        second = solve_with_qpsolvers(problem, self.steps, self.second_solver)
+        reason = f"osqp: {first.reason}; {second.reason}".rstrip("; ")
+        return SolverResult(second.solver, second.status, second.solution, reason, first.time_s + second.time_s,
+                            first.iterations)
+
+    def solve_osqp(self, problem: QPProblem) -> SolverResult:
+        """OSQP alone, set up once and then updated and warm-started."""
         started = time.perf_counter()
         try:
             if self._solver is None:
                 self._solver = osqp.OSQP()
                 self._solver.setup(P=problem.P, q=problem.q, A=problem.A, l=problem.l, u=problem.u, verbose=False,
-                                   warm_starting=True, polishing=False, eps_abs=1e-6, eps_rel=1e-6, max_iter=4000)
+                                   warm_starting=True, polishing=False, eps_abs=1e-6, eps_rel=1e-6,
+                                   max_iter=self.osqp_max_iterations)
             else:
                 self._solver.update(q=problem.q, l=problem.l, u=problem.u, Ax=problem.A.data)
             res = self._solver.solve(raise_error=False)

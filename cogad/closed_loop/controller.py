@@ -5,7 +5,8 @@ Pure pursuit for steering (look-ahead growing with speed); for the throttle, the
 brings the car to the trajectory's speed a short time ahead (the plan's own acceleration when the car
 is on its profile, a correction when it is not). Both commands are rate-limited against the measured
 state, as a vehicle's controller is: the acceleration by a jerk limit, the curvature by a yaw-
-acceleration limit, both inside the nuPlan comfort bounds, so that a plan that changes from one tick
+acceleration limit, both inside the nuPlan comfort bounds, and the acceleration stays inside
+nuPlan's longitudinal bounds, so that a plan that changes from one tick
 to the next does not become a jolt. A plan that brakes harder than comfort allows (an emergency stop)
 lifts the jerk limit. The curvature becomes highway-env's steering through its bicycle model
 (yaw rate = v sin(beta) / (L / 2), beta = atan(tan(delta) / 2)).
@@ -39,7 +40,8 @@ class PurePursuit:
     control_dt: float = 0.1
     max_jerk: float = 4.0  # [m/s^3] inside nuPlan's 4.13
     max_yaw_accel: float = 1.8  # [rad/s^2] inside nuPlan's 1.93
-    comfortable_brake: float = 4.05  # [m/s^2] a plan braking harder is an emergency: no jerk limit
+    max_accel: float = 2.4  # [m/s^2] nuPlan's bound
+    comfortable_brake: float = 4.05  # [m/s^2] a plan braking harder is an emergency: no jerk or braking limit
 
     def control(self, path: TrackedPath, ego: EgoState) -> tuple[float, float]:
         """(acceleration [m/s^2], steering [rad], left positive) for the next control period, from the
@@ -68,4 +70,5 @@ class PurePursuit:
         if not emergency:
             jump = self.max_jerk * self.control_dt
             accel = float(np.clip(accel, ego.accel - jump, ego.accel + jump))
-        return accel, steering
+            accel = float(np.clip(accel, -self.comfortable_brake, self.max_accel))
+        return min(accel, self.max_accel), steering

@@ -80,8 +80,24 @@ def test_fallback_when_every_candidate_is_blocked():
     agents = PredictedAgents(boxes, np.ones(len(ys)), np.zeros(len(ys), int), fut, np.full((len(ys), 2), 0.5))
     traj = LAYER.plan(c, EgoState(speed=15.0), agents)
     assert traj.status == PlanStatus.FALLBACK and "every_candidate_collides" in traj.reasons
+    # 15 m at 15 m/s is too short for a comfortable stop: the emergency limits are used
+    assert "comfortable_stop_collides" in traj.reasons and traj.accel.min() < -VEHICLE.max_brake - 0.5
     assert traj.speed[-1] == 0.0 and traj.accel.min() >= -VEHICLE.emergency_brake - 1e-6
     assert all(v.verdict == "collision" for v in traj.verdicts)
+
+
+def test_blocked_candidates_with_room_to_stop_brake_comfortably():
+    # the same wall 45 m ahead: every candidate still drives through it, but a comfortable stop keeps clear
+    c = Candidates(straight_candidates([15.0, 20.0, 25.0]), np.array([0.5, 0.3, 0.2]), np.arange(3), np.zeros(3, int))
+    ys = np.arange(-8, 9, 2.0)
+    boxes = np.stack([np.full_like(ys, 45.0), ys, np.zeros_like(ys), np.full_like(ys, 4.5), np.full_like(ys, 2.0)], -1)
+    fut = np.repeat(boxes[:, None, None, :3], 6, 2)
+    agents = PredictedAgents(boxes, np.ones(len(ys)), np.zeros(len(ys), int), fut, np.ones((len(ys), 1)))
+    traj = LAYER.plan(c, EgoState(speed=15.0), agents)
+    assert traj.status == PlanStatus.FALLBACK and "every_candidate_collides" in traj.reasons
+    assert "comfortable_stop_collides" not in traj.reasons
+    assert traj.accel.min() >= -VEHICLE.max_brake - 1e-6 and abs(traj.speed[-1]) < 1e-9
+    assert traj.x.max() < 45.0 - 2.25 - VEHICLE.length / 2
 
 
 def test_road_boundary_gates_candidates():
