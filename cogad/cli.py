@@ -100,7 +100,7 @@ def cmd_eval_open_loop(args) -> int:
     # the latencies are reported beside the figures
     safety = None if args.no_refine else SafetyLayer(config=SafetyConfig(time_budget_s=args.time_budget))
     result = evaluate(model, args.data, args.split, args.mode, args.batch_size, args.max_samples, args.seed,
-                      progress=not args.quiet, safety=safety)
+                      progress=not args.quiet, safety=safety, sensor_occupancy=not args.no_sensor_occupancy)
     result["checkpoint"] = str(args.checkpoint)
     print(format_table(result))
     if args.out:
@@ -123,8 +123,8 @@ def cmd_plan(args) -> int:
     from safety.pipeline import SafetyLayer
 
     planner = NetworkPlanner.from_checkpoint(args.checkpoint, inference_mode=args.mode, seed=args.seed,
-                                             safety=SafetyLayer(config=SafetyConfig(time_budget_s=args.time_budget)))
-    planner.model.config.check_against(reader.bev_spec)
+                                             safety=SafetyLayer(config=SafetyConfig(time_budget_s=args.time_budget)),
+                                             sensor_occupancy=not args.no_sensor_occupancy, bev_spec=reader.bev_spec)
     boundaries = None
     if args.boundaries == "ground-truth":
         keep = sample.map_mask & (sample.map_classes == MapClass.BOUNDARY)
@@ -174,7 +174,8 @@ def cmd_eval_closed_loop(args) -> int:
         raise UsageError(f"seeds below {train_hi} are the data engine's training seeds; evaluate on seeds from "
                          f"{SPLIT_SEED_BASE['test']} (test) or pass --allow-training-seeds to override")
     summary = run(args.scenes, args.seeds, args.planners, args.checkpoint, args.out, args.workers, args.mode,
-                  args.truth_agents, args.record, progress=not args.quiet, time_budget_s=args.time_budget)
+                  args.truth_agents, args.record, progress=not args.quiet, time_budget_s=args.time_budget,
+                  sensor_occupancy=not args.no_sensor_occupancy)
     print(format_summary(summary))
     print(f"wrote {Path(args.out) / 'summary.json'} and one JSON per episode in {Path(args.out) / 'episodes'}")
     return EXIT_OK
@@ -230,15 +231,15 @@ def cmd_demo(args) -> int:
     cmd_data_show(argparse.Namespace(dataset=gen.out, split="test", index=args.index, out=str(out / "sample.png")))
     cmd_eval_open_loop(argparse.Namespace(checkpoint=args.checkpoint, data=gen.out, split="test", mode="deterministic",
                                           batch_size=32, max_samples=0, seed=0, out=str(out / "open_loop.json"), quiet=True,
-                                          no_refine=False, time_budget=1.0))
+                                          no_refine=False, time_budget=1.0, no_sensor_occupancy=False))
     cmd_plan(argparse.Namespace(data=gen.out, split="test", index=args.index, checkpoint=args.checkpoint,
                                 mode="deterministic", seed=0, boundaries="ground-truth", out=str(out / "plan.json"),
-                                figure=str(out / "plan.png"), time_budget=1.0))
+                                figure=str(out / "plan.png"), time_budget=1.0, no_sensor_occupancy=False))
     cmd_eval_closed_loop(argparse.Namespace(
         scenes=("highway", "merge", "roundabout", "intersection", "exit"), seeds=(2_000_000,),
         planners=("expert", "constant-velocity", "cogad-raw", "cogad-safe"), checkpoint=args.checkpoint, out=str(out / "closed_loop"),
         workers=args.workers, mode="deterministic", truth_agents=False, record=1, quiet=False, allow_training_seeds=False,
-        time_budget=0.08))
+        time_budget=0.08, no_sensor_occupancy=False))
     cmd_report(argparse.Namespace(open_loop=str(out / "open_loop.json"), closed_loop=str(out / "closed_loop" / "summary.json"),
                                   plan=[str(out / "plan.json")], out=str(out / "report")))
     print(f"demo outputs in {out}: dataset/, stats.json, sample.png, open_loop.json, plan.json, plan.png, "
@@ -388,6 +389,8 @@ def build_parser() -> argparse.ArgumentParser:
     ol.add_argument("--out", default=None, help="JSON file for the figures")
     ol.add_argument("--no-refine", action="store_true", help="skip the safety layer (raw network and baseline only)")
     ol.add_argument("--time-budget", type=float, default=1.0, help="safety layer budget per sample [s] (default 1.0)")
+    ol.add_argument("--no-sensor-occupancy", action="store_true",
+                    help="screen only the network's predicted agents, not also the raster's own occupancy (ablation)")
     ol.add_argument("--quiet", action="store_true")
     ol.set_defaults(func=cmd_eval_open_loop)
 
@@ -405,6 +408,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--figure", default=None, help="also draw the BEV plan figure to this PNG")
     pl.add_argument("--time-budget", type=float, default=1.0,
                     help="safety layer budget [s]; offline the default is generous (the closed loop uses 0.08)")
+    pl.add_argument("--no-sensor-occupancy", action="store_true",
+                    help="screen only the network's predicted agents, not also the raster's own occupancy (ablation)")
     pl.set_defaults(func=cmd_plan)
 
     cl = ev.add_parser("closed-loop", help="drive highway-env with each planner at 10 Hz; per-episode JSON and a summary")
@@ -415,6 +420,8 @@ def build_parser() -> argparse.ArgumentParser:
     cl.add_argument("--mode", default="deterministic",
                     choices=("deterministic", "intent-sampling", "trajectory-sampling", "dual-sampling"))
     cl.add_argument("--truth-agents", action="store_true", help="cogad-safe screens the simulator's agents (diagnosis)")
+    cl.add_argument("--no-sensor-occupancy", action="store_true",
+                    help="screen only the network's predicted agents, not also the raster's own occupancy (ablation)")
     cl.add_argument("--workers", type=_positive_int, default=2)
     cl.add_argument("--record", type=_non_negative_int, default=0, help="GIFs of the first N (scene, seed) pairs per planner")
     cl.add_argument("--out", default="out/closed_loop")

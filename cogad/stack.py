@@ -3,7 +3,8 @@ the result handed off. This is the only place where tensors become safety inputs
 
 `NetworkPlanner` runs the network on a batch of one; `to_safety_inputs` turns its PlanOutput into
 Candidates (every intent x mode, probability p(intent) p(mode | intent)) and PredictedAgents (the
-detections above a score with their forecast modes); `SafePlan` holds the raw network trajectory
+detections above a score with their forecast modes); `screened_agents` adds the agents of the
+sensor's own occupancy (a check independent of the learned detector); `SafePlan` holds the raw network trajectory
 beside the hand-off, so that the two can be compared.
 """
 from __future__ import annotations
@@ -16,7 +17,9 @@ import numpy as np
 import torch
 
 from cogad.checkpoint import load_model
+from cogad.data.raster import BevSpec
 from cogad.model import CogAD, PlanOutput
+from cogad.occupancy import merged, occupancy_agents
 from intent_planner.sampling import InferenceMode
 from safety.handoff import Trajectory
 from safety.pipeline import SafetyLayer
@@ -49,6 +52,16 @@ def to_safety_inputs(out: PlanOutput, index: int = 0, dt: float = 0.5,
     return candidates, agents
 
 
+def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpec, ego_speed: float,
+                    sensor_occupancy: bool = True) -> PredictedAgents:
+    """What the safety layer screens: the network's predicted agents and, unless switched off, the
+    agents read straight off the raster's occupancy (cogad.occupancy), which the learned detector
+    may have missed."""
+    if not sensor_occupancy:
+        return predicted
+    return merged(predicted, occupancy_agents(raster, spec, ego_speed, predicted.futures.shape[2], predicted.dt))
+
+
 @dataclass(frozen=True)
 class SafePlan:
     """raw: the network's trajectory under the inference mode (T, 2) [m], with its intent and mode;
@@ -66,8 +79,10 @@ class NetworkPlanner:
     """The network plus the safety layer, set up once, called once per tick."""
 
     def __init__(self, model: CogAD, safety: SafetyLayer | None = None, inference_mode: str = "deterministic",
-                 temperature: float = 1.0, seed: int = 0):
+                 temperature: float = 1.0, seed: int = 0, sensor_occupancy: bool = True, bev_spec: BevSpec = BevSpec()):
+        model.config.check_against(bev_spec)
         self.model = model.eval()
+        self.sensor_occupancy, self.bev_spec = sensor_occupancy, bev_spec
         self.safety = safety or SafetyLayer()
         self.mode = InferenceMode(inference_mode)
         self.temperature = temperature
@@ -93,14 +108,15 @@ class NetworkPlanner:
              agents: PredictedAgents | None = None, previous: Trajectory | None = None,
              lane: np.ndarray | None = None) -> SafePlan:
         """One tick. agents: screen against these (e.g. the simulator's ground truth, for diagnosis)
-        instead of the network's own predictions; previous: the last hand-off moved into this tick;
+        instead of the network's own predictions (and the sensor occupancy); previous: the last hand-off moved into this tick;
         lane: the ego lane's centre line ahead (K, 2), where a fallback stops (see SafetyLayer.plan)."""
         start = time.perf_counter()
         out = self.network(raster, command, ego.speed)
         intent, mode, traj = out.select(self.mode, self.temperature, self.generator)
         network_s = time.perf_counter() - start
         candidates, predicted = to_safety_inputs(out)
-        handoff = self.safety.plan(candidates, ego, agents if agents is not None else predicted, boundaries,
-                                   previous, lane)
+        if agents is None:
+            agents = screened_agents(predicted, raster, self.bev_spec, ego.speed, self.sensor_occupancy)
+        handoff = self.safety.plan(candidates, ego, agents, boundaries, previous, lane)
         handoff.timings_s["network"] = network_s
         return SafePlan(traj[0].numpy().astype(float), int(intent[0]), int(mode[0]), handoff, network_s, out)

@@ -36,6 +36,7 @@ class EpisodeSpec:
     density: float = 1.0
     record: str = ""  # GIF path, or "" for none
     time_budget_s: float = 0.08
+    sensor_occupancy: bool = True  # cogad-safe also screens the raster's own occupancy
 
     @property
     def name(self) -> str:
@@ -45,16 +46,17 @@ class EpisodeSpec:
 _NETWORK_CACHE: dict = {}
 
 
-def _network(checkpoint: str, mode: str, time_budget_s: float):
+def _network(checkpoint: str, mode: str, time_budget_s: float, sensor_occupancy: bool = True):
     """One network and safety layer per worker process, built on first use."""
     from cogad.stack import NetworkPlanner
     from safety.config import SafetyConfig
     from safety.pipeline import SafetyLayer
 
-    key = (checkpoint, mode, time_budget_s)
+    key = (checkpoint, mode, time_budget_s, sensor_occupancy)
     if key not in _NETWORK_CACHE:
         _NETWORK_CACHE[key] = NetworkPlanner.from_checkpoint(
-            checkpoint, inference_mode=mode, safety=SafetyLayer(config=SafetyConfig(time_budget_s=time_budget_s)))
+            checkpoint, inference_mode=mode, safety=SafetyLayer(config=SafetyConfig(time_budget_s=time_budget_s)),
+            sensor_occupancy=sensor_occupancy)
     return _NETWORK_CACHE[key]
 
 
@@ -66,7 +68,7 @@ def make_planner(spec: EpisodeSpec):
     if spec.planner == "cogad-raw":
         return CogadRawPlanner(_network(spec.checkpoint, spec.inference_mode, spec.time_budget_s))
     if spec.planner == "cogad-safe":
-        return CogadSafePlanner(_network(spec.checkpoint, spec.inference_mode, spec.time_budget_s),
+        return CogadSafePlanner(_network(spec.checkpoint, spec.inference_mode, spec.time_budget_s, spec.sensor_occupancy),
                                 truth_agents=spec.truth_agents)
     raise ValueError(f"unknown planner {spec.planner!r}; choose from {PLANNERS}")
 
@@ -176,7 +178,8 @@ def _worker(args):
 
 
 def run(scenes, seeds, planners, checkpoint: str, out_dir: str | Path, workers: int = 2, inference_mode: str = "deterministic",
-        truth_agents: bool = False, record: int = 0, progress: bool = True, time_budget_s: float = 0.08) -> dict:
+        truth_agents: bool = False, record: int = 0, progress: bool = True, time_budget_s: float = 0.08,
+        sensor_occupancy: bool = True) -> dict:
     """Run every planner on every (scene, seed); returns the summary (also written to out_dir/summary.json).
     record: how many (scene, seed) pairs to save as GIFs per planner."""
     out_dir = Path(out_dir)
@@ -186,7 +189,7 @@ def run(scenes, seeds, planners, checkpoint: str, out_dir: str | Path, workers: 
     def spec(planner, scene, seed, k):
         gif = str(out_dir / f"{planner}_{scene}_{seed}.gif") if k < record else ""
         return EpisodeSpec(planner, scene, int(seed), str(checkpoint), inference_mode, truth_agents, record=gif,
-                           time_budget_s=time_budget_s)
+                           time_budget_s=time_budget_s, sensor_occupancy=sensor_occupancy)
 
     ctx = mp.get_context("spawn")
     results: list[dict] = []

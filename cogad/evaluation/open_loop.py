@@ -22,14 +22,14 @@ from cogad.evaluation.intent import IntentAccuracy
 from cogad.evaluation.metrics import OpenLoopInputs, open_loop_metrics
 from cogad.evaluation.perception_scores import DET_THRESHOLDS_M, MAP_THRESHOLDS_M, ApAccumulator, chamfer
 from cogad.model import CogAD
-from cogad.stack import to_safety_inputs
+from cogad.stack import screened_agents, to_safety_inputs
 from safety.densify import DenseTrajectories, densify
 from safety.pipeline import SafetyLayer
 from safety.scoring import comfort_share
 from safety.screening import agent_tracks, screen
 from safety.types import EgoState
 
-SCHEMA = "cogad.open_loop/1"
+SCHEMA = "cogad.open_loop/2"  # /2: refinement.screened_agent_collision_pct (was predicted_agent_...) and sensor_occupancy
 
 
 def constant_velocity_plan(speed: np.ndarray, steps: int, dt: float) -> np.ndarray:
@@ -57,16 +57,17 @@ def feasibility(dense: DenseTrajectories) -> dict[str, float]:
 class _RefinedRecorder:
     """Runs the safety layer on every sample's network output and keeps what the comparison needs."""
 
-    def __init__(self, safety: SafetyLayer):
-        self.safety = safety
+    def __init__(self, safety: SafetyLayer, spec, sensor_occupancy: bool = True):
+        self.safety, self.spec, self.sensor_occupancy = safety, spec, sensor_occupancy
         self.plans, self.statuses, self.timings = [], {}, {}
         self.feasible = {"raw": [], "refined": []}
-        self.predicted_hits = {"raw": [], "refined": []}
+        self.screened_hits = {"raw": [], "refined": []}
 
-    def add(self, out, b: int, raw_xy: np.ndarray, ego_state: np.ndarray) -> None:
+    def add(self, out, b: int, raw_xy: np.ndarray, ego_state: np.ndarray, raster: np.ndarray) -> None:
         speed, accel, yaw_rate = (float(v) for v in ego_state)
         ego = EgoState.from_yaw_rate(max(speed, 0.0), accel, yaw_rate)
-        candidates, agents = to_safety_inputs(out, b)
+        candidates, predicted = to_safety_inputs(out, b)
+        agents = screened_agents(predicted, raster, self.spec, ego.speed, self.sensor_occupancy)
         h = self.safety.plan(candidates, ego, agents)
         self.statuses[h.status.value] = self.statuses.get(h.status.value, 0) + 1
         for k, v in h.timings_s.items():
@@ -80,12 +81,13 @@ class _RefinedRecorder:
         for name, dense in (("raw", raw_dense), ("refined", refined_dense)):
             self.feasible[name].append(feasibility(dense))
             tracks = agent_tracks(agents, dense.t, self.safety.config.min_confidence, self.safety.config.min_mode_prob)
-            self.predicted_hits[name].append(bool(screen(dense, tracks, veh.length, veh.width).collides[0]))
+            self.screened_hits[name].append(bool(screen(dense, tracks, veh.length, veh.width).collides[0]))
 
     def summary(self) -> dict:
         return {"statuses": self.statuses,
                 "feasibility": {k: {m: float(np.mean([f[m] for f in v])) for m in v[0]} for k, v in self.feasible.items() if v},
-                "predicted_agent_collision_pct": {k: 100.0 * float(np.mean(v)) for k, v in self.predicted_hits.items() if v},
+                "sensor_occupancy": self.sensor_occupancy,
+                "screened_agent_collision_pct": {k: 100.0 * float(np.mean(v)) for k, v in self.screened_hits.items() if v},
                 "safety_latency_ms": {k: {"median": 1e3 * float(np.median(v)), "p99": 1e3 * float(np.percentile(v, 99))}
                                       for k, v in self.timings.items()}}
 
@@ -93,8 +95,9 @@ class _RefinedRecorder:
 @torch.no_grad()
 def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str = "deterministic",
              batch_size: int = 32, max_samples: int = 0, seed: int = 0, progress: bool = True,
-             safety: SafetyLayer | None = None) -> dict:
-    """With a SafetyLayer, every sample is also refined and the refined plans are scored beside the raw ones."""
+             safety: SafetyLayer | None = None, sensor_occupancy: bool = True) -> dict:
+    """With a SafetyLayer, every sample is also refined and the refined plans are scored beside the raw
+    ones; the layer screens the predicted agents and, with sensor_occupancy, the raster's own."""
     model.eval()
     dataset = DrivingDataset(data_root, split)
     model.config.check_against(dataset.reader.bev_spec)
@@ -105,7 +108,7 @@ def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str
     intent = IntentAccuracy()
     det_ap = ApAccumulator(DET_THRESHOLDS_M)
     map_ap = {c: ApAccumulator(MAP_THRESHOLDS_M) for c in MapClass}
-    refined = _RefinedRecorder(safety) if safety is not None else None
+    refined = _RefinedRecorder(safety, dataset.reader.bev_spec, sensor_occupancy) if safety is not None else None
     network_ms = []
     started = time.perf_counter()
     for batch in tqdm(loader, desc=f"open-loop {split}", disable=not progress):
@@ -116,7 +119,7 @@ def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str
         plans.append(plan.numpy())
         if refined is not None:
             for b in range(batch.batch_size):
-                refined.add(out, b, plan[b].numpy().astype(float), batch.ego_state[b].numpy())
+                refined.add(out, b, plan[b].numpy().astype(float), batch.ego_state[b].numpy(), batch.raster[b].numpy())
         for key in truth:
             truth[key].append((batch.ego_state[:, 0] if key == "speed" else getattr(batch, key)).numpy())
         intent.add(out.intent_logits, model.anchors.assign(batch.ego_future[..., :2], batch.ego_future_mask),
@@ -168,14 +171,15 @@ def format_table(result: dict) -> str:
         lines.append("")
     if "refinement" in result:
         r = result["refinement"]
-        lines.append("raw vs refined: feasibility (mean over samples of the peaks over 3 s) and collisions with the "
-                     "network's own predicted agents")
+        screened = "the network's predicted agents" + (" and the sensor occupancy" if r.get("sensor_occupancy") else "")
+        lines.append("raw vs refined: feasibility (mean over samples of the peaks over 3 s) and collisions with what the "
+                     f"safety layer screens ({screened})")
         lines += ["| plan | max accel | max jerk | max lat accel | max yaw rate | max curvature | within nuPlan bounds | "
-                  "collides with predicted agents % |", "|---|---|---|---|---|---|---|---|"]
+                  "collides with screened agents % |", "|---|---|---|---|---|---|---|---|"]
         for name, f in r["feasibility"].items():
             lines.append(f"| {name} | {f['max_accel']:.2f} | {f['max_jerk']:.2f} | {f['max_lateral_accel']:.2f} | "
                          f"{f['max_yaw_rate']:.3f} | {f['max_curvature']:.4f} | {100 * f['within_bounds']:.1f} % | "
-                         f"{r['predicted_agent_collision_pct'][name]:.2f} |")
+                         f"{r['screened_agent_collision_pct'][name]:.2f} |")
         lines.append(f"safety statuses: {r['statuses']}")
         lines.append("safety latency (median / p99 ms): " + ", ".join(
             f"{k} {v['median']:.1f}/{v['p99']:.1f}" for k, v in r["safety_latency_ms"].items()))
