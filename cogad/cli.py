@@ -210,6 +210,13 @@ def cmd_bench_safety(args) -> int:
     return EXIT_OK
 
 
+def cmd_bench_stack(args) -> int:
+    from benchmarks.bench_stack import run
+
+    run(args.checkpoint, args.scenes, args.seed, args.max_ticks, args.time_budget, markdown=args.markdown)
+    return EXIT_OK
+
+
 def cmd_bench_model(args) -> int:
     from benchmarks.bench_model import run
 
@@ -353,6 +360,14 @@ def build_parser() -> argparse.ArgumentParser:
     bmodel.add_argument("--repeats", type=_positive_int, default=100)
     bmodel.add_argument("--markdown", default=None)
     bmodel.set_defaults(func=cmd_bench_model)
+    bstack = bench.add_parser("stack", help="closed-loop tick latency: network, each safety stage, controller (median, p99)")
+    bstack.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT))
+    bstack.add_argument("--scenes", type=_scene_list, default=("highway", "merge", "intersection"))
+    bstack.add_argument("--seed", type=int, default=2_000_000, help="a test seed (>= 2000000)")
+    bstack.add_argument("--max-ticks", type=_positive_int, default=150, help="ticks per scene at most")
+    bstack.add_argument("--time-budget", type=float, default=0.08, help="safety layer budget per tick [s]")
+    bstack.add_argument("--markdown", default=None)
+    bstack.set_defaults(func=cmd_bench_stack)
 
     tr = sub.add_parser("train", help="train the CogAD network (resumable; DDP under torchrun)")
     tr.add_argument("--data", required=True, help="dataset folder from `cogad data generate`")

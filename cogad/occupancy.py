@@ -22,7 +22,8 @@ from safety.types import PredictedAgents
 MAX_STEP_MATCH_M = 3.5  # a blob moves less than this relative to the ego between consecutive frames (0.1 s)
 SPEED_UNCERTAINTY = 1.5  # [m/s] the spread of the slower and faster modes
 OCCUPANCY_CLASS = 2  # the class label the occupancy agents carry (the detector's are 0 and 1)
-MIN_PIXELS = 3  # smaller blobs are the raster's edge cutting a car, or noise
+MIN_PIXELS = 3
+SUPPORT_MARGIN_M = 1.0  # a detection's box grown by this must hold an occupied pixel to count as seen  # smaller blobs are the raster's edge cutting a car, or noise
 
 
 def _blobs(channel: np.ndarray, centres: np.ndarray) -> list[tuple[np.ndarray, bool]]:
@@ -60,8 +61,9 @@ def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps:
         yaw = float(np.arctan2(axis[1], axis[0]))
         rot = np.array([[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]])
         local = (pts - centre) @ rot.T
-        length = float(np.ptp(local[:, 0]) + max(rx, ry))
-        width = float(np.ptp(local[:, 1]) + max(rx, ry))
+        # a pixel's footprint along each box axis (pixels are rx x ry, not square)
+        length = float(np.ptp(local[:, 0]) + rx * abs(np.cos(yaw)) + ry * abs(np.sin(yaw)))
+        width = float(np.ptp(local[:, 1]) + rx * abs(np.sin(yaw)) + ry * abs(np.cos(yaw)))
         # the blob's centroids back in time; a blob cut by the raster's edge has a biased centroid,
         # so it links the chain but does not enter the fit
         track_t, track_xy, last = [times[-1]], [centre], centre
@@ -95,6 +97,33 @@ def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps:
     a = len(boxes)
     return PredictedAgents(np.array(boxes, float), np.ones(a), np.full(a, OCCUPANCY_CLASS, int), np.array(futures, float),
                            np.full((a, 3), 1.0 / 3.0), dt)
+
+
+def supported(agents: PredictedAgents, raster: np.ndarray, spec: BevSpec, margin_m: float = SUPPORT_MARGIN_M) -> np.ndarray:
+    """(A,) bool: agents whose box (grown by margin_m) holds at least one occupied pixel of the newest
+    agent channel, or that lie where the raster cannot tell (outside it or within margin_m of its
+    edge). A detection with no support in the sensor's own occupancy is a hallucination of the
+    network: kept, it would block the ego's path with a car that is not there."""
+    if agents.count == 0:
+        return np.zeros(0, bool)
+    channel = np.asarray(raster)[spec.channel_names.index(f"agents_t-{spec.history_s[-1]:.1f}")] > 0.5
+    pts = spec.pixel_centres()[channel]  # (P, 2)
+    x, y = agents.boxes[:, 0], agents.boxes[:, 1]
+    unseen = ((x < spec.x_range[0] + margin_m) | (x > spec.x_range[1] - margin_m)
+              | (y < spec.y_range[0] + margin_m) | (y > spec.y_range[1] - margin_m))
+    if len(pts) == 0:
+        return unseen
+    c, s = np.cos(agents.boxes[:, 2]), np.sin(agents.boxes[:, 2])
+    d = pts[None] - agents.boxes[:, None, :2]  # (A, P, 2)
+    along = np.abs(d[..., 0] * c[:, None] + d[..., 1] * s[:, None])
+    across = np.abs(-d[..., 0] * s[:, None] + d[..., 1] * c[:, None])
+    inside = (along <= agents.boxes[:, 3:4] / 2 + margin_m) & (across <= agents.boxes[:, 4:5] / 2 + margin_m)
+    return unseen | inside.any(1)
+
+
+def subset(agents: PredictedAgents, keep: np.ndarray) -> PredictedAgents:
+    return PredictedAgents(agents.boxes[keep], agents.confidence[keep], agents.classes[keep], agents.futures[keep],
+                           agents.mode_probs[keep], agents.dt)
 
 
 def merged(first: PredictedAgents, second: PredictedAgents) -> PredictedAgents:

@@ -3,8 +3,9 @@ the result handed off. This is the only place where tensors become safety inputs
 
 `NetworkPlanner` runs the network on a batch of one; `to_safety_inputs` turns its PlanOutput into
 Candidates (every intent x mode, probability p(intent) p(mode | intent)) and PredictedAgents (the
-detections above a score with their forecast modes); `screened_agents` adds the agents of the
-sensor's own occupancy (a check independent of the learned detector); `SafePlan` holds the raw network trajectory
+detections above a score with their forecast modes); `screened_agents` checks the detections
+against the sensor's own occupancy and adds the agents read off it (a check independent of the
+learned detector); `SafePlan` holds the raw network trajectory
 beside the hand-off, so that the two can be compared.
 """
 from __future__ import annotations
@@ -19,7 +20,7 @@ import torch
 from cogad.checkpoint import load_model
 from cogad.data.raster import BevSpec
 from cogad.model import CogAD, PlanOutput
-from cogad.occupancy import merged, occupancy_agents
+from cogad.occupancy import merged, occupancy_agents, subset, supported
 from intent_planner.sampling import InferenceMode
 from safety.handoff import Trajectory
 from safety.pipeline import SafetyLayer
@@ -54,12 +55,14 @@ def to_safety_inputs(out: PlanOutput, index: int = 0, dt: float = 0.5,
 
 def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpec, ego_speed: float,
                     sensor_occupancy: bool = True) -> PredictedAgents:
-    """What the safety layer screens: the network's predicted agents and, unless switched off, the
-    agents read straight off the raster's occupancy (cogad.occupancy), which the learned detector
-    may have missed."""
+    """What the safety layer screens. With sensor_occupancy (the default): the network's predicted
+    agents that the raster's own occupancy supports (a detection over empty road is dropped), and the
+    agents read straight off that occupancy (cogad.occupancy), which the learned detector may have
+    missed. Without it: the network's predicted agents as they are."""
     if not sensor_occupancy:
         return predicted
-    return merged(predicted, occupancy_agents(raster, spec, ego_speed, predicted.futures.shape[2], predicted.dt))
+    confirmed = subset(predicted, supported(predicted, raster, spec))
+    return merged(confirmed, occupancy_agents(raster, spec, ego_speed, predicted.futures.shape[2], predicted.dt))
 
 
 @dataclass(frozen=True)
@@ -114,9 +117,12 @@ class NetworkPlanner:
         out = self.network(raster, command, ego.speed)
         intent, mode, traj = out.select(self.mode, self.temperature, self.generator)
         network_s = time.perf_counter() - start
+        mark = time.perf_counter()
         candidates, predicted = to_safety_inputs(out)
         if agents is None:
             agents = screened_agents(predicted, raster, self.bev_spec, ego.speed, self.sensor_occupancy)
+        inputs_s = time.perf_counter() - mark
         handoff = self.safety.plan(candidates, ego, agents, boundaries, previous, lane)
         handoff.timings_s["network"] = network_s
+        handoff.timings_s["safety_inputs"] = inputs_s
         return SafePlan(traj[0].numpy().astype(float), int(intent[0]), int(mode[0]), handoff, network_s, out)

@@ -116,8 +116,9 @@ class SafetyLayer:
                 return self.fallback(safe_ego, (f"internal_error:{type(exc).__name__}:{exc}",), (), timings)
 
     def _tick(self, timings: dict, name: str, since: float) -> float:
+        """Adds the time since `since` to stage `name` (refinement stages run once per attempt)."""
         now = time.perf_counter()
-        timings[name] = now - since
+        timings[name] = timings.get(name, 0.0) + now - since
         return now
 
     def _plan(self, candidates, ego, agents, boundaries, previous, lane, started, timings) -> Trajectory:
@@ -138,7 +139,7 @@ class SafetyLayer:
             verdicts = self._verdicts(candidates, val, None, None, None, {})
             tracks = agent_tracks(val.agents, np.arange(cfg.steps + 1) * cfg.dt, cfg.min_confidence, cfg.min_mode_prob)
             return self._last_resort(ego, previous, lane, tracks, road_points, reasons + ["no_valid_candidates"],
-                                     verdicts, timings, started, urgent=False)
+                                     verdicts, timings, started)
         # 3 screen
         tracks = agent_tracks(val.agents, dense.t, cfg.min_confidence, cfg.min_mode_prob)
         screening = screen(dense, tracks, *self._screen_box, cfg.near_distance_m)
@@ -172,12 +173,10 @@ class SafetyLayer:
         elif "time_budget_exceeded" not in reasons:
             reasons.append("refinement_failed_for_all_attempts")
         verdicts = self._verdicts(candidates, val, screening, scores, crossing, failures)
-        urgent = bool(screening.collides.all())
-        return self._last_resort(ego, previous, lane, tracks, road_points, reasons, verdicts, timings, started, urgent)
+        return self._last_resort(ego, previous, lane, tracks, road_points, reasons, verdicts, timings, started)
 
     # ---- 6b the previous plan, then 7 ---------------------------------------------------------
-    def _last_resort(self, ego, previous, lane, tracks, road_points, reasons, verdicts, timings, started,
-                     urgent) -> Trajectory:
+    def _last_resort(self, ego, previous, lane, tracks, road_points, reasons, verdicts, timings, started) -> Trajectory:
         if previous is not None:
             mark = time.perf_counter()
             why = self._check_previous(previous, ego, tracks, road_points)
@@ -188,9 +187,9 @@ class SafetyLayer:
                                 tuple(reasons), timings)
             reasons = list(reasons) + [f"previous_plan_rejected:{why}"]
         stop = self.fallback(ego, tuple(reasons), verdicts, timings, lane=lane)
-        # every candidate collides: brake with the emergency limits only where the comfortable stop
-        # does not keep clear (a hard stop has its own risks: the traffic behind)
-        if urgent and self._collides(stop, tracks):
+        # the emergency limits only where the comfortable stop does not keep clear (a hard stop has
+        # its own risks: the traffic behind)
+        if self._collides(stop, tracks):
             stop = self.fallback(ego, tuple(reasons) + ("comfortable_stop_collides",), verdicts, timings, urgent=True,
                                  lane=lane)
         return stop
@@ -296,9 +295,9 @@ class SafetyLayer:
     # ---- 7 fall back -------------------------------------------------------------------------
     def fallback(self, ego: EgoState, reasons: tuple[str, ...], verdicts: tuple = (), timings: dict | None = None,
                  urgent: bool = False, lane: np.ndarray | None = None) -> Trajectory:
-        """Brake to a stop with ruckig, under the comfortable limits, or the emergency ones when every
-        candidate collides: in the lane when its centre line is given and the ego is on it, else
-        along the current path (its curvature held)."""
+        """Brake to a stop with ruckig, under the comfortable limits, or the emergency ones when urgent
+        (the pipeline sets it where the comfortable stop would collide): in the lane when its centre
+        line is given and the ego is on it, else along the current path (its curvature held)."""
         veh, cfg = self.vehicle, self.config
         timings = dict(timings or {})
         mark = time.perf_counter()

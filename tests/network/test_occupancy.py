@@ -4,7 +4,7 @@ import pytest
 
 from cogad.closed_loop.simulator import HighwayEnvSimulator
 from cogad.data.raster import BevSpec
-from cogad.occupancy import merged, occupancy_agents
+from cogad.occupancy import merged, occupancy_agents, supported
 from safety.types import PredictedAgents
 
 
@@ -45,3 +45,20 @@ def test_merged_pads_modes():
     assert m.count == 3 and m.futures.shape == (3, 6, 6, 3)
     assert np.allclose(m.mode_probs[2], [1, 0, 0, 0, 0, 0]) and np.allclose(m.futures[2], 1.0)
     assert merged(a, PredictedAgents.empty()).count == 2
+
+
+def test_detections_over_empty_road_are_not_supported():
+    sim = HighwayEnvSimulator("exit", 2_000_001)
+    for _ in range(20):
+        sim.step(0.0, 0.0)
+    obs = sim.observe()
+    truth = obs.truth_agents
+    inside = (np.abs(truth.boxes[:, 0]) < 27) & (np.abs(truth.boxes[:, 1]) < 13)
+    real = truth.boxes[inside]
+    ghost = np.array([[-10.0, -8.0, 0.0, 5.0, 2.0]])  # on empty road, well inside the raster
+    far = np.array([[80.0, 0.0, 0.0, 5.0, 2.0]])  # beyond the raster: the sensor cannot tell, kept
+    boxes = np.vstack([real, ghost, far])
+    n = len(boxes)
+    agents = PredictedAgents(boxes, np.ones(n), np.zeros(n, int), np.repeat(boxes[:, None, None, :3], 6, 2), np.ones((n, 1)))
+    keep = supported(agents, obs.raster, BevSpec())
+    assert keep[: len(real)].all() and not keep[len(real)] and keep[-1]

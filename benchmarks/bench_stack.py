@@ -1,0 +1,109 @@
+"""Stack latency per closed-loop tick on this machine: the network, the conversion to safety inputs
+(with the sensor occupancy), each safety-layer stage, and the controller, median and p99, for
+cogad-safe; cogad-raw (network, densify, controller) and constant velocity are measured in the same
+run as references. Target: cogad-safe's whole tick p99 under 100 ms with the `small` preset, so that
+the stack keeps a 10 Hz loop. The simulator's own work (rendering the sensor raster, stepping the
+traffic) is timed apart: it is not part of the stack.
+
+The ticks are real: highway-env episodes on test seeds, driven by the planner being measured.
+"""
+from __future__ import annotations
+
+import os
+import platform
+import time
+
+import numpy as np
+import torch
+
+from cogad.closed_loop.controller import PurePursuit
+from cogad.closed_loop.planners import ConstantVelocityPlanner, CogadRawPlanner, CogadSafePlanner
+from cogad.closed_loop.simulator import HighwayEnvSimulator
+from cogad.stack import NetworkPlanner
+from safety.config import SafetyConfig
+from safety.pipeline import SafetyLayer
+
+TARGET_P99_MS = 100.0
+# the order of the table; stages absent from a tick (e.g. no fallback) count only where they ran
+STAGES = ("network", "safety_inputs", "validate", "densify", "screen", "score", "refine_osqp", "refine_ruckig",
+          "refine_mpc", "verify", "previous_plan", "fallback", "controller", "tick")
+
+
+def _stats(values) -> dict:
+    a = np.asarray(values, float) * 1e3
+    return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max()), "n": int(len(a))}
+
+
+def _drive(planner, scene: str, seed: int, max_ticks: int, timings: dict, simulator: dict, statuses: dict) -> int:
+    sim = HighwayEnvSimulator(scene, seed)
+    controller = PurePursuit()
+    ticks = 0
+    while not (sim.done or sim.crashed or sim.off_road) and ticks < max_ticks:
+        start = time.perf_counter()
+        obs = sim.observe()
+        simulator.setdefault("render_and_observe", []).append(time.perf_counter() - start)
+        start = time.perf_counter()
+        step = planner.plan(obs)
+        c_start = time.perf_counter()
+        accel, steering = controller.control(step.path, obs.ego)
+        end = time.perf_counter()
+        stages = dict(step.timings_s)
+        stages.pop("total", None)
+        stages.pop("planner", None)
+        stages["controller"] = end - c_start
+        stages["tick"] = end - start
+        for name, value in stages.items():
+            timings.setdefault(name, []).append(value)
+        statuses[step.status] = statuses.get(step.status, 0) + 1
+        start = time.perf_counter()
+        sim.step(accel, steering)
+        simulator.setdefault("traffic_step", []).append(time.perf_counter() - start)
+        ticks += 1
+    sim.close()
+    return ticks
+
+
+def run(checkpoint: str, scenes=("highway", "merge", "intersection"), seed: int = 2_000_000, max_ticks: int = 150,
+        time_budget_s: float = 0.08, markdown: str | None = None) -> dict:
+    network = NetworkPlanner.from_checkpoint(checkpoint, safety=SafetyLayer(config=SafetyConfig(time_budget_s=time_budget_s)))
+    figures: dict = {}
+    for name, make in (("cogad-safe", lambda: CogadSafePlanner(network)), ("cogad-raw", lambda: CogadRawPlanner(network)),
+                       ("constant-velocity", ConstantVelocityPlanner)):
+        timings, simulator, statuses = {}, {}, {}
+        ticks = sum(_drive(make(), scene, seed, max_ticks, timings, simulator, statuses) for scene in scenes)
+        figures[name] = {"ticks": ticks, "statuses": statuses,
+                         "stages": {k: _stats(v) for k, v in timings.items()},
+                         "simulator": {k: _stats(v) for k, v in simulator.items()}}
+    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} " \
+              f"({torch.get_num_threads()} threads), Python {platform.python_version()}"
+    safe = figures["cogad-safe"]
+    lines = [f"machine: {machine}", f"scenes {', '.join(scenes)}, seed {seed}, up to {max_ticks} ticks each; "
+             f"safety budget {1e3 * time_budget_s:.0f} ms", "",
+             "| stage | cogad-safe median ms | p99 ms | ticks that ran it | cogad-raw median | p99 | constant velocity median | p99 |",
+             "|---|---|---|---|---|---|---|---|"]
+    for stage in STAGES:
+        cells = []
+        for name in ("cogad-safe", "cogad-raw", "constant-velocity"):
+            st = figures[name]["stages"].get(stage)
+            cells += [f"{st['median_ms']:.2f}", f"{st['p99_ms']:.2f}"] if st else ["-", "-"]
+            if name == "cogad-safe":
+                cells.append(f"{st['n']}/{safe['ticks']}" if st else "-")
+        lines.append(f"| {stage} | " + " | ".join(cells) + " |")
+    for part, st in safe["simulator"].items():
+        lines.append(f"| (simulator) {part} | {st['median_ms']:.2f} | {st['p99_ms']:.2f} | | | | | |")
+    tick = safe["stages"]["tick"]
+    raw_tick = figures["cogad-raw"]["stages"]["tick"]
+    figures["target_p99_ms"] = TARGET_P99_MS
+    figures["target_met"] = tick["p99_ms"] < TARGET_P99_MS
+    figures["safe_over_raw_median"] = tick["median_ms"] / raw_tick["median_ms"]
+    lines += ["", f"cogad-safe statuses: {safe['statuses']}",
+              f"cogad-safe tick: median {tick['median_ms']:.1f} ms, p99 {tick['p99_ms']:.1f} ms, max {tick['max_ms']:.1f} ms "
+              f"({figures['safe_over_raw_median']:.1f}x cogad-raw's median of {raw_tick['median_ms']:.1f} ms); "
+              f"target p99 < {TARGET_P99_MS:.0f} ms -> {'met' if figures['target_met'] else 'missed'}"]
+    text = "\n".join(lines)
+    print(text)
+    figures["machine"] = machine
+    if markdown:
+        with open(markdown, "w") as fh:
+            fh.write(text + "\n")
+    return figures
