@@ -40,8 +40,9 @@ class PurePursuit:
     control_dt: float = 0.1
     max_jerk: float = 4.0  # [m/s^3] inside nuPlan's 4.13
     max_yaw_accel: float = 1.8  # [rad/s^2] inside nuPlan's 1.93
-    max_accel: float = 2.4  # [m/s^2] nuPlan's bound
-    comfortable_brake: float = 4.05  # [m/s^2] a plan braking harder is an emergency: no jerk or braking limit
+    max_accel: float = 2.35  # [m/s^2] inside nuPlan's 2.40 (a command at the bound measures just over it)
+    comfortable_brake: float = 4.0  # [m/s^2] inside nuPlan's 4.05
+    emergency_brake: float = 4.05  # [m/s^2] a plan braking harder than this is an emergency: no jerk or braking limit
 
     def control(self, path: TrackedPath, ego: EgoState) -> tuple[float, float]:
         """(acceleration [m/s^2], steering [rad], left positive) for the next control period, from the
@@ -66,7 +67,7 @@ class PurePursuit:
 
         accel = (float(np.interp(self.speed_horizon_s, path.t, path.speed)) - speed) / self.speed_horizon_s
         soon = path.t <= 0.5 + 1e-9
-        emergency = bool(soon.any() and path.accel[soon].min() < -self.comfortable_brake - 1e-6)
+        emergency = bool(soon.any() and path.accel[soon].min() < -self.emergency_brake - 1e-6)
         if not emergency:
             jump = self.max_jerk * self.control_dt
             accel = float(np.clip(accel, ego.accel - jump, ego.accel + jump))
