@@ -33,7 +33,7 @@ class MpcWeights:
 
 class BicycleMpc:
     def __init__(self, steps: int, dt: float, vehicle: VehicleParams, weights: MpcWeights = MpcWeights(),
-                 max_iterations: int = 15):
+                 max_iterations: int = 5, qp_solver: str = "qrqp", qp_options: dict | None = None):
         self.steps, self.dt, self.vehicle = steps, dt, vehicle
         opti = ca.Opti()
         X = opti.variable(4, steps + 1)
@@ -62,10 +62,14 @@ class BicycleMpc:
         lateral = X[3, 1:] ** 2 * ca.tan(U[1, :]) / L
         opti.subject_to(opti.bounded(-vehicle.max_lateral_accel, lateral, vehicle.max_lateral_accel))
         opti.minimize(cost)
-        opti.solver("sqpmethod", {"expand": True, "qpsol": "qrqp", "max_iter": max_iterations, "print_header": False,
+        # capped so that one hard solve cannot take a tick's budget: measured on 60 random references,
+        # 15 SQP x 50 QP iterations gave a p99 of 79 ms, 5 x 20 one of 30 ms with fewer failures
+        # (a failed solve is judged by its residual and the next candidate or the fallback takes over)
+        qp_options = {"print_iter": False, "print_header": False, "error_on_fail": False, "max_iter": 20} \
+            if qp_options is None else qp_options
+        opti.solver("sqpmethod", {"expand": True, "qpsol": qp_solver, "max_iter": max_iterations, "print_header": False,
                                   "print_iteration": False, "print_time": False, "print_status": False, "error_on_fail": False,
-                                  "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False,
-                                                    "max_iter": 50}})
+                                  "qpsol_options": qp_options})
         self._function = opti.to_function("bicycle_mpc", [x0, u_prev, ref, X, U], [X, U])
         self._warm: tuple[np.ndarray, np.ndarray] | None = None
 

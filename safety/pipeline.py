@@ -152,14 +152,19 @@ class SafetyLayer:
         # 5 refine and 6 verify, best first, a bounded number of attempts
         failures: dict[int, str] = {}
         gated = [int(i) for i in scores.ranking if scores.score[i] > 0]
+        longest_attempt = 0.0
         for attempt, local in enumerate(gated[:cfg.max_refine_attempts]):
-            if time.perf_counter() - started > self._budget_s:
+            # an attempt starts only if one as long as the longest so far still fits the budget, so
+            # that the tick ends near its budget rather than one attempt past it
+            if time.perf_counter() - started + longest_attempt > self._budget_s:
                 reasons.append("time_budget_exceeded")
                 break
+            attempt_start = time.perf_counter()
             refined, why = self._refine(dense.take(np.array([local])), ego,
                                         screening, local, timings)
             if refined is not None:
                 why = self._verify(refined, tracks, road_points, screening.min_clearance_m[local], timings)
+            longest_attempt = max(longest_attempt, time.perf_counter() - attempt_start)
             if why is None:
                 status = PlanStatus.REFINED_NOMINAL if attempt == 0 else PlanStatus.OTHER_CANDIDATE
                 if attempt:
