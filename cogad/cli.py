@@ -246,7 +246,7 @@ def cmd_demo(args) -> int:
         scenes=("highway", "merge", "roundabout", "intersection", "exit"), seeds=(2_000_000,),
         planners=("expert", "constant-velocity", "cogad-raw", "cogad-safe"), checkpoint=args.checkpoint, out=str(out / "closed_loop"),
         workers=args.workers, mode="deterministic", truth_agents=False, record=1, quiet=False, allow_training_seeds=False,
-        time_budget=0.08, no_sensor_occupancy=False))
+        time_budget=0.0, no_sensor_occupancy=False))
     cmd_report(argparse.Namespace(open_loop=str(out / "open_loop.json"), closed_loop=str(out / "closed_loop" / "summary.json"),
                                   plan=[str(out / "plan.json")], out=str(out / "report")))
     print(f"demo outputs in {out}: dataset/, stats.json, sample.png, open_loop.json, plan.json, plan.png, "
@@ -297,6 +297,13 @@ def _non_negative_int(text: str) -> int:
     value = int(text)
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _non_negative_float(text: str) -> float:
+    value = float(text)
+    if not value >= 0:  # also refuses nan
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
     return value
 
 
@@ -365,7 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
     bstack.add_argument("--scenes", type=_scene_list, default=("highway", "merge", "intersection"))
     bstack.add_argument("--seed", type=int, default=2_000_000, help="a test seed (>= 2000000)")
     bstack.add_argument("--max-ticks", type=_positive_int, default=150, help="ticks per scene at most")
-    bstack.add_argument("--time-budget", type=float, default=0.08, help="safety layer budget per tick [s]")
+    bstack.add_argument("--time-budget", type=_non_negative_float, default=0.08, help="safety layer budget per tick [s]")
     bstack.add_argument("--markdown", default=None)
     bstack.set_defaults(func=cmd_bench_stack)
 
@@ -403,7 +410,7 @@ def build_parser() -> argparse.ArgumentParser:
     ol.add_argument("--seed", type=int, default=0, help="seed of the sampling modes")
     ol.add_argument("--out", default=None, help="JSON file for the figures")
     ol.add_argument("--no-refine", action="store_true", help="skip the safety layer (raw network and baseline only)")
-    ol.add_argument("--time-budget", type=float, default=1.0, help="safety layer budget per sample [s] (default 1.0)")
+    ol.add_argument("--time-budget", type=_non_negative_float, default=1.0, help="safety layer budget per sample [s] (default 1.0)")
     ol.add_argument("--no-sensor-occupancy", action="store_true",
                     help="screen only the network's predicted agents, not also the raster's own occupancy (ablation)")
     ol.add_argument("--quiet", action="store_true")
@@ -421,7 +428,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="road boundaries for the safety layer's road check")
     pl.add_argument("--out", default="plan.json")
     pl.add_argument("--figure", default=None, help="also draw the BEV plan figure to this PNG")
-    pl.add_argument("--time-budget", type=float, default=1.0,
+    pl.add_argument("--time-budget", type=_non_negative_float, default=1.0,
                     help="safety layer budget [s]; offline the default is generous (the closed loop uses 0.08)")
     pl.add_argument("--no-sensor-occupancy", action="store_true",
                     help="screen only the network's predicted agents, not also the raster's own occupancy (ablation)")
@@ -441,7 +448,10 @@ def build_parser() -> argparse.ArgumentParser:
     cl.add_argument("--record", type=_non_negative_int, default=0, help="GIFs of the first N (scene, seed) pairs per planner")
     cl.add_argument("--out", default="out/closed_loop")
     cl.add_argument("--allow-training-seeds", action="store_true")
-    cl.add_argument("--time-budget", type=float, default=0.08, help="safety layer budget per tick [s]")
+    cl.add_argument("--time-budget", type=_non_negative_float, default=0.0,
+                    help="safety layer wall-clock budget per tick [s]; 0 (default): none, so that episodes are "
+                         "reproducible under any load (max 3 refinement attempts still bound the work; "
+                         "`cogad bench stack` measures the latency under the real-time budget)")
     cl.add_argument("--quiet", action="store_true")
     cl.set_defaults(func=cmd_eval_closed_loop)
 

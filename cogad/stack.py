@@ -89,10 +89,17 @@ class NetworkPlanner:
         self.safety = safety or SafetyLayer()
         self.mode = InferenceMode(inference_mode)
         self.temperature = temperature
+        self.seed = seed
         self.generator = torch.Generator().manual_seed(seed)
         # the first forward pass allocates and picks kernels (~1 s); pay it here, not in the first tick
         c = self.model.config
         self.network(np.zeros((c.raster_channels, *c.raster_hw), np.float32), 2, 10.0)
+
+    def reset(self) -> None:
+        """A fresh start (a new episode): the sampling generator reseeded, the safety layer's warm
+        starts forgotten."""
+        self.generator = torch.Generator().manual_seed(self.seed)
+        self.safety.reset()
 
     @classmethod
     def from_checkpoint(cls, folder: str | Path, **kwargs) -> "NetworkPlanner":

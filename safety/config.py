@@ -26,7 +26,9 @@ class SafetyConfig:
     margins inflate the ego box; agent modes below min_mode_prob and agents below min_confidence are
     not screened. near_distance_m: pairs closer than this get an exact FCL distance for the clearance.
     max_refine_attempts: how many candidates refinement may try before the fallback.
-    time_budget_s: the whole tick's budget; when spent, the best verified result so far is returned.
+    time_budget_s: the whole tick's budget; when spent, the best verified result so far is returned; 0
+    sets no wall-clock budget (max_refine_attempts still bounds the work), which makes a run
+    reproducible whatever the machine's load.
     max_plan_reuse_s: how long the last verified plan may be followed (stitched and screened again)
     while no new candidate passes; the ego must be within reuse_tolerance_m and reuse_speed_tolerance
     [m/s] of it."""

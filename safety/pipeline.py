@@ -81,7 +81,7 @@ class SafetyLayer:
         self._screen_box = (v.length + 2 * config.longitudinal_margin_m, v.width + 2 * config.lateral_margin_m)
         self._budget_s = float("inf")
         self._warm_up()
-        self._budget_s = config.time_budget_s
+        self._budget_s = config.time_budget_s or float("inf")  # 0: no wall-clock budget (deterministic)
 
     def _warm_up(self) -> None:
         """One tick through every stage, so that the first real tick does not pay for imports, FCL's and
@@ -94,6 +94,13 @@ class SafetyLayer:
         line = np.stack([np.linspace(-10, 60, 30), np.full(30, -5.0)], -1)[None]
         self.plan(Candidates(way, np.array([0.6, 0.4]), np.arange(2), np.zeros(2, int)), EgoState(10.0), agents,
                   RoadBoundaries(line))
+        if self.mpc is not None:
+            self.mpc.reset()
+
+    def reset(self) -> None:
+        """Forget the solvers' warm starts, so that what follows (a new episode, a new drive) does not
+        depend on what the layer solved before: the same inputs then give the same plans."""
+        self.smoother.reset()
         if self.mpc is not None:
             self.mpc.reset()
 

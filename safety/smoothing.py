@@ -193,6 +193,10 @@ class TrajectorySmoother:
                                 sa * (lat_limit - a_n), sj * (lim.max_jerk - j_t), inf])
         return QPProblem(self.P, q, A, lower, upper)
 
+    def reset(self) -> None:
+        """Forget the warm start (the next solve sets OSQP up afresh)."""
+        self._solver = None
+
     def solve(self, problem: QPProblem) -> SolverResult:
         """OSQP, warm-started; when it does not reach a solution within its iteration budget, the
         second solver (through qpsolvers) solves the same problem. The result names the solver that

@@ -35,7 +35,7 @@ class EpisodeSpec:
     truth_agents: bool = False
     density: float = 1.0
     record: str = ""  # GIF path, or "" for none
-    time_budget_s: float = 0.08
+    time_budget_s: float = 0.0  # 0: no wall-clock budget, so that an episode is reproducible under any load
     sensor_occupancy: bool = True  # cogad-safe also screens the raster's own occupancy
 
     @property
@@ -47,16 +47,22 @@ _NETWORK_CACHE: dict = {}
 
 
 def _network(checkpoint: str, mode: str, time_budget_s: float, sensor_occupancy: bool = True):
-    """One network and safety layer per worker process, built on first use."""
+    """One network and safety layer per worker process, built on first use and reset for each
+    episode (so that an episode's result does not depend on which ran before it in the process)."""
+    from cogad.closed_loop.simulator import MAX_ACCEL
     from cogad.stack import NetworkPlanner
     from safety.config import SafetyConfig
     from safety.pipeline import SafetyLayer
+    from safety.types import VehicleParams
 
     key = (checkpoint, mode, time_budget_s, sensor_occupancy)
     if key not in _NETWORK_CACHE:
         _NETWORK_CACHE[key] = NetworkPlanner.from_checkpoint(
-            checkpoint, inference_mode=mode, safety=SafetyLayer(config=SafetyConfig(time_budget_s=time_budget_s)),
-            sensor_occupancy=sensor_occupancy)
+            checkpoint, inference_mode=mode, sensor_occupancy=sensor_occupancy,
+            # highway-env's car brakes at most at MAX_ACCEL: an emergency stop planned harder would be
+            # longer than planned
+            safety=SafetyLayer(VehicleParams(emergency_brake=MAX_ACCEL), SafetyConfig(time_budget_s=time_budget_s)))
+    _NETWORK_CACHE[key].reset()
     return _NETWORK_CACHE[key]
 
 
@@ -178,7 +184,7 @@ def _worker(args):
 
 
 def run(scenes, seeds, planners, checkpoint: str, out_dir: str | Path, workers: int = 2, inference_mode: str = "deterministic",
-        truth_agents: bool = False, record: int = 0, progress: bool = True, time_budget_s: float = 0.08,
+        truth_agents: bool = False, record: int = 0, progress: bool = True, time_budget_s: float = 0.0,
         sensor_occupancy: bool = True) -> dict:
     """Run every planner on every (scene, seed); returns the summary (also written to out_dir/summary.json).
     record: how many (scene, seed) pairs to save as GIFs per planner."""

@@ -89,6 +89,16 @@ def test_a_whole_episode_through_the_handoff(planner, tmp_path):
         assert "network" in result["latency_ms"] and sum(result["statuses"].values()) > 40
 
 
+def test_an_episode_is_reproducible_whatever_ran_before_it():
+    # the safety layer's warm starts are reset per episode: another episode in between changes nothing
+    spec = EpisodeSpec("cogad-safe", "intersection", 2_000_001, CHECKPOINT)
+    first = run_episode(spec, 100.0)
+    run_episode(EpisodeSpec("cogad-safe", "exit", 2_000_000, CHECKPOINT), 100.0)
+    again = run_episode(spec, 100.0)
+    assert first["statuses"] == again["statuses"] and first["travelled_m"] == again["travelled_m"]
+    assert first["collision"] == again["collision"] and first["comfort"] == again["comfort"]
+
+
 def test_training_seeds_are_refused_for_evaluation(capsys):
     assert main(["eval", "closed-loop", "--seeds", "0-3", "--out", "/tmp/never"]) == EXIT_USAGE
     assert "training seeds" in capsys.readouterr().err
