@@ -17,6 +17,7 @@ straight along its last heading at the profile's speed.
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,6 +38,7 @@ from safety.validate import validate_inputs
 
 LIMIT_TOLERANCE = 1.02  # 2 % over a limit is discretisation, not a violation
 CLEARANCE_TOLERANCE_M = 0.05
+ATTEMPT_HISTORY = 50  # refinement attempts remembered for the budget's estimate of the next one
 
 
 @dataclass(frozen=True)
@@ -80,7 +82,9 @@ class SafetyLayer:
         self.profile_limits = ProfileLimits(v.max_speed, v.max_accel, v.max_brake, v.max_jerk)
         self._screen_box = (v.length + 2 * config.longitudinal_margin_m, v.width + 2 * config.lateral_margin_m)
         self._budget_s = float("inf")
+        self._attempt_s: deque[float] = deque(maxlen=ATTEMPT_HISTORY)
         self._warm_up()
+        self._attempt_s.clear()  # the warm-up's first solves are 10-100x slower than what follows
         self._budget_s = config.time_budget_s or float("inf")  # 0: no wall-clock budget (deterministic)
 
     def _warm_up(self) -> None:
@@ -101,6 +105,7 @@ class SafetyLayer:
         """Forget the solvers' warm starts, so that what follows (a new episode, a new drive) does not
         depend on what the layer solved before: the same inputs then give the same plans."""
         self.smoother.reset()
+        self._attempt_s.clear()
         if self.mpc is not None:
             self.mpc.reset()
 
@@ -159,11 +164,12 @@ class SafetyLayer:
         # 5 refine and 6 verify, best first, a bounded number of attempts
         failures: dict[int, str] = {}
         gated = [int(i) for i in scores.ranking if scores.score[i] > 0]
-        longest_attempt = 0.0
+        # an attempt starts only if one as long as the recent long ones (the 90th percentile of the
+        # last attempts, or the longest of this tick) still fits the budget, so that a tick ends near
+        # its budget rather than one attempt past it
+        expected = float(np.percentile(self._attempt_s, 90)) if self._attempt_s else 0.0
         for attempt, local in enumerate(gated[:cfg.max_refine_attempts]):
-            # an attempt starts only if one as long as the longest so far still fits the budget, so
-            # that the tick ends near its budget rather than one attempt past it
-            if time.perf_counter() - started + longest_attempt > self._budget_s:
+            if time.perf_counter() - started + expected > self._budget_s:
                 reasons.append("time_budget_exceeded")
                 break
             attempt_start = time.perf_counter()
@@ -171,7 +177,8 @@ class SafetyLayer:
                                         screening, local, timings)
             if refined is not None:
                 why = self._verify(refined, tracks, road_points, screening.min_clearance_m[local], timings)
-            longest_attempt = max(longest_attempt, time.perf_counter() - attempt_start)
+            self._attempt_s.append(time.perf_counter() - attempt_start)
+            expected = max(expected, self._attempt_s[-1])
             if why is None:
                 status = PlanStatus.REFINED_NOMINAL if attempt == 0 else PlanStatus.OTHER_CANDIDATE
                 if attempt:
