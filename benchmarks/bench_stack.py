@@ -64,7 +64,7 @@ def _drive(planner, scene: str, seed: int, max_ticks: int, timings: dict, simula
 
 
 def run(checkpoint: str, scenes=("highway", "merge", "intersection"), seed: int = 2_000_000, max_ticks: int = 150,
-        time_budget_s: float = 0.08, markdown: str | None = None) -> dict:
+        time_budget_s: float = 0.07, markdown: str | None = None) -> dict:
     network = NetworkPlanner.from_checkpoint(checkpoint, safety=SafetyLayer(config=SafetyConfig(time_budget_s=time_budget_s)))
     figures: dict = {}
     for name, make in (("cogad-safe", lambda: CogadSafePlanner(network)), ("cogad-raw", lambda: CogadRawPlanner(network)),

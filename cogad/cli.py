@@ -372,7 +372,9 @@ def build_parser() -> argparse.ArgumentParser:
     bstack.add_argument("--scenes", type=_scene_list, default=("highway", "merge", "intersection"))
     bstack.add_argument("--seed", type=int, default=2_000_000, help="a test seed (>= 2000000)")
     bstack.add_argument("--max-ticks", type=_positive_int, default=150, help="ticks per scene at most")
-    bstack.add_argument("--time-budget", type=_non_negative_float, default=0.08, help="safety layer budget per tick [s]")
+    bstack.add_argument("--time-budget", type=_non_negative_float, default=0.07,
+                        help="safety layer budget per tick [s] (default 0.07: the 100 ms tick less the network's ~20 ms "
+                             "p99 and a margin)")
     bstack.add_argument("--markdown", default=None)
     bstack.set_defaults(func=cmd_bench_stack)
 
