@@ -203,7 +203,7 @@ class SafetyLayer:
             if why is None:
                 timings["total"] = time.perf_counter() - started
                 return extended(previous, self.config.handoff_horizon_s, self.config.handoff_dt, PlanStatus.PREVIOUS_PLAN,
-                                tuple(reasons), timings)
+                                tuple(reasons), timings, tuple(verdicts))
             reasons = list(reasons) + [f"previous_plan_rejected:{why}"]
         stop = self.fallback(ego, tuple(reasons), verdicts, timings, lane=lane)
         # the emergency limits only where the comfortable stop does not keep clear (a hard stop has

@@ -38,7 +38,7 @@ def resampled(previous: Trajectory, t: np.ndarray) -> DenseTrajectories:
 
 
 def extended(previous: Trajectory, horizon_s: float, dt: float, status: PlanStatus, reasons: tuple[str, ...],
-             timings: dict) -> Trajectory:
+             timings: dict, verdicts: tuple = ()) -> Trajectory:
     """The stitched plan at the hand-off rate, continued straight at its last speed (and no
     acceleration) up to horizon_s when it ends earlier, as the refined plans are."""
     t = np.arange(int(round(max(horizon_s, previous.duration) / dt)) + 1) * dt
@@ -51,5 +51,5 @@ def extended(previous: Trajectory, horizon_s: float, dt: float, status: PlanStat
     past = beyond > 0
     for name in ("accel", "jerk", "curvature", "steering"):
         values[name][past] = 0.0
-    return Trajectory(t, x, y, yaw, status=status, reasons=reasons, selected=-1, verdicts=(), timings_s=timings,
+    return Trajectory(t, x, y, yaw, status=status, reasons=reasons, selected=-1, verdicts=verdicts, timings_s=timings,
                       age_s=previous.age_s, **values)

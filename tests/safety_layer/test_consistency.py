@@ -62,6 +62,8 @@ def test_previous_plan_is_followed_when_no_new_candidate_passes():
     assert reused.status == PlanStatus.PREVIOUS_PLAN, reused.reasons
     assert reused.duration >= 5.0 - 1e-9 and reused.is_finite() and reused.age_s == pytest.approx(0.1)
     assert np.allclose(reused.x[:20], previous.x[:20]) and np.allclose(reused.speed[:20], previous.speed[:20])
+    # the new candidates' verdicts still come with it: why they were not followed
+    assert len(reused.verdicts) == 2 and all(v.verdict != "selected" for v in reused.verdicts)
     # without the previous plan, the same tick falls back
     assert LAYER.plan(_blocked_candidates(), ego, _car_on_the_left()).status == PlanStatus.FALLBACK
 
