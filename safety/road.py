@@ -17,21 +17,29 @@ NEIGHBOURS = 16
 
 
 def boundary_points(boundaries: RoadBoundaries | None) -> np.ndarray:
-    """(P, 2) points every SPACING_M along the finite parts of the boundary polylines."""
+    """(P, 2) points every SPACING_M along the boundary polylines' segments between finite points,
+    all at once (a map arrives as hundreds of short segments; a Python loop over them cost ms)."""
     if boundaries is None:
         return np.zeros((0, 2))
-    out = []
-    for line in boundaries.valid_points():
-        line = line[np.isfinite(line).all(-1)]
-        if len(line) < 2:
-            continue
-        seg = np.diff(line, axis=0)
-        length = np.linalg.norm(seg, axis=-1)
-        for start, vec, ln in zip(line[:-1], seg, length):
-            count = max(int(np.ceil(ln / SPACING_M)), 1)
-            out.append(start + vec * (np.arange(count) / count)[:, None])
-        out.append(line[-1:])
-    return np.concatenate(out) if out else np.zeros((0, 2))
+    try:
+        lines = np.asarray(boundaries.points, float)
+    except ValueError:  # ragged polylines: each on its own
+        pieces = [boundary_points(RoadBoundaries(line[None])) for line in boundaries.valid_points()]
+        return np.concatenate(pieces) if pieces else np.zeros((0, 2))
+    if lines.ndim != 3 or lines.shape[1] < 2 or lines.shape[2] != 2 or len(lines) == 0:
+        return np.zeros((0, 2))
+    mask = np.ones(len(lines), bool) if boundaries.mask is None else np.asarray(boundaries.mask, bool)
+    lines = lines[mask]
+    start, end = lines[:, :-1].reshape(-1, 2), lines[:, 1:].reshape(-1, 2)
+    keep = np.isfinite(start).all(-1) & np.isfinite(end).all(-1)
+    start, vector = start[keep], (end - start)[keep]
+    if len(start) == 0:
+        return np.zeros((0, 2))
+    counts = np.maximum(np.ceil(np.linalg.norm(vector, axis=-1) / SPACING_M).astype(int), 1)
+    segment = np.repeat(np.arange(len(counts)), counts)
+    offset = np.arange(len(segment)) - np.repeat(np.cumsum(counts) - counts, counts)
+    points = start[segment] + vector[segment] * (offset / counts[segment])[:, None]
+    return np.concatenate([points, end[keep]])
 
 
 def first_boundary_crossing(ego: DenseTrajectories, points: np.ndarray, length: float, width: float) -> np.ndarray:
