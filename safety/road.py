@@ -32,6 +32,10 @@ def boundary_points(boundaries: RoadBoundaries | None) -> np.ndarray:
     lines = lines[mask]
     start, end = lines[:, :-1].reshape(-1, 2), lines[:, 1:].reshape(-1, 2)
     keep = np.isfinite(start).all(-1) & np.isfinite(end).all(-1)
+    # a run of segments contributes its end point once (the starts cover the rest)
+    per_line = keep.reshape(len(lines), -1)
+    run_end = (per_line & ~np.c_[per_line[:, 1:], np.zeros((len(lines), 1), bool)]).reshape(-1)
+    tail = end[run_end]
     start, vector = start[keep], (end - start)[keep]
     if len(start) == 0:
         return np.zeros((0, 2))
@@ -39,7 +43,7 @@ def boundary_points(boundaries: RoadBoundaries | None) -> np.ndarray:
     segment = np.repeat(np.arange(len(counts)), counts)
     offset = np.arange(len(segment)) - np.repeat(np.cumsum(counts) - counts, counts)
     points = start[segment] + vector[segment] * (offset / counts[segment])[:, None]
-    return np.concatenate([points, end[keep]])
+    return np.concatenate([points, tail])
 
 
 def first_boundary_crossing(ego: DenseTrajectories, points: np.ndarray, length: float, width: float) -> np.ndarray:
