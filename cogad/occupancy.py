@@ -22,8 +22,8 @@ from safety.types import PredictedAgents
 MAX_STEP_MATCH_M = 3.5  # a blob moves less than this relative to the ego between consecutive frames (0.1 s)
 SPEED_UNCERTAINTY = 1.5  # [m/s] the spread of the slower and faster modes
 OCCUPANCY_CLASS = 2  # the class label the occupancy agents carry (the detector's are 0 and 1)
-MIN_PIXELS = 3
-SUPPORT_MARGIN_M = 1.0  # a detection's box grown by this must hold an occupied pixel to count as seen  # smaller blobs are the raster's edge cutting a car, or noise
+MIN_PIXELS = 3  # smaller blobs are the raster's edge cutting a car, or noise
+SUPPORT_MARGIN_M = 1.0  # a detection's box grown by this must hold an occupied pixel to count as seen
 
 
 def _blobs(channel: np.ndarray, centres: np.ndarray) -> list[tuple[np.ndarray, bool]]:
@@ -55,14 +55,14 @@ def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps:
     t = np.arange(1, steps + 1) * dt
     for pts, _ in now:
         centre = pts.mean(0)
-        # principal axes of the pixel centres; the extent adds one pixel (centres are half a pixel in)
-        cov = np.cov((pts - centre).T) if len(pts) > 2 else np.eye(2)
+        # principal axes of the pixel centres; the extent adds a pixel's footprint (the outermost
+        # centres lie half a pixel inside the car)
+        cov = np.cov((pts - centre).T)
         axis = np.linalg.eigh(cov)[1][:, -1]
         yaw = float(np.arctan2(axis[1], axis[0]))
         rot = np.array([[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]])
         local = (pts - centre) @ rot.T
-        # a pixel's footprint along each box axis (pixels are rx x ry, not square)
-        length = float(np.ptp(local[:, 0]) + rx * abs(np.cos(yaw)) + ry * abs(np.sin(yaw)))
+        length = float(np.ptp(local[:, 0]) + rx * abs(np.cos(yaw)) + ry * abs(np.sin(yaw)))  # pixels: rx x ry
         width = float(np.ptp(local[:, 1]) + rx * abs(np.sin(yaw)) + ry * abs(np.cos(yaw)))
         # the blob's centroids back in time; a blob cut by the raster's edge has a biased centroid,
         # so it links the chain but does not enter the fit
