@@ -17,11 +17,11 @@ def reuse_problem(previous: Trajectory, speed: float, horizon_s: float, max_age_
     """Why the stitched previous plan may not be reused (None when it may)."""
     if previous.status == PlanStatus.FALLBACK:
         return "previous_was_fallback"
-    if not previous.is_finite() or len(previous.t) < 2:
+    if not previous.is_finite():
         return "previous_not_finite"
     if previous.age_s > max_age_s + 1e-9:
         return "previous_too_old"
-    if previous.duration < horizon_s - 1e-9:
+    if len(previous.t) < 2 or previous.duration < horizon_s - 1e-9:
         return "previous_too_short"
     if np.hypot(previous.x[0], previous.y[0]) > tolerance_m or abs(previous.speed[0] - speed) > speed_tolerance:
         return "ego_left_previous_plan"
