@@ -18,10 +18,8 @@ import torch
 
 from cogad.closed_loop.controller import PurePursuit
 from cogad.closed_loop.planners import ConstantVelocityPlanner, CogadRawPlanner, CogadSafePlanner
+from cogad.closed_loop.runner import network_planner
 from cogad.closed_loop.simulator import HighwayEnvSimulator
-from cogad.stack import NetworkPlanner
-from safety.config import SafetyConfig
-from safety.pipeline import SafetyLayer
 
 TARGET_P99_MS = 100.0
 # the order of the table; stages absent from a tick (e.g. no fallback) count only where they ran
@@ -65,7 +63,7 @@ def _drive(planner, scene: str, seed: int, max_ticks: int, timings: dict, simula
 
 def run(checkpoint: str, scenes=("highway", "merge", "intersection"), seed: int = 2_000_000, max_ticks: int = 150,
         time_budget_s: float = 0.07, markdown: str | None = None) -> dict:
-    network = NetworkPlanner.from_checkpoint(checkpoint, safety=SafetyLayer(config=SafetyConfig(time_budget_s=time_budget_s)))
+    network = network_planner(checkpoint, time_budget_s=time_budget_s)  # as the closed-loop evaluation builds it
     figures: dict = {}
     for name, make in (("cogad-safe", lambda: CogadSafePlanner(network)), ("cogad-raw", lambda: CogadRawPlanner(network)),
                        ("constant-velocity", ConstantVelocityPlanner)):

@@ -431,7 +431,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", default="plan.json")
     pl.add_argument("--figure", default=None, help="also draw the BEV plan figure to this PNG")
     pl.add_argument("--time-budget", type=_non_negative_float, default=1.0,
-                    help="safety layer budget [s]; offline the default is generous (the closed loop uses 0.08)")
+                    help="safety layer budget [s]; offline the default is generous (a real-time 10 Hz loop leaves it "
+                         "about 0.07, see `cogad bench stack`)")
     pl.add_argument("--no-sensor-occupancy", action="store_true",
                     help="screen only the network's predicted agents, not also the raster's own occupancy (ablation)")
     pl.set_defaults(func=cmd_plan)

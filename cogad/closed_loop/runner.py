@@ -46,9 +46,11 @@ class EpisodeSpec:
 _NETWORK_CACHE: dict = {}
 
 
-def _network(checkpoint: str, mode: str, time_budget_s: float, sensor_occupancy: bool = True):
-    """One network and safety layer per worker process, built on first use and reset for each
-    episode (so that an episode's result does not depend on which ran before it in the process)."""
+def network_planner(checkpoint: str, mode: str = "deterministic", time_budget_s: float = 0.0,
+                    sensor_occupancy: bool = True):
+    """The network and the safety layer for highway-env's car, one per process, built on first use
+    and reset at each call, i.e. for each episode (so that an episode's result does not depend on
+    which ran before it in the process)."""
     from cogad.closed_loop.simulator import MAX_ACCEL
     from cogad.stack import NetworkPlanner
     from safety.config import SafetyConfig
@@ -72,9 +74,9 @@ def make_planner(spec: EpisodeSpec):
     if spec.planner == "constant-velocity":
         return ConstantVelocityPlanner()
     if spec.planner == "cogad-raw":
-        return CogadRawPlanner(_network(spec.checkpoint, spec.inference_mode, spec.time_budget_s))
+        return CogadRawPlanner(network_planner(spec.checkpoint, spec.inference_mode, spec.time_budget_s))
     if spec.planner == "cogad-safe":
-        return CogadSafePlanner(_network(spec.checkpoint, spec.inference_mode, spec.time_budget_s, spec.sensor_occupancy),
+        return CogadSafePlanner(network_planner(spec.checkpoint, spec.inference_mode, spec.time_budget_s, spec.sensor_occupancy),
                                 truth_agents=spec.truth_agents)
     raise ValueError(f"unknown planner {spec.planner!r}; choose from {PLANNERS}")
 
