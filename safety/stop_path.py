@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 MAX_LANE_OFFSET_M = 3.0  # farther from the lane centre than this, the lane is not the ego's
-MAX_LANE_HEADING_RAD = 0.6
+MAX_LANE_HEADING_RAD = 0.6  # (34 deg) a lane heading farther from the car's heading is not the one it is in
 
 
 def arc_path(s: np.ndarray, curvature: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
