@@ -11,17 +11,15 @@ from __future__ import annotations
 
 import os
 import platform
-import time
 
 import numpy as np
 import torch
 
-from cogad.closed_loop.controller import PurePursuit
-from cogad.closed_loop.planners import ConstantVelocityPlanner, CogadRawPlanner, CogadSafePlanner
-from cogad.closed_loop.runner import network_planner
-from cogad.closed_loop.simulator import HighwayEnvSimulator
+from cogad.closed_loop.runner import EpisodeSpec, run_episode
 
 TARGET_P99_MS = 100.0
+PLANNERS = ("cogad-safe", "cogad-raw", "constant-velocity")
+SIMULATOR_PARTS = {"simulator_observe": "render_and_observe", "simulator_step": "traffic_step"}
 # the order of the table; stages absent from a tick (e.g. no fallback) count only where they ran
 STAGES = ("network", "safety_inputs", "validate", "densify", "screen", "score", "refine_osqp", "refine_ruckig",
           "refine_mpc", "verify", "previous_plan", "fallback", "controller", "tick")
@@ -32,44 +30,21 @@ def _stats(values) -> dict:
     return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max()), "n": int(len(a))}
 
 
-def _drive(planner, scene: str, seed: int, max_ticks: int, timings: dict, simulator: dict, statuses: dict) -> int:
-    sim = HighwayEnvSimulator(scene, seed)
-    controller = PurePursuit()
-    ticks = 0
-    while not (sim.done or sim.crashed or sim.off_road) and ticks < max_ticks:
-        start = time.perf_counter()
-        obs = sim.observe()
-        simulator.setdefault("render_and_observe", []).append(time.perf_counter() - start)
-        start = time.perf_counter()
-        step = planner.plan(obs)
-        c_start = time.perf_counter()
-        accel, steering = controller.control(step.path, obs.ego)
-        end = time.perf_counter()
-        stages = dict(step.timings_s)
-        stages.pop("total", None)
-        stages.pop("planner", None)
-        stages["controller"] = end - c_start
-        stages["tick"] = end - start
-        for name, value in stages.items():
-            timings.setdefault(name, []).append(value)
-        statuses[step.status] = statuses.get(step.status, 0) + 1
-        start = time.perf_counter()
-        sim.step(accel, steering)
-        simulator.setdefault("traffic_step", []).append(time.perf_counter() - start)
-        ticks += 1
-    sim.close()
-    return ticks
-
-
 def run(checkpoint: str, scenes=("highway", "merge", "intersection"), seed: int = 2_000_000, max_ticks: int = 150,
         time_budget_s: float = 0.07, markdown: str | None = None) -> dict:
-    network = network_planner(checkpoint, time_budget_s=time_budget_s)  # as the closed-loop evaluation builds it
     figures: dict = {}
-    for name, make in (("cogad-safe", lambda: CogadSafePlanner(network)), ("cogad-raw", lambda: CogadRawPlanner(network)),
-                       ("constant-velocity", ConstantVelocityPlanner)):
-        timings, simulator, statuses = {}, {}, {}
-        ticks = sum(_drive(make(), scene, seed, max_ticks, timings, simulator, statuses) for scene in scenes)
-        figures[name] = {"ticks": ticks, "statuses": statuses,
+    for name in PLANNERS:
+        timings: dict[str, list[float]] = {}
+        statuses: dict[str, int] = {}
+        for scene in scenes:
+            # the closed-loop evaluation's own episode loop, planner and controller, cut at max_ticks
+            spec = EpisodeSpec(name, scene, seed, str(checkpoint), time_budget_s=time_budget_s)
+            for status, count in run_episode(spec, max_ticks=max_ticks, tick_timings=timings)["statuses"].items():
+                statuses[status] = statuses.get(status, 0) + count
+        simulator = {SIMULATOR_PARTS[k]: timings.pop(k) for k in SIMULATOR_PARTS}
+        for summary_only in ("total", "planner"):
+            timings.pop(summary_only, None)
+        figures[name] = {"ticks": len(timings["tick"]), "statuses": statuses,
                          "stages": {k: _stats(v) for k, v in timings.items()},
                          "simulator": {k: _stats(v) for k, v in simulator.items()}}
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} " \
@@ -81,7 +56,7 @@ def run(checkpoint: str, scenes=("highway", "merge", "intersection"), seed: int 
              "|---|---|---|---|---|---|---|---|"]
     for stage in STAGES:
         cells = []
-        for name in ("cogad-safe", "cogad-raw", "constant-velocity"):
+        for name in PLANNERS:
             st = figures[name]["stages"].get(stage)
             cells += [f"{st['median_ms']:.2f}", f"{st['p99_ms']:.2f}"] if st else ["-", "-"]
             if name == "cogad-safe":

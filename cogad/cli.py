@@ -254,6 +254,7 @@ def cmd_demo(args) -> int:
     return EXIT_OK
 
 
+NO_OCCUPANCY_HELP = "screen only the network's predicted agents, not also the raster's own occupancy (ablation)"
 ABLATIONS = ("bev_interaction", "instance_interaction", "intent_uncertainty", "trajectory_uncertainty", "bev_adapter",
              "mode_sharing", "bidirectional")
 
@@ -414,7 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
     ol.add_argument("--no-refine", action="store_true", help="skip the safety layer (raw network and baseline only)")
     ol.add_argument("--time-budget", type=_non_negative_float, default=1.0, help="safety layer budget per sample [s] (default 1.0)")
     ol.add_argument("--no-sensor-occupancy", action="store_true",
-                    help="screen only the network's predicted agents, not also the raster's own occupancy (ablation)")
+                    help=NO_OCCUPANCY_HELP)
     ol.add_argument("--quiet", action="store_true")
     ol.set_defaults(func=cmd_eval_open_loop)
 
@@ -434,7 +435,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="safety layer budget [s]; offline the default is generous (a real-time 10 Hz loop leaves it "
                          "about 0.07, see `cogad bench stack`)")
     pl.add_argument("--no-sensor-occupancy", action="store_true",
-                    help="screen only the network's predicted agents, not also the raster's own occupancy (ablation)")
+                    help=NO_OCCUPANCY_HELP)
     pl.set_defaults(func=cmd_plan)
 
     cl = ev.add_parser("closed-loop", help="drive highway-env with each planner at 10 Hz; per-episode JSON and a summary")
@@ -446,7 +447,7 @@ def build_parser() -> argparse.ArgumentParser:
                     choices=("deterministic", "intent-sampling", "trajectory-sampling", "dual-sampling"))
     cl.add_argument("--truth-agents", action="store_true", help="cogad-safe screens the simulator's agents (diagnosis)")
     cl.add_argument("--no-sensor-occupancy", action="store_true",
-                    help="screen only the network's predicted agents, not also the raster's own occupancy (ablation)")
+                    help=NO_OCCUPANCY_HELP)
     cl.add_argument("--workers", type=_positive_int, default=2)
     cl.add_argument("--record", type=_non_negative_int, default=0, help="GIFs of the first N (scene, seed) pairs per planner")
     cl.add_argument("--out", default="out/closed_loop")

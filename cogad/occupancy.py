@@ -121,11 +121,6 @@ def supported(agents: PredictedAgents, raster: np.ndarray, spec: BevSpec, margin
     return unseen | inside.any(1)
 
 
-def subset(agents: PredictedAgents, keep: np.ndarray) -> PredictedAgents:
-    return PredictedAgents(agents.boxes[keep], agents.confidence[keep], agents.classes[keep], agents.futures[keep],
-                           agents.mode_probs[keep], agents.dt)
-
-
 def merged(first: PredictedAgents, second: PredictedAgents) -> PredictedAgents:
     """Both sets of agents in one container; modes are padded with zero-probability copies of the
     first mode so that the counts agree."""

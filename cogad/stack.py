@@ -20,7 +20,7 @@ import torch
 from cogad.checkpoint import load_model
 from cogad.data.raster import BevSpec
 from cogad.model import CogAD, PlanOutput
-from cogad.occupancy import merged, occupancy_agents, subset, supported
+from cogad.occupancy import merged, occupancy_agents, supported
 from intent_planner.sampling import InferenceMode
 from safety.handoff import Trajectory
 from safety.pipeline import SafetyLayer
@@ -61,7 +61,7 @@ def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpe
     missed. Without it: the network's predicted agents as they are."""
     if not sensor_occupancy:
         return predicted
-    confirmed = subset(predicted, supported(predicted, raster, spec))
+    confirmed = predicted.take(supported(predicted, raster, spec))
     return merged(confirmed, occupancy_agents(raster, spec, ego_speed, predicted.futures.shape[2], predicted.dt))
 
 

@@ -8,6 +8,8 @@ from enum import Enum
 
 import numpy as np
 
+from safety.densify import DenseTrajectories
+
 
 class PlanStatus(str, Enum):
     REFINED_NOMINAL = "refined_nominal"  # the best-scored candidate, refined and verified
@@ -74,6 +76,15 @@ class Trajectory:
         """The point at time_s [s] (linear interpolation, clamped to the ends; yaw unwrapped)."""
         t = float(np.clip(time_s, self.t[0], self.t[-1]))
         return {f: float(np.interp(t, self.t, getattr(self, f))) for f in POINT_FIELDS}
+
+    def dense(self, t: np.ndarray) -> DenseTrajectories:
+        """This trajectory at times t (within its duration; yaw unwrapped) as a batch of one, the form
+        screening, the road check and the comfort scores take."""
+        def at(name):
+            return np.interp(t, self.t, getattr(self, name))[None]
+        xy = np.stack([at("x")[0], at("y")[0]], -1)[None]
+        yaw = np.interp(t, self.t, np.unwrap(self.yaw))[None]
+        return DenseTrajectories(t, xy, yaw, at("speed"), at("accel"), at("jerk"), at("curvature"))
 
     def moved(self, x: float, y: float, yaw: float, elapsed_s: float) -> "Trajectory":
         """This trajectory seen from a later tick: the ego now stands at (x, y, yaw) of this

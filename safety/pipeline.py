@@ -31,7 +31,7 @@ from safety.road import boundary_points, first_boundary_crossing
 from safety.scoring import Scores, score_candidates
 from safety.screening import AgentTracks, ScreeningResult, agent_tracks, screen
 from safety.smoothing import SmoothingLimits, TrajectorySmoother
-from safety.stitching import extended, resampled, reuse_problem
+from safety.stitching import extended, reuse_problem
 from safety.stop_path import arc_path, lane_path
 from safety.types import Candidates, EgoState, PredictedAgents, RoadBoundaries, VehicleParams
 from safety.validate import validate_inputs
@@ -208,15 +208,17 @@ class SafetyLayer:
         stop = self.fallback(ego, tuple(reasons), verdicts, timings, lane=lane)
         # the emergency limits only where the comfortable stop does not keep clear (a hard stop has
         # its own risks: the traffic behind)
-        if self._collides(stop, tracks):
+        if self._collides(self._screening_samples(stop), tracks):
             stop = self.fallback(ego, tuple(reasons) + ("comfortable_stop_collides",), verdicts, timings, urgent=True,
                                  lane=lane)
         return stop
 
-    def _collides(self, trajectory: Trajectory, tracks: AgentTracks) -> bool:
-        cfg = self.config
-        dense = resampled(trajectory, np.arange(cfg.steps + 1) * cfg.dt)
-        return bool(screen(dense, tracks, *self._screen_box, cfg.near_distance_m).collides[0])
+    def _collides(self, dense: DenseTrajectories, tracks: AgentTracks) -> bool:
+        """Whether one trajectory, sampled at the screening times, collides with a screened agent."""
+        return bool(screen(dense, tracks, *self._screen_box, self.config.near_distance_m).collides[0])
+
+    def _screening_samples(self, trajectory: Trajectory) -> DenseTrajectories:
+        return trajectory.dense(np.arange(self.config.steps + 1) * self.config.dt)
 
     def _check_previous(self, previous: Trajectory, ego: EgoState, tracks: AgentTracks, road_points: np.ndarray) -> str | None:
         """None when the stitched previous plan is still safe to follow, else why not."""
@@ -225,9 +227,9 @@ class SafetyLayer:
                             cfg.reuse_speed_tolerance)
         if why is not None:
             return why
-        if self._collides(previous, tracks):
+        dense = self._screening_samples(previous)
+        if self._collides(dense, tracks):
             return "collides"
-        dense = resampled(previous, np.arange(cfg.steps + 1) * cfg.dt)
         if np.isfinite(first_boundary_crossing(dense, road_points, veh.length, veh.width)[0]):
             return "leaves_road"
         return None

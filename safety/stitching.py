@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from safety.densify import DenseTrajectories
 from safety.handoff import PlanStatus, Trajectory
 
 
@@ -26,15 +25,6 @@ def reuse_problem(previous: Trajectory, speed: float, horizon_s: float, max_age_
     if np.hypot(previous.x[0], previous.y[0]) > tolerance_m or abs(previous.speed[0] - speed) > speed_tolerance:
         return "ego_left_previous_plan"
     return None
-
-
-def resampled(previous: Trajectory, t: np.ndarray) -> DenseTrajectories:
-    """The stitched plan at times t (within its duration) as one dense trajectory for screening."""
-    def at(name):
-        return np.interp(t, previous.t, getattr(previous, name))[None]
-    xy = np.stack([at("x")[0], at("y")[0]], -1)[None]
-    yaw = np.interp(t, previous.t, np.unwrap(previous.yaw))[None]
-    return DenseTrajectories(t, xy, yaw, at("speed"), at("accel"), at("jerk"), at("curvature"))
 
 
 def extended(previous: Trajectory, horizon_s: float, dt: float, status: PlanStatus, reasons: tuple[str, ...],

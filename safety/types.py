@@ -124,6 +124,11 @@ class PredictedAgents:
     def count(self) -> int:
         return int(self.boxes.shape[0]) if self.boxes.ndim == 2 else 0
 
+    def take(self, index) -> "PredictedAgents":
+        """The agents at `index` (indices or a boolean mask)."""
+        return PredictedAgents(self.boxes[index], self.confidence[index], self.classes[index], self.futures[index],
+                               self.mode_probs[index], self.dt)
+
 
 @dataclass(frozen=True)
 class RoadBoundaries:

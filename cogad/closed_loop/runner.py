@@ -96,16 +96,23 @@ def _ttc(obs: Observation) -> float:
     return float(max(gap, 0.0) / closing) if closing > 0.1 else float("inf")
 
 
-def run_episode(spec: EpisodeSpec, reference_distance_m: float | None = None) -> dict:
+def run_episode(spec: EpisodeSpec, reference_distance_m: float | None = None, max_ticks: int | None = None,
+                tick_timings: dict[str, list[float]] | None = None) -> dict:
+    """One episode. max_ticks cuts it short (a benchmark's sample); tick_timings, when given, receives
+    every tick's stage times [s] (what latency_ms summarises) and the simulator's own, under
+    `simulator_observe` and `simulator_step`."""
     planner = make_planner(spec)
     sim = HighwayEnvSimulator(spec.scene, spec.seed, spec.density, expert_drives=planner.drives_itself)
     controller = PurePursuit()
     trace = EpisodeTrace.empty()
     timings: dict[str, list[float]] = {}
+    simulator: dict[str, list[float]] = {"simulator_observe": [], "simulator_step": []}
     statuses: dict[str, int] = {}
     frames = []
-    while not (sim.done or sim.crashed or sim.off_road):
+    while not (sim.done or sim.crashed or sim.off_road) and (max_ticks is None or len(trace.x) < max_ticks):
+        start = time.perf_counter()
         obs = sim.observe()
+        simulator["simulator_observe"].append(time.perf_counter() - start)
         pose = sim.pose()
         trace.x.append(pose.x)
         trace.y.append(pose.y)
@@ -128,9 +135,14 @@ def run_episode(spec: EpisodeSpec, reference_distance_m: float | None = None) ->
             timings.setdefault(name, []).append(float(value))
         if spec.record:
             frames.append(_frame_image(obs, step))
+        start = time.perf_counter()
         sim.step(accel, steering)
+        simulator["simulator_step"].append(time.perf_counter() - start)
     collided, off_road = sim.crashed, sim.off_road and not sim.crashed
     sim.close()
+    if tick_timings is not None:
+        for name, values in (timings | simulator).items():
+            tick_timings.setdefault(name, []).extend(values)
     result = {"schema": SCHEMA, "episode": asdict(spec), "duration_s": sim.time_s - sim.start_time_s,
               "statuses": statuses,
               "latency_ms": {k: {"median": 1e3 * float(np.median(v)), "p99": 1e3 * float(np.percentile(v, 99))}

@@ -29,6 +29,7 @@ from safety.scoring import comfort_share
 from safety.screening import agent_tracks, screen
 from safety.types import EgoState
 
+SAMPLE_DT, PLAN_HORIZON_S = 0.1, 3.0  # raw and refined plans are compared at these samples
 SCHEMA = "cogad.open_loop/2"  # /2: refinement.screened_agent_collision_pct (was predicted_agent_...) and sensor_occupancy
 
 
@@ -36,13 +37,6 @@ def constant_velocity_plan(speed: np.ndarray, steps: int, dt: float) -> np.ndarr
     """(N, T, 2): straight ahead at the true current speed."""
     t = np.arange(1, steps + 1) * dt
     return np.stack([speed[:, None] * t, np.zeros((len(speed), steps))], -1)
-
-
-def _dense_from_handoff(h, dt: float = 0.1, horizon_s: float = 3.0) -> DenseTrajectories:
-    """The hand-off over the plan horizon at dt, as DenseTrajectories (a batch of one)."""
-    t = np.arange(int(round(horizon_s / dt)) + 1) * dt
-    f = {k: np.interp(t, h.t, getattr(h, k))[None] for k in ("x", "y", "yaw", "speed", "accel", "jerk", "curvature")}
-    return DenseTrajectories(t, np.stack([f["x"], f["y"]], -1), f["yaw"], f["speed"], f["accel"], f["jerk"], f["curvature"])
 
 
 def feasibility(dense: DenseTrajectories) -> dict[str, float]:
@@ -75,8 +69,8 @@ class _RefinedRecorder:
         steps = raw_xy.shape[0]
         t = np.arange(1, steps + 1) * 0.5
         self.plans.append(np.stack([np.interp(t, h.t, h.x), np.interp(t, h.t, h.y)], -1))
-        raw_dense = densify(raw_xy[None], 0.5, ego.speed, 0.1, 3.0)
-        refined_dense = _dense_from_handoff(h)
+        raw_dense = densify(raw_xy[None], 0.5, ego.speed, SAMPLE_DT, PLAN_HORIZON_S)
+        refined_dense = h.dense(raw_dense.t)
         veh = self.safety.vehicle
         for name, dense in (("raw", raw_dense), ("refined", refined_dense)):
             self.feasible[name].append(feasibility(dense))
