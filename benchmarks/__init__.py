@@ -1,1 +1,5 @@
-"""Speed and memory measurements, each printing its figures; run them with `cogad bench`."""
+"""Speed and memory measurements (cogad.benchmarks), each printing its figures beside a reference
+measured in the same run; run them with `cogad bench`.
+
+May import: everything in cogad but the CLI.
+"""

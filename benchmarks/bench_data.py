@@ -12,8 +12,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from cogad.data.generate import GeneratorConfig, ShardJob, generate, run_job
-from cogad.data.recorder import record_episode
+from cogad.dataset.generate import GeneratorConfig, ShardJob, generate, run_job
+from cogad.sim.recorder import record_episode
 
 TARGET_SAMPLES = 20_000
 TARGET_MINUTES = 30.0

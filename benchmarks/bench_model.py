@@ -10,11 +10,11 @@ import time
 import numpy as np
 import torch
 
-from cogad.config import preset
-from cogad.data.dataset import DrivingBatch
-from cogad.losses import compute_losses
-from cogad.model import CogAD
-from cogad.training import TrainConfig, _param_groups
+from cogad.model.config import preset
+from cogad.dataset.loader import DrivingBatch
+from cogad.model.losses import compute_losses
+from cogad.model.network import CogAD
+from cogad.training.trainer import TrainConfig, _param_groups
 
 
 def _batch(config, batch: int, seed: int = 0) -> DrivingBatch:

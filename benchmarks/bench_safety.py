@@ -18,14 +18,14 @@ import time
 import fcl
 import numpy as np
 
-from benchmarks.safety_scene import highway_scene
-from safety.config import SafetyConfig
-from safety.densify import densify
-from safety.mpc import BicycleMpc
-from safety.pipeline import SafetyLayer
-from safety.screening import agent_tracks, screen
-from safety.smoothing import SmoothingLimits, TrajectorySmoother, solve_with_qpsolvers
-from safety.types import VehicleParams
+from cogad.benchmarks.safety_scene import highway_scene
+from cogad.safety.config import SafetyConfig
+from cogad.safety.densify import densify
+from cogad.safety.mpc import BicycleMpc
+from cogad.safety.pipeline import SafetyLayer
+from cogad.safety.screening import agent_tracks, screen
+from cogad.safety.smoothing import SmoothingLimits, TrajectorySmoother, solve_with_qpsolvers
+from cogad.safety.types import VehicleParams
 
 
 def _rss_mb() -> float:

@@ -15,7 +15,7 @@ import platform
 import numpy as np
 import torch
 
-from cogad.closed_loop.runner import EpisodeSpec, run_episode
+from cogad.evaluation.closed_loop.runner import EpisodeSpec, run_episode
 
 TARGET_P99_MS = 100.0
 PLANNERS = ("cogad-safe", "cogad-raw", "constant-velocity")

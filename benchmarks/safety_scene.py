@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from safety.types import Candidates, EgoState, PredictedAgents
+from cogad.safety.types import Candidates, EgoState, PredictedAgents
 
 LANE_WIDTH = 3.7
 

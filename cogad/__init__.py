@@ -1,3 +1,21 @@
-"""CogAD composition root: data engine, model assembly, training, planning stack, evaluation, CLI."""
+"""CogAD: hierarchical perception and planning for autonomous driving, with a torch-free safety layer.
+
+This package is the composition root. The network's parts and the safety layer live in folders of
+their own at the top of the repository and install as subpackages of this namespace:
+`cogad.perception`, `cogad.intent_planner`, `cogad.trajectory_planner` (torch) and `cogad.safety`
+(numpy only). The rest is one subpackage per job:
+
+  sim/         the highway-env edge: scenes, frames, road map, BEV sensor, recorder, closed-loop driving
+  dataset/     the sample format, shards, the generator and the torch reader
+  model/       the CogAD assembly, its config, losses and checkpoints
+  training/    the trainer (resumable, DDP)
+  stack/       the network's output as safety inputs, the sensor occupancy, the composed planner
+  evaluation/  open_loop/ and closed_loop/
+  figures/     the BEV figures and the Markdown report
+  cli/         the `cogad` command, one module per command group
+
+Imports run one way: sim <- dataset <- model <- training; stack, evaluation, figures and cli sit on
+top. Nothing below cogad (perception, intent_planner, trajectory_planner, safety) imports it.
+"""
 
 __version__ = "0.1.0"

@@ -1,1 +1,6 @@
-"""Intent planning: online K-means intent anchors, ego queries, ego-BEV transformer, intent head (issue 3)."""
+"""Intent planning (cogad.intent_planner): intent anchors refined by online K-means, the ego query
+E_ego + E_cmd + E_intent, the ego-BEV transformer, the intent head and its grounding loss, and the
+four inference modes.
+
+May import: torch, cogad.perception.
+"""

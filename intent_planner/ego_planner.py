@@ -8,9 +8,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from intent_planner.anchors import OnlineKMeansAnchors
-from perception.decoder import QueryBevDecoder
-from perception.layers import mlp
+from cogad.intent_planner.anchors import OnlineKMeansAnchors
+from cogad.perception.decoder import QueryBevDecoder
+from cogad.perception.layers import mlp
 
 NUM_COMMANDS = 3
 

@@ -7,9 +7,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from perception.decoder import QueryBevDecoder
-from perception.layers import mlp
-from perception.matching import class_cost, clamp_classes, hungarian_match, object_probability, set_classification_loss
+from cogad.perception.columns import AgentColumn
+from cogad.perception.decoder import QueryBevDecoder
+from cogad.perception.layers import mlp
+from cogad.perception.matching import class_cost, clamp_classes, hungarian_match, object_probability, set_classification_loss
 
 
 @dataclass(frozen=True)
@@ -61,10 +62,10 @@ def detection_loss(det: Detections, agents: torch.Tensor, mask: torch.Tensor, no
                    ) -> tuple[torch.Tensor, list[tuple[torch.Tensor, torch.Tensor]]]:
     """Matched set loss and the matching.
 
-    agents: (B, A, 7) [x, y, yaw, length, width, speed, class]; mask: (B, A). Cost = class probability
+    agents: (B, A, 7) AgentColumn [x, y, yaw, length, width, speed, class]; mask: (B, A). Cost = class probability
     + L1 on centre, as DETR; loss = cross-entropy (no-object down-weighted) + L1 box + heading + speed.
     """
-    cls_t = clamp_classes(agents[..., 6], det.logits)
+    cls_t = clamp_classes(agents[..., AgentColumn.CLASS], det.logits)
     cost = class_cost(det.logits, cls_t) + 0.2 * torch.cdist(det.boxes[..., :2], agents[..., :2], p=1)
     matches = hungarian_match(cost, mask)
     box_l, head_l, speed_l, n = det.boxes.sum() * 0.0, det.heading.sum() * 0.0, det.speed.sum() * 0.0, 0
@@ -72,10 +73,10 @@ def detection_loss(det: Detections, agents: torch.Tensor, mask: torch.Tensor, no
         if len(qi) == 0:
             continue
         tgt = agents[b, ti]
-        box_l = box_l + (det.boxes[b, qi] - tgt[:, [0, 1, 3, 4]]).abs().sum()
-        head_t = torch.stack([torch.cos(tgt[:, 2]), torch.sin(tgt[:, 2])], -1)
+        box_l = box_l + (det.boxes[b, qi] - tgt[:, [AgentColumn.X, AgentColumn.Y, AgentColumn.LENGTH, AgentColumn.WIDTH]]).abs().sum()
+        head_t = torch.stack([torch.cos(tgt[:, AgentColumn.YAW]), torch.sin(tgt[:, AgentColumn.YAW])], -1)
         head_l = head_l + (det.heading[b, qi] - head_t).abs().sum()
-        speed_l = speed_l + (det.speed[b, qi] - tgt[:, 5]).abs().sum()
+        speed_l = speed_l + (det.speed[b, qi] - tgt[:, AgentColumn.SPEED]).abs().sum()
         n += len(qi)
     cls_l = set_classification_loss(det.logits, matches, cls_t, no_object_weight)
     n = max(n, 1)

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from perception.decoder import QueryBevDecoder
-from perception.layers import mlp
-from perception.matching import class_cost, clamp_classes, hungarian_match, object_probability, set_classification_loss
+from cogad.perception.decoder import QueryBevDecoder
+from cogad.perception.layers import mlp
+from cogad.perception.matching import class_cost, clamp_classes, hungarian_match, object_probability, set_classification_loss
 
 
 @dataclass(frozen=True)

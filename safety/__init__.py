@@ -1,1 +1,6 @@
-"""The torch-free safety layer after any multi-modal planner (issue 4). Never imports torch."""
+"""The safety layer (cogad.safety): makes any multi-modal planner's output safe and hands it to a
+controller. A numbered pipeline, one module per step (see `pipeline`).
+
+May import: numpy, scipy, fcl, osqp, qpsolvers, casadi, ruckig. Never torch, never the network, never
+the rest of cogad: it knows nothing of CogAD.
+"""

@@ -1,5 +1,6 @@
 """Step 8: the hand-off to a controller: a dense trajectory with its status, verdicts and timings,
-mappings to Autoware and Apollo fields, JSON export, and a tick-by-tick feed."""
+its assembly from a refined plan, mappings to Autoware and Apollo fields, JSON export, and a
+tick-by-tick feed."""
 from __future__ import annotations
 
 import json
@@ -8,7 +9,8 @@ from enum import Enum
 
 import numpy as np
 
-from safety.densify import DenseTrajectories
+from cogad.safety.densify import DenseTrajectories
+from cogad.safety.geometry import arc_length
 
 
 class PlanStatus(str, Enum):
@@ -68,6 +70,16 @@ class Trajectory:
     @property
     def is_fallback(self) -> bool:
         return self.status == PlanStatus.FALLBACK
+
+    def validate(self) -> None:
+        """Raises ValueError when the point arrays are not one-dimensional, of one length, with t
+        starting at 0 and increasing."""
+        n = len(self.t)
+        for name in POINT_FIELDS:
+            if np.shape(getattr(self, name)) != (n,):
+                raise ValueError(f"Trajectory.{name}: expected shape ({n},), got {np.shape(getattr(self, name))}")
+        if n == 0 or abs(float(self.t[0])) > 1e-9 or (n > 1 and not np.all(np.diff(self.t) > 0)):
+            raise ValueError("Trajectory.t must start at 0 and increase")
 
     def is_finite(self) -> bool:
         return all(np.isfinite(getattr(self, f)).all() for f in POINT_FIELDS)
@@ -129,7 +141,7 @@ class Trajectory:
     def to_apollo(self) -> dict:
         """apollo.planning.ADCTrajectory: trajectory_point with path_point and timing, plus estop,
         gear and the trajectory type."""
-        s = np.r_[0.0, np.cumsum(np.hypot(np.diff(self.x), np.diff(self.y)))]
+        s = arc_length(np.stack([self.x, self.y], -1))
         dkappa = np.gradient(self.curvature, s, edge_order=1) if len(s) > 1 and np.all(np.diff(s) > 1e-9) else np.zeros_like(s)
         points = [{"path_point": {"x": float(self.x[k]), "y": float(self.y[k]), "theta": float(self.yaw[k]),
                                   "kappa": float(self.curvature[k]), "s": float(s[k]), "dkappa": float(dkappa[k])},
@@ -147,3 +159,21 @@ class Trajectory:
                     timings_s=self.timings_s, age_s=self.age_s,
                     verdicts=[{k: clean(v) for k, v in vars(vd).items()} for vd in self.verdicts])
         return json.dumps(body)
+
+
+def handoff_from_plan(plan, status: PlanStatus, reasons: tuple[str, ...], selected: int,
+                      verdicts: tuple[CandidateVerdict, ...], timings: dict, plan_dt: float, handoff_dt: float,
+                      handoff_horizon_s: float, wheelbase: float) -> Trajectory:
+    """A refined plan (cogad.safety.refine.RefinedPlan at plan_dt) resampled to the controller's rate
+    handoff_dt up to handoff_horizon_s."""
+    t = np.arange(int(round(handoff_horizon_s / handoff_dt)) + 1) * handoff_dt
+    t = t[t <= plan.t[-1] + 1e-9]
+    x, y = (np.interp(t, plan.t, plan.states[:, k]) for k in (0, 1))
+    yaw = np.interp(t, plan.t, np.unwrap(plan.states[:, 2]))
+    speed = np.interp(t, plan.t, plan.states[:, 3])
+    # controls hold over each MPC step (zero-order hold), as the model integrated them
+    index = np.minimum(np.floor(t / plan_dt + 1e-9).astype(int), len(plan.controls) - 1)
+    accel, steer = plan.controls[index, 0], plan.controls[index, 1]
+    jerk = np.gradient(accel, handoff_dt)
+    curvature = np.tan(steer) / wheelbase
+    return Trajectory(t, x, y, yaw, speed, accel, jerk, curvature, steer, status, reasons, selected, verdicts, timings)

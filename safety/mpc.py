@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from safety.solvers import SolverResult, SolverStatus
-from safety.types import VehicleParams
+from cogad.safety.solvers import MpcSolution, SolverResult, SolverStatus
+from cogad.safety.types import VehicleParams
 
 
 @dataclass(frozen=True)
@@ -109,7 +109,7 @@ class BicycleMpc:
                                 time_s=time.perf_counter() - started)
         # shift the solution by one step for the next cycle's warm start
         self._warm = (np.c_[X[:, 1:], X[:, -1:]], np.c_[U[:, 1:], U[:, -1:]])
-        return SolverResult("casadi", status, {"states": X.T.copy(), "controls": U.T.copy()},
+        return SolverResult("casadi", status, MpcSolution(X.T.copy(), U.T.copy()),
                             f"dynamics residual {residual:.2g}", time.perf_counter() - started)
 
     def dynamics_residual(self, X: np.ndarray, U: np.ndarray) -> float:

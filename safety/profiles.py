@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
 
-from safety.solvers import SolverResult, SolverStatus
+from cogad.safety.solvers import SolverResult, SolverStatus, SpeedProfile
 
 
 @dataclass(frozen=True)
@@ -63,8 +63,8 @@ def speed_profile(speed0: float, accel0: float, target_speed: float, limits: Pro
             a[k] = 0.0
     v = np.maximum(v, 0.0)  # the velocity interface can undershoot zero by rounding
     jerk = np.gradient(a, dt)
-    return SolverResult("ruckig", SolverStatus.SOLVED, {"t": t, "s": s, "v": v, "a": a, "jerk": jerk,
-                                                         "reach_s": np.array(end)}, time_s=time.perf_counter() - started)
+    return SolverResult("ruckig", SolverStatus.SOLVED, SpeedProfile(t, s, v, a, jerk, float(end)),
+                        time_s=time.perf_counter() - started)
 
 
 def stopping_distance_bound(speed0: float, accel0: float, brake: float, jerk: float) -> float:

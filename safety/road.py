@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from safety.densify import DenseTrajectories
-from safety.types import RoadBoundaries
+from cogad.safety.densify import DenseTrajectories
+from cogad.safety.types import RoadBoundaries
 
 SPACING_M = 0.25
 NEIGHBOURS = 16

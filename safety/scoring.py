@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safety.config import ScoreWeights
-from safety.densify import DenseTrajectories
-from safety.screening import ScreeningResult
+from cogad.safety.config import ScoreWeights
+from cogad.safety.densify import DenseTrajectories
+from cogad.safety.screening import ScreeningResult
 
 # nuPlan comfort bounds (shared/FIELD_NOTES.md)
 LON_ACCEL_BOUNDS = (-4.05, 2.40)

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import fcl
 import numpy as np
 
-from safety.densify import DenseTrajectories
-from safety.types import PredictedAgents
+from cogad.safety.densify import DenseTrajectories
+from cogad.safety.types import BoxColumn, PredictedAgents
 
 DISCS = 3
 MAX_DISTANCE_QUERIES = 3
@@ -68,7 +68,7 @@ def agent_tracks(agents: PredictedAgents, t: np.ndarray, min_confidence: float, 
     ai, mi = np.nonzero(keep)
     steps = agents.futures.shape[2]
     knots_t = np.arange(steps + 1) * agents.dt
-    now = np.broadcast_to(agents.boxes[ai, None, :3], (len(ai), 1, 3))
+    now = np.broadcast_to(agents.boxes[ai, None, :BoxColumn.LENGTH], (len(ai), 1, 3))  # x, y, yaw
     path = np.concatenate([now, agents.futures[ai, mi]], axis=1)  # (M, steps+1, 3)
     yaw_path = np.unwrap(path[..., 2], axis=1)
     tt = np.clip(t, 0.0, knots_t[-1])
@@ -77,7 +77,7 @@ def agent_tracks(agents: PredictedAgents, t: np.ndarray, min_confidence: float, 
     xy = path[:, idx, :2] * (1 - frac[..., None]) + path[:, idx + 1, :2] * frac[..., None]
     yaw = yaw_path[:, idx] * (1 - frac) + yaw_path[:, idx + 1] * frac
     weight = agents.confidence[ai] * agents.mode_probs[ai, mi]
-    return AgentTracks(xy, yaw, agents.boxes[ai, 3], agents.boxes[ai, 4], ai, mi, weight)
+    return AgentTracks(xy, yaw, agents.boxes[ai, BoxColumn.LENGTH], agents.boxes[ai, BoxColumn.WIDTH], ai, mi, weight)
 
 
 @dataclass(frozen=True)

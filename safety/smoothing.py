@@ -22,7 +22,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from safety.solvers import SolverResult, SolverStatus
+from cogad.safety.solvers import SmoothedPath, SolverResult, SolverStatus
 
 
 @dataclass(frozen=True)
@@ -234,7 +234,7 @@ class TrajectorySmoother:
             # follow enforce the limits exactly, so nothing unverified is handed off
             status = SolverStatus.SOLVED_INACCURATE
             text = f"maximum iterations reached, primal residual {res.info.prim_res:.2g}"
-        solution = {"xy": positions(res.x, self.steps)} if status.usable and res.x is not None else {}
+        solution = SmoothedPath(positions(res.x, self.steps)) if status.usable and res.x is not None else None
         return SolverResult("osqp", status, solution, text, time.perf_counter() - started, int(res.info.iter))
 
 
@@ -258,7 +258,7 @@ def solve_with_qpsolvers(problem: QPProblem, steps: int, solver: str) -> SolverR
         return SolverResult(solver, SolverStatus.FAILED, reason=f"{type(exc).__name__}: {exc}", time_s=time.perf_counter() - started)
     if x is None:
         return SolverResult(solver, SolverStatus.INFEASIBLE, reason="no solution returned", time_s=time.perf_counter() - started)
-    return SolverResult(solver, SolverStatus.SOLVED, {"xy": positions(x, steps)},
+    return SolverResult(solver, SolverStatus.SOLVED, SmoothedPath(positions(x, steps)),
                         time_s=time.perf_counter() - started)
 
 
@@ -282,5 +282,5 @@ def solve_with_casadi(problem: QPProblem, steps: int) -> SolverResult:
                             time_s=time.perf_counter() - started)
     if not ok:
         return SolverResult("casadi_qrqp", SolverStatus.FAILED, reason="qrqp did not converge", time_s=time.perf_counter() - started)
-    return SolverResult("casadi_qrqp", SolverStatus.SOLVED, {"xy": positions(np.asarray(out["x"]).reshape(-1), steps)},
+    return SolverResult("casadi_qrqp", SolverStatus.SOLVED, SmoothedPath(positions(np.asarray(out["x"]).reshape(-1), steps)),
                         time_s=time.perf_counter() - started)

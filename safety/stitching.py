@@ -6,9 +6,16 @@ reused for at most max_plan_reuse_s, and only while the ego is still on it.
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
-from safety.handoff import PlanStatus, Trajectory
+from cogad.safety.config import SafetyConfig
+from cogad.safety.densify import DenseTrajectories
+from cogad.safety.geometry import straight_on
+from cogad.safety.handoff import PlanStatus, Trajectory
+from cogad.safety.road import first_boundary_crossing
+from cogad.safety.types import EgoState, VehicleParams
 
 
 def reuse_problem(previous: Trajectory, speed: float, horizon_s: float, max_age_s: float, tolerance_m: float,
@@ -35,11 +42,30 @@ def extended(previous: Trajectory, horizon_s: float, dt: float, status: PlanStat
     inside = np.minimum(t, previous.duration)
     values = {f: np.interp(inside, previous.t, getattr(previous, f)) for f in ("speed", "accel", "jerk", "curvature", "steering")}
     yaw = np.interp(inside, previous.t, np.unwrap(previous.yaw))
-    beyond = t - inside
-    x = np.interp(inside, previous.t, previous.x) + beyond * values["speed"] * np.cos(yaw)
-    y = np.interp(inside, previous.t, previous.y) + beyond * values["speed"] * np.sin(yaw)
-    past = beyond > 0
+    x, y = np.interp(inside, previous.t, previous.x), np.interp(inside, previous.t, previous.y)
+    past = t > inside
+    if past.any():
+        end = np.array([x[-1], y[-1]])
+        beyond = straight_on(end, np.array([np.cos(yaw[-1]), np.sin(yaw[-1])]), (t - inside)[past] * values["speed"][-1])
+        x[past], y[past] = beyond[:, 0], beyond[:, 1]
     for name in ("accel", "jerk", "curvature", "steering"):
         values[name][past] = 0.0
     return Trajectory(t, x, y, yaw, status=status, reasons=reasons, selected=-1, verdicts=verdicts, timings_s=timings,
                       age_s=previous.age_s, **values)
+
+
+def previous_problem(previous: Trajectory, ego: EgoState, config: SafetyConfig, vehicle: VehicleParams,
+                     collides: Callable[[DenseTrajectories], bool], road_points: np.ndarray,
+                     screening_times: np.ndarray) -> str | None:
+    """None when the stitched previous plan is still safe to follow, else why not. collides: the
+    screening of one trajectory sampled at screening_times."""
+    why = reuse_problem(previous, ego.speed, config.horizon_s, config.max_plan_reuse_s, config.reuse_tolerance_m,
+                        config.reuse_speed_tolerance)
+    if why is not None:
+        return why
+    dense = previous.dense(screening_times)
+    if collides(dense):
+        return "collides"
+    if np.isfinite(first_boundary_crossing(dense, road_points, vehicle.length, vehicle.width)[0]):
+        return "leaves_road"
+    return None

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from cogad.safety.geometry import arc_length, wrap_angle
+
 MAX_LANE_OFFSET_M = 3.0  # farther from the lane centre than this, the lane is not the ego's
 MAX_LANE_HEADING_RAD = 0.6  # (34 deg) a lane heading farther from the car's heading is not the one it is in
 
@@ -33,7 +35,7 @@ def lane_path(s: np.ndarray, lane: np.ndarray, speed: float) -> tuple[tuple[np.n
     lane = lane[keep]
     if len(lane) < 2:
         return None, "lane_unusable"
-    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(lane, axis=0), axis=-1))]
+    arc = arc_length(lane)
     # the projection of the ego (the origin) onto the polyline
     a, d = lane[:-1], np.diff(lane, axis=0)
     u = np.clip(-(a * d).sum(-1) / (d * d).sum(-1), 0.0, 1.0)
@@ -43,7 +45,7 @@ def lane_path(s: np.ndarray, lane: np.ndarray, speed: float) -> tuple[tuple[np.n
     heading = np.arctan2(d[k, 1], d[k, 0])
     if np.linalg.norm(offset) > MAX_LANE_OFFSET_M:
         return None, "lane_too_far"
-    if abs(np.angle(np.exp(1j * heading))) > MAX_LANE_HEADING_RAD:
+    if abs(wrap_angle(heading)) > MAX_LANE_HEADING_RAD:
         return None, "lane_heading_differs"
     s0 = arc[k] + u[k] * np.linalg.norm(d[k])
     tail = d[-1] / np.linalg.norm(d[-1])

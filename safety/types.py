@@ -7,8 +7,27 @@ that forecasts agents as K modes can fill these.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import IntEnum
 
 import numpy as np
+
+
+class BoxColumn(IntEnum):
+    """The columns of an oriented-box array (..., 5), such as PredictedAgents.boxes."""
+
+    X = 0  # [m]
+    Y = 1  # [m]
+    YAW = 2  # [rad]
+    LENGTH = 3  # [m]
+    WIDTH = 4  # [m]
+
+
+class PoseColumn(IntEnum):
+    """The columns of a pose array (..., 3), such as PredictedAgents.futures."""
+
+    X = 0  # [m]
+    Y = 1  # [m]
+    YAW = 2  # [rad]
 
 
 @dataclass(frozen=True)
@@ -98,14 +117,27 @@ class Candidates:
     def count(self) -> int:
         return int(self.waypoints.shape[0]) if self.waypoints.ndim == 3 else 0
 
+    def validate(self) -> None:
+        """Raises ValueError naming the field whose shape or value the layer cannot use (cheap: shapes
+        and the time step only; non-finite values are the validate step's to drop, with a reason)."""
+        way = np.asarray(self.waypoints)
+        if way.ndim != 3 or way.shape[-1] != 2 or way.shape[1] < 1:
+            raise ValueError(f"Candidates.waypoints: expected shape (N, T >= 1, 2), got {way.shape}")
+        n = way.shape[0]
+        for name in ("probabilities", "intent_ids", "mode_ids"):
+            if np.shape(getattr(self, name)) != (n,):
+                raise ValueError(f"Candidates.{name}: expected shape ({n},), got {np.shape(getattr(self, name))}")
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"Candidates.dt must be finite and > 0, got {self.dt}")
+
 
 @dataclass(frozen=True)
 class PredictedAgents:
     """A agents with K forecast modes each.
 
-    boxes: (A, 5) [x, y, yaw, length, width] now; confidence: (A,) detection confidence in [0, 1];
+    boxes: (A, 5) BoxColumn [x, y, yaw, length, width] now; confidence: (A,) detection confidence in [0, 1];
     classes: (A,) int (0 vehicle, 1 static obstacle, ... : the caller's labels, kept for reports);
-    futures: (A, K, T, 3) [x, y, yaw] at times dt .. T dt; mode_probs: (A, K).
+    futures: (A, K, T, 3) PoseColumn [x, y, yaw] at times dt .. T dt; mode_probs: (A, K).
     """
 
     boxes: np.ndarray
@@ -123,6 +155,23 @@ class PredictedAgents:
     @property
     def count(self) -> int:
         return int(self.boxes.shape[0]) if self.boxes.ndim == 2 else 0
+
+    def validate(self) -> None:
+        """Raises ValueError naming the field whose shape or value the layer cannot use (cheap: shapes
+        and the time step only)."""
+        boxes = np.asarray(self.boxes)
+        if boxes.ndim != 2 or boxes.shape[1] != len(BoxColumn):
+            raise ValueError(f"PredictedAgents.boxes: expected shape (A, {len(BoxColumn)}), got {boxes.shape}")
+        a = boxes.shape[0]
+        futures = np.asarray(self.futures)
+        if futures.ndim != 4 or futures.shape[0] != a or futures.shape[-1] != len(PoseColumn):
+            raise ValueError(f"PredictedAgents.futures: expected shape ({a}, K, T, {len(PoseColumn)}), got {futures.shape}")
+        expected = {"confidence": (a,), "classes": (a,), "mode_probs": futures.shape[:2]}
+        for name, shape in expected.items():
+            if np.shape(getattr(self, name)) != shape:
+                raise ValueError(f"PredictedAgents.{name}: expected shape {shape}, got {np.shape(getattr(self, name))}")
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"PredictedAgents.dt must be finite and > 0, got {self.dt}")
 
     def take(self, index) -> "PredictedAgents":
         """The agents at `index` (indices or a boolean mask)."""

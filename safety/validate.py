@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safety.types import Candidates, PredictedAgents
+from cogad.safety.types import BoxColumn, Candidates, PredictedAgents
 
 # beyond this the numbers are not a trajectory of a road vehicle over a few seconds
 MAX_ABS_COORD_M = 1e4
@@ -83,14 +83,14 @@ def validate_inputs(candidates: Candidates, agents: PredictedAgents, steps: int 
     for j in range(a):
         if np.isfinite(boxes[j]).all() and not np.isfinite(fut[j]).all():
             # a seen agent with a broken forecast is still there: screen it as standing still
-            fut[j] = boxes[j, :3]
+            fut[j] = boxes[j, :BoxColumn.LENGTH]  # the pose now: x, y, yaw
             mprob[j] = 1.0 / max(mprob.shape[1], 1)
             problems.append(f"agent_{j}_forecast_not_finite_held_static")
         if not np.isfinite(boxes[j]).all():
             dropped_a[j] = "non_finite_agent"
         elif np.abs(fut[j][..., :2]).max(initial=0.0) > MAX_ABS_COORD_M or np.abs(boxes[j, :2]).max() > MAX_ABS_COORD_M:
             dropped_a[j] = "agent_out_of_range"
-        elif not (boxes[j, 3] > 0 and boxes[j, 4] > 0 and boxes[j, 3] < 100 and boxes[j, 4] < 100):
+        elif not (0 < boxes[j, BoxColumn.LENGTH] < 100 and 0 < boxes[j, BoxColumn.WIDTH] < 100):
             dropped_a[j] = "bad_agent_size"
         elif not (np.isfinite(conf[j]) and np.isfinite(mprob[j]).all()):
             dropped_a[j] = "bad_agent_probabilities"

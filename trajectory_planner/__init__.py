@@ -1,1 +1,5 @@
-"""Trajectory planning: shared mode embeddings, cross-task instance interaction, WTA heads (issue 3)."""
+"""Trajectory planning (cogad.trajectory_planner): shared mode embeddings, the cross-task instance
+interaction, the trajectory and motion heads, winner-takes-all and VAD's constraint losses.
+
+May import: torch, cogad.perception, cogad.intent_planner.
+"""

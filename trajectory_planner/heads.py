@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from perception.layers import mlp
+from cogad.perception.layers import mlp
 
 
 def _mode_scorer(dim: int, num_modes: int) -> nn.Module | None:

@@ -1,6 +1,6 @@
 import torch
 
-from intent_planner.anchors import OnlineKMeansAnchors
+from cogad.intent_planner.anchors import OnlineKMeansAnchors
 
 
 def _planted(n_per: int = 200, seed: int = 0):

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from intent_planner.ego_planner import IntentPlanner, intent_grounding_loss
+from cogad.intent_planner.ego_planner import IntentPlanner, intent_grounding_loss
 
 
 @pytest.mark.parametrize("intent_uncertainty, bev_interaction", [(True, True), (False, True), (True, False)])

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from intent_planner.sampling import InferenceMode, select_plan
+from cogad.intent_planner.sampling import InferenceMode, select_plan
 
 
 def _scene():

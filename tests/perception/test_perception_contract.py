@@ -1,10 +1,10 @@
 import pytest
 import torch
 
-from perception.bev_encoder import BevAdapter, RasterBevEncoder, flatten_bev
-from perception.detection import DetTransformer, detection_loss
-from perception.mapping import MapTransformer, map_loss, polyline_distance
-from perception.matching import hungarian_match
+from cogad.perception.bev_encoder import BevAdapter, RasterBevEncoder, flatten_bev
+from cogad.perception.detection import DetTransformer, detection_loss
+from cogad.perception.mapping import MapTransformer, map_loss, polyline_distance
+from cogad.perception.matching import hungarian_match
 
 
 def _targets(b=2, seed=0):

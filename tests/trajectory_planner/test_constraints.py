@@ -2,7 +2,7 @@ import math
 
 import torch
 
-from trajectory_planner.constraints import agent_collision_loss, boundary_loss, lane_direction_loss
+from cogad.trajectory_planner.constraints import agent_collision_loss, boundary_loss, lane_direction_loss
 
 
 def _plan(points):

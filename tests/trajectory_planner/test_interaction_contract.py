@@ -1,9 +1,9 @@
 import pytest
 import torch
 
-from trajectory_planner.heads import MotionHead, TrajectoryHead
-from trajectory_planner.interaction import CrossTaskInteraction
-from trajectory_planner.wta import winner_takes_all
+from cogad.trajectory_planner.heads import MotionHead, TrajectoryHead
+from cogad.trajectory_planner.interaction import CrossTaskInteraction
+from cogad.trajectory_planner.wta import winner_takes_all
 
 
 @pytest.mark.parametrize("mode_sharing, instance_interaction, bidirectional",

@@ -1,6 +1,6 @@
 import torch
 
-from trajectory_planner.wta import average_displacement, winner_takes_all
+from cogad.trajectory_planner.wta import average_displacement, winner_takes_all
 
 
 def test_wta_picks_the_nearest_mode_and_only_regresses_it():

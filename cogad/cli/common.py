@@ -1,0 +1,89 @@
+"""What every command group shares: exit codes, the usage error, argument types and the defaults
+that more than one command uses."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_DATA = 0, 1, 2, 3
+# the shipped checkpoint of the `small` preset (README: how it was trained)
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "small"
+NO_OCCUPANCY_HELP = "screen only the network's predicted agents, not also the raster's own occupancy (ablation)"
+HELP_FORMAT = argparse.ArgumentDefaultsHelpFormatter
+
+
+class UsageError(ValueError):
+    """Arguments that cannot be used; the message says which and why."""
+
+
+def add_command(subparsers, name: str, help: str, **kwargs) -> argparse.ArgumentParser:
+    """A sub-command whose help shows every default."""
+    return subparsers.add_parser(name, help=help, description=help, formatter_class=HELP_FORMAT, **kwargs)
+
+
+def all_scenes() -> tuple[str, ...]:
+    from cogad.sim.scenes import SCENES
+
+    return tuple(SCENES)
+
+
+def inference_modes() -> tuple[str, ...]:
+    from cogad.intent_planner.sampling import InferenceMode
+
+    return tuple(m.value for m in InferenceMode)
+
+
+def scenes(text: str) -> tuple[str, ...]:
+    from cogad.sim.scenes import scene_spec
+
+    names = tuple(s.strip() for s in text.split(",") if s.strip())
+    for name in names:
+        scene_spec(name)
+    return names
+
+
+def scene_list(text: str) -> tuple[str, ...]:
+    from cogad.sim.scenes import UnknownSceneError
+
+    try:
+        return scenes(text)
+    except UnknownSceneError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def seed_range(text: str) -> tuple[int, ...]:
+    """'2000000-2000004' or '2000000,2000007' -> seeds."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if "-" in part:
+            lo, hi = (int(v) for v in part.split("-", 1))
+            if hi < lo:
+                raise argparse.ArgumentTypeError(f"empty seed range {part!r}")
+            seeds += range(lo, hi + 1)
+        elif part:
+            seeds.append(int(part))
+    if not seeds:
+        raise argparse.ArgumentTypeError("no seeds given")
+    return tuple(seeds)
+
+
+def positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    value = float(text)
+    if not value >= 0:  # also refuses nan
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
+    return value

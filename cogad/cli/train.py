@@ -1,0 +1,64 @@
+"""`cogad train`: train the CogAD network (resumable; DDP under torchrun)."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from cogad.cli.common import EXIT_OK, add_command, non_negative_int, positive_int
+
+ABLATIONS = ("bev_interaction", "instance_interaction", "intent_uncertainty", "trajectory_uncertainty", "bev_adapter",
+             "mode_sharing", "bidirectional")
+PRESETS = ("small", "paper")
+
+
+def model_config(preset: str = "small", model_config_file: str | None = None, ablations: tuple[str, ...] = (),
+                 ego_speed: bool = False):
+    """The ModelConfig of a preset (or a JSON file), with the named ablation switches turned off."""
+    from cogad.model.config import ModelConfig
+    from cogad.model.config import preset as preset_config
+
+    config = ModelConfig.load(model_config_file) if model_config_file else preset_config(preset)
+    overrides = {name: False for name in ablations}
+    if ego_speed:
+        overrides["ego_speed_input"] = True
+    return ModelConfig.from_json({**config.to_json(), **overrides})
+
+
+def run(args) -> int:
+    from cogad.training.trainer import TrainConfig, train
+
+    config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                         num_workers=args.loader_workers, max_samples_per_epoch=args.max_samples_per_epoch,
+                         max_val_samples=args.max_val_samples, threads=args.threads,
+                         save_every_steps=args.save_every)
+    ablations = tuple(name for name in ABLATIONS if getattr(args, f"no_{name}"))
+    metrics = train(Path(args.data), Path(args.out), model_config(args.preset, args.model_config, ablations, args.ego_speed),
+                    config, resume=not args.restart, device=args.device, progress=not args.quiet)
+    if metrics:
+        print(json.dumps(metrics, indent=1))
+    print(f"checkpoint: {Path(args.out) / 'final'} (resumable state in {Path(args.out) / 'last'})")
+    return EXIT_OK
+
+
+def add_arguments(subparsers) -> None:
+    tr = add_command(subparsers, "train", "train the CogAD network (resumable; DDP under torchrun)")
+    tr.add_argument("--data", required=True, help="dataset folder from `cogad data generate`")
+    tr.add_argument("--out", required=True, help="run folder: last/ (resumable), final/, tensorboard/")
+    tr.add_argument("--preset", choices=PRESETS, default="small", help="model size preset")
+    tr.add_argument("--model-config", default=None, help="JSON file of ModelConfig fields (instead of --preset)")
+    for name in ABLATIONS:
+        tr.add_argument(f"--no-{name.replace('_', '-')}", action="store_true", help=f"ablation: switch off {name.replace('_', ' ')}")
+    tr.add_argument("--ego-speed", action="store_true", help="feed the ego speed to the ego query (not the paper's setting)")
+    tr.add_argument("--epochs", type=positive_int, default=8, help="passes over the training split")
+    tr.add_argument("--batch-size", type=positive_int, default=32, help="per process")
+    tr.add_argument("--lr", type=float, default=4e-4, help="peak learning rate (AdamW)")
+    tr.add_argument("--seed", type=int, default=0, help="seed of the initialisation and the sample order")
+    tr.add_argument("--loader-workers", type=non_negative_int, default=1, help="data-loader worker processes")
+    tr.add_argument("--threads", type=non_negative_int, default=0, help="torch threads (0: torch's default)")
+    tr.add_argument("--max-samples-per-epoch", type=non_negative_int, default=0, help="cap per epoch (0: all)")
+    tr.add_argument("--max-val-samples", type=non_negative_int, default=0, help="cap on validation samples (0: all)")
+    tr.add_argument("--save-every", type=positive_int, default=200, help="steps between resumable checkpoints")
+    tr.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
+    tr.add_argument("--restart", action="store_true", help="ignore out/last and start afresh")
+    tr.add_argument("--quiet", action="store_true", help="no progress bar")
+    tr.set_defaults(func=run)

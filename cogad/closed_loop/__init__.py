@@ -1,1 +1,0 @@
-"""Closed-loop driving in a simulator: the adapter, a tracking controller, the planners, metrics, runner."""

@@ -1,0 +1,226 @@
+"""`cogad data generate`: parallel, deterministic, resumable recording of expert driving."""
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+
+from cogad.dataset.keyframes import episode_samples
+from cogad.sim.raster import BevSpec
+from cogad.sim.recorder import AGENT_CLASS_NAMES, record_episode
+from cogad.sim.road_map import MAP_CLASS_NAMES
+from cogad.dataset.sample import SAMPLE_FIELDS, SampleLayout
+from cogad.sim.commands import COMMAND_NAMES
+from cogad.sim.scenes import SCENES, scene_spec
+from cogad.dataset.shards import (
+    MANIFEST_NAME, RASTER_FILE, SCHEMA_VERSION, DatasetError, empty_columns, read_shard_meta,
+    remove_partial_shards, shard_dir, stack_samples, write_json_atomic, write_shard,
+)
+
+# Seed ranges of the splits never overlap: a split may hold up to 1e6 episodes per scene.
+SPLIT_SEED_BASE = {"train": 0, "val": 1_000_000, "test": 2_000_000}
+SPLIT_SEED_SPAN = 1_000_000
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """What a dataset is made of. episodes: episodes per scene for each split."""
+
+    scenes: tuple[str, ...] = tuple(SCENES)
+    episodes: dict = field(default_factory=lambda: {"train": 40, "val": 4, "test": 4})
+    density: float = 1.0
+    episodes_per_shard: int = 4
+    bev: BevSpec = BevSpec()
+    layout: SampleLayout = SampleLayout()
+
+    def validate(self) -> None:
+        for scene in self.scenes:
+            scene_spec(scene)
+        if not self.scenes:
+            raise ValueError("at least one scene is needed")
+        for split, count in self.episodes.items():
+            if split not in SPLIT_SEED_BASE:
+                raise ValueError(f"unknown split {split!r}; valid splits: {', '.join(SPLIT_SEED_BASE)}")
+            if not 0 <= int(count) <= SPLIT_SEED_SPAN:
+                raise ValueError(f"episodes for split {split!r} must be in [0, {SPLIT_SEED_SPAN}], got {count}")
+        if self.episodes_per_shard < 1:
+            raise ValueError(f"episodes_per_shard must be >= 1, got {self.episodes_per_shard}")
+        if not 0.05 <= self.density <= 5.0:
+            raise ValueError(f"density must be in [0.05, 5.0], got {self.density}")
+        self.bev.validate()
+        self.layout.validate()
+
+    def content_key(self) -> dict:
+        """What must match for a folder to be resumed (counts may grow)."""
+        return {"density": self.density, "episodes_per_shard": self.episodes_per_shard,
+                "bev": asdict(self.bev), "layout": asdict(self.layout)}
+
+    def to_json(self) -> dict:
+        return {**self.content_key(), "scenes": list(self.scenes), "episodes": dict(self.episodes)}
+
+
+@dataclass(frozen=True)
+class ShardJob:
+    root: str
+    split: str
+    scene: str
+    index: int
+    seeds: tuple[int, ...]
+    config: GeneratorConfig
+
+    @property
+    def directory(self) -> Path:
+        return shard_dir(Path(self.root), self.split, self.scene, self.index)
+
+
+def plan_jobs(root: Path, config: GeneratorConfig) -> list[ShardJob]:
+    jobs = []
+    for split, count in config.episodes.items():
+        base = SPLIT_SEED_BASE[split]
+        for scene in config.scenes:
+            for index, start in enumerate(range(0, int(count), config.episodes_per_shard)):
+                seeds = tuple(range(base + start, base + min(start + config.episodes_per_shard, int(count))))
+                jobs.append(ShardJob(str(root), split, scene, index, seeds, config))
+    return jobs
+
+
+def _column_template(config: GeneratorConfig) -> dict[str, tuple[tuple[int, ...], str]]:
+    lay, bev = config.layout, config.bev
+    t, a, m = lay.future_steps, lay.max_agents, lay.max_map_elements
+    return {
+        RASTER_FILE: ((bev.num_channels, bev.height * bev.width // 8), "uint8"),
+        "command": ((), "int8"), "ego_future": ((t, 3), "float32"), "ego_future_mask": ((t,), "bool"),
+        "ego_state": ((3,), "float32"), "agents": ((a, 7), "float32"), "agents_mask": ((a,), "bool"),
+        "agent_future": ((a, t, 3), "float32"), "agent_future_mask": ((a, t), "bool"),
+        "map_points": ((m, lay.points_per_element, 2), "float32"), "map_classes": ((m,), "int8"),
+        "map_mask": ((m,), "bool"), "scene": ((), "int8"), "seed": ((), "int64"), "time_s": ((), "float32"),
+    }
+
+
+def run_job(job: ShardJob) -> dict:
+    """Record every episode of one shard and write the shard. Returns its meta."""
+    samples, rejected, episodes = [], {}, []
+    for seed in job.seeds:
+        log = record_episode(job.scene, seed, job.config.density)
+        if log.outcome != "ok":
+            rejected[log.outcome] = rejected.get(log.outcome, 0) + 1
+            continue
+        new = episode_samples(log, job.config.bev, job.config.layout)
+        episodes.append({"seed": seed, "samples": len(new)})
+        samples += new
+    bev = job.config.bev
+    columns = stack_samples(samples, (bev.num_channels, bev.height, bev.width)) if samples else empty_columns(_column_template(job.config))
+    meta = {"split": job.split, "scene": job.scene, "index": job.index, "seeds": list(job.seeds),
+            "samples": len(samples), "episodes": episodes, "rejected": rejected}
+    return write_shard(job.directory, columns, meta)
+
+
+def _is_done(job: ShardJob) -> bool:
+    meta = read_shard_meta(job.directory)
+    return meta is not None and meta.get("seeds") == list(job.seeds)
+
+
+def build_manifest(root: Path, config: GeneratorConfig, jobs: list[ShardJob]) -> dict:
+    """The manifest, derived from the complete shards on disk (so it can always be rebuilt)."""
+    shards, splits = [], {}
+    for job in jobs:
+        meta = read_shard_meta(job.directory)
+        if meta is None or meta.get("seeds") != list(job.seeds):
+            continue
+        shards.append({"path": str(job.directory.relative_to(root)), "split": job.split, "scene": job.scene,
+                       "index": job.index, "samples": meta["samples"], "episodes": len(meta["episodes"]),
+                       "rejected": meta["rejected"]})
+        entry = splits.setdefault(job.split, {"samples": 0, "episodes": 0, "rejected": {}, "per_scene": {}})
+        entry["samples"] += meta["samples"]
+        entry["episodes"] += len(meta["episodes"])
+        entry["per_scene"][job.scene] = entry["per_scene"].get(job.scene, 0) + meta["samples"]
+        for reason, n in meta["rejected"].items():
+            entry["rejected"][reason] = entry["rejected"].get(reason, 0) + n
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "generator": config.to_json(),
+        "channel_names": list(config.bev.channel_names),
+        "fields": list(SAMPLE_FIELDS),
+        "class_names": {"command": list(COMMAND_NAMES), "map": list(MAP_CLASS_NAMES),
+                        "agent": list(AGENT_CLASS_NAMES), "scene": list(SCENES)},
+        "split_seed_ranges": {s: [SPLIT_SEED_BASE[s], SPLIT_SEED_BASE[s] + SPLIT_SEED_SPAN - 1] for s in SPLIT_SEED_BASE},
+        "complete": len(shards) == len(jobs),
+        "splits": splits,
+        "shards": shards,
+    }
+
+
+def _check_resumable(root: Path, config: GeneratorConfig) -> None:
+    path = root / MANIFEST_NAME
+    if not path.exists():
+        return
+    try:
+        old = json.loads(path.read_text())
+    except ValueError:
+        return  # rebuilt from the shards below
+    if old.get("schema_version") != SCHEMA_VERSION:
+        raise DatasetError(f"{path}: schema version {old.get('schema_version')} differs from {SCHEMA_VERSION}; "
+                           f"generate into a new --out folder")
+    previous = {k: old.get("generator", {}).get(k) for k in config.content_key()}
+    wanted = json.loads(json.dumps(config.content_key()))
+    if previous != wanted:
+        diff = [k for k in wanted if previous.get(k) != wanted[k]]
+        raise DatasetError(f"{root}: was generated with different settings ({', '.join(diff)}); "
+                           f"use another --out folder or the original settings to resume")
+
+
+def generate(root: Path, config: GeneratorConfig, workers: int = 2, progress: bool = True) -> dict:
+    """Generate (or resume) a dataset in root. Returns the manifest."""
+    from tqdm import tqdm
+
+    config.validate()
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    _check_resumable(root, config)
+    remove_partial_shards(root)
+    jobs = plan_jobs(root, config)
+    todo = [job for job in jobs if not _is_done(job)]
+    write_json_atomic(root / MANIFEST_NAME, build_manifest(root, config, jobs))
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="shard", desc="generate", disable=not progress)
+    if todo:
+        if workers <= 1:
+            results = map(run_job, todo)
+            pool = None
+        else:
+            pool = mp.get_context("spawn").Pool(min(workers, len(todo)))
+            results = pool.imap_unordered(run_job, todo)
+        try:
+            for meta in results:
+                bar.update(1)
+                bar.set_postfix(samples=meta["samples"], rejected=sum(meta["rejected"].values()))
+                write_json_atomic(root / MANIFEST_NAME, build_manifest(root, config, jobs))
+        finally:
+            if pool is not None:
+                pool.terminate()
+                pool.join()
+    bar.close()
+    manifest = build_manifest(root, config, jobs)
+    write_json_atomic(root / MANIFEST_NAME, manifest)
+    return manifest
+
+
+def rejected_total(manifest: dict) -> dict[str, int]:
+    total: dict[str, int] = {}
+    for entry in manifest["splits"].values():
+        for reason, n in entry["rejected"].items():
+            total[reason] = total.get(reason, 0) + n
+    return total
+
+
+def describe(manifest: dict) -> str:
+    lines = []
+    for split, entry in manifest["splits"].items():
+        scenes = ", ".join(f"{k} {v}" for k, v in entry["per_scene"].items())
+        rej = ", ".join(f"{k} {v}" for k, v in entry["rejected"].items()) or "none"
+        lines.append(f"{split}: {entry['samples']} samples from {entry['episodes']} episodes ({scenes}); rejected episodes: {rej}")
+    return "\n".join(lines)
+
+
+__all__ = ["GeneratorConfig", "generate", "plan_jobs", "run_job", "describe", "rejected_total", "SPLIT_SEED_BASE"]

@@ -1,0 +1,69 @@
+"""Per-episode closed-loop scores (shared/FIELD_NOTES.md): Bench2Drive's driving score and success,
+efficiency against the traffic, nuPlan comfort over 20-frame windows, time-to-collision violations."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cogad.safety.scoring import within_comfort_bounds
+
+VEHICLE_PENALTY = 0.6  # Bench2Drive, collision with a vehicle
+OFF_ROAD_PENALTY = 0.65  # Bench2Drive's static-object penalty, our stand-in for leaving the road
+COMFORT_WINDOW = 20
+TTC_THRESHOLD_S = 1.5
+DT = 0.1
+
+
+@dataclass
+class EpisodeTrace:
+    """Filled tick by tick: ego pose and speed (right-handed world), traffic speed, time to collision."""
+
+    x: list
+    y: list
+    yaw: list
+    speed: list
+    traffic_speed: list
+    ttc_s: list
+
+    @classmethod
+    def empty(cls) -> "EpisodeTrace":
+        return cls([], [], [], [], [], [])
+
+
+def comfort_share(speed: np.ndarray, yaw: np.ndarray, dt: float = DT, window: int = COMFORT_WINDOW) -> float:
+    """Share of `window`-frame windows whose every frame is within the nuPlan comfort bounds
+    (longitudinal acceleration and jerk from the speed, lateral acceleration, yaw rate and yaw
+    acceleration from the heading)."""
+    if len(speed) < window:
+        return float("nan")
+    yaw = np.unwrap(yaw)
+    accel = np.gradient(speed, dt)
+    jerk = np.gradient(accel, dt)
+    yaw_rate = np.gradient(yaw, dt)
+    yaw_accel = np.gradient(yaw_rate, dt)
+    ok = within_comfort_bounds(accel, jerk, speed * yaw_rate, yaw_rate, yaw_accel)
+    windows = np.lib.stride_tricks.sliding_window_view(ok, window).all(-1)
+    return float(windows.mean())
+
+
+def episode_scores(trace: EpisodeTrace, collided: bool, off_road: bool, reference_distance_m: float | None) -> dict:
+    x, y = np.asarray(trace.x), np.asarray(trace.y)
+    travelled = float(np.hypot(np.diff(x), np.diff(y)).sum()) if len(x) > 1 else 0.0
+    # without a reference (the expert, which defines the route length) the episode is its own reference
+    reference = reference_distance_m if reference_distance_m else max(travelled, 1e-6)
+    completion = min(1.0, travelled / reference)
+    penalty = (VEHICLE_PENALTY if collided else 1.0) * (OFF_ROAD_PENALTY if off_road else 1.0)
+    speed = np.asarray(trace.speed)
+    traffic = np.asarray([v for v in trace.traffic_speed if np.isfinite(v)])
+    ttc = np.asarray(trace.ttc_s)
+    return {
+        "collision": bool(collided), "off_road": bool(off_road), "travelled_m": travelled,
+        "route_completion": completion,
+        "driving_score": 100.0 * completion * penalty,
+        "success": bool(completion >= 0.99 and not collided and not off_road),
+        "efficiency": 100.0 * float(speed.mean()) / float(traffic.mean()) if len(traffic) and traffic.mean() > 0.1 else float("nan"),
+        "comfort": comfort_share(speed, np.asarray(trace.yaw)),
+        "ttc_violation_share": float((ttc < TTC_THRESHOLD_S).mean()) if len(ttc) else 0.0,
+        "mean_speed": float(speed.mean()) if len(speed) else 0.0,
+    }

@@ -1,0 +1,177 @@
+"""Interchangeable planners behind one Planner protocol (the nuPlan habit): set up once, then one
+call per tick from an Observation to a PlannerStep.
+
+  expert             highway-env's IDM/MOBIL vehicle, the data's teacher (it drives itself)
+  constant-velocity  lane keeping on the route's lane centre at the current speed
+  cogad-raw          the network's trajectory under the inference mode, only densified for tracking
+  cogad-safe         the network followed by the safety layer (screening the network's own predicted
+                     agents, or the simulator's ground truth with truth_agents=True, for diagnosis)
+
+PLANNERS lists them once, by name, with what builds each from an episode's settings.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+
+from cogad.evaluation.closed_loop.controller import TrackedPath
+from cogad.safety.geometry import arc_length, straight_on
+from cogad.safety.handoff import Trajectory
+from cogad.safety.config import SafetyConfig
+from cogad.safety.pipeline import SafetyLayer
+from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE, Observation
+from cogad.stack.inputs import densify_plan
+from cogad.stack.planner import NetworkPlanner
+
+HANDOFF_DT = 0.05
+HANDOFF_S = 5.0
+
+
+@dataclass(frozen=True)
+class PlannerStep:
+    """path: what the controller tracks (None when the planner drives the simulator itself); raw: the
+    network's own plan (T, 2) where there is one; status and reasons of the safety layer; timings_s."""
+
+    path: TrackedPath | None
+    raw: np.ndarray | None = None
+    status: str = ""
+    reasons: tuple[str, ...] = ()
+    timings_s: dict = field(default_factory=dict)
+
+
+class Planner(Protocol):
+    """What the closed loop drives with. name: as listed in PLANNERS; drives_itself: the simulator's
+    own expert moves the ego (no path to track)."""
+
+    name: str
+    drives_itself: bool
+
+    def plan(self, obs: Observation) -> PlannerStep:
+        """One tick: the path to track from this observation."""
+        ...
+
+
+def _extend(t: np.ndarray, x: np.ndarray, y: np.ndarray, speed: np.ndarray) -> TrackedPath:
+    """Continue a path straight along its last heading at its last speed up to HANDOFF_S."""
+    if t[-1] < HANDOFF_S:
+        heading = np.arctan2(y[-1] - y[-2], x[-1] - x[-2]) if len(x) > 1 and np.hypot(x[-1] - x[-2], y[-1] - y[-2]) > 1e-6 else 0.0
+        extra = np.arange(t[-1] + HANDOFF_DT, HANDOFF_S + 1e-9, HANDOFF_DT)
+        beyond = straight_on(np.array([x[-1], y[-1]]), np.array([np.cos(heading), np.sin(heading)]), speed[-1] * (extra - t[-1]))
+        t = np.r_[t, extra]
+        x = np.r_[x, beyond[:, 0]]
+        y = np.r_[y, beyond[:, 1]]
+        speed = np.r_[speed, np.full(len(extra), speed[-1])]
+    accel = np.gradient(speed, t) if len(t) > 1 else np.zeros_like(t)
+    return TrackedPath(t, x, y, speed, accel)
+
+
+class ExpertPlanner:
+    name = "expert"
+    drives_itself = True
+
+    def plan(self, obs: Observation) -> PlannerStep:
+        return PlannerStep(None, status="expert")
+
+
+class ConstantVelocityPlanner:
+    name = "constant-velocity"
+    drives_itself = False
+
+    def plan(self, obs: Observation) -> PlannerStep:
+        start = time.perf_counter()
+        line = obs.centreline
+        arc = arc_length(line)
+        t = np.arange(0.0, HANDOFF_S + 1e-9, HANDOFF_DT)
+        s = np.minimum(obs.ego.speed * t, arc[-1])
+        x, y = np.interp(s, arc, line[:, 0]), np.interp(s, arc, line[:, 1])
+        path = TrackedPath(t, x, y, np.full_like(t, obs.ego.speed), np.zeros_like(t))
+        return PlannerStep(path, status="lane_keeping", timings_s={"planner": time.perf_counter() - start})
+
+
+class CogadRawPlanner:
+    """The network's plan, densified from the current state (cubic spline, as the safety layer's step 2)
+    and continued at its final speed; nothing else is done to it."""
+
+    name = "cogad-raw"
+    drives_itself = False
+
+    def __init__(self, network: NetworkPlanner):
+        self.network = network
+
+    def plan(self, obs: Observation) -> PlannerStep:
+        start = time.perf_counter()
+        proposal = self.network.propose(obs.raster, obs.command, obs.ego.speed)
+        dense = densify_plan(proposal.raw, obs.ego.speed, HANDOFF_DT)
+        path = _extend(dense.t, dense.xy[0, :, 0], dense.xy[0, :, 1], np.maximum(dense.speed[0], 0.0))
+        return PlannerStep(path, proposal.raw, "raw",
+                           timings_s={"network": proposal.network_s, "planner": time.perf_counter() - start})
+
+
+class CogadSafePlanner:
+    """The network and the safety layer, with the map's road boundaries and the route's lane (where
+    a fallback stops), and the last hand-off carried into each tick by odometry (the layer follows
+    it again when no new candidate passes)."""
+
+    name = "cogad-safe"
+    drives_itself = False
+
+    def __init__(self, network: NetworkPlanner, truth_agents: bool = False, use_boundaries: bool = True):
+        self.network = network
+        self.truth_agents = truth_agents
+        self.use_boundaries = use_boundaries
+        self._last: tuple[Trajectory, Observation] | None = None
+
+    def _previous(self, obs: Observation) -> Trajectory | None:
+        """The last hand-off seen from this tick: the ego's motion since then, in the last frame."""
+        if self._last is None:
+            return None
+        handoff, then = self._last
+        dx, dy = obs.pose.x - then.pose.x, obs.pose.y - then.pose.y
+        c, s = np.cos(then.pose.yaw), np.sin(then.pose.yaw)
+        return handoff.moved(c * dx + s * dy, -s * dx + c * dy, obs.pose.yaw - then.pose.yaw, obs.time_s - then.time_s)
+
+    def plan(self, obs: Observation) -> PlannerStep:
+        result = self.network.plan(obs.raster, obs.command, obs.ego, obs.boundaries if self.use_boundaries else None,
+                                   obs.truth_agents if self.truth_agents else None, self._previous(obs), obs.centreline)
+        h = result.handoff
+        self._last = (h, obs)
+        path = TrackedPath(h.t, h.x, h.y, h.speed, h.accel)
+        return PlannerStep(path, result.raw, h.status.value, h.reasons, dict(h.timings_s))
+
+
+_NETWORK_CACHE: dict = {}
+
+
+def network_planner(checkpoint: str, mode: str = "deterministic", time_budget_s: float = 0.0,
+                    sensor_occupancy: bool = True) -> NetworkPlanner:
+    """The network and the safety layer for highway-env's car, one per process, built on first use
+    and reset at each call, i.e. for each episode (so that an episode's result does not depend on
+    which ran before it in the process)."""
+    key = (checkpoint, mode, time_budget_s, sensor_occupancy)
+    if key not in _NETWORK_CACHE:
+        _NETWORK_CACHE[key] = NetworkPlanner.from_checkpoint(
+            checkpoint, inference_mode=mode, sensor_occupancy=sensor_occupancy,
+            safety=SafetyLayer(HIGHWAY_ENV_VEHICLE, SafetyConfig(time_budget_s=time_budget_s)))
+    _NETWORK_CACHE[key].reset()
+    return _NETWORK_CACHE[key]
+
+
+def _network_builder(build: Callable[[NetworkPlanner, "object"], Planner]):
+    """A builder that hands the episode's network planner (cached per process) to the planner."""
+    def from_spec(spec) -> Planner:
+        sensor_occupancy = spec.sensor_occupancy if spec.planner == "cogad-safe" else True
+        return build(network_planner(spec.checkpoint, spec.inference_mode, spec.time_budget_s, sensor_occupancy), spec)
+    return from_spec
+
+
+# every closed-loop planner, once: name -> what builds it from an EpisodeSpec
+PLANNER_BUILDERS: dict[str, Callable[..., Planner]] = {
+    "expert": lambda spec: ExpertPlanner(),
+    "constant-velocity": lambda spec: ConstantVelocityPlanner(),
+    "cogad-raw": _network_builder(lambda network, spec: CogadRawPlanner(network)),
+    "cogad-safe": _network_builder(lambda network, spec: CogadSafePlanner(network, truth_agents=spec.truth_agents)),
+}
+PLANNERS = tuple(PLANNER_BUILDERS)

@@ -1,0 +1,188 @@
+"""Open-loop evaluation of the network on a dataset split, beside a constant-velocity baseline.
+
+For every sample: the network's plan under one of the four inference modes (deterministic by
+default), and the constant-velocity extrapolation of the true ego speed along the current heading.
+Both are scored under the ST-P3/VAD and the UniAD protocols (`metrics`), with intent top-1/top-3
+accuracy against the nearest-anchor label, and the perception heads' matching-based scores
+(`perception_scores`).
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Subset
+from tqdm import tqdm
+
+from cogad.dataset.loader import DrivingDataset, collate_samples
+from cogad.dataset.sample import EgoStateColumn
+from cogad.sim.road_map import MapClass
+from cogad.evaluation.open_loop.intent import IntentAccuracy
+from cogad.evaluation.open_loop.metrics import OpenLoopInputs, open_loop_metrics
+from cogad.evaluation.open_loop.perception_scores import DET_THRESHOLDS_M, MAP_THRESHOLDS_M, ApAccumulator, chamfer
+from cogad.model.network import CogAD
+from cogad.stack.inputs import PLAN_DT_S, densify_plan
+from cogad.stack.planner import safe_handoff
+from cogad.safety.densify import DenseTrajectories
+from cogad.safety.pipeline import SafetyLayer
+from cogad.safety.scoring import comfort_share
+from cogad.safety.screening import agent_tracks, screen
+from cogad.safety.types import EgoState
+
+SAMPLE_DT = 0.1  # raw and refined plans are compared at these samples [s]
+SCHEMA = "cogad.open_loop/2"  # /2: refinement.screened_agent_collision_pct (was predicted_agent_...) and sensor_occupancy
+
+
+def constant_velocity_plan(speed: np.ndarray, steps: int, dt: float) -> np.ndarray:
+    """(N, T, 2): straight ahead at the true current speed."""
+    t = np.arange(1, steps + 1) * dt
+    return np.stack([speed[:, None] * t, np.zeros((len(speed), steps))], -1)
+
+
+def feasibility(dense: DenseTrajectories) -> dict[str, float]:
+    """Peak magnitudes over the horizon and the share of samples within the nuPlan bounds."""
+    return {"max_accel": float(np.abs(dense.accel[:, 1:]).max()), "max_jerk": float(np.abs(dense.jerk[:, 1:]).max()),
+            "max_lateral_accel": float(np.abs(dense.lateral_accel[:, 1:]).max()),
+            "max_yaw_rate": float(np.abs(dense.speed[:, 1:] * dense.curvature[:, 1:]).max()),
+            "max_curvature": float(np.abs(dense.curvature[:, 1:]).max()),
+            "within_bounds": float(comfort_share(dense).mean())}
+
+
+class _RefinedRecorder:
+    """Runs the safety layer on every sample's network output and keeps what the comparison needs."""
+
+    def __init__(self, safety: SafetyLayer, spec, sensor_occupancy: bool = True):
+        self.safety, self.spec, self.sensor_occupancy = safety, spec, sensor_occupancy
+        self.plans, self.statuses, self.timings = [], {}, {}
+        self.feasible = {"raw": [], "refined": []}
+        self.screened_hits = {"raw": [], "refined": []}
+
+    def add(self, out, b: int, raw_xy: np.ndarray, ego_state: np.ndarray, raster: np.ndarray) -> None:
+        speed, accel, yaw_rate = (float(ego_state[c]) for c in EgoStateColumn)
+        ego = EgoState.from_yaw_rate(max(speed, 0.0), accel, yaw_rate)
+        tick = safe_handoff(self.safety, out, raster, ego, self.spec, self.sensor_occupancy, index=b)
+        h, agents = tick.handoff, tick.agents
+        self.statuses[h.status.value] = self.statuses.get(h.status.value, 0) + 1
+        for k, v in h.timings_s.items():
+            self.timings.setdefault(k, []).append(v)
+        steps = raw_xy.shape[0]
+        t = np.arange(1, steps + 1) * PLAN_DT_S
+        self.plans.append(np.stack([np.interp(t, h.t, h.x), np.interp(t, h.t, h.y)], -1))
+        raw_dense = densify_plan(raw_xy, ego.speed, SAMPLE_DT)
+        refined_dense = h.dense(raw_dense.t)
+        veh = self.safety.vehicle
+        for name, dense in (("raw", raw_dense), ("refined", refined_dense)):
+            self.feasible[name].append(feasibility(dense))
+            tracks = agent_tracks(agents, dense.t, self.safety.config.min_confidence, self.safety.config.min_mode_prob)
+            self.screened_hits[name].append(bool(screen(dense, tracks, veh.length, veh.width).collides[0]))
+
+    def summary(self) -> dict:
+        return {"statuses": self.statuses,
+                "feasibility": {k: {m: float(np.mean([f[m] for f in v])) for m in v[0]} for k, v in self.feasible.items() if v},
+                "sensor_occupancy": self.sensor_occupancy,
+                "screened_agent_collision_pct": {k: 100.0 * float(np.mean(v)) for k, v in self.screened_hits.items() if v},
+                "safety_latency_ms": {k: {"median": 1e3 * float(np.median(v)), "p99": 1e3 * float(np.percentile(v, 99))}
+                                      for k, v in self.timings.items()}}
+
+
+@torch.no_grad()
+def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str = "deterministic",
+             batch_size: int = 32, max_samples: int = 0, seed: int = 0, progress: bool = True,
+             safety: SafetyLayer | None = None, sensor_occupancy: bool = True) -> dict:
+    """With a SafetyLayer, every sample is also refined and the refined plans are scored beside the raw
+    ones; the layer screens the predicted agents and, with sensor_occupancy, the raster's own."""
+    model.eval()
+    dataset = DrivingDataset(data_root, split)
+    model.config.check_against(dataset.reader.bev_spec)
+    indices = list(range(len(dataset) if not max_samples else min(max_samples, len(dataset))))
+    loader = DataLoader(Subset(dataset, indices), batch_size=batch_size, collate_fn=collate_samples)
+    generator = torch.Generator().manual_seed(seed)
+    plans, truth = [], {k: [] for k in ("ego_future", "ego_future_mask", "agents", "agent_future", "agent_future_mask", "speed")}
+    intent = IntentAccuracy()
+    det_ap = ApAccumulator(DET_THRESHOLDS_M)
+    map_ap = {c: ApAccumulator(MAP_THRESHOLDS_M) for c in MapClass}
+    refined = _RefinedRecorder(safety, dataset.reader.bev_spec, sensor_occupancy) if safety is not None else None
+    network_ms = []
+    started = time.perf_counter()
+    for batch in tqdm(loader, desc=f"open-loop {split}", disable=not progress):
+        t0 = time.perf_counter()
+        out = model.run(batch)
+        network_ms.append(1e3 * (time.perf_counter() - t0) / batch.batch_size)
+        _, _, plan = out.select(mode, generator=generator)
+        plans.append(plan.numpy())
+        if refined is not None:
+            for b in range(batch.batch_size):
+                refined.add(out, b, plan[b].numpy().astype(float), batch.ego_state[b].numpy(), batch.raster[b].numpy())
+        for key in truth:
+            truth[key].append((batch.ego_state[:, EgoStateColumn.SPEED] if key == "speed" else getattr(batch, key)).numpy())
+        intent.add(out.intent_logits, model.anchors.assign(batch.ego_future[..., :2], batch.ego_future_mask),
+                   batch.ego_future_mask.any(-1))
+        det_scores, boxes = out.detections.scores.numpy(), out.detections.boxes.numpy()
+        map_probs = out.map.logits.softmax(-1).numpy()
+        map_pts = out.map.points.numpy()
+        for b in range(batch.batch_size):
+            gt = batch.agents[b][batch.agents_mask[b]].numpy()
+            det_ap.add(np.linalg.norm(boxes[b, :, None, :2] - gt[None, :, :2], axis=-1), det_scores[b])
+            for cls in MapClass:
+                keep = (batch.map_mask[b] & (batch.map_classes[b] == cls)).numpy()
+                gt_lines = batch.map_points[b].numpy()[keep]
+                map_ap[cls].add(chamfer(map_pts[b], gt_lines), map_probs[b, :, cls])
+    seconds = time.perf_counter() - started
+    arrays = {k: np.concatenate(v) for k, v in truth.items()}
+    plan = np.concatenate(plans)
+    steps, dt = plan.shape[1], PLAN_DT_S
+    baseline = constant_velocity_plan(arrays["speed"], steps, dt)
+    result = {"schema": SCHEMA, "split": split, "samples": int(len(plan)), "inference_mode": mode,
+              "seconds": seconds, "planners": {}}
+    planners = [("cogad", plan), ("constant_velocity", baseline)]
+    if refined is not None:
+        planners.insert(1, ("cogad_refined", np.stack(refined.plans)))
+        result["refinement"] = refined.summary()
+    result["network_ms_per_sample_batched"] = float(np.median(network_ms))
+    for name, p in planners:
+        result["planners"][name] = open_loop_metrics(OpenLoopInputs(p, arrays["ego_future"], arrays["ego_future_mask"],
+                                                                    arrays["agents"], arrays["agent_future"],
+                                                                    arrays["agent_future_mask"]))
+    result["intent"] = intent.result()
+    result["detection"] = det_ap.result()
+    per_class = {cls.name.lower(): map_ap[cls].result() for cls in MapClass}
+    result["map"] = {"per_class": per_class,
+                     "mAP": float(np.nanmean([v["mAP"] for v in per_class.values()]))}
+    return result
+
+
+def format_table(result: dict) -> str:
+    lines = [f"open-loop, split {result['split']}, {result['samples']} samples, inference {result['inference_mode']}", ""]
+    for protocol, title in (("stp3", "ST-P3/VAD protocol (mean over the first k s)"), ("uniad", "UniAD protocol (value at k s)")):
+        lines += [title, "| planner | L2 1s | L2 2s | L2 3s | L2 avg | coll 1s % | coll 2s % | coll 3s % | coll avg % |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for name, metrics in result["planners"].items():
+            m = metrics[protocol]
+            l2, col = m["l2_m"], m["collision_pct"]
+            lines.append(f"| {name} | " + " | ".join(f"{l2[k]:.3f}" for k in ("1s", "2s", "3s", "avg")) + " | "
+                         + " | ".join(f"{col[k]:.2f}" for k in ("1s", "2s", "3s", "avg")) + " |")
+        lines.append("")
+    if "refinement" in result:
+        r = result["refinement"]
+        screened = "the network's predicted agents" + (" and the sensor occupancy" if r.get("sensor_occupancy") else "")
+        lines.append("raw vs refined: feasibility (mean over samples of the peaks over 3 s) and collisions with what the "
+                     f"safety layer screens ({screened})")
+        lines += ["| plan | max accel | max jerk | max lat accel | max yaw rate | max curvature | within nuPlan bounds | "
+                  "collides with screened agents % |", "|---|---|---|---|---|---|---|---|"]
+        for name, f in r["feasibility"].items():
+            lines.append(f"| {name} | {f['max_accel']:.2f} | {f['max_jerk']:.2f} | {f['max_lateral_accel']:.2f} | "
+                         f"{f['max_yaw_rate']:.3f} | {f['max_curvature']:.4f} | {100 * f['within_bounds']:.1f} % | "
+                         f"{r['screened_agent_collision_pct'][name]:.2f} |")
+        lines.append(f"safety statuses: {r['statuses']}")
+        lines.append("safety latency (median / p99 ms): " + ", ".join(
+            f"{k} {v['median']:.1f}/{v['p99']:.1f}" for k, v in r["safety_latency_ms"].items()))
+        lines.append("")
+    i = result["intent"]
+    lines.append(f"intent accuracy (nearest-anchor label): top-1 {i['top1']:.3f}, top-3 {i['top3']:.3f}")
+    d = result["detection"]
+    lines.append("detection AP (centre distance): " + ", ".join(f"{k} {v:.3f}" for k, v in d.items()))
+    lines.append(f"map mAP (Chamfer, 0.5/1.0/1.5 m): {result['map']['mAP']:.3f} ("
+                 + ", ".join(f"{k} {v['mAP']:.3f}" for k, v in result["map"]["per_class"].items()) + ")")
+    return "\n".join(lines)

@@ -1,0 +1,5 @@
+"""What a person looks at: the BEV plan figure, the sample figure, episode frames and the Markdown
+report built from the evaluation's JSON.
+
+May import: numpy, matplotlib, PIL, cogad.sim, cogad.dataset, cogad.model (PlanOutput), cogad.safety.
+"""

@@ -1,0 +1,128 @@
+"""The CogAD network assembled from its packages: hierarchical perception, then intent-level and
+trajectory-level planning (paper, Method).
+
+    raster -> BEV encoder -> F_bev -> three adapters (agent, map, ego)
+      agent adapter -> DetTransformer -> I_agent ; map adapter -> MapTransformer -> I_map
+      ego adapter   -> IntentPlanner (Q_ego = E_ego + E_cmd + E_intent) -> I_ego, intent logits
+      (I_ego, I_agent, I_map) -> CrossTaskInteraction (shared mode embeddings) -> trajectory head,
+      motion head
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from cogad.model.config import ModelConfig
+from cogad.intent_planner.ego_planner import IntentPlanner
+from cogad.intent_planner.sampling import InferenceMode, select_plan
+from cogad.perception.bev_encoder import BevAdapter, RasterBevEncoder, flatten_bev
+from cogad.perception.detection import DetTransformer, Detections
+from cogad.perception.mapping import MapElements, MapTransformer
+from cogad.trajectory_planner.heads import MotionHead, TrajectoryHead
+from cogad.trajectory_planner.interaction import CrossTaskInteraction
+
+
+@dataclass(frozen=True)
+class PlanOutput:
+    """Everything the network predicts for a batch. Ego frame at t0, metres, future steps of 0.5 s.
+
+    intent_logits: (B, I) over the intent anchors; anchors: (I, T, 2) [m].
+    trajectories: (B, I, M, T, 2) [m] every intent's M modes; mode_logits: (B, I, M).
+    detections: agent boxes, headings, speeds, class logits, features (B, Q, ...).
+    forecasts: (B, Q, M, T, 2) [m] each detected agent's future modes; forecast_logits: (B, Q, M).
+    map: map polylines (B, E, P, 2) [m] with class logits.
+    """
+
+    intent_logits: torch.Tensor
+    anchors: torch.Tensor
+    trajectories: torch.Tensor
+    mode_logits: torch.Tensor
+    detections: Detections
+    forecasts: torch.Tensor
+    forecast_logits: torch.Tensor
+    map: MapElements
+
+    @property
+    def intent_probs(self) -> torch.Tensor:
+        return self.intent_logits.softmax(-1)
+
+    @property
+    def mode_probs(self) -> torch.Tensor:
+        """(B, I, M) probability of each mode given its intent."""
+        return self.mode_logits.softmax(-1)
+
+    @property
+    def forecast_probs(self) -> torch.Tensor:
+        return self.forecast_logits.softmax(-1)
+
+    def select(self, mode: InferenceMode | str = InferenceMode.DETERMINISTIC, temperature: float = 1.0,
+               generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(intent (B,), mode (B,), trajectory (B, T, 2)) under one of the four inference modes."""
+        return select_plan(self.intent_logits, self.mode_logits, self.trajectories, mode, temperature, generator)
+
+    def validate(self) -> None:
+        b, i, m, t, _ = self.trajectories.shape
+        q = self.detections.boxes.shape[1]
+        expected = {"intent_logits": (b, i), "anchors": (i, t, 2), "mode_logits": (b, i, m),
+                    "forecasts": (b, q, m, t, 2), "forecast_logits": (b, q, m)}
+        for name, shape in expected.items():
+            if tuple(getattr(self, name).shape) != shape:
+                raise ValueError(f"PlanOutput.{name}: expected {shape}, got {tuple(getattr(self, name).shape)}")
+        for name in ("trajectories", "intent_logits", "mode_logits", "forecasts", "forecast_logits"):
+            if not torch.isfinite(getattr(self, name)).all():
+                raise ValueError(f"PlanOutput.{name} holds non-finite values")
+
+
+class CogAD(nn.Module):
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        config.validate()
+        self.config = config
+        c = config
+        xy_scale = tuple(c.bev_range_m)
+        self.bev_encoder = RasterBevEncoder(c.raster_channels, c.dim, c.bev_h, c.bev_w, c.bev_stages, tuple(c.raster_hw))
+        self.agent_adapter = BevAdapter(c.dim, c.bev_adapter)
+        self.map_adapter = BevAdapter(c.dim, c.bev_adapter)
+        # without BEV interaction the ego queries never read the BEV, so they need no adapter
+        self.ego_adapter = BevAdapter(c.dim, c.bev_adapter) if c.bev_interaction else None
+        self.detector = DetTransformer(c.dim, c.heads, c.det_layers, c.agent_queries, c.agent_classes, xy_scale)
+        self.mapper = MapTransformer(c.dim, c.heads, c.map_layers, c.map_elements, c.map_points, c.map_classes, xy_scale)
+        self.intent_planner = IntentPlanner(c.dim, c.heads, c.ego_layers, c.num_intents, c.future_steps,
+                                            c.intent_uncertainty, c.bev_interaction, c.ego_speed_input)
+        self.interaction = CrossTaskInteraction(c.dim, c.heads, c.modes, c.mode_sharing, c.instance_interaction,
+                                                c.bidirectional)
+        self.trajectory_head = TrajectoryHead(c.dim, c.future_steps, c.modes)
+        self.motion_head = MotionHead(c.dim, c.future_steps, c.modes)
+
+    @property
+    def anchors(self):
+        return self.intent_planner.anchors
+
+    def forward(self, raster: torch.Tensor, command: torch.Tensor, ego_speed: torch.Tensor | None = None) -> PlanOutput:
+        """raster (B, C, H, W) float in [0, 1]; command (B,) long Command; ego_speed (B,) [m/s] only
+        with config.ego_speed_input."""
+        c = self.config
+        if raster.ndim != 4 or raster.shape[1] != c.raster_channels or tuple(raster.shape[-2:]) != tuple(c.raster_hw):
+            raise ValueError(f"CogAD expects a raster (B, {c.raster_channels}, {c.raster_hw[0]}, {c.raster_hw[1]}), "
+                             f"got {tuple(raster.shape)}")
+        bev = self.bev_encoder(raster)
+        detections = self.detector(flatten_bev(self.agent_adapter(bev)))
+        map_elements = self.mapper(flatten_bev(self.map_adapter(bev)))
+        ego_bev = self.ego_adapter(bev) if self.ego_adapter is not None else bev
+        intent = self.intent_planner(flatten_bev(ego_bev), command, ego_speed)
+        fused = self.interaction(intent.ego_instances, detections.features, map_elements.features)
+        trajectories, mode_logits = self.trajectory_head(fused.ego, intent.anchors)
+        # forecasts start from the detected centres, which the motion loss must not move
+        forecasts, forecast_logits = self.motion_head(fused.motion, detections.boxes[..., :2].detach())
+        return PlanOutput(intent.intent_logits, intent.anchors, trajectories, mode_logits, detections, forecasts,
+                          forecast_logits, map_elements)
+
+    def run(self, batch) -> PlanOutput:
+        """Forward on a DrivingBatch, passing the ego speed only where the config asks for it."""
+        speed = batch.ego_state[:, 0] if self.config.ego_speed_input else None
+        return self(batch.raster, batch.command, speed)
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())

@@ -1,0 +1,159 @@
+"""Static road geometry of a scene, extracted once per episode from highway-env's lane network.
+
+Everything is stored in the right-handed world frame (see frames.py) as plain arrays, so that the BEV
+renderer and the map ground truth never touch highway-env objects in their inner loops.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from cogad.sim.frames import from_highway_env
+
+SAMPLE_SPACING_M = 1.0
+# Painted dashes: 3 m dash, 9 m gap (the common 10 ft / 30 ft pattern). The 12 m period keeps the
+# dash shift between 0.1 s history frames unambiguous up to 60 m/s, so ego motion is visible.
+DASH_LENGTH_M = 3.0
+DASH_PERIOD_M = 12.0
+
+
+class MapClass(IntEnum):
+    DIVIDER = 0
+    BOUNDARY = 1
+    CENTRELINE = 2
+
+
+MAP_CLASS_NAMES = tuple(c.name.lower() for c in MapClass)
+
+# highway-env LineType values: NONE 0, STRIPED 1, CONTINUOUS 2, CONTINUOUS_LINE 3.
+_LINE_TYPE_TO_CLASS = {1: MapClass.DIVIDER, 2: MapClass.BOUNDARY, 3: MapClass.BOUNDARY}
+
+
+@dataclass(frozen=True)
+class RoadMap:
+    """Road geometry of one episode.
+
+    lines: polylines, each (P_i, 2) float64 [m] world frame, sampled every ~1 m.
+    line_classes: (L,) int8 MapClass of each line.
+    drivable_quads: (Q, 4, 2) float64 [m] world frame; their union is the drivable area.
+    dashes: (D, 2, 2) float64 [m] world frame; start and end of each painted divider dash.
+    """
+
+    lines: tuple[np.ndarray, ...]
+    line_classes: np.ndarray
+    drivable_quads: np.ndarray
+    dashes: np.ndarray
+
+    def validate(self) -> None:
+        if len(self.lines) != len(self.line_classes):
+            raise ValueError(f"RoadMap: {len(self.lines)} lines but {len(self.line_classes)} classes")
+        if self.drivable_quads.ndim != 3 or self.drivable_quads.shape[1:] != (4, 2):
+            raise ValueError(f"RoadMap: drivable_quads must be (Q, 4, 2), got {self.drivable_quads.shape}")
+        if self.dashes.ndim != 3 or self.dashes.shape[1:] != (2, 2):
+            raise ValueError(f"RoadMap: dashes must be (D, 2, 2), got {self.dashes.shape}")
+        for line in self.lines:
+            if line.ndim != 2 or line.shape[1] != 2 or len(line) < 2:
+                raise ValueError(f"RoadMap: each line must be (P>=2, 2), got {line.shape}")
+
+
+def _lane_s_window(lane, region: tuple[float, float, float, float] | None) -> tuple[float, float] | None:
+    """Arc-length window of a lane that lies inside region (highway-env frame) or None if none does."""
+    if region is None:
+        return 0.0, float(lane.length)
+    x0, y0, x1, y1 = region
+    coarse = np.linspace(0.0, lane.length, max(2, int(np.ceil(lane.length / 5.0)) + 1))
+    pts = np.array([lane.position(s, 0.0) for s in coarse])
+    inside = (pts[:, 0] >= x0) & (pts[:, 0] <= x1) & (pts[:, 1] >= y0) & (pts[:, 1] <= y1)
+    if not inside.any():
+        return None
+    idx = np.flatnonzero(inside)
+    lo = coarse[max(idx[0] - 1, 0)]
+    hi = coarse[min(idx[-1] + 1, len(coarse) - 1)]
+    return float(lo), float(hi)
+
+
+def _line_key(points: np.ndarray) -> tuple:
+    """Direction-free key of a polyline, to drop lines that two lanes both paint."""
+    ends = sorted([tuple(np.round(points[0], 0)), tuple(np.round(points[-1], 0))])
+    return (*ends, tuple(np.round(points[len(points) // 2], 0)))
+
+
+def extract_road_map(road, region: tuple[float, float, float, float] | None = None) -> RoadMap:
+    """Sample every lane of a highway-env road.
+
+    region: (x_min, y_min, x_max, y_max) [m] in highway-env's frame; lanes are cut to it, so that a
+    10 km highway costs only the part the episode can see.
+    """
+    lines: list[np.ndarray] = []
+    classes: list[int] = []
+    quads: list[np.ndarray] = []
+    dashes: list[np.ndarray] = []
+    seen: set[tuple] = set()
+    for _from, tos in road.network.graph.items():
+        for _to, lanes in tos.items():
+            for lane in lanes:
+                window = _lane_s_window(lane, region)
+                if window is None:
+                    continue
+                s0, s1 = window
+                n = max(2, int(np.ceil((s1 - s0) / SAMPLE_SPACING_M)) + 1)
+                s = np.linspace(s0, s1, n)
+                half_w = np.array([lane.width_at(si) / 2.0 for si in s])
+                centre = np.array([lane.position(si, 0.0) for si in s])
+                # side 0 of highway-env is at lateral -w/2, side 1 at +w/2.
+                sides = [np.array([lane.position(si, -hw) for si, hw in zip(s, half_w)]),
+                         np.array([lane.position(si, hw) for si, hw in zip(s, half_w)])]
+                centre_w = from_highway_env(centre)
+                sides_w = [from_highway_env(p) for p in sides]
+                lines.append(centre_w)
+                classes.append(MapClass.CENTRELINE)
+                quads.append(np.stack([sides_w[0][:-1], sides_w[0][1:], sides_w[1][1:], sides_w[1][:-1]], axis=1))
+                for side in (0, 1):
+                    cls = _LINE_TYPE_TO_CLASS.get(int(lane.line_types[side]))
+                    if cls is None:
+                        continue
+                    key = (int(cls), *_line_key(sides_w[side]))
+                    if key in seen:
+                        continue
+                    seen.add(key)
+                    lines.append(sides_w[side])
+                    classes.append(cls)
+                    if cls == MapClass.DIVIDER:
+                        lateral = (-1.0 if side == 0 else 1.0)
+                        first = np.ceil(s0 / DASH_PERIOD_M) * DASH_PERIOD_M
+                        for start in np.arange(first, s1 - DASH_LENGTH_M, DASH_PERIOD_M):
+                            a = lane.position(start, lateral * lane.width_at(start) / 2.0)
+                            b = lane.position(start + DASH_LENGTH_M, lateral * lane.width_at(start + DASH_LENGTH_M) / 2.0)
+                            dashes.append(from_highway_env(np.stack([a, b])))
+    road_map = RoadMap(
+        lines=tuple(lines),
+        line_classes=np.asarray(classes, dtype=np.int8),
+        drivable_quads=np.concatenate(quads) if quads else np.zeros((0, 4, 2)),
+        dashes=np.stack(dashes) if dashes else np.zeros((0, 2, 2)),
+    )
+    road_map.validate()
+    return road_map
+
+
+def resample_polyline(points: np.ndarray, num: int) -> np.ndarray:
+    """Resample a polyline (P, 2) to num points equally spaced in arc length."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= 1e-9:
+        return np.repeat(points[:1], num, axis=0)
+    target = np.linspace(0.0, s[-1], num)
+    return np.stack([np.interp(target, s, points[:, 0]), np.interp(target, s, points[:, 1])], axis=-1)
+
+
+def clip_polyline_runs(points: np.ndarray, inside: np.ndarray, min_points: int = 2) -> list[np.ndarray]:
+    """Split a polyline into the runs of consecutive points flagged inside."""
+    runs: list[np.ndarray] = []
+    if not inside.any():
+        return runs
+    edges = np.diff(np.concatenate([[0], inside.astype(np.int8), [0]]))
+    for start, stop in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+        if stop - start >= min_points:
+            runs.append(points[start:stop])
+    return runs

@@ -1,0 +1,236 @@
+"""The simulator behind a small adapter, so that another simulator can be added without touching the
+planners: `reset` builds a scene, `observe` returns what the planners see (a rendered BEV raster, the
+route command, the ego state, and for diagnosis the ground truth), `step` applies one 0.1 s control.
+
+HighwayEnvSimulator drives highway-env's road directly at 10 Hz, as the data engine does. The
+scene's expert drives the first second (so that the raster has its history, as in the data); then,
+unless the expert itself is the planner, a plain kinematic vehicle replaces it at the same state and
+follows the controls it is given. highway-env's frame is mirrored (y to the right) once here.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from cogad.safety.geometry import wrap_angle
+from cogad.sim.frames import from_highway_env, world_to_ego
+from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
+from cogad.sim.road_map import MapClass, extract_road_map
+from cogad.sim.commands import Command, driving_command
+from cogad.sim.scenes import FIRST_KEYFRAME_S, SIM_DT_S, make_scene, scene_spec
+from cogad.safety.types import EgoState, PredictedAgents, RoadBoundaries, VehicleParams
+
+COMMAND_HORIZON_S = 3.0
+MAX_STEERING = np.pi / 4  # highway-env's continuous-action range
+MAX_ACCEL = 5.0  # [m/s^2] highway-env's continuous-action range
+# highway-env's car (5 x 2 m, its Vehicle.LENGTH and WIDTH), braking at most at MAX_ACCEL: an emergency
+# stop planned harder would be longer than planned
+HIGHWAY_ENV_VEHICLE = VehicleParams(length=5.0, width=2.0, emergency_brake=MAX_ACCEL)
+
+
+@dataclass(frozen=True)
+class EgoPose:
+    """Right-handed world pose and motion of the ego: x, y [m], yaw [rad], speed [m/s]."""
+
+    x: float
+    y: float
+    yaw: float
+    speed: float
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a planner gets each tick, ego frame now. raster (C, H, W) bool; command Command; ego
+    EgoState; truth_agents: the simulator's agents with constant-velocity futures (diagnosis only);
+    boundaries: the road boundaries near the ego; centreline (K, 2) [m]: the route's lane centre ahead
+    (what a lane-keeping baseline follows, and where a fallback stops); time_s since the episode
+    start; pose: the ego's world pose (odometry, to carry a plan from one tick into the next)."""
+
+    raster: np.ndarray
+    command: int
+    ego: EgoState
+    truth_agents: PredictedAgents
+    boundaries: RoadBoundaries
+    centreline: np.ndarray
+    time_s: float
+    pose: EgoPose
+
+
+class HighwayEnvSimulator:
+    def __init__(self, scene: str, seed: int, density: float = 1.0, spec: BevSpec = BevSpec(),
+                 expert_drives: bool = False):
+        from highway_env.vehicle.kinematics import Vehicle
+
+        self.scene, self.seed, self.spec = scene, int(seed), spec
+        self.scene_spec = scene_spec(scene)
+        self.env, expert = make_scene(scene, seed, density)
+        self.road = self.env.road
+        self.route = list(expert.route) if getattr(expert, "route", None) else []
+        self.time_s, self.step_index = 0.0, 0
+        self.history: deque[SensorFrame] = deque(maxlen=len(spec.history_s))
+        reach = self.scene_spec.duration_s * 40.0 + 100.0
+        x0, y0 = expert.position
+        self.road_map = extract_road_map(self.road, (x0 - reach, y0 - reach, x0 + reach, y0 + reach))
+        self.renderer = BevRenderer(spec, self.road_map)
+        self.ego = expert
+        self._record()
+        while self.time_s < FIRST_KEYFRAME_S - 1e-9:  # the expert drives the first second
+            self._advance()
+        if not expert_drives:
+            ego = Vehicle(self.road, np.array(expert.position, float), float(expert.heading), float(expert.speed))
+            ego.action = {"acceleration": 0.0, "steering": 0.0}
+            self.road.vehicles[self.road.vehicles.index(expert)] = ego
+            self.env.controlled_vehicles = [ego]
+            self.ego = ego
+        self.start_time_s = self.time_s
+        self._last_speed = float(self.ego.speed)
+        self._accel = 0.0
+
+    # ---- state -------------------------------------------------------------------------------
+    def pose(self) -> EgoPose:
+        xy, yaw = from_highway_env(np.asarray(self.ego.position, float), float(self.ego.heading))
+        return EgoPose(float(xy[0]), float(xy[1]), float(yaw), float(self.ego.speed))
+
+    @property
+    def crashed(self) -> bool:
+        return bool(self.ego.crashed)
+
+    @property
+    def off_road(self) -> bool:
+        return not bool(self.ego.on_road)
+
+    @property
+    def done(self) -> bool:
+        return self.time_s >= self.scene_spec.duration_s - 1e-9
+
+    def others(self) -> list:
+        return [v for v in self.road.vehicles if v is not self.ego] + list(self.road.objects)
+
+    def _frame(self) -> SensorFrame:
+        pose = self.pose()
+        boxes = []
+        for user in self.others():
+            xy, yaw = from_highway_env(np.asarray(user.position, float), float(user.heading))
+            boxes.append([xy[0], xy[1], yaw, float(user.LENGTH), float(user.WIDTH)])
+        return SensorFrame(np.array([pose.x, pose.y]), pose.yaw, np.array(boxes, float).reshape(-1, 5))
+
+    def _record(self) -> None:
+        self.history.append(self._frame())
+
+    def _advance(self) -> None:
+        self.road.act()
+        self.road.step(SIM_DT_S)
+        self.step_index += 1
+        self.time_s = self.step_index * SIM_DT_S
+        if self.scene_spec.on_step is not None:
+            self.scene_spec.on_step(self.env, self.step_index)
+        self._record()
+
+    # ---- the adapter's interface --------------------------------------------------------------
+    def observe(self) -> Observation:
+        frames = list(self.history)
+        while len(frames) < len(self.spec.history_s):
+            frames.insert(0, frames[0])
+        raster = self.renderer.render(frames)
+        pose = self.pose()
+        yaw_rate = 0.0
+        if len(frames) >= 2:
+            yaw_rate = float(np.angle(np.exp(1j * (frames[-1].ego_yaw - frames[-2].ego_yaw)))) / SIM_DT_S
+        ego = EgoState.from_yaw_rate(max(pose.speed, 0.0), self._accel, yaw_rate)
+        return Observation(raster, int(self.command()), ego, self.truth_agents(), self.boundaries(), self.centreline(),
+                           self.time_s, pose)
+
+    def centreline(self, length: float = 80.0, spacing: float = 2.0) -> np.ndarray:
+        """(K, 2) points of the route's lane centre from the ego onward, ego frame."""
+        pose = self.pose()
+        pts = np.array([self._route_point(d) for d in np.arange(0.0, length + 1e-9, spacing)])
+        return world_to_ego(from_highway_env(pts), np.array([pose.x, pose.y]), pose.yaw)
+
+    def command(self) -> Command:
+        """Right/left/straight from the route: where the route's lane centre lies COMMAND_HORIZON_S ahead,
+        seen from the lane (not from the ego, whose heading in a lane change would read as a turn)."""
+        target = self._route_point(max(self.ego.speed * COMMAND_HORIZON_S, 5.0))
+        lane = self.road.network.get_lane(self.ego.lane_index)
+        s, _ = lane.local_coordinates(self.ego.position)
+        origin, heading = from_highway_env(np.asarray(lane.position(s, 0.0), float), float(lane.heading_at(s)))
+        local = world_to_ego(from_highway_env(target[None]), origin, heading)[0]
+        return driving_command(local[None], np.array([True]))
+
+    def _route_point(self, distance: float) -> np.ndarray:
+        network = self.road.network
+        index = self.ego.lane_index
+        lane = network.get_lane(index)
+        s, _ = lane.local_coordinates(self.ego.position)
+        remaining = distance
+        for _ in range(20):
+            if s + remaining <= lane.length:
+                return np.asarray(lane.position(s + remaining, 0.0), float)
+            remaining -= max(lane.length - s, 0.0)
+            try:
+                index = network.next_lane(index, route=self._route_from(index), position=self.ego.position)
+            except (KeyError, IndexError, ValueError):
+                break
+            lane, s = network.get_lane(index), 0.0
+        return np.asarray(lane.position(lane.length, 0.0), float)
+
+    def _route_from(self, index) -> list:
+        """The route's lanes from the one at `index` on (highway-env's next_lane expects the route to
+        start at the current road; a route already passed would only make it log complaints)."""
+        for k, lane in enumerate(self.route):
+            if tuple(lane[:2]) == tuple(index[:2]):
+                return list(self.route[k:])
+        return []
+
+    def truth_agents(self, steps: int = 6, dt: float = 0.5) -> PredictedAgents:
+        """The other road users in the ego frame, with constant-velocity futures (one mode)."""
+        pose = self.pose()
+        origin = np.array([pose.x, pose.y])
+        boxes, futures = [], []
+        t = np.arange(1, steps + 1) * dt
+        for user in self.others():
+            xy, yaw = from_highway_env(np.asarray(user.position, float), float(user.heading))
+            local = world_to_ego(xy[None], origin, pose.yaw)[0]
+            rel_yaw = float(np.angle(np.exp(1j * (yaw - pose.yaw))))
+            if np.hypot(*local) > self.spec.radius + 30:
+                continue
+            speed = float(getattr(user, "speed", 0.0))
+            path = local[None] + speed * t[:, None] * np.array([np.cos(rel_yaw), np.sin(rel_yaw)])
+            boxes.append([local[0], local[1], rel_yaw, float(user.LENGTH), float(user.WIDTH)])
+            futures.append(np.c_[path, np.full(steps, rel_yaw)][None])
+        if not boxes:
+            return PredictedAgents.empty(1, steps, dt)
+        a = len(boxes)
+        return PredictedAgents(np.array(boxes), np.ones(a), np.zeros(a, int), np.array(futures), np.ones((a, 1)), dt)
+
+    def boundaries(self) -> RoadBoundaries:
+        pose = self.pose()
+        origin = np.array([pose.x, pose.y])
+        lines = []
+        for line, cls in zip(self.road_map.lines, self.road_map.line_classes):
+            if cls != MapClass.BOUNDARY:
+                continue
+            near = np.linalg.norm(line - origin, axis=1) < self.spec.radius + 20
+            if near.sum() >= 2:
+                lines.append(world_to_ego(line[near], origin, pose.yaw))
+        if not lines:
+            return RoadBoundaries(np.zeros((0, 2, 2)), np.zeros(0, bool))
+        length = max(len(l) for l in lines)
+        points = np.stack([np.vstack([l, np.repeat(l[-1:], length - len(l), 0)]) for l in lines])
+        return RoadBoundaries(points, np.ones(len(lines), bool))
+
+    def step(self, accel: float, steering: float) -> None:
+        """Apply one 0.1 s control, ego frame convention (steering > 0 turns left) [m/s^2, rad]."""
+        if self.ego.__class__.__name__ == "Vehicle":
+            a = float(np.clip(accel, -MAX_ACCEL, MAX_ACCEL))
+            # highway-env integrates speed without a floor: braking at a standstill would reverse the car
+            a = max(a, -float(self.ego.speed) / SIM_DT_S)
+            # highway-env's heading grows toward its +y, which is our right: the sign flips
+            self.ego.act({"acceleration": a, "steering": float(-np.clip(steering, -MAX_STEERING, MAX_STEERING))})
+        before = float(self.ego.speed)
+        self._advance()
+        self._accel = (float(self.ego.speed) - before) / SIM_DT_S
+
+    def close(self) -> None:
+        self.env.close()

@@ -1,0 +1,8 @@
+"""The planning stack: where the network meets the safety layer.
+
+`inputs` turns a PlanOutput's tensors into the safety layer's numpy containers (the only place where
+that happens), `occupancy` reads agents off the raster's own occupancy and checks the detections
+against it, `planner` composes network and safety layer into one planner called once per tick.
+
+May import: torch, cogad.model, cogad.sim (the BEV spec), cogad.safety, cogad.intent_planner.
+"""

@@ -1,0 +1,49 @@
+"""The network's output as the safety layer's numpy containers: the only place where tensors become
+safety inputs. Candidates are every intent x mode, with probability p(intent) p(mode | intent);
+predicted agents are the detections above a score with their forecast modes."""
+from __future__ import annotations
+
+import numpy as np
+
+from cogad.model.network import PlanOutput
+from cogad.perception.columns import DetectionBoxColumn
+from cogad.safety.densify import DenseTrajectories, densify
+from cogad.safety.types import Candidates, PredictedAgents
+
+DETECTION_SCORE = 0.3  # detections below this are not handed to the safety layer
+PLAN_DT_S = 0.5  # the network's waypoint period [s]
+PLAN_HORIZON_S = 3.0  # the network's planning horizon [s]
+
+
+def densify_plan(xy: np.ndarray, speed: float, dt: float) -> DenseTrajectories:
+    """One network plan (T, 2) [m] at PLAN_DT_S, densified from the current speed to dt over the
+    plan's horizon (the safety layer's step 2, as a batch of one)."""
+    return densify(np.asarray(xy)[None], PLAN_DT_S, speed, dt, PLAN_HORIZON_S)
+
+
+def to_safety_inputs(out: PlanOutput, index: int = 0, dt: float = PLAN_DT_S,
+                     detection_score: float = DETECTION_SCORE) -> tuple[Candidates, PredictedAgents]:
+    """Candidates and predicted agents of sample `index` of a PlanOutput."""
+    traj = out.trajectories[index].detach().cpu().numpy().astype(float)  # (I, M, T, 2)
+    candidates = Candidates.from_grid(traj, out.intent_probs[index].detach().cpu().numpy(),
+                                      out.mode_probs[index].detach().cpu().numpy(), dt)
+    det = out.detections
+    scores = det.scores[index].detach().cpu().numpy()
+    keep = np.flatnonzero(scores >= detection_score)
+    boxes = det.boxes[index].detach().cpu().numpy()[keep]
+    yaw = det.yaw[index].detach().cpu().numpy()[keep]
+    classes = det.logits[index, :, :-1].argmax(-1).detach().cpu().numpy()[keep]
+    fut_xy = out.forecasts[index].detach().cpu().numpy()[keep].astype(float)  # (A, M, T, 2)
+    # forecast headings from the displacement between steps (the motion head predicts positions)
+    start = boxes[:, None, None, :2]
+    prev = np.concatenate([np.broadcast_to(start, fut_xy[:, :, :1].shape), fut_xy[:, :, :-1]], 2)
+    step = fut_xy - prev
+    fut_yaw = np.where(np.linalg.norm(step, axis=-1) > 0.2, np.arctan2(step[..., 1], step[..., 0]), yaw[:, None, None])
+    futures = np.concatenate([fut_xy, fut_yaw[..., None]], -1)
+    d = DetectionBoxColumn
+    agents = PredictedAgents(np.c_[boxes[:, [d.X, d.Y]], yaw, boxes[:, [d.LENGTH, d.WIDTH]]].astype(float),  # BoxColumn order
+                             scores[keep].astype(float),
+                             classes.astype(int), futures, out.forecast_probs[index].detach().cpu().numpy()[keep].astype(float), dt)
+    candidates.validate()
+    agents.validate()
+    return candidates, agents

@@ -1,0 +1,147 @@
+"""Agents straight from the sensor's BEV occupancy, for the safety layer to screen beside the
+network's predictions: a check that does not depend on the learned detector (the safety-cage habit
+of screening raw sensor occupancy, as Autoware's obstacle stop does with its point cloud).
+
+Each connected blob of the newest agent channel becomes a box (its principal axes and extent). Its
+velocity is a least-squares line through its centroids in every history frame (each frame's blob
+nearest to the one matched in the next newer frame): the frames are drawn in the ego frame of their
+own time, so a blob's displacement is the agent's motion minus the ego's, and the ego's forward
+travel is added back. The future is constant velocity in three modes, the fitted speed and that
+speed plus and minus the quantisation error of the fit (pixels of 0.6 m over 0.3 s: ~1.5 m/s), so
+that screening covers what the raster cannot resolve. Blobs of two touching cars merge into one
+larger box, which errs on the safe side.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from cogad.sim.raster import BevSpec
+from cogad.safety.geometry import wrap_angle
+from cogad.safety.types import BoxColumn, PredictedAgents
+
+MAX_STEP_MATCH_M = 3.5  # a blob moves less than this relative to the ego between consecutive frames (0.1 s)
+SPEED_UNCERTAINTY = 1.5  # [m/s] the spread of the slower and faster modes
+OCCUPANCY_CLASS = 2  # the class label the occupancy agents carry (the detector's are 0 and 1)
+MIN_PIXELS = 3  # smaller blobs are the raster's edge cutting a car, or noise
+SUPPORT_MARGIN_M = 1.0  # a detection's box grown by this must hold an occupied pixel to count as seen
+
+
+def _blobs(channel: np.ndarray, centres: np.ndarray) -> list[tuple[np.ndarray, bool]]:
+    """(pixel centres, whether the blob touches the raster's edge) of every connected blob."""
+    labels, count = ndimage.label(channel, structure=np.ones((3, 3), bool))
+    out = []
+    for k in range(1, count + 1):
+        mask = labels == k
+        if mask.sum() >= MIN_PIXELS:
+            edge = bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
+            out.append((centres[mask], edge))
+    return out
+
+
+def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps: int = 6, dt: float = 0.5) -> PredictedAgents:
+    """PredictedAgents (three constant-velocity modes, confidence 1) from a raster (C, H, W)."""
+    raster = np.asarray(raster)
+    if raster.shape != (spec.num_channels, spec.height, spec.width):
+        raise ValueError(f"occupancy_agents: raster of shape {raster.shape} does not match the BEV spec "
+                         f"{(spec.num_channels, spec.height, spec.width)}")
+    names = spec.channel_names
+    channels = [names.index(f"agents_t-{h:.1f}") for h in spec.history_s]  # oldest first
+    times = -np.asarray(spec.history_s, float)
+    centres = spec.pixel_centres()
+    now = _blobs(raster[channels[-1]] > 0.5, centres)
+    history = [[(b.mean(0), edge) for b, edge in _blobs(raster[c] > 0.5, centres)] for c in channels[:-1]]
+    rx, ry = spec.resolution
+    boxes, futures = [], []
+    t = np.arange(1, steps + 1) * dt
+    for pts, _ in now:
+        centre = pts.mean(0)
+        # principal axes of the pixel centres; the extent adds a pixel's footprint (the outermost
+        # centres lie half a pixel inside the car)
+        cov = np.cov((pts - centre).T)
+        axis = np.linalg.eigh(cov)[1][:, -1]
+        yaw = float(np.arctan2(axis[1], axis[0]))
+        rot = np.array([[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]])
+        local = (pts - centre) @ rot.T
+        length = float(np.ptp(local[:, 0]) + rx * abs(np.cos(yaw)) + ry * abs(np.sin(yaw)))  # pixels: rx x ry
+        width = float(np.ptp(local[:, 1]) + rx * abs(np.sin(yaw)) + ry * abs(np.cos(yaw)))
+        # the blob's centroids back in time; a blob cut by the raster's edge has a biased centroid,
+        # so it links the chain but does not enter the fit
+        track_t, track_xy, last = [times[-1]], [centre], centre
+        for k in range(len(history) - 1, -1, -1):  # newest history frame first
+            if not history[k]:
+                break
+            gaps = [np.linalg.norm(c - last) for c, _ in history[k]]
+            j = int(np.argmin(gaps))
+            if gaps[j] > MAX_STEP_MATCH_M:
+                break
+            last, cut = history[k][j]
+            if not cut:
+                track_t.append(times[k])
+                track_xy.append(last)
+        velocity = np.polyfit(track_t, np.array(track_xy), 1)[0] if len(track_t) > 1 else np.zeros(2)
+        velocity = velocity + np.array([ego_speed, 0.0])
+        speed = float(np.linalg.norm(velocity))
+        direction = velocity / speed if speed > 1.0 else np.array([np.cos(yaw), np.sin(yaw)])
+        if speed > 1.0:  # a moving blob points where it goes
+            heading = float(np.arctan2(direction[1], direction[0]))
+            if abs(np.angle(np.exp(1j * (heading - yaw)))) > np.pi / 2:
+                yaw = float(np.angle(np.exp(1j * (yaw + np.pi))))
+        modes = []
+        for spread in (0.0, -SPEED_UNCERTAINTY, SPEED_UNCERTAINTY):
+            v = velocity + spread * direction if speed + spread > 0 else np.zeros(2)
+            modes.append(np.c_[centre[None] + t[:, None] * v, np.full(steps, yaw)])
+        boxes.append([centre[0], centre[1], yaw, max(length, width), min(length, width)])
+        futures.append(np.stack(modes))
+    if not boxes:
+        return PredictedAgents.empty(3, steps, dt)
+    a = len(boxes)
+    return PredictedAgents(np.array(boxes, float), np.ones(a), np.full(a, OCCUPANCY_CLASS, int), np.array(futures, float),
+                           np.full((a, 3), 1.0 / 3.0), dt)
+
+
+def supported(agents: PredictedAgents, raster: np.ndarray, spec: BevSpec, margin_m: float = SUPPORT_MARGIN_M) -> np.ndarray:
+    """(A,) bool: agents whose box (grown by margin_m) holds at least one occupied pixel of the newest
+    agent channel, or that lie where the raster cannot tell (outside it or within margin_m of its
+    edge). A detection with no support in the sensor's own occupancy is a hallucination of the
+    network: kept, it would block the ego's path with a car that is not there."""
+    if agents.count == 0:
+        return np.zeros(0, bool)
+    channel = np.asarray(raster)[spec.channel_names.index(f"agents_t-{spec.history_s[-1]:.1f}")] > 0.5
+    pts = spec.pixel_centres()[channel]  # (P, 2)
+    x, y = agents.boxes[:, BoxColumn.X], agents.boxes[:, BoxColumn.Y]
+    unseen = ((x < spec.x_range[0] + margin_m) | (x > spec.x_range[1] - margin_m)
+              | (y < spec.y_range[0] + margin_m) | (y > spec.y_range[1] - margin_m))
+    if len(pts) == 0:
+        return unseen
+    c, s = np.cos(agents.boxes[:, BoxColumn.YAW]), np.sin(agents.boxes[:, BoxColumn.YAW])
+    d = pts[None] - agents.boxes[:, None, :2]  # (A, P, 2)
+    along = np.abs(d[..., 0] * c[:, None] + d[..., 1] * s[:, None])
+    across = np.abs(-d[..., 0] * s[:, None] + d[..., 1] * c[:, None])
+    half_length, half_width = agents.boxes[:, BoxColumn.LENGTH, None] / 2, agents.boxes[:, BoxColumn.WIDTH, None] / 2
+    inside = (along <= half_length + margin_m) & (across <= half_width + margin_m)
+    return unseen | inside.any(1)
+
+
+def merged(first: PredictedAgents, second: PredictedAgents) -> PredictedAgents:
+    """Both sets of agents in one container; modes are padded with zero-probability copies of the
+    first mode so that the counts agree."""
+    if second.count == 0:
+        return first
+    if first.count == 0:
+        return second
+    modes = max(first.futures.shape[1], second.futures.shape[1])
+
+    def pad(p: PredictedAgents) -> tuple[np.ndarray, np.ndarray]:
+        extra = modes - p.futures.shape[1]
+        fut = np.concatenate([p.futures, np.repeat(p.futures[:, :1], extra, 1)], 1) if extra else p.futures
+        prob = np.concatenate([p.mode_probs, np.zeros((p.count, extra))], 1) if extra else p.mode_probs
+        return fut, prob
+
+    if first.dt != second.dt or first.futures.shape[2] != second.futures.shape[2]:
+        raise ValueError("merged: the two sets of agents must share their forecast steps and dt")
+    f1, p1 = pad(first)
+    f2, p2 = pad(second)
+    return PredictedAgents(np.vstack([first.boxes, second.boxes]), np.r_[first.confidence, second.confidence],
+                           np.r_[first.classes, second.classes], np.concatenate([f1, f2]), np.concatenate([p1, p2]),
+                           first.dt)

@@ -1,0 +1,143 @@
+"""The planner that composes the network and the safety layer.
+
+`NetworkPlanner.propose` runs the network on a batch of one and picks its plan under the inference
+mode; `safe_handoff` turns a PlanOutput into the safety layer's inputs (cogad.stack.inputs), checks
+the detections against the sensor's own occupancy and adds the agents read off it (a check
+independent of the learned detector), and runs the layer; `NetworkPlanner.plan` is both. `SafePlan`
+holds the raw network trajectory beside the hand-off, so that the two can be compared.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cogad.intent_planner.sampling import InferenceMode
+from cogad.model.checkpoint import load_model
+from cogad.model.network import CogAD, PlanOutput
+from cogad.safety.handoff import Trajectory
+from cogad.safety.pipeline import SafetyLayer
+from cogad.safety.types import EgoState, PredictedAgents, RoadBoundaries
+from cogad.sim.raster import BevSpec
+from cogad.stack.inputs import to_safety_inputs
+from cogad.stack.occupancy import merged, occupancy_agents, supported
+
+def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpec, ego_speed: float,
+                    sensor_occupancy: bool = True) -> PredictedAgents:
+    """What the safety layer screens. With sensor_occupancy (the default): the network's predicted
+    agents that the raster's own occupancy supports (a detection over empty road is dropped), and the
+    agents read straight off that occupancy (cogad.stack.occupancy), which the learned detector may have
+    missed. Without it: the network's predicted agents as they are."""
+    if not sensor_occupancy:
+        return predicted
+    confirmed = predicted.take(supported(predicted, raster, spec))
+    return merged(confirmed, occupancy_agents(raster, spec, ego_speed, predicted.futures.shape[2], predicted.dt))
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """The network's own plan: raw (T, 2) [m] under the inference mode, with its intent and mode;
+    output: the whole PlanOutput (batch of one); network_s: the forward pass and selection [s]."""
+
+    raw: np.ndarray
+    intent: int
+    mode: int
+    output: PlanOutput
+    network_s: float
+
+
+@dataclass(frozen=True)
+class SafeTick:
+    """What the safety layer made of one PlanOutput: the hand-off, the agents it screened, and the
+    time spent turning the network's output into its inputs [s]."""
+
+    handoff: Trajectory
+    agents: PredictedAgents
+    inputs_s: float
+
+
+def safe_handoff(safety: SafetyLayer, out: PlanOutput, raster: np.ndarray, ego: EgoState, spec: BevSpec,
+                 sensor_occupancy: bool = True, index: int = 0, boundaries: RoadBoundaries | None = None,
+                 agents: PredictedAgents | None = None, previous: Trajectory | None = None,
+                 lane: np.ndarray | None = None) -> SafeTick:
+    """Sample `index` of a PlanOutput through the safety layer. agents: screen these (e.g. the
+    simulator's ground truth, for diagnosis) instead of the network's predictions and the sensor
+    occupancy; previous, lane: see SafetyLayer.plan."""
+    mark = time.perf_counter()
+    candidates, predicted = to_safety_inputs(out, index)
+    if agents is None:
+        agents = screened_agents(predicted, raster, spec, ego.speed, sensor_occupancy)
+    inputs_s = time.perf_counter() - mark
+    return SafeTick(safety.plan(candidates, ego, agents, boundaries, previous, lane), agents, inputs_s)
+
+
+@dataclass(frozen=True)
+class SafePlan:
+    """raw: the network's trajectory under the inference mode (T, 2) [m], with its intent and mode;
+    handoff: the safety layer's result, its timings_s including the network's ("network") and the
+    input conversion's ("safety_inputs"); output: the network's whole PlanOutput (batch of one)."""
+
+    raw: np.ndarray
+    intent: int
+    mode: int
+    handoff: Trajectory
+    network_s: float
+    output: PlanOutput
+
+
+class NetworkPlanner:
+    """The network plus the safety layer, set up once, called once per tick."""
+
+    def __init__(self, model: CogAD, safety: SafetyLayer | None = None, inference_mode: str = "deterministic",
+                 temperature: float = 1.0, seed: int = 0, sensor_occupancy: bool = True, bev_spec: BevSpec = BevSpec()):
+        model.config.check_against(bev_spec)
+        self.model = model.eval()
+        self.sensor_occupancy, self.bev_spec = sensor_occupancy, bev_spec
+        self.safety = safety or SafetyLayer()
+        self.mode = InferenceMode(inference_mode)
+        self.temperature = temperature
+        self.seed = seed
+        self.generator = torch.Generator().manual_seed(seed)
+        # the first forward pass allocates and picks kernels (~1 s); pay it here, not in the first tick
+        c = self.model.config
+        self.network(np.zeros((c.raster_channels, *c.raster_hw), np.float32), 2, 10.0)
+
+    def reset(self) -> None:
+        """A fresh start (a new episode): the sampling generator reseeded, the safety layer's warm
+        starts forgotten."""
+        self.generator = torch.Generator().manual_seed(self.seed)
+        self.safety.reset()
+
+    @classmethod
+    def from_checkpoint(cls, folder: str | Path, **kwargs) -> "NetworkPlanner":
+        model, _ = load_model(folder)
+        return cls(model, **kwargs)
+
+    @torch.no_grad()
+    def network(self, raster: np.ndarray, command: int, speed: float) -> PlanOutput:
+        """raster (C, H, W) bool or float -> PlanOutput of a batch of one."""
+        x = torch.as_tensor(np.asarray(raster, dtype=np.float32))[None]
+        cmd = torch.tensor([int(command)])
+        ego_speed = torch.tensor([float(speed)]) if self.model.config.ego_speed_input else None
+        return self.model(x, cmd, ego_speed)
+
+    def propose(self, raster: np.ndarray, command: int, speed: float) -> Proposal:
+        """The network alone: its output and its plan under the inference mode."""
+        start = time.perf_counter()
+        out = self.network(raster, command, speed)
+        intent, mode, traj = out.select(self.mode, self.temperature, self.generator)
+        return Proposal(traj[0].numpy().astype(float), int(intent[0]), int(mode[0]), out, time.perf_counter() - start)
+
+    def plan(self, raster: np.ndarray, command: int, ego: EgoState, boundaries: RoadBoundaries | None = None,
+             agents: PredictedAgents | None = None, previous: Trajectory | None = None,
+             lane: np.ndarray | None = None) -> SafePlan:
+        """One tick: propose, then safe_handoff (see there for agents, previous and lane)."""
+        proposal = self.propose(raster, command, ego.speed)
+        tick = safe_handoff(self.safety, proposal.output, raster, ego, self.bev_spec, self.sensor_occupancy,
+                            boundaries=boundaries, agents=agents, previous=previous, lane=lane)
+        timings = {**tick.handoff.timings_s, "network": proposal.network_s, "safety_inputs": tick.inputs_s}
+        handoff = replace(tick.handoff, timings_s=timings)
+        return SafePlan(proposal.raw, proposal.intent, proposal.mode, handoff, proposal.network_s, proposal.output)

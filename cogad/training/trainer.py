@@ -1,0 +1,276 @@
+"""`cogad train`: AdamW with cosine annealing, gradient clipping, validation each epoch, TensorBoard,
+atomic resumable checkpoints, and DistributedDataParallel under torchrun (gloo on CPU, nccl on GPU).
+
+Resuming restores the weights, the optimiser, the schedule and the position inside the epoch: the
+sample order of an epoch is a pure function of (seed, epoch), so the run continues with the very
+batch it would have seen next.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, Subset
+from tqdm import tqdm
+
+from cogad.model.checkpoint import load_trainer_state, load_weights, read_config, save_checkpoint
+from cogad.model.config import ConfigError, ModelConfig
+from cogad.dataset.loader import DrivingDataset, collate_samples
+from cogad.evaluation.open_loop.intent import IntentAccuracy
+from cogad.evaluation.open_loop.metrics import HORIZONS_S, STEPS_PER_S
+from cogad.model.losses import LossWeights, compute_losses
+from cogad.model.network import CogAD
+
+LAST = "last"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """epochs, batch_size per process; lr and weight_decay are the paper's. anchor_lr: the intent anchors
+    move through L_k-means alone, in their own parameter group, because at the network's lr they would
+    take ~10^5 steps to travel the tens of metres between futures. grad_clip: max norm of the network's
+    gradients (VAD's 35). save_every_steps: a mid-epoch checkpoint for resuming. max_samples_per_epoch /
+    max_val_samples cap the epoch for quick runs (0 = all)."""
+
+    epochs: int = 8
+    batch_size: int = 32
+    lr: float = 4e-4
+    anchor_lr: float = 0.05
+    weight_decay: float = 0.01
+    warmup_steps: int = 200
+    grad_clip: float = 35.0
+    seed: int = 0
+    num_workers: int = 1
+    save_every_steps: int = 200
+    reseed_every_steps: int = 50
+    max_samples_per_epoch: int = 0
+    max_val_samples: int = 0
+    threads: int = 0  # torch intra-op threads (0 = torch's default)
+
+    def validate(self) -> None:
+        for name in ("epochs", "batch_size", "save_every_steps", "reseed_every_steps"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("lr", "anchor_lr"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"TrainConfig.{name} must be > 0, got {getattr(self, name)}")
+        for name in ("weight_decay", "warmup_steps", "grad_clip", "num_workers", "max_samples_per_epoch",
+                     "max_val_samples", "threads"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class DistInfo:
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+
+def init_distributed() -> DistInfo:
+    """Join the torchrun process group when WORLD_SIZE > 1; a single process otherwise."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return DistInfo()
+    backend = "nccl" if torch.cuda.is_available() else "gloo"
+    if not dist.is_initialized():
+        dist.init_process_group(backend)
+    local = int(os.environ.get("LOCAL_RANK", "0"))
+    if backend == "nccl":
+        torch.cuda.set_device(local)
+    return DistInfo(dist.get_rank(), dist.get_world_size(), local)
+
+
+def epoch_order(num_samples: int, seed: int, epoch: int, info: DistInfo, batch_size: int, cap: int) -> list[list[int]]:
+    """This process's batches of one epoch: a seeded permutation, capped, cut into equal shares."""
+    order = np.random.default_rng([seed, epoch]).permutation(num_samples)
+    if cap:
+        order = order[:cap]
+    per_rank = len(order) // info.world_size  # equal shares keep DDP's collective calls in step
+    mine = order[info.rank * per_rank:(info.rank + 1) * per_rank]
+    usable = len(mine) // batch_size * batch_size
+    return [mine[i:i + batch_size].tolist() for i in range(0, usable, batch_size)]
+
+
+def lr_factor(step: int, total: int, warmup: int) -> float:
+    """Linear warm-up, then cosine annealing to zero (the paper's schedule, VAD's warm-up)."""
+    if warmup and step < warmup:
+        return (step + 1) / warmup
+    progress = (step - warmup) / max(total - warmup, 1)
+    return 0.5 * (1.0 + math.cos(math.pi * min(progress, 1.0)))
+
+
+@torch.no_grad()
+def validate_model(model: CogAD, loader: DataLoader, device: torch.device) -> dict[str, float]:
+    """Deterministic-plan L2 (ST-P3 protocol) at 1/2/3 s and intent top-1 / top-3 accuracy."""
+    model.eval()
+    errors, full_masks, intent = [], [], IntentAccuracy()
+    for batch in loader:
+        batch = batch.to(device)
+        out = model.run(batch)
+        _, _, plan = out.select("deterministic")
+        errors.append((plan - batch.ego_future[..., :2]).norm(dim=-1).cpu())
+        full_masks.append(batch.ego_future_mask.all(-1).cpu())
+        intent.add(out.intent_logits, model.anchors.assign(batch.ego_future[..., :2], batch.ego_future_mask),
+                   batch.ego_future_mask.any(-1))
+    model.train()
+    err = torch.cat(errors)[torch.cat(full_masks)]
+    result = {f"l2_{k}s": float(err[:, :STEPS_PER_S * k].mean()) for k in HORIZONS_S}
+    result["l2_avg"] = float(np.mean([result[f"l2_{k}s"] for k in HORIZONS_S]))
+    accuracy = intent.result()
+    result["intent_top1"], result["intent_top3"] = accuracy["top1"], accuracy["top3"]
+    return result
+
+
+def _param_groups(model: CogAD, config: TrainConfig) -> list[dict]:
+    anchor_params = list(model.anchors.parameters())
+    anchor_ids = {id(p) for p in anchor_params}
+    network = [p for p in model.parameters() if id(p) not in anchor_ids]
+    return [{"params": network, "lr": config.lr, "weight_decay": config.weight_decay, "base_lr": config.lr},
+            {"params": anchor_params, "lr": config.anchor_lr, "weight_decay": 0.0, "base_lr": config.anchor_lr}]
+
+
+def _broadcast_anchors(model: CogAD, info: DistInfo) -> None:
+    """Re-seeding edits the anchors in place from a process's own batch; rank 0's choice wins."""
+    if info.world_size > 1:
+        dist.broadcast(model.anchors.anchors.data, 0)
+        dist.broadcast(model.anchors.usage, 0)
+
+
+def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig, config: TrainConfig,
+          resume: bool = True, device: str = "auto", progress: bool = True) -> dict:
+    """Train and return the final validation metrics. out_dir/last is the resumable checkpoint; out_dir/final
+    the exported one (weights + config, no optimiser state)."""
+    config.validate()
+    model_config.validate()
+    info = init_distributed()
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    dev = torch.device(("cuda" if torch.cuda.is_available() else "cpu") if device == "auto" else device)
+    if dev.type == "cuda" and info.world_size > 1:
+        dev = torch.device("cuda", info.local_rank)
+    out_dir = Path(out_dir)
+    train_set = DrivingDataset(data_root, "train")
+    val_set = DrivingDataset(data_root, "val")
+    model_config.check_against(train_set.reader.bev_spec)
+    if len(train_set) < config.batch_size * info.world_size:
+        raise ConfigError(f"the train split has {len(train_set)} samples, fewer than one batch per process "
+                          f"({config.batch_size} x {info.world_size}); generate more data or lower --batch-size")
+
+    torch.manual_seed(config.seed)
+    model = CogAD(model_config).to(dev)
+    optimizer = torch.optim.AdamW(_param_groups(model, config))
+    step, start_epoch, history = 0, 0, []
+    last = out_dir / LAST
+    if resume and (last / "config.json").exists():
+        saved_config, _ = read_config(last)
+        if saved_config != model_config:
+            raise ConfigError(f"{last} was trained with a different model config; pass the same preset and options, "
+                              f"or a new --out folder (differences: "
+                              f"{[k for k, v in saved_config.to_json().items() if model_config.to_json()[k] != v]})")
+        load_weights(last, model)
+        state = load_trainer_state(last)
+        if state is not None:
+            optimizer.load_state_dict(state["optimizer"])
+            step, start_epoch = int(state["step"]), int(state["epoch"])
+            history = [dict(zip(state["history_keys"], row)) for row in state["history"].tolist()]
+            torch.set_rng_state(state["torch_rng"])
+    batches_per_epoch = len(epoch_order(len(train_set), config.seed, 0, info, config.batch_size,
+                                        config.max_samples_per_epoch))
+    total_steps = batches_per_epoch * config.epochs
+    wrapped = DistributedDataParallel(model) if info.world_size > 1 else model
+    val_indices = range(min(len(val_set), config.max_val_samples) if config.max_val_samples else len(val_set))
+    val_loader = DataLoader(Subset(val_set, list(val_indices)), batch_size=config.batch_size,
+                            collate_fn=collate_samples, num_workers=0)
+    writer = None
+    if info.is_main:
+        from torch.utils.tensorboard import SummaryWriter
+        writer = SummaryWriter(str(out_dir / "tensorboard"))
+
+    def trainer_state(epoch: int) -> dict:
+        keys = sorted(history[0]) if history else []
+        return {"optimizer": optimizer.state_dict(), "step": step, "epoch": epoch, "torch_rng": torch.get_rng_state(),
+                "history_keys": keys, "history": torch.tensor([[h[k] for k in keys] for h in history], dtype=torch.float64)}
+
+    def meta() -> dict:
+        return {"train": asdict(config), "data_root": str(data_root), "step": step, "world_size": info.world_size,
+                "history": history}
+
+    weights = LossWeights()
+    model.train()
+    for epoch in range(start_epoch, config.epochs):
+        batches = epoch_order(len(train_set), config.seed, epoch, info, config.batch_size, config.max_samples_per_epoch)
+        done_in_epoch = step - epoch * batches_per_epoch
+        batches = batches[done_in_epoch:]
+        loader = DataLoader(train_set, batch_sampler=batches, collate_fn=collate_samples,
+                            num_workers=config.num_workers, persistent_workers=False)
+        bar = tqdm(loader, total=len(batches), desc=f"epoch {epoch + 1}/{config.epochs}", disable=not (progress and info.is_main),
+                   initial=0, dynamic_ncols=True)
+        started, seen = time.perf_counter(), 0
+        for batch in bar:
+            batch = batch.to(dev)
+            factor = lr_factor(step, total_steps, config.warmup_steps)
+            for group in optimizer.param_groups:
+                group["lr"] = group["base_lr"] * factor
+            speed = batch.ego_state[:, 0] if model_config.ego_speed_input else None
+            out = wrapped(batch.raster, batch.command, speed)  # through the DDP wrapper, not model.run
+            terms = compute_losses(model, out, batch, weights)
+            optimizer.zero_grad(set_to_none=True)
+            terms.total.backward()
+            grad_norm = torch.nn.utils.clip_grad_norm_(optimizer.param_groups[0]["params"], config.grad_clip)
+            optimizer.step()
+            step += 1
+            seen += batch.batch_size * info.world_size
+            if step % config.reseed_every_steps == 0:
+                valid = batch.ego_future_mask.all(-1)
+                model.anchors.reseed_dead(batch.ego_future[valid][..., :2])
+                _broadcast_anchors(model, info)
+            if info.is_main:
+                scalars = terms.scalars()
+                bar.set_postfix(loss=f"{scalars['total']:.2f}", plan=f"{scalars['plan_reg']:.2f}")
+                if step % 10 == 0:
+                    for name, value in scalars.items():
+                        writer.add_scalar(f"loss/{name}", value, step)
+                    writer.add_scalar("train/grad_norm", float(grad_norm), step)
+                    writer.add_scalar("train/lr", optimizer.param_groups[0]["lr"], step)
+                    writer.add_scalar("train/samples_per_s", seen / (time.perf_counter() - started), step)
+                if step % config.save_every_steps == 0:
+                    save_checkpoint(last, model, meta(), trainer_state(epoch))
+        if info.is_main:
+            metrics = validate_model(model, val_loader, dev)
+            metrics.update(epoch=epoch + 1, step=step, samples_per_s=seen / max(time.perf_counter() - started, 1e-9))
+            history.append(metrics)
+            for name, value in metrics.items():
+                writer.add_scalar(f"val/{name}", value, step)
+            tqdm.write(f"epoch {epoch + 1}: val L2 (ST-P3) 1s {metrics['l2_1s']:.2f} 2s {metrics['l2_2s']:.2f} "
+                       f"3s {metrics['l2_3s']:.2f} m, intent top-1 {metrics['intent_top1']:.3f} "
+                       f"top-3 {metrics['intent_top3']:.3f}, {metrics['samples_per_s']:.1f} samples/s")
+            save_checkpoint(last, model, meta(), trainer_state(epoch + 1))
+        if info.world_size > 1:
+            dist.barrier()
+    if info.is_main:
+        save_checkpoint(out_dir / "final", model, meta())
+        writer.close()
+    if info.world_size > 1:
+        dist.barrier()
+        dist.destroy_process_group()
+    return history[-1] if history else {}
+
+
+def train_config_from(values: dict) -> TrainConfig:
+    known = {f.name for f in fields(TrainConfig)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ConfigError(f"unknown TrainConfig keys {unknown}; valid keys: {sorted(known)}")
+    return TrainConfig(**values)

@@ -1,0 +1,69 @@
+"""Planar geometry that every part of the stack shares (numpy only): angle wrapping, arc length,
+points along a polyline, straight continuation past an end, oriented box corners and the
+separating-axis test. Ego frame conventions: x forward, y left, yaw counter-clockwise [rad]."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
+    """Angles [rad] wrapped to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def arc_length(xy: np.ndarray) -> np.ndarray:
+    """(P,) [m] cumulative length along a polyline (P, 2), starting at 0."""
+    return np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=-1))]
+
+
+def straight_on(end: np.ndarray, direction: np.ndarray, distance: np.ndarray) -> np.ndarray:
+    """Points (K, 2) at distances (K,) [m] from `end` (2,) along the unit vector `direction` (2,):
+    how a path is continued straight past its last point."""
+    return end + np.asarray(distance)[:, None] * direction
+
+
+def end_direction(xy: np.ndarray, fallback: np.ndarray = np.array([1.0, 0.0])) -> np.ndarray:
+    """Unit vector (2,) of a polyline's last segment, or `fallback` where that segment is degenerate."""
+    if len(xy) < 2 or np.linalg.norm(xy[-1] - xy[-2]) <= 1e-6:
+        return fallback
+    step = xy[-1] - xy[-2]
+    return step / np.linalg.norm(step)
+
+
+def along_polyline(path: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Points (K, 2) at arc lengths s (K,) [m] on a polyline (P, 2), continued straight beyond its end."""
+    arc = arc_length(path)
+    if arc[-1] < 1e-6:
+        return np.repeat(path[-1:], len(s), 0)
+    inside = np.minimum(s, arc[-1])
+    xy = np.stack([np.interp(inside, arc, path[:, 0]), np.interp(inside, arc, path[:, 1])], -1)
+    return xy + np.maximum(s - arc[-1], 0.0)[:, None] * end_direction(path)
+
+
+def box_corners(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """Corners (..., 4, 2) of oriented boxes with centres (..., 2) [m], yaw (...) [rad] and sizes (...) [m]:
+    front-left, rear-left, rear-right, front-right (counter-clockwise)."""
+    xy = np.asarray(xy, dtype=np.float64)
+    c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
+    hl, hw = (np.asarray(length) / 2.0)[..., None], (np.asarray(width) / 2.0)[..., None]
+    local_x = np.array([1.0, -1.0, -1.0, 1.0]) * hl
+    local_y = np.array([1.0, 1.0, -1.0, -1.0]) * hw
+    return np.stack([xy[..., :1] + c * local_x - s * local_y, xy[..., 1:2] + s * local_x + c * local_y], axis=-1)
+
+
+def boxes_may_touch(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b, slack: float = 0.0) -> np.ndarray:
+    """Separating-axis test for pairs of oriented boxes (broadcast over leading dimensions): False
+    only where one of the four box axes separates them by more than slack [m]. With slack 0,
+    touching boxes count as overlapping. For two rectangles the projections reduce to the cosine and
+    sine of the relative yaw, so the test is written out rather than projected corner by corner."""
+    la, wa = 0.5 * np.asarray(length_a), 0.5 * np.asarray(width_a)
+    lb, wb = 0.5 * np.asarray(length_b), 0.5 * np.asarray(width_b)
+    xy_a, xy_b = np.asarray(xy_a), np.asarray(xy_b)
+    dx, dy = xy_b[..., 0] - xy_a[..., 0], xy_b[..., 1] - xy_a[..., 1]
+    ca, sa, cb, sb = np.cos(yaw_a), np.sin(yaw_a), np.cos(yaw_b), np.sin(yaw_b)
+    c = np.abs(ca * cb + sa * sb)  # |cos(b - a)|
+    s = np.abs(sa * cb - ca * sb)  # |sin(b - a)|
+    return ((np.abs(dx * ca + dy * sa) <= la + lb * c + wb * s + slack)
+            & (np.abs(-dx * sa + dy * ca) <= wa + lb * s + wb * c + slack)
+            & (np.abs(dx * cb + dy * sb) <= lb + la * c + wa * s + slack)
+            & (np.abs(-dx * sb + dy * cb) <= wb + la * s + wa * c + slack))

@@ -1,0 +1,102 @@
+"""Step 5: refinement of one candidate into a trajectory the car can follow.
+
+The QP smooths its positions inside a corridor no wider than its clearance to the agents; ruckig
+times the smoothed path from the current speed and acceleration to the plan's final speed (the
+community edition plans one degree of freedom: the arc length); the MPC tracks that reference with a
+kinematic bicycle over the whole hand-off horizon, which gives the controls and a trajectory the car
+can follow. Beyond the plan's horizon the path continues straight along its last heading at the
+profile's speed.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from cogad.safety.config import SafetyConfig
+from cogad.safety.context import TickContext
+from cogad.safety.densify import DenseTrajectories, from_positions
+from cogad.safety.geometry import along_polyline
+from cogad.safety.mpc import BicycleMpc
+from cogad.safety.profiles import ProfileLimits, speed_profile
+from cogad.safety.smoothing import SmoothingLimits, TrajectorySmoother
+from cogad.safety.types import EgoState, VehicleParams
+
+CLEARANCE_TOLERANCE_M = 0.05  # the corridor stays this much inside the clearance
+
+
+@dataclass(frozen=True)
+class RefinedPlan:
+    """A refined trajectory at config.dt over the hand-off horizon: t (S+1,) [s], states (S+1, 4)
+    [x m, y m, yaw rad, v m/s], controls (S+1, 2) [a m/s^2, steering rad] (the last repeated)."""
+
+    t: np.ndarray
+    states: np.ndarray
+    controls: np.ndarray
+
+
+@dataclass(frozen=True)
+class Refinement:
+    """plan: the refined plan, or None with failure saying why refinement failed."""
+
+    plan: RefinedPlan | None
+    failure: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.plan is not None
+
+
+class Refiner:
+    """The warm-started solvers of step 5, set up once per vehicle."""
+
+    def __init__(self, vehicle: VehicleParams, config: SafetyConfig):
+        v = vehicle
+        self.vehicle, self.config = vehicle, config
+        self.smoother = TrajectorySmoother(config.steps, config.dt, SmoothingLimits(
+            v.max_accel, v.max_brake, v.max_jerk, v.max_lateral_accel, v.max_curvature))
+        self.handoff_steps = int(round(config.handoff_horizon_s / config.dt))
+        self.mpc = BicycleMpc(self.handoff_steps, config.dt, vehicle) if config.use_mpc else None
+        self.profile_limits = ProfileLimits(v.max_speed, v.max_accel, v.max_brake, v.max_jerk)
+
+    def reset(self) -> None:
+        """Forget the warm starts."""
+        self.smoother.reset()
+        if self.mpc is not None:
+            self.mpc.reset()
+
+    def refine(self, one: DenseTrajectories, ego: EgoState, clearance_m: float, ctx: TickContext) -> Refinement:
+        """One densified candidate (a batch of one) with its minimum clearance [m] to the agents."""
+        cfg = self.config
+        mark = time.perf_counter()
+        corridor = np.full(cfg.steps, max(0.0, min(cfg.corridor_m, clearance_m - CLEARANCE_TOLERANCE_M)))
+        steps = min(cfg.steps, one.xy.shape[1] - 1)
+        if steps != cfg.steps:
+            return Refinement(None, "candidate_shorter_than_horizon")
+        problem = self.smoother.build(one.xy[0, 1:], corridor, ego.speed, ego.accel, ego.curvature, one.speed[0, 1:],
+                                      one.yaw[0, 1:])
+        smooth = self.smoother.solve(problem)
+        mark = ctx.stage("refine_osqp", mark)
+        if not smooth.ok:
+            return Refinement(None, f"smoothing_{smooth.status.value}")
+        path = np.vstack([np.zeros((1, 2)), smooth.solution.xy])
+        end_speed = float(np.linalg.norm(path[-1] - path[-2]) / cfg.dt)
+        profile = speed_profile(ego.speed, ego.accel, end_speed, self.profile_limits, cfg.dt, cfg.handoff_horizon_s)
+        mark = ctx.stage("refine_ruckig", mark)
+        if not profile.ok:
+            return Refinement(None, f"profile_{profile.reason}")
+        speed = profile.solution
+        ref_xy = along_polyline(path, speed.s)
+        if self.mpc is None:
+            dense = from_positions(speed.t, ref_xy[None])
+            steer = np.arctan(self.vehicle.wheelbase * dense.curvature[0])
+            states = np.stack([ref_xy[:, 0], ref_xy[:, 1], dense.yaw[0], speed.v], -1)
+            controls = np.stack([speed.a, steer], -1)
+            return Refinement(RefinedPlan(speed.t, states, controls))
+        result = self.mpc.solve(ego.speed, ego.accel, ego.steering, ref_xy[1:], speed.v[1:])
+        ctx.stage("refine_mpc", mark)
+        if not result.ok:
+            return Refinement(None, f"mpc_{result.status.value}")
+        controls = result.solution.controls
+        return Refinement(RefinedPlan(speed.t, result.solution.states, np.vstack([controls, controls[-1:]])))

@@ -1,0 +1,65 @@
+"""Step 6: verification of a refined plan: screened again against the agents (never less clear than
+the candidate it came from), checked against the road, and against every kinematic limit."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from cogad.safety.config import SafetyConfig
+from cogad.safety.context import TickContext
+from cogad.safety.densify import DenseTrajectories
+from cogad.safety.refine import CLEARANCE_TOLERANCE_M, RefinedPlan
+from cogad.safety.road import first_boundary_crossing
+from cogad.safety.screening import AgentTracks, screen
+from cogad.safety.types import VehicleParams
+
+LIMIT_TOLERANCE = 1.02  # 2 % over a limit is discretisation, not a violation
+
+
+class Verifier:
+    def __init__(self, vehicle: VehicleParams, config: SafetyConfig, screen_box: tuple[float, float]):
+        self.vehicle, self.config, self.screen_box = vehicle, config, screen_box
+
+    def problem(self, plan: RefinedPlan, tracks: AgentTracks, road_points: np.ndarray, candidate_clearance: float,
+                ctx: TickContext) -> str | None:
+        """None when the refined plan is safe and within every limit, else the first reason it is not."""
+        mark = time.perf_counter()
+        cfg, veh = self.config, self.vehicle
+        try:
+            if not (np.isfinite(plan.states).all() and np.isfinite(plan.controls).all()):
+                return "refined_not_finite"
+            n = cfg.steps + 1
+            xy = plan.states[None, :n, :2]
+            dense = DenseTrajectories(plan.t[:n], xy, plan.states[None, :n, 2], plan.states[None, :n, 3],
+                                      plan.controls[None, :n, 0], np.zeros((1, n)), np.zeros((1, n)))
+            again = screen(dense, tracks, *self.screen_box, cfg.near_distance_m)
+            if again.collides[0]:
+                return "refined_collides"
+            # never less safe than the candidate: keep its clearance up to the comfortable distance
+            needed = min(candidate_clearance, cfg.comfortable_clearance_m) - CLEARANCE_TOLERANCE_M
+            if again.min_clearance_m[0] < needed:
+                return "refined_less_clear_than_candidate"
+            if np.isfinite(first_boundary_crossing(dense, road_points, veh.length, veh.width)[0]):
+                return "refined_leaves_road"
+            return limit_violation(plan, veh, cfg.dt)
+        finally:
+            ctx.stage("verify", mark)
+
+
+def limit_violation(plan: RefinedPlan, vehicle: VehicleParams, dt: float) -> str | None:
+    """'limit:<name>' of the first kinematic limit the plan breaks (beyond LIMIT_TOLERANCE), else None."""
+    veh, tol = vehicle, LIMIT_TOLERANCE
+    v, a, steer = plan.states[:, 3], plan.controls[:, 0], plan.controls[:, 1]
+    curvature = np.tan(steer) / veh.wheelbase
+    checks = {
+        "speed": (v.min() >= -1e-3) and (v.max() <= veh.max_speed * tol),
+        "accel": (a.max() <= veh.max_accel * tol) and (a.min() >= -veh.max_brake * tol),
+        "jerk": np.abs(np.diff(a)).max(initial=0.0) / dt <= veh.max_jerk * tol,
+        "steering": np.abs(steer).max() <= veh.max_steer * tol,
+        "steering_rate": np.abs(np.diff(steer)).max(initial=0.0) / dt <= veh.max_steer_rate * tol,
+        "curvature": np.abs(curvature).max() <= veh.max_curvature * tol,
+        "lateral_accel": np.abs(v ** 2 * curvature).max() <= veh.max_lateral_accel * tol,
+    }
+    bad = [name for name, ok in checks.items() if not ok]
+    return f"limit:{bad[0]}" if bad else None

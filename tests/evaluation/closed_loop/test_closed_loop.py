@@ -1,0 +1,104 @@
+"""Closed loop: the controller, the scores, and whole (short) episodes through the same hand-off."""
+import json
+
+import numpy as np
+import pytest
+
+from cogad.cli import EXIT_USAGE, main
+from cogad.evaluation.closed_loop.controller import PurePursuit, TrackedPath
+from cogad.evaluation.closed_loop.metrics import EpisodeTrace, comfort_share, episode_scores
+from cogad.evaluation.closed_loop.runner import EpisodeSpec, run_episode
+from cogad.sim.simulator import HighwayEnvSimulator
+from cogad.sim.commands import Command
+from cogad.safety.types import EgoState
+
+CHECKPOINT = "cogad/checkpoints/small"
+
+
+def _arc(curvature, speed=10.0):
+    t = np.arange(0, 5.0001, 0.05)
+    s = speed * t
+    if curvature == 0:
+        x, y = s, np.zeros_like(s)
+    else:
+        x, y = np.sin(curvature * s) / curvature, (1 - np.cos(curvature * s)) / curvature
+    return TrackedPath(t, x, y, np.full_like(t, speed), np.zeros_like(t))
+
+
+def test_pure_pursuit_steers_toward_the_path_and_holds_speed():
+    pp = PurePursuit(max_yaw_accel=100.0)
+    a, left = pp.control(_arc(0.05), EgoState(10.0))
+    _, right = pp.control(_arc(-0.05), EgoState(10.0))
+    _, straight = pp.control(_arc(0.0), EgoState(10.0))
+    assert left > 0 > right and straight == 0.0 and abs(a) < 1e-9
+    faster, _ = pp.control(_arc(0.0, speed=15.0), EgoState(10.0))
+    assert faster > 0  # behind the path's speed: accelerate
+
+
+def test_controller_limits_jerk_and_yaw_acceleration_except_in_an_emergency():
+    pp = PurePursuit()
+    # far behind the plan's speed: the command rises by at most max_jerk * dt from the measured accel
+    a, _ = pp.control(_arc(0.0, speed=20.0), EgoState(10.0, accel=0.5))
+    assert a == pytest.approx(0.5 + pp.max_jerk * pp.control_dt)
+    # a sharp turn from straight driving: the yaw rate changes by at most max_yaw_accel * dt
+    _, steering = pp.control(_arc(0.1), EgoState(10.0))
+    beta = np.arctan(np.tan(steering) / 2)
+    yaw_rate = 10.0 * np.sin(beta) / (pp.vehicle_length / 2)
+    assert yaw_rate == pytest.approx(pp.max_yaw_accel * pp.control_dt, rel=1e-6)
+    # a plan that brakes at 8 m/s^2 (an emergency stop) is followed at once
+    t = np.arange(0, 5.0001, 0.05)
+    v = np.maximum(20.0 - 8.0 * t, 0.0)
+    stop = TrackedPath(t, np.cumsum(v) * 0.05, np.zeros_like(t), v, np.gradient(v, t))
+    a, _ = pp.control(stop, EgoState(20.0))
+    assert a == pytest.approx(-8.0, abs=0.1)
+
+
+def test_comfort_and_driving_score_golden():
+    t = np.arange(40) * 0.1
+    assert comfort_share(np.full(40, 20.0), np.zeros(40)) == 1.0
+    jerky = np.full(40, 20.0)
+    jerky[25] = 26.0  # one 60 m/s^2 spike spoils the windows that hold it
+    share = comfort_share(jerky, np.zeros(40))
+    assert 0.0 < share < 0.5
+    trace = EpisodeTrace(list(t * 20.0), [0.0] * 40, [0.0] * 40, [20.0] * 40, [25.0] * 40, [np.inf] * 40)
+    scores = episode_scores(trace, collided=True, off_road=False, reference_distance_m=78.0)
+    assert scores["route_completion"] == pytest.approx(1.0) and scores["driving_score"] == pytest.approx(60.0)
+    assert scores["efficiency"] == pytest.approx(80.0) and not scores["success"]
+
+
+def test_simulator_command_follows_the_route():
+    sim = HighwayEnvSimulator("highway", 2_000_000)
+    obs = sim.observe()
+    assert obs.raster.shape == (11, 100, 100) and obs.command == Command.STRAIGHT
+    assert abs(obs.centreline[0, 1]) < 2.5 and obs.centreline[-1, 0] > 60  # the lane ahead, ego frame
+    speed = obs.ego.speed
+    sim.step(2.0, 0.0)
+    assert sim.ego.speed == pytest.approx(speed + 0.2, abs=1e-6)
+    sim.close()
+
+
+@pytest.mark.parametrize("planner", ["constant-velocity", "cogad-safe"])
+def test_a_whole_episode_through_the_handoff(planner, tmp_path):
+    gif = tmp_path / "ep.gif"
+    result = run_episode(EpisodeSpec(planner, "merge", 2_000_000, CHECKPOINT, record=str(gif), time_budget_s=1.0), 250.0)
+    assert result["duration_s"] > 5.0
+    assert 0.0 <= result["route_completion"] <= 1.0 and 0.0 <= result["driving_score"] <= 100.0
+    assert result["latency_ms"]["tick"]["median"] > 0 and gif.read_bytes()[:3] == b"GIF"
+    json.dumps(result)  # the episode record is JSON as it is
+    if planner == "cogad-safe":
+        assert "network" in result["latency_ms"] and sum(result["statuses"].values()) > 40
+
+
+def test_an_episode_is_reproducible_whatever_ran_before_it():
+    # the safety layer's warm starts are reset per episode: another episode in between changes nothing
+    spec = EpisodeSpec("cogad-safe", "intersection", 2_000_001, CHECKPOINT)
+    first = run_episode(spec, 100.0)
+    run_episode(EpisodeSpec("cogad-safe", "exit", 2_000_000, CHECKPOINT), 100.0)
+    again = run_episode(spec, 100.0)
+    assert first["statuses"] == again["statuses"] and first["travelled_m"] == again["travelled_m"]
+    assert first["collision"] == again["collision"] and first["comfort"] == again["comfort"]
+
+
+def test_training_seeds_are_refused_for_evaluation(capsys):
+    assert main(["eval", "closed-loop", "--seeds", "0-3", "--out", "/tmp/never"]) == EXIT_USAGE
+    assert "training seeds" in capsys.readouterr().err

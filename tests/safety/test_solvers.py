@@ -1,0 +1,108 @@
+"""Golden values for the smoothing QP, agreement of OSQP, qpsolvers backends and casadi, the MPC,
+and ruckig profiles."""
+import numpy as np
+import pytest
+
+from cogad.safety.densify import densify
+from cogad.safety.mpc import BicycleMpc
+from cogad.safety.profiles import ProfileLimits, speed_profile, stopping_distance_bound
+from cogad.safety.smoothing import SmoothingLimits, TrajectorySmoother, solve_with_casadi, solve_with_qpsolvers
+from cogad.safety.types import VehicleParams
+
+LIMITS = SmoothingLimits(max_accel=2.4, max_brake=4.05, max_jerk=4.13, max_lateral_accel=4.89, max_curvature=0.2)
+S, DT = 30, 0.1
+
+
+def _lane_change(speed=20.0):
+    w = np.stack([np.arange(1, 7) * speed * 0.5, np.array([0, 0.3, 1, 2, 3, 3.5])], -1)[None]
+    return densify(w, 0.5, speed, DT, 3.0)
+
+
+def test_constant_velocity_reference_is_its_own_smoothing():
+    # zero acceleration and jerk, zero tracking error: the cost is zero exactly at the reference
+    smoother = TrajectorySmoother(S, DT, LIMITS)
+    t = np.arange(1, S + 1) * DT
+    ref = np.stack([15.0 * t, np.zeros(S)], -1)
+    result = smoother.solve(smoother.build(ref, np.ones(S), 15.0, 0.0, 0.0, np.full(S, 15.0), np.zeros(S)))
+    assert result.ok
+    assert np.abs(result.solution.xy - ref).max() < 1e-4
+
+
+def test_zero_corridor_pins_the_path_and_the_soft_timing_stays_close():
+    smoother = TrajectorySmoother(S, DT, SmoothingLimits(**{**LIMITS.__dict__, "corridor_lon_m": 0.0}))
+    d = _lane_change()
+    result = smoother.solve(smoother.build(d.xy[0, 1:], np.zeros(S), 20.0, 0.0, 0.0, d.speed[0, 1:], d.yaw[0, 1:]))
+    assert result.ok
+    offset = result.solution.xy - d.xy[0, 1:]
+    normal = np.stack([-np.sin(d.yaw[0, 1:]), np.cos(d.yaw[0, 1:])], -1)
+    assert np.abs((offset * normal).sum(-1)).max() < 1e-4  # the lateral corridor is hard
+    assert np.abs(offset).max() < 0.05  # the longitudinal one is soft, and a feasible reference needs little
+
+
+def test_osqp_qpsolvers_and_casadi_agree_on_a_smoothing_problem():
+    smoother = TrajectorySmoother(S, DT, LIMITS)
+    d = _lane_change()
+    noisy = d.xy[0, 1:] + np.random.default_rng(0).normal(0, 0.2, (S, 2))
+    problem = smoother.build(noisy, np.full(S, 0.5), 20.0, 0.0, 0.0, d.speed[0, 1:], d.yaw[0, 1:])
+    osqp_result = smoother.solve(problem)
+    assert osqp_result.ok
+    # the noise makes the smoothing do work: the solution is not the reference
+    assert np.abs(osqp_result.solution.xy - noisy).max() > 0.05
+    for other in (solve_with_qpsolvers(problem, S, "clarabel"), solve_with_qpsolvers(problem, S, "daqp"),
+                  solve_with_casadi(problem, S)):
+        assert other.ok, other.reason
+        assert np.abs(other.solution.xy - osqp_result.solution.xy).max() < 2e-3, other.solver
+    # constraints hold on the solution: acceleration along the path within the limits
+    xy = np.vstack([[-20.0 * DT, 0.0], [0.0, 0.0], osqp_result.solution.xy])
+    accel = np.diff(xy, 2, axis=0) / DT ** 2
+    tangent = np.stack([np.cos(d.yaw[0, 1:]), np.sin(d.yaw[0, 1:])], -1)
+    along = (accel * tangent).sum(-1)
+    assert along.max() <= LIMITS.max_accel + 1e-3 and along.min() >= -LIMITS.max_brake - 1e-3
+
+
+def test_warm_start_uses_fewer_iterations_and_unknown_backend_is_reported():
+    smoother = TrajectorySmoother(S, DT, LIMITS)
+    d = _lane_change()
+    problem = smoother.build(d.xy[0, 1:], np.full(S, 0.5), 20.0, 0.0, 0.0, d.speed[0, 1:], d.yaw[0, 1:])
+    cold = smoother.solve(problem)
+    warm = smoother.solve(problem)
+    assert cold.ok and warm.ok and warm.iterations <= cold.iterations
+    missing = solve_with_qpsolvers(problem, S, "no_such_solver")
+    assert not missing.ok and "not installed" in missing.reason
+
+
+def test_mpc_tracks_a_lane_change_within_the_vehicle_limits():
+    vehicle = VehicleParams()
+    mpc = BicycleMpc(S, DT, vehicle)
+    d = _lane_change()
+    result = mpc.solve(20.0, 0.0, 0.0, d.xy[0, 1:], d.speed[0, 1:])
+    assert result.ok, result.reason
+    states, controls = result.solution.states, result.solution.controls
+    assert np.abs(states[1:, :2] - d.xy[0, 1:]).max() < 0.3
+    assert np.abs(controls[:, 1]).max() <= vehicle.max_steer + 1e-6
+    assert np.abs(np.diff(np.r_[0.0, controls[:, 1]])).max() / DT <= vehicle.max_steer_rate + 1e-4
+    assert controls[:, 0].max() <= vehicle.max_accel + 1e-6 and controls[:, 0].min() >= -vehicle.max_brake - 1e-6
+
+
+@pytest.mark.parametrize("v0,a0,target", [(0.0, 0.0, 15.0), (25.0, 1.0, 10.0), (10.0, -2.0, 10.0), (30.0, 0.0, 0.0)])
+def test_ruckig_profiles_reach_their_target_within_limits(v0, a0, target):
+    limits = ProfileLimits(max_speed=35.0, max_accel=2.4, max_brake=4.05, max_jerk=4.13)
+    result = speed_profile(v0, a0, target, limits, 0.05, 20.0)
+    assert result.ok
+    v, a, s = result.solution.v, result.solution.a, result.solution.s
+    assert v[0] == pytest.approx(v0) and a[0] == pytest.approx(a0)
+    assert v[-1] == pytest.approx(target, abs=1e-6)
+    assert a.max() <= limits.max_accel + 1e-6 and a.min() >= -limits.max_brake - 1e-6
+    assert np.abs(np.diff(a)).max() / 0.05 <= limits.max_jerk + 1e-3
+    assert np.all(np.diff(s) >= -1e-9)
+
+
+@pytest.mark.parametrize("v0,a0", [(5.0, 0.0), (20.0, 1.5), (33.0, -1.0)])
+def test_stop_profile_stops_within_the_physical_bound(v0, a0):
+    limits = ProfileLimits(max_speed=35.0, max_accel=2.4, max_brake=6.0, max_jerk=10.0)
+    result = speed_profile(v0, a0, 0.0, limits, 0.05, 30.0)
+    s = result.solution.s
+    stop_distance = s[-1]
+    assert stop_distance <= stopping_distance_bound(v0, a0, 6.0, 10.0) + 1e-6
+    # and not shorter than braking flat out from the first instant allows
+    assert stop_distance >= v0 ** 2 / (2 * 6.0) - 1e-6

@@ -1,0 +1,64 @@
+"""The sensor-occupancy agents: read off the raster they match the simulator's agents."""
+import numpy as np
+import pytest
+
+from cogad.sim.simulator import HighwayEnvSimulator
+from cogad.sim.raster import BevSpec
+from cogad.stack.occupancy import merged, occupancy_agents, supported
+from cogad.safety.types import PredictedAgents
+
+
+@pytest.mark.parametrize("scene, seed", [("exit", 2_000_001), ("highway", 2_000_002)])
+def test_occupancy_agents_match_the_simulators_agents(scene, seed):
+    sim = HighwayEnvSimulator(scene, seed)
+    for _ in range(20):
+        sim.step(0.0, 0.0)
+    obs = sim.observe()
+    occ = occupancy_agents(obs.raster, BevSpec(), obs.ego.speed)
+    truth = obs.truth_agents
+    inside = (np.abs(truth.boxes[:, 0]) < 27) & (np.abs(truth.boxes[:, 1]) < 13)
+    assert inside.any(), "the scene should have traffic inside the raster"
+    for box, future in zip(truth.boxes[inside], truth.futures[inside]):
+        gaps = np.linalg.norm(occ.boxes[:, :2] - box[:2], axis=-1)
+        k = int(np.argmin(gaps))
+        assert gaps[k] < 1.0
+        # the box covers the car (within a pixel) and the velocity is the car's
+        assert occ.boxes[k, 3] >= box[3] - 0.7 and occ.boxes[k, 4] >= box[4] - 0.4
+        truth_velocity = (future[0, 0, :2] - box[:2]) / truth.dt
+        occ_velocity = (occ.futures[k, 0, 0, :2] - occ.boxes[k, :2]) / occ.dt
+        assert np.linalg.norm(occ_velocity - truth_velocity) < 1.5
+    assert occ.count == occ.futures.shape[0] and occ.futures.shape[1] == 3 and np.allclose(occ.mode_probs.sum(1), 1.0)
+
+
+def test_empty_raster_and_wrong_shape():
+    spec = BevSpec()
+    empty = occupancy_agents(np.zeros((spec.num_channels, spec.height, spec.width), bool), spec, 10.0)
+    assert empty.count == 0
+    with pytest.raises(ValueError, match="does not match the BEV spec"):
+        occupancy_agents(np.zeros((3, 10, 10)), spec, 10.0)
+
+
+def test_merged_pads_modes():
+    a = PredictedAgents(np.zeros((2, 5)), np.ones(2), np.zeros(2, int), np.zeros((2, 6, 6, 3)), np.full((2, 6), 1 / 6))
+    b = PredictedAgents(np.ones((1, 5)), np.ones(1), np.zeros(1, int), np.ones((1, 1, 6, 3)), np.ones((1, 1)))
+    m = merged(a, b)
+    assert m.count == 3 and m.futures.shape == (3, 6, 6, 3)
+    assert np.allclose(m.mode_probs[2], [1, 0, 0, 0, 0, 0]) and np.allclose(m.futures[2], 1.0)
+    assert merged(a, PredictedAgents.empty()).count == 2
+
+
+def test_detections_over_empty_road_are_not_supported():
+    sim = HighwayEnvSimulator("exit", 2_000_001)
+    for _ in range(20):
+        sim.step(0.0, 0.0)
+    obs = sim.observe()
+    truth = obs.truth_agents
+    inside = (np.abs(truth.boxes[:, 0]) < 27) & (np.abs(truth.boxes[:, 1]) < 13)
+    real = truth.boxes[inside]
+    ghost = np.array([[-10.0, -8.0, 0.0, 5.0, 2.0]])  # on empty road, well inside the raster
+    far = np.array([[80.0, 0.0, 0.0, 5.0, 2.0]])  # beyond the raster: the sensor cannot tell, kept
+    boxes = np.vstack([real, ghost, far])
+    n = len(boxes)
+    agents = PredictedAgents(boxes, np.ones(n), np.zeros(n, int), np.repeat(boxes[:, None, None, :3], 6, 2), np.ones((n, 1)))
+    keep = supported(agents, obs.raster, BevSpec())
+    assert keep[: len(real)].all() and not keep[len(real)] and keep[-1]

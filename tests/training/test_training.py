@@ -1,0 +1,75 @@
+"""cogad train: resuming after an interruption continues exactly; bad configs are refused; DDP with
+two gloo processes trains and writes one checkpoint."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+import cogad.training.trainer as training
+from cogad.model.config import ConfigError
+from cogad.training.trainer import TrainConfig, train
+
+from tests.model.batches import tiny_config
+
+QUICK = dict(epochs=2, batch_size=4, max_samples_per_epoch=12, max_val_samples=8, num_workers=0, save_every_steps=2,
+             warmup_steps=2)
+
+
+def _weights(folder):
+    return load_file(str(folder / "model.safetensors"))
+
+
+def test_resume_after_interruption_matches_an_uninterrupted_run(tiny_dataset, tmp_path, monkeypatch):
+    config = tiny_config()
+    train(tiny_dataset, tmp_path / "straight", config, TrainConfig(**QUICK), progress=False)
+
+    real = training.compute_losses
+    calls = {"n": 0}
+
+    def interrupted(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 4:  # after the step-2 checkpoint, during epoch 2
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(training, "compute_losses", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny_dataset, tmp_path / "resumed", config, TrainConfig(**QUICK), progress=False)
+    monkeypatch.setattr(training, "compute_losses", real)
+    metrics = train(tiny_dataset, tmp_path / "resumed", config, TrainConfig(**QUICK), progress=False)
+    a, b = _weights(tmp_path / "straight" / "final"), _weights(tmp_path / "resumed" / "final")
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert set(metrics) >= {"l2_1s", "l2_3s", "intent_top1", "intent_top3"}
+    meta = json.loads((tmp_path / "resumed" / "final" / "config.json").read_text())["meta"]
+    assert len(meta["history"]) == 2 and meta["step"] == 6
+    assert any(p.name.startswith("events") for p in (tmp_path / "resumed" / "tensorboard").iterdir())
+
+
+def test_resuming_with_another_model_config_is_refused(tiny_dataset, tmp_path):
+    train(tiny_dataset, tmp_path / "run", tiny_config(), TrainConfig(**{**QUICK, "epochs": 1}), progress=False)
+    with pytest.raises(ConfigError, match="different model config.*dim"):
+        train(tiny_dataset, tmp_path / "run", tiny_config(dim=64), TrainConfig(**QUICK), progress=False)
+
+
+def test_bad_train_config_names_the_field():
+    with pytest.raises(ConfigError, match="batch_size"):
+        TrainConfig(batch_size=0).validate()
+
+
+def test_ddp_with_two_gloo_processes(tiny_dataset, tmp_path):
+    cfg = tmp_path / "model.json"
+    cfg.write_text(json.dumps(tiny_config().to_json()))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29533",
+           "-m", "cogad.cli", "train", "--data", str(tiny_dataset), "--out", str(tmp_path / "ddp"), "--model-config", str(cfg),
+           "--epochs", "1", "--batch-size", "2", "--max-samples-per-epoch", "8", "--max-val-samples", "4",
+           "--loader-workers", "0", "--quiet", "--device", "cpu"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
+    assert out.returncode == 0, out.stderr[-3000:]
+    meta = json.loads((tmp_path / "ddp" / "final" / "config.json").read_text())["meta"]
+    assert meta["world_size"] == 2 and meta["step"] == 2  # 8 samples, 2 processes x batch 2
