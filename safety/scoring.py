@@ -13,26 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cogad.safety.comfort import within_comfort_bounds
 from cogad.safety.config import ScoreWeights
 from cogad.safety.densify import DenseTrajectories
 from cogad.safety.screening import ScreeningResult
-
-# nuPlan comfort bounds (shared/FIELD_NOTES.md)
-LON_ACCEL_BOUNDS = (-4.05, 2.40)
-MAX_LAT_ACCEL = 4.89
-MAX_LON_JERK = 4.13
-MAX_YAW_RATE = 0.95
-MAX_YAW_ACCEL = 1.93
-
-
-def within_comfort_bounds(accel: np.ndarray, jerk: np.ndarray, lateral_accel: np.ndarray, yaw_rate: np.ndarray,
-                          yaw_accel: np.ndarray | None = None) -> np.ndarray:
-    """Elementwise: longitudinal acceleration and jerk, lateral acceleration, yaw rate (and, where
-    given, yaw acceleration) within the nuPlan comfort bounds."""
-    ok = ((accel >= LON_ACCEL_BOUNDS[0]) & (accel <= LON_ACCEL_BOUNDS[1]) & (np.abs(lateral_accel) <= MAX_LAT_ACCEL)
-          & (np.abs(jerk) <= MAX_LON_JERK) & (np.abs(yaw_rate) <= MAX_YAW_RATE))
-    return ok if yaw_accel is None else ok & (np.abs(yaw_accel) <= MAX_YAW_ACCEL)
-
 
 def comfort_share(dense: DenseTrajectories) -> np.ndarray:
     """(N,) share of samples (after the present) within the nuPlan comfort bounds."""

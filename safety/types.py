@@ -11,6 +11,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from cogad.safety.comfort import LON_ACCEL_BOUNDS, MAX_LAT_ACCEL, MAX_LON_JERK
+
 
 class BoxColumn(IntEnum):
     """The columns of an oriented-box array (..., 5), such as PredictedAgents.boxes."""
@@ -39,14 +41,14 @@ class VehicleParams:
     width: float = 2.0
     wheelbase: float = 3.0
     max_speed: float = 35.0  # [m/s]
-    max_accel: float = 2.4  # [m/s^2] nuPlan comfort bound
-    max_brake: float = 4.05  # [m/s^2] comfortable braking (nuPlan bound)
+    max_accel: float = LON_ACCEL_BOUNDS[1]  # [m/s^2] nuPlan comfort bound
+    max_brake: float = -LON_ACCEL_BOUNDS[0]  # [m/s^2] comfortable braking (nuPlan bound)
     emergency_brake: float = 8.0  # [m/s^2] what the fallback may use
-    max_jerk: float = 4.13  # [m/s^3] nuPlan longitudinal jerk bound
+    max_jerk: float = MAX_LON_JERK  # [m/s^3] nuPlan longitudinal jerk bound
     emergency_jerk: float = 15.0  # [m/s^3]
     max_steer: float = 0.6  # [rad]
     max_steer_rate: float = 0.8  # [rad/s]
-    max_lateral_accel: float = 4.89  # [m/s^2] nuPlan bound
+    max_lateral_accel: float = MAX_LAT_ACCEL  # [m/s^2] nuPlan bound
     max_curvature: float = 0.2  # [1/m] (minimum turning radius 5 m)
 
     def validate(self) -> None:

@@ -17,7 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cogad.safety.types import EgoState
+from cogad.safety.comfort import LON_ACCEL_BOUNDS
+from cogad.safety.geometry import arc_length
+from cogad.safety.types import EgoState, VehicleParams
 
 
 @dataclass(frozen=True)
@@ -33,16 +35,19 @@ class TrackedPath:
 
 @dataclass(frozen=True)
 class PurePursuit:
-    vehicle_length: float = 5.0
+    vehicle_length: float = VehicleParams().length  # [m] the bicycle model's length
     min_lookahead_m: float = 4.0
     lookahead_s: float = 0.8
     speed_horizon_s: float = 0.2  # reach the plan's speed this far ahead
     control_dt: float = 0.1
-    max_jerk: float = 4.0  # [m/s^3] inside nuPlan's 4.13
-    max_yaw_accel: float = 1.8  # [rad/s^2] inside nuPlan's 1.93
-    max_accel: float = 2.35  # [m/s^2] inside nuPlan's 2.40 (a command at the bound measures just over it)
-    comfortable_brake: float = 4.0  # [m/s^2] inside nuPlan's 4.05
-    emergency_brake: float = 4.05  # [m/s^2] a plan braking harder than this is an emergency: no jerk or braking limit
+    # the rate and range limits sit just inside nuPlan's comfort bounds (cogad.safety.comfort): a
+    # command at a bound measures just over it
+    max_jerk: float = 4.0  # [m/s^3] inside MAX_LON_JERK
+    max_yaw_accel: float = 1.8  # [rad/s^2] inside MAX_YAW_ACCEL
+    max_accel: float = 2.35  # [m/s^2] inside LON_ACCEL_BOUNDS[1]
+    comfortable_brake: float = 4.0  # [m/s^2] inside -LON_ACCEL_BOUNDS[0]
+    # a plan braking harder than nuPlan's bound is an emergency: no jerk or braking limit
+    emergency_brake: float = -LON_ACCEL_BOUNDS[0]  # [m/s^2]
 
     def control(self, path: TrackedPath, ego: EgoState) -> tuple[float, float]:
         """(acceleration [m/s^2], steering [rad], left positive) for the next control period, from the
@@ -50,7 +55,7 @@ class PurePursuit:
         speed = ego.speed
         lookahead = max(self.min_lookahead_m, self.lookahead_s * speed)
         xy = np.stack([path.x, path.y], -1)
-        arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=-1))]
+        arc = arc_length(xy)
         if arc[-1] < 0.5:  # a stop: no path to follow, hold the wheel straight
             curvature = 0.0
         else:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cogad.safety.scoring import within_comfort_bounds
+from cogad.safety.comfort import within_comfort_bounds
 
 VEHICLE_PENALTY = 0.6  # Bench2Drive, collision with a vehicle
 OFF_ROAD_PENALTY = 0.65  # Bench2Drive's static-object penalty, our stand-in for leaving the road
