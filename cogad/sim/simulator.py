@@ -137,7 +137,7 @@ class HighwayEnvSimulator:
         pose = self.pose()
         yaw_rate = 0.0
         if len(frames) >= 2:
-            yaw_rate = float(np.angle(np.exp(1j * (frames[-1].ego_yaw - frames[-2].ego_yaw)))) / SIM_DT_S
+            yaw_rate = float(wrap_angle(frames[-1].ego_yaw - frames[-2].ego_yaw)) / SIM_DT_S
         ego = EgoState.from_yaw_rate(max(pose.speed, 0.0), self._accel, yaw_rate)
         return Observation(raster, int(self.command()), ego, self.truth_agents(), self.boundaries(), self.centreline(),
                            self.time_s, pose)
@@ -192,7 +192,7 @@ class HighwayEnvSimulator:
         for user in self.others():
             xy, yaw = from_highway_env(np.asarray(user.position, float), float(user.heading))
             local = world_to_ego(xy[None], origin, pose.yaw)[0]
-            rel_yaw = float(np.angle(np.exp(1j * (yaw - pose.yaw))))
+            rel_yaw = float(wrap_angle(yaw - pose.yaw))
             if np.hypot(*local) > self.spec.radius + 30:
                 continue
             speed = float(getattr(user, "speed", 0.0))

@@ -85,8 +85,8 @@ def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps:
         direction = velocity / speed if speed > 1.0 else np.array([np.cos(yaw), np.sin(yaw)])
         if speed > 1.0:  # a moving blob points where it goes
             heading = float(np.arctan2(direction[1], direction[0]))
-            if abs(np.angle(np.exp(1j * (heading - yaw)))) > np.pi / 2:
-                yaw = float(np.angle(np.exp(1j * (yaw + np.pi))))
+            if abs(wrap_angle(heading - yaw)) > np.pi / 2:
+                yaw = float(wrap_angle(yaw + np.pi))
         modes = []
         for spread in (0.0, -SPEED_UNCERTAINTY, SPEED_UNCERTAINTY):
             v = velocity + spread * direction if speed + spread > 0 else np.zeros(2)
