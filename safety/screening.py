@@ -28,11 +28,13 @@ import fcl
 import numpy as np
 
 from cogad.safety.densify import DenseTrajectories
+from cogad.safety.geometry import boxes_may_touch
 from cogad.safety.types import BoxColumn, PredictedAgents
 
 DISCS = 3
 MAX_DISTANCE_QUERIES = 3
 BOX_HEIGHT = 1.0
+SAT_SLACK_M = 1e-3  # pairs within this of touching go on to FCL: the test only filters
 
 
 @dataclass(frozen=True)
@@ -105,22 +107,6 @@ def _disc_centres(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray) -> np.nda
     along = np.asarray(length)[..., None] * offsets  # (..., DISCS)
     heading = np.stack([np.cos(yaw), np.sin(yaw)], -1)  # (..., 2)
     return xy[..., None, :] + along[..., None] * heading[..., None, :]
-
-
-def _boxes_may_touch(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b, slack: float = 1e-3) -> np.ndarray:
-    """Separating-axis test for P box pairs on the four box axes, written out (for two rectangles the
-    projections reduce to the cosine and sine of the relative yaw): False only where some axis
-    separates them by more than slack [m]."""
-    la, wa = 0.5 * np.asarray(length_a), 0.5 * np.asarray(width_a)
-    lb, wb = 0.5 * np.asarray(length_b), 0.5 * np.asarray(width_b)
-    dx, dy = xy_b[:, 0] - xy_a[:, 0], xy_b[:, 1] - xy_a[:, 1]
-    ca, sa, cb, sb = np.cos(yaw_a), np.sin(yaw_a), np.cos(yaw_b), np.sin(yaw_b)
-    c = np.abs(ca * cb + sa * sb)  # |cos(b - a)|
-    s = np.abs(sa * cb - ca * sb)  # |sin(b - a)|
-    return ((np.abs(dx * ca + dy * sa) <= la + lb * c + wb * s + slack)
-            & (np.abs(-dx * sa + dy * ca) <= wa + lb * s + wb * c + slack)
-            & (np.abs(dx * cb + dy * sb) <= lb + la * c + wa * s + slack)
-            & (np.abs(-dx * sb + dy * cb) <= wb + la * s + wa * c + slack))
 
 
 def _disc_bound(ego: DenseTrajectories, tracks: AgentTracks, ci, ti, si, ego_length: float, ego_width: float) -> np.ndarray:
@@ -258,9 +244,9 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
         t_ = np.flatnonzero(gap <= 0.0)
         bound_t = _disc_bound(ego, tracks, ci[t_], ti[t_], si[t_], ego_length, ego_width)
         t_ = t_[bound_t <= 1e-3]
-        touching = t_[_boxes_may_touch(ego.xy[ci[t_], si[t_]], ego.yaw[ci[t_], si[t_]], ego_length, ego_width,
+        touching = t_[boxes_may_touch(ego.xy[ci[t_], si[t_]], ego.yaw[ci[t_], si[t_]], ego_length, ego_width,
                                        tracks.xy[ti[t_], si[t_]], tracks.yaw[ti[t_], si[t_]], tracks.length[ti[t_]],
-                                       tracks.width[ti[t_]])]
+                                       tracks.width[ti[t_]], slack=SAT_SLACK_M)]
         _confirm_collisions(world, ego, tracks, ci[touching], ti[touching], si[touching], collides, first, hit_agent,
                             hit_mode, risk)
         # clearance of the collision-free candidates: each near (candidate, agent mode) pair at its

@@ -2,8 +2,8 @@
 predicted road boundary, and aligned with the predicted lanes.
 
 All three read the network's own (detached) perception, as VAD does, so they shape the planner
-without pulling the perception heads toward convenient answers. Thresholds are VAD's (see
-shared/FIELD_NOTES.md). Plans are (B, N, T, 2) [m] in the ego frame at t0: N candidate trajectories
+without pulling the perception heads toward convenient answers. Thresholds are VAD's
+(docs/metrics.md lists them). Plans are (B, N, T, 2) [m] in the ego frame at t0: N candidate trajectories
 per sample (the caller decides which).
 """
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 We drive the road directly (road.act(); road.step(dt)) at 10 Hz instead of env.step(): it avoids the
 environments' reward code, which crashes with continuous actions in merge and roundabout, and keeps
-the 10 Hz rate exact (see FIELD_NOTES.md).
+the 10 Hz rate exact (the default 15 Hz simulation with a 1 Hz policy costs about 0.5 s a step).
 """
 from __future__ import annotations
 

@@ -34,7 +34,7 @@ def _check_contract(config: ModelConfig, batch_size: int = 2):
 
 def test_small_preset_contract():
     out = _check_contract(small_config())
-    assert out.trajectories.shape[1:] == (30, 6, 6, 2)  # the (B, 30, 6, 6, 2)
+    assert out.trajectories.shape[1:] == (30, 6, 6, 2)  # (B, intents, modes, T, 2)
 
 
 def test_paper_preset_contract():

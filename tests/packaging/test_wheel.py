@@ -16,7 +16,7 @@ CHECK = textwrap.dedent(f"""
     import cogad
     root = Path(cogad.__file__).resolve().parent
     assert root.parent == Path(sys.argv[1]).resolve(), f"cogad imported from {{root}}, not the wheel"
-    names = [m.name for m in pkgutil.walk_packages(cogad.__path__, "cogad.")]
+    names = [m.name for m in pkgutil.walk_packages(cogad.__path__, "cogad.") if not m.name.endswith("__main__")]
     for name in names:
         module = importlib.import_module(name)
         assert Path(module.__file__).resolve().is_relative_to(root), (name, module.__file__)

@@ -1,4 +1,4 @@
-"""Per-episode closed-loop scores (shared/FIELD_NOTES.md): Bench2Drive's driving score and success,
+"""Per-episode closed-loop scores (docs/metrics.md): Bench2Drive's driving score and success,
 efficiency against the traffic, nuPlan comfort over 20-frame windows, time-to-collision violations."""
 from __future__ import annotations
 

@@ -32,7 +32,7 @@ from cogad.safety.screening import agent_tracks, screen
 from cogad.safety.types import EgoState
 
 SAMPLE_DT = 0.1  # raw and refined plans are compared at these samples [s]
-SCHEMA = "cogad.open_loop/2"  # /2: refinement.screened_agent_collision_pct (was predicted_agent_...) and sensor_occupancy
+SCHEMA = "cogad.open_loop/2"  # the layout docs/schemas.md describes
 
 
 def constant_velocity_plan(speed: np.ndarray, steps: int, dt: float) -> np.ndarray:
