@@ -94,14 +94,15 @@ def run_episode(spec: EpisodeSpec, reference_distance_m: float | None = None, ma
         start = time.perf_counter()
         step = planner.plan(obs)
         statuses[step.status] = statuses.get(step.status, 0) + 1
+        tick_s = dict(step.timings_s)  # the step is frozen: its timings are copied, not written into
         if step.path is not None:
             c_start = time.perf_counter()
             accel, steering = controller.control(step.path, obs.ego)
-            step.timings_s["controller"] = time.perf_counter() - c_start
+            tick_s["controller"] = time.perf_counter() - c_start
         else:
             accel, steering = 0.0, 0.0
-        step.timings_s["tick"] = time.perf_counter() - start
-        for name, value in step.timings_s.items():
+        tick_s["tick"] = time.perf_counter() - start
+        for name, value in tick_s.items():
             timings.setdefault(name, []).append(float(value))
         if spec.record:
             frames.append(_frame_image(obs, step))
