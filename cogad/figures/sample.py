@@ -7,6 +7,7 @@ import numpy as np
 
 from cogad.perception.columns import AgentColumn
 from cogad.safety.geometry import box_corners
+from cogad.safety.types import VehicleParams
 from cogad.sim.raster import BevSpec
 from cogad.sim.road_map import MAP_CLASS_NAMES
 from cogad.dataset.sample import DrivingSample
@@ -51,7 +52,7 @@ def render_sample_png(sample: DrivingSample, spec: BevSpec, path: Path, title: s
         ax.fill(c[:, 1], c[:, 0], color="#1f77b4", alpha=0.7)
         if fmask.any():
             ax.plot(fut[fmask, 1], fut[fmask, 0], ".-", color="#1f77b4", lw=0.8, ms=3)
-    ego = box_corners(np.zeros(2), 0.0, 5.0, 2.0)
+    ego = box_corners(np.zeros(2), 0.0, VehicleParams().length, VehicleParams().width)
     ax.fill(ego[:, 1], ego[:, 0], color="#2ca02c")
     fut = sample.ego_future[sample.ego_future_mask]
     ax.plot(np.r_[0, fut[:, 1]], np.r_[0, fut[:, 0]], "o-", color="#2ca02c", lw=2, ms=4, label="ego future (GT)")

@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from cogad.cli import EXIT_DATA, EXIT_OK, EXIT_USAGE, main
+from cogad.cli import EXIT_DATA, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, main
 
 
 def test_help_on_every_subcommand(capsys):
@@ -60,3 +60,25 @@ def test_train_with_bad_model_config_exits_2(tmp_path, capsys):
     cfg.write_text('{"dim": 30}')
     assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "run"), "--model-config", str(cfg)]) == EXIT_USAGE
     assert "dim" in capsys.readouterr().err
+
+
+def test_version_and_defaults_in_help(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out.startswith("cogad ")
+    with pytest.raises(SystemExit):
+        main(["eval", "closed-loop", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "(default: 2000000-2000001)" in out and "{deterministic,intent-sampling,trajectory-sampling,dual-sampling}" in out
+
+
+def test_an_internal_error_is_not_reported_as_a_usage_error(monkeypatch, capsys):
+    import cogad.cli.data as data
+
+    def broken(*args, **kwargs):
+        raise ValueError("operands could not be broadcast together")
+
+    monkeypatch.setattr(data, "dataset_stats", broken)
+    assert main(["data", "stats", "anything"]) == EXIT_INTERNAL
+    err = capsys.readouterr().err
+    assert "internal error" in err and "bug" in err

@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -149,3 +150,26 @@ def test_import_safety_without_torch():
             "print('ok')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+def test_containers_validate_their_shapes():
+    from cogad.safety.handoff import PlanStatus, Trajectory
+
+    t = np.arange(1, 7) * 0.5
+    good = Candidates(np.stack([np.c_[10.0 * t, np.zeros(6)]]), np.ones(1), np.zeros(1, int), np.zeros(1, int))
+    good.validate()
+    with pytest.raises(ValueError, match="Candidates.probabilities"):
+        Candidates(good.waypoints, np.ones(3), good.intent_ids, good.mode_ids).validate()
+    with pytest.raises(ValueError, match="Candidates.dt"):
+        Candidates(good.waypoints, good.probabilities, good.intent_ids, good.mode_ids, dt=float("nan")).validate()
+    agents = PredictedAgents(np.zeros((2, 5)), np.ones(2), np.zeros(2, int), np.zeros((2, 3, 6, 3)), np.ones((2, 3)))
+    agents.validate()
+    with pytest.raises(ValueError, match="PredictedAgents.boxes"):
+        PredictedAgents(np.zeros((2, 4)), np.ones(2), np.zeros(2, int), np.zeros((2, 3, 6, 3)), np.ones((2, 3))).validate()
+    with pytest.raises(ValueError, match="PredictedAgents.mode_probs"):
+        PredictedAgents(np.zeros((2, 5)), np.ones(2), np.zeros(2, int), np.zeros((2, 3, 6, 3)), np.ones((2, 2))).validate()
+    t = np.arange(5) * 0.1
+    z = np.zeros(5)
+    Trajectory(t, z, z, z, z, z, z, z, z, PlanStatus.FALLBACK).validate()
+    with pytest.raises(ValueError, match="Trajectory.x"):
+        Trajectory(t, np.zeros(4), z, z, z, z, z, z, z, PlanStatus.FALLBACK).validate()
