@@ -17,15 +17,15 @@ def arc_length(xy: np.ndarray) -> np.ndarray:
 
 
 def straight_on(end: np.ndarray, direction: np.ndarray, distance: np.ndarray) -> np.ndarray:
-    """Points (K, 2) at distances (K,) [m] from `end` (2,) along the unit vector `direction` (2,):
-    how a path is continued straight past its last point."""
+    """Points (K, 2) at distances (K,) [m] from `end` (2,), or from each of K points (K, 2), along the
+    unit vector `direction` (2,): how a path is continued straight past its last point."""
     return end + np.asarray(distance)[:, None] * direction
 
 
-def end_direction(xy: np.ndarray, fallback: np.ndarray = np.array([1.0, 0.0])) -> np.ndarray:
-    """Unit vector (2,) of a polyline's last segment, or `fallback` where that segment is degenerate."""
+def end_direction(xy: np.ndarray) -> np.ndarray:
+    """Unit vector (2,) of a polyline's last segment, or the x axis where that segment is degenerate."""
     if len(xy) < 2 or np.linalg.norm(xy[-1] - xy[-2]) <= 1e-6:
-        return fallback
+        return np.array([1.0, 0.0])
     step = xy[-1] - xy[-2]
     return step / np.linalg.norm(step)
 
@@ -37,7 +37,7 @@ def along_polyline(path: np.ndarray, s: np.ndarray) -> np.ndarray:
         return np.repeat(path[-1:], len(s), 0)
     inside = np.minimum(s, arc[-1])
     xy = np.stack([np.interp(inside, arc, path[:, 0]), np.interp(inside, arc, path[:, 1])], -1)
-    return xy + np.maximum(s - arc[-1], 0.0)[:, None] * end_direction(path)
+    return straight_on(xy, end_direction(path), np.maximum(s - arc[-1], 0.0))
 
 
 def box_corners(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:

@@ -11,6 +11,7 @@ import numpy as np
 
 from cogad.safety.densify import DenseTrajectories
 from cogad.safety.geometry import arc_length
+from cogad.safety.refine import RefinedPlan
 
 
 class PlanStatus(str, Enum):
@@ -161,10 +162,10 @@ class Trajectory:
         return json.dumps(body)
 
 
-def handoff_from_plan(plan, status: PlanStatus, reasons: tuple[str, ...], selected: int,
+def handoff_from_plan(plan: RefinedPlan, status: PlanStatus, reasons: tuple[str, ...], selected: int,
                       verdicts: tuple[CandidateVerdict, ...], timings: dict, plan_dt: float, handoff_dt: float,
                       handoff_horizon_s: float, wheelbase: float) -> Trajectory:
-    """A refined plan (cogad.safety.refine.RefinedPlan at plan_dt) resampled to the controller's rate
+    """A refined plan (at plan_dt) resampled to the controller's rate
     handoff_dt up to handoff_horizon_s."""
     t = np.arange(int(round(handoff_horizon_s / handoff_dt)) + 1) * handoff_dt
     t = t[t <= plan.t[-1] + 1e-9]

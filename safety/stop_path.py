@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cogad.safety.geometry import arc_length, wrap_angle
+from cogad.safety.geometry import along_polyline, arc_length, wrap_angle
 
 MAX_LANE_OFFSET_M = 3.0  # farther from the lane centre than this, the lane is not the ego's
 MAX_LANE_HEADING_RAD = 0.6  # (34 deg) a lane heading farther from the car's heading is not the one it is in
@@ -48,14 +48,10 @@ def lane_path(s: np.ndarray, lane: np.ndarray, speed: float) -> tuple[tuple[np.n
     if abs(wrap_angle(heading)) > MAX_LANE_HEADING_RAD:
         return None, "lane_heading_differs"
     s0 = arc[k] + u[k] * np.linalg.norm(d[k])
-    tail = d[-1] / np.linalg.norm(d[-1])
     blend = max(10.0, 2.0 * speed)  # [m] the offset fades out smoothly over this length
     # the geometry on a regular grid (a stop repeats its last arc length: no direction there)
     grid = np.arange(0.0, max(float(np.max(s)), 0.0) + 1.0, 0.25)
-    along = s0 + grid
-    inside = np.minimum(along, arc[-1])
-    centre = np.stack([np.interp(inside, arc, lane[:, 0]), np.interp(inside, arc, lane[:, 1])], -1)
-    centre = centre + np.maximum(along - arc[-1], 0.0)[:, None] * tail  # past the lane's end: straight on
+    centre = along_polyline(lane, s0 + grid)  # past the lane's end: straight on
     w = 0.5 * (1.0 + np.cos(np.pi * np.minimum(grid / blend, 1.0)))
     xy = centre + w[:, None] * offset
     step = np.gradient(xy, axis=0)

@@ -33,22 +33,17 @@ def inference_modes() -> tuple[str, ...]:
     return tuple(m.value for m in InferenceMode)
 
 
-def scenes(text: str) -> tuple[str, ...]:
-    from cogad.sim.scenes import scene_spec
+def scene_list(text: str) -> tuple[str, ...]:
+    """'highway,merge' -> the scene names, each checked against the known scenes."""
+    from cogad.sim.scenes import UnknownSceneError, scene_spec
 
     names = tuple(s.strip() for s in text.split(",") if s.strip())
-    for name in names:
-        scene_spec(name)
-    return names
-
-
-def scene_list(text: str) -> tuple[str, ...]:
-    from cogad.sim.scenes import UnknownSceneError
-
     try:
-        return scenes(text)
+        for name in names:
+            scene_spec(name)
     except UnknownSceneError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+    return names
 
 
 def seed_range(text: str) -> tuple[int, ...]:

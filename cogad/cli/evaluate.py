@@ -1,6 +1,7 @@
 """`cogad eval`: open-loop figures on dataset samples, closed-loop driving in highway-env."""
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from cogad.cli.common import (DEFAULT_CHECKPOINT, EXIT_OK, NO_OCCUPANCY_HELP, UsageError, add_command, all_scenes,
@@ -33,8 +34,6 @@ def eval_open_loop(data: str | Path, checkpoint: str | Path = DEFAULT_CHECKPOINT
 
 
 def planner_list(text: str) -> tuple[str, ...]:
-    import argparse
-
     from cogad.evaluation.closed_loop.planners import PLANNERS
 
     names = tuple(p.strip() for p in text.split(",") if p.strip())

@@ -159,10 +159,11 @@ def network_planner(checkpoint: str, mode: str = "deterministic", time_budget_s:
     return _NETWORK_CACHE[key]
 
 
-def _network_builder(build: Callable[[NetworkPlanner, "object"], Planner]):
-    """A builder that hands the episode's network planner (cached per process) to the planner."""
+def _network_builder(build: Callable[[NetworkPlanner, "object"], Planner], screens: bool):
+    """A builder that hands the episode's network planner (cached per process) to the planner.
+    screens: the planner runs the safety layer, so the episode's sensor-occupancy setting applies."""
     def from_spec(spec) -> Planner:
-        sensor_occupancy = spec.sensor_occupancy if spec.planner == "cogad-safe" else True
+        sensor_occupancy = spec.sensor_occupancy if screens else True
         return build(network_planner(spec.checkpoint, spec.inference_mode, spec.time_budget_s, sensor_occupancy), spec)
     return from_spec
 
@@ -171,7 +172,8 @@ def _network_builder(build: Callable[[NetworkPlanner, "object"], Planner]):
 PLANNER_BUILDERS: dict[str, Callable[..., Planner]] = {
     "expert": lambda spec: ExpertPlanner(),
     "constant-velocity": lambda spec: ConstantVelocityPlanner(),
-    "cogad-raw": _network_builder(lambda network, spec: CogadRawPlanner(network)),
-    "cogad-safe": _network_builder(lambda network, spec: CogadSafePlanner(network, truth_agents=spec.truth_agents)),
+    "cogad-raw": _network_builder(lambda network, spec: CogadRawPlanner(network), screens=False),
+    "cogad-safe": _network_builder(lambda network, spec: CogadSafePlanner(network, truth_agents=spec.truth_agents),
+                                   screens=True),
 }
 PLANNERS = tuple(PLANNER_BUILDERS)
