@@ -12,7 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cogad.dataset.generate import GeneratorConfig, ShardJob, generate, run_job
+from cogad.dataset.generate import GeneratorConfig, ShardJob, generate, run_job, default_seed_ranges
 from cogad.sim.recorder import record_episode
 
 TARGET_SAMPLES = 20_000
@@ -20,7 +20,7 @@ TARGET_MINUTES = 30.0
 
 
 def _per_worker(scene: str, episodes: int, root: Path) -> dict:
-    config = GeneratorConfig(scenes=(scene,), episodes={"train": episodes}, episodes_per_shard=episodes)
+    config = GeneratorConfig(scenes=(scene,), seeds=default_seed_ranges({"train": episodes}), episodes_per_shard=episodes)
     seeds = tuple(range(100, 100 + episodes))  # benchmark seeds, outside every default split's first seeds
     start = time.perf_counter()
     for seed in seeds:
@@ -38,7 +38,7 @@ def run(episodes: int = 3, workers: int = 2, markdown: str | None = None) -> lis
     with tempfile.TemporaryDirectory() as tmp:
         for scene in ("highway", "intersection"):
             rows.append(_per_worker(scene, episodes, Path(tmp) / scene))
-        config = GeneratorConfig(episodes={"train": episodes}, episodes_per_shard=1)
+        config = GeneratorConfig(seeds=default_seed_ranges({"train": episodes}), episodes_per_shard=1)
         start = time.perf_counter()
         manifest = generate(Path(tmp) / "all", config, workers=workers, progress=False)
         seconds = time.perf_counter() - start

@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from cogad.model.config import preset
+from cogad.sim.raster import bev_preset
 from cogad.dataset.loader import DrivingBatch
 from cogad.model.losses import compute_losses
 from cogad.model.network import CogAD
@@ -31,7 +32,8 @@ def _batch(config, batch: int, seed: int = 0) -> DrivingBatch:
     return DrivingBatch(
         raster=(torch.rand(batch, config.raster_channels, *config.raster_hw, generator=gen) > 0.9).float(),
         command=torch.full((batch,), 2, dtype=torch.long), ego_future=future, ego_future_mask=torch.ones(batch, t, dtype=torch.bool),
-        ego_state=torch.zeros(batch, 3), agents=agents, agents_mask=torch.ones(batch, 8, dtype=torch.bool),
+        ego_state=torch.tensor([[20.0, 0.0, 0.0]]).repeat(batch, 1), agents=agents,
+        agents_mask=torch.ones(batch, 8, dtype=torch.bool), agents_nearby_mask=torch.ones(batch, 8, dtype=torch.bool),
         agent_future=agent_future, agent_future_mask=torch.ones(batch, 8, t, dtype=torch.bool), map_points=map_points,
         map_classes=torch.zeros(batch, 20, dtype=torch.long), map_mask=torch.ones(batch, 20, dtype=torch.bool),
         scene=torch.zeros(batch, dtype=torch.long), seed=torch.zeros(batch, dtype=torch.long), time_s=torch.zeros(batch))
@@ -42,11 +44,11 @@ def _latency(model: CogAD, repeats: int) -> dict:
     model.eval()
     with torch.inference_mode():
         for _ in range(3):
-            model(batch.raster, batch.command)
+            model.run(batch)
         times = []
         for _ in range(repeats):
             start = time.perf_counter()
-            model(batch.raster, batch.command)
+            model.run(batch)
             times.append(time.perf_counter() - start)
     a = np.asarray(times) * 1e3
     return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)), "n": repeats}
@@ -59,26 +61,35 @@ def _train_rate(model: CogAD, batch_size: int, steps: int) -> float:
     for k in range(steps + 1):
         if k == 1:
             start = time.perf_counter()
-        terms = compute_losses(model, model(batch.raster, batch.command), batch)
+        terms = compute_losses(model, model.run(batch), batch)
         opt.zero_grad()
         terms.total.backward()
         opt.step()
     return steps * batch_size / (time.perf_counter() - start)
 
 
+def _variants(repeats: int):
+    """(name, config, latency repeats, training batch): the presets on the default BEV, the ego-motion
+    option, and the small preset on the paper's BEV (what the larger raster costs)."""
+    paper_bev = bev_preset("paper")
+    return (("small", preset("small"), repeats, 32),
+            ("small + ego motion", preset("small", ego_motion_input=True), repeats, 32),
+            ("small, paper BEV", preset("small").for_bev(paper_bev), repeats, 32),
+            ("paper", preset("paper"), max(repeats // 10, 5), 2))
+
+
 def run(repeats: int = 100, train_steps: int = 5, markdown: str | None = None) -> dict:
     torch.manual_seed(0)
     figures = {}
-    for name, latency_repeats, train_batch in (("small", repeats, 32), ("paper", max(repeats // 10, 5), 2)):
-        model = CogAD(preset(name))
+    for name, config, latency_repeats, train_batch in _variants(repeats):
+        model = CogAD(config)
         figures[name] = {"parameters": model.num_parameters(), "latency": _latency(model, latency_repeats),
                          "train_batch": train_batch, "train_samples_per_s": _train_rate(model, train_batch, train_steps)}
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} " \
               f"({torch.get_num_threads()} threads), Python {platform.python_version()}"
     lines = [f"machine: {machine}", "", "| preset | parameters | forward batch 1 median | p99 | training samples/s (batch) |",
              "|---|---|---|---|---|"]
-    for name in ("small", "paper"):
-        f = figures[name]
+    for name, f in figures.items():
         lines.append(f"| {name} | {f['parameters']:,} | {f['latency']['median_ms']:.1f} ms | {f['latency']['p99_ms']:.1f} ms | "
                      f"{f['train_samples_per_s']:.1f} ({f['train_batch']}) |")
     lines.append(f"\ntarget: small forward < 30 ms -> {'met' if figures['small']['latency']['median_ms'] < 30 else 'missed'}")

@@ -1,5 +1,10 @@
 """Intent anchors learned by online K-means over ground-truth ego futures.
 
+Training starts them from K-means over the training split's futures (k-means++ seeding, then Lloyd
+iterations; `initialise_from`), as DiffusionDrive and VADv2 build their anchors offline, so that
+every anchor starts where futures are, including the 60-90 m futures of highway speeds; the online
+K-means then refines them as the paper does.
+
 The anchors are parameters; L_k-means = mean squared distance of each ground-truth future to its
 nearest anchor. Gradient steps on it move every anchor toward the mean of the futures assigned to it,
 which is online (mini-batch) K-means. The paper does not say how empty clusters are handled; we
@@ -60,6 +65,31 @@ class OnlineKMeansAnchors(nn.Module):
                 share = torch.bincount(labels, minlength=self.num_anchors).to(self.usage.dtype) / max(len(labels), 1)
                 self.usage.mul_(self.usage_decay).add_((1 - self.usage_decay) * share)
         return loss, labels
+
+    @torch.no_grad()
+    def initialise_from(self, futures: torch.Tensor, iterations: int = 50, seed: int = 0) -> None:
+        """Set the anchors to K-means centres of futures (N, T, 2) [m] (complete futures only)."""
+        k = self.num_anchors
+        if futures.ndim != 3 or futures.shape[1:] != self.anchors.shape[1:]:
+            raise ValueError(f"initialise_from expects futures (N, {self.anchors.shape[1]}, 2), got {tuple(futures.shape)}")
+        if len(futures) < k:
+            raise ValueError(f"K-means of {k} anchors needs at least {k} futures, got {len(futures)}")
+        points = futures.flatten(1).double()
+        gen = torch.Generator().manual_seed(seed)
+        centres = points[torch.randint(len(points), (1,), generator=gen)]
+        for _ in range(1, k):  # k-means++: each new centre drawn in proportion to the squared distance
+            nearest = torch.cdist(points, centres).min(dim=1).values.pow(2)
+            centres = torch.cat([centres, points[torch.multinomial(nearest / nearest.sum(), 1, generator=gen)]])
+        for _ in range(iterations):
+            labels = torch.cdist(points, centres).argmin(dim=1)
+            sums = torch.zeros_like(centres).index_add_(0, labels, points)
+            counts = torch.bincount(labels, minlength=k).to(points.dtype)
+            moved = torch.where(counts[:, None] > 0, sums / counts.clamp(min=1)[:, None], centres)
+            if torch.allclose(moved, centres):
+                break
+            centres = moved
+        self.anchors.copy_(centres.view_as(self.anchors).to(self.anchors.dtype))
+        self.usage.fill_(1.0 / k)
 
     @torch.no_grad()
     def reseed_dead(self, futures: torch.Tensor, min_usage: float | None = None) -> int:

@@ -9,7 +9,7 @@ from torch import nn
 
 from cogad.perception.columns import AgentColumn
 from cogad.perception.decoder import QueryBevDecoder
-from cogad.perception.layers import mlp
+from cogad.perception.layers import BevExtent, mlp
 from cogad.perception.matching import class_cost, clamp_classes, hungarian_match, object_probability, set_classification_loss
 
 
@@ -39,7 +39,7 @@ class Detections:
 
 class DetTransformer(nn.Module):
     def __init__(self, dim: int, heads: int, layers: int, num_queries: int, num_classes: int,
-                 xy_scale: tuple[float, float]):
+                 x_range: tuple[float, float], y_range: tuple[float, float]):
         super().__init__()
         self.queries = nn.Parameter(torch.randn(num_queries, dim) * 0.02)
         self.decoder = QueryBevDecoder(dim, heads, layers)
@@ -47,12 +47,12 @@ class DetTransformer(nn.Module):
         self.box_head = mlp(dim, 4)
         self.heading_head = mlp(dim, 2)
         self.speed_head = mlp(dim, 1)
-        self.register_buffer("xy_scale", torch.tensor(xy_scale, dtype=torch.float32))
+        self.extent = BevExtent(x_range, y_range)
 
     def forward(self, bev_tokens: torch.Tensor) -> Detections:
         q = self.decoder(self.queries.expand(bev_tokens.shape[0], -1, -1), bev_tokens)
         raw = self.box_head(q)
-        xy = torch.tanh(raw[..., :2]) * self.xy_scale  # inside the BEV range
+        xy = self.extent(raw[..., :2])  # inside the BEV range
         size = F.softplus(raw[..., 2:]) + 0.5
         return Detections(self.cls_head(q), torch.cat([xy, size], -1), F.normalize(self.heading_head(q), dim=-1),
                           self.speed_head(q).squeeze(-1), q)

@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 from cogad.perception.decoder import QueryBevDecoder
-from cogad.perception.layers import mlp
+from cogad.perception.layers import BevExtent, mlp
 from cogad.perception.matching import class_cost, clamp_classes, hungarian_match, object_probability, set_classification_loss
 
 
@@ -28,7 +28,7 @@ class MapElements:
 
 class MapTransformer(nn.Module):
     def __init__(self, dim: int, heads: int, layers: int, num_elements: int, points_per_element: int,
-                 num_classes: int, xy_scale: tuple[float, float]):
+                 num_classes: int, x_range: tuple[float, float], y_range: tuple[float, float]):
         super().__init__()
         self.num_elements, self.points = num_elements, points_per_element
         self.element_queries = nn.Parameter(torch.randn(num_elements, 1, dim) * 0.02)
@@ -36,13 +36,13 @@ class MapTransformer(nn.Module):
         self.decoder = QueryBevDecoder(dim, heads, layers)
         self.point_head = mlp(dim, 2)
         self.cls_head = nn.Linear(dim, num_classes + 1)
-        self.register_buffer("xy_scale", torch.tensor(xy_scale, dtype=torch.float32))
+        self.extent = BevExtent(x_range, y_range)
 
     def forward(self, bev_tokens: torch.Tensor) -> MapElements:
         b = bev_tokens.shape[0]
         q = (self.element_queries + self.point_queries).flatten(0, 1)  # (M*P, D)
         out = self.decoder(q.expand(b, -1, -1), bev_tokens).view(b, self.num_elements, self.points, -1)
-        pts = torch.tanh(self.point_head(out)) * self.xy_scale
+        pts = self.extent(self.point_head(out))
         features = out.mean(2)
         return MapElements(self.cls_head(features), pts, features)
 

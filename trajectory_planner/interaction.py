@@ -1,7 +1,9 @@
 """Cross-task instance interaction with shared mode embeddings (the paper's trajectory uncertainty).
 
 I_ego = I_ego + E_mode and I_mot = I_agent + E_mode, with one E_mode table shared by planning and
-motion prediction (mode_sharing=False gives each task its own table, the ablation). Ego and motion
+motion prediction (mode_sharing=False gives each task its own table, the ablation). With a single
+ego mode (the 'no trajectory uncertainty' ablation) the ego takes the table's first row and the
+motion forecasts keep all their modes. Ego and motion
 instances are concatenated and pass self-attention (SA), then cross-attention to the map instances
 (CA), then self-attention again. The outputs of the BEV stage, the first SA and the final stage all
 reach the heads through skip connections (summed after a per-stage projection).
@@ -40,14 +42,16 @@ class CrossTaskInteraction(nn.Module):
     """instance_interaction=False skips SA/CA/SA (the paper's "no instance interaction" ablation);
     bidirectional=False lets the ego read the agents but not the agents the ego (one-way ablation)."""
 
-    def __init__(self, dim: int, heads: int, num_modes: int, mode_sharing: bool = True,
+    def __init__(self, dim: int, heads: int, ego_modes: int, motion_modes: int, mode_sharing: bool = True,
                  instance_interaction: bool = True, bidirectional: bool = True):
         super().__init__()
-        self.num_modes = num_modes
+        if ego_modes > motion_modes and mode_sharing:
+            raise ValueError(f"shared mode embeddings need ego_modes <= motion_modes, got {ego_modes} > {motion_modes}")
+        self.num_ego_modes, self.num_motion_modes = ego_modes, motion_modes
         self.instance_interaction = instance_interaction
         self.bidirectional = bidirectional
-        self.ego_modes = nn.Parameter(torch.randn(num_modes, dim) * 0.02)
-        self.motion_modes = None if mode_sharing else nn.Parameter(torch.randn(num_modes, dim) * 0.02)
+        self.mode_embeddings = nn.Parameter(torch.randn(motion_modes if mode_sharing else ego_modes, dim) * 0.02)
+        self.motion_mode_embeddings = None if mode_sharing else nn.Parameter(torch.randn(motion_modes, dim) * 0.02)
         if instance_interaction:
             self.self_attn_1 = _Attention(dim, heads)
             self.map_cross_attn = _Attention(dim, heads)
@@ -65,16 +69,17 @@ class CrossTaskInteraction(nn.Module):
         """ego (B, I, D), agents (B, A, D), map_instances (B, E, D)."""
         b, i, d = ego.shape
         a = agents.shape[1]
-        m = self.num_modes
-        motion_modes = self.ego_modes if self.motion_modes is None else self.motion_modes
-        ego_m = (ego[:, :, None] + self.ego_modes).reshape(b, i * m, d)
-        mot_m = (agents[:, :, None] + motion_modes).reshape(b, a * m, d)
+        m, n = self.num_ego_modes, self.num_motion_modes
+        ego_table = self.mode_embeddings[:m]
+        motion_table = self.mode_embeddings if self.motion_mode_embeddings is None else self.motion_mode_embeddings
+        ego_m = (ego[:, :, None] + ego_table).reshape(b, i * m, d)
+        mot_m = (agents[:, :, None] + motion_table).reshape(b, a * n, d)
         if not self.instance_interaction:
-            return InteractionOutput(ego_m.view(b, i, m, d), mot_m.view(b, a, m, d))
+            return InteractionOutput(ego_m.view(b, i, m, d), mot_m.view(b, a, n, d))
         stage0 = torch.cat([ego_m, mot_m], 1)
-        mask = self._mask(i * m, a * m, ego.device)
+        mask = self._mask(i * m, a * n, ego.device)
         stage1 = self.self_attn_1(stage0, stage0, mask)
         stage2 = self.map_cross_attn(stage1, map_instances)
         stage3 = self.self_attn_2(stage2, stage2, mask)
         fused = self.skips[0](stage0) + self.skips[1](stage1) + self.skips[2](stage3)
-        return InteractionOutput(fused[:, : i * m].view(b, i, m, d), fused[:, i * m:].view(b, a, m, d))
+        return InteractionOutput(fused[:, : i * m].view(b, i, m, d), fused[:, i * m:].view(b, a, n, d))

@@ -1,29 +1,60 @@
 """`cogad data`: record expert driving into shards, summarise them, render one sample."""
 from __future__ import annotations
 
+import argparse
+
 import json
 from pathlib import Path
 
 from cogad.cli.common import EXIT_OK, UsageError, add_command, all_scenes, non_negative_int, positive_int, scene_list
+from cogad.sim.raster import BEV_PRESETS
 
 
-def generate_dataset(out: str | Path, scenes: tuple[str, ...], train: int, val: int, test: int, density: float = 1.0,
-                     episodes_per_shard: int = 4, workers: int = 2, range_x: float = 60.0, range_y: float = 30.0,
-                     bev_size: tuple[int, int] = (100, 100), quiet: bool = False) -> Path:
-    """Records the episodes (resuming a partly written dataset) and prints what was kept; returns the folder."""
+def generate_dataset(out: str | Path, scenes: tuple[str, ...], seeds: dict[str, tuple[int, int]], density: float = 1.0,
+                     episodes_per_shard: int = 4, workers: int = 2, bev: str = "highway", balance_scenes: bool = False,
+                     quiet: bool = False) -> Path:
+    """Records the episodes (resuming a partly written dataset) and prints what was kept; returns the folder.
+    seeds: the inclusive seed range of each split; bev: a BEV preset name."""
     from cogad.dataset.generate import GeneratorConfig, describe, generate, rejected_total
-    from cogad.sim.raster import BevSpec
+    from cogad.sim.raster import bev_preset
 
-    bev = BevSpec(x_range=(-range_x / 2, range_x / 2), y_range=(-range_y / 2, range_y / 2),
-                  height=bev_size[0], width=bev_size[1])
-    config = GeneratorConfig(scenes=scenes, episodes={"train": train, "val": val, "test": test}, density=density,
-                             episodes_per_shard=episodes_per_shard, bev=bev)
+    try:
+        config = GeneratorConfig(scenes=scenes, seeds=seeds, density=density, episodes_per_shard=episodes_per_shard,
+                                 bev=bev_preset(bev), balance_scenes=balance_scenes)
+        config.validate()
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if not any(config.scene_seeds(split, scene)[1] >= config.scene_seeds(split, scene)[0]
+               for split in seeds for scene in scenes):
+        raise UsageError("nothing to record: every split has zero episodes; pass --train/--val/--test counts or "
+                         "--train-seeds/--val-seeds/--test-seeds ranges")
     manifest = generate(Path(out), config, workers=workers, progress=not quiet)
     print(describe(manifest))
     rejected = rejected_total(manifest)
     print(f"episodes kept out (expert crashed or left the road): {sum(rejected.values())} {rejected or ''}".rstrip())
     print(f"manifest: {Path(out) / 'manifest.json'}")
     return Path(out)
+
+
+def seed_range(text: str) -> tuple[int, int]:
+    from cogad.dataset.generate import parse_seed_range
+
+    try:
+        return parse_seed_range(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def split_seed_ranges(args) -> dict[str, tuple[int, int]]:
+    """Each split's range: --SPLIT-seeds when given, else --SPLIT episodes from the split's base seed."""
+    from cogad.dataset.generate import SPLIT_SEED_BASE
+
+    ranges = {}
+    for split in SPLIT_SEED_BASE:
+        explicit = getattr(args, f"{split}_seeds")
+        count = getattr(args, split)
+        ranges[split] = explicit if explicit is not None else (SPLIT_SEED_BASE[split], SPLIT_SEED_BASE[split] + count - 1)
+    return ranges
 
 
 def dataset_stats(dataset: str | Path, split: str | None = None, verify: bool = False,
@@ -59,8 +90,8 @@ def show_sample(dataset: str | Path, split: str, index: int, out: str | Path) ->
 
 
 def run_generate(args) -> int:
-    generate_dataset(args.out, args.scenes, args.train, args.val, args.test, args.density, args.episodes_per_shard,
-                     args.workers, args.range_x, args.range_y, tuple(args.bev_size), args.quiet)
+    generate_dataset(args.out, args.scenes, split_seed_ranges(args), args.density, args.episodes_per_shard,
+                     args.workers, args.bev, args.balance_scenes, args.quiet)
     return EXIT_OK
 
 
@@ -84,13 +115,19 @@ def add_arguments(subparsers) -> None:
     gen.add_argument("--train", type=non_negative_int, default=40, help="training episodes per scene (seeds 0..)")
     gen.add_argument("--val", type=non_negative_int, default=4, help="validation episodes per scene (seeds 1000000..)")
     gen.add_argument("--test", type=non_negative_int, default=4, help="test episodes per scene (seeds 2000000..)")
+    for split in ("train", "val", "test"):
+        gen.add_argument(f"--{split}-seeds", type=seed_range, default=None, metavar="FIRST-LAST",
+                         help=f"explicit inclusive seed range of the {split} split (replaces --{split}); the "
+                              f"splits' ranges must not overlap")
+    gen.add_argument("--balance-scenes", action="store_true",
+                     help="give scenes with shorter episodes proportionally more seeds, so that every scene "
+                          "yields about as many samples as the longest")
     gen.add_argument("--density", type=float, default=1.0, help="traffic density multiplier in [0.05, 5]")
     gen.add_argument("--episodes-per-shard", type=positive_int, default=4, help="episodes written into one shard")
     gen.add_argument("--workers", type=positive_int, default=2, help="worker processes")
-    gen.add_argument("--range-x", type=float, default=60.0, help="BEV longitudinal extent [m], centred on the ego")
-    gen.add_argument("--range-y", type=float, default=30.0, help="BEV lateral extent [m], centred on the ego")
-    gen.add_argument("--bev-size", type=positive_int, nargs=2, default=(100, 100), metavar=("H", "W"),
-                     help="BEV raster size in pixels")
+    gen.add_argument("--bev", choices=sorted(BEV_PRESETS), default="highway",
+                     help="raster geometry: 'highway' (-20..100 m ahead, +-24 m, 150 x 96, what the shipped "
+                          "checkpoints read) or 'paper' (the paper's 60 x 30 m centred, 100 x 100)")
     gen.add_argument("--quiet", action="store_true", help="no progress bar")
     gen.set_defaults(func=run_generate)
 

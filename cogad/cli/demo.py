@@ -8,6 +8,7 @@ from cogad.cli.data import dataset_stats, generate_dataset, show_sample
 from cogad.cli.evaluate import eval_closed_loop, eval_open_loop
 from cogad.cli.plan import plan_sample
 from cogad.cli.report import make_report
+from cogad.dataset.generate import default_seed_ranges
 
 DEMO_SEED = 2_000_000  # the first test seed: never trained on
 
@@ -19,8 +20,8 @@ def demo(out: str | Path = "out/demo", episodes: int = 1, index: int = 10, check
     planned end to end and drawn, one closed-loop episode per scene with every planner, and the
     Markdown report. Returns the output folder."""
     out = Path(out)
-    dataset = generate_dataset(out / "dataset", all_scenes(), train=0, val=0, test=episodes, episodes_per_shard=1,
-                               workers=workers)
+    dataset = generate_dataset(out / "dataset", all_scenes(), default_seed_ranges({"test": episodes}),
+                               episodes_per_shard=1, workers=workers)
     dataset_stats(dataset, verify=True, json_out=out / "stats.json")
     show_sample(dataset, "test", index, out / "sample.png")
     eval_open_loop(dataset, checkpoint, out=out / "open_loop.json", quiet=True)

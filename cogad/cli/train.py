@@ -12,15 +12,24 @@ PRESETS = ("small", "paper")
 
 
 def model_config(preset: str = "small", model_config_file: str | None = None, ablations: tuple[str, ...] = (),
-                 ego_speed: bool = False):
-    """The ModelConfig of a preset (or a JSON file), with the named ablation switches turned off."""
+                 ego_motion: bool = False, data: str | Path | None = None):
+    """The ModelConfig of a preset (or a JSON file), with the named ablation switches turned off. A
+    preset reads the raster geometry of the dataset `data` when given (a JSON file states its own)."""
     from cogad.model.config import ModelConfig
     from cogad.model.config import preset as preset_config
 
-    config = ModelConfig.load(model_config_file) if model_config_file else preset_config(preset)
+    if model_config_file:
+        config = ModelConfig.load(model_config_file)
+    else:
+        config = preset_config(preset)
+        if data is not None:
+            from cogad.dataset.shards import load_manifest
+            from cogad.sim.raster import BevSpec
+
+            config = config.for_bev(BevSpec.from_json(load_manifest(Path(data))["generator"]["bev"]))
     overrides = {name: False for name in ablations}
-    if ego_speed:
-        overrides["ego_speed_input"] = True
+    if ego_motion:
+        overrides["ego_motion_input"] = True
     return ModelConfig.from_json({**config.to_json(), **overrides})
 
 
@@ -32,7 +41,7 @@ def run(args) -> int:
                          max_val_samples=args.max_val_samples, threads=args.threads,
                          save_every_steps=args.save_every)
     ablations = tuple(name for name in ABLATIONS if getattr(args, f"no_{name}"))
-    metrics = train(Path(args.data), Path(args.out), model_config(args.preset, args.model_config, ablations, args.ego_speed),
+    metrics = train(Path(args.data), Path(args.out), model_config(args.preset, args.model_config, ablations, args.ego_motion, args.data),
                     config, resume=not args.restart, device=args.device, progress=not args.quiet)
     if metrics:
         print(json.dumps(metrics, indent=1))
@@ -48,7 +57,9 @@ def add_arguments(subparsers) -> None:
     tr.add_argument("--model-config", default=None, help="JSON file of ModelConfig fields (instead of --preset)")
     for name in ABLATIONS:
         tr.add_argument(f"--no-{name.replace('_', '-')}", action="store_true", help=f"ablation: switch off {name.replace('_', ' ')}")
-    tr.add_argument("--ego-speed", action="store_true", help="feed the ego speed to the ego query (not the paper's setting)")
+    tr.add_argument("--ego-motion", action="store_true",
+                    help="feed the CAN-bus speed, acceleration and yaw rate into the BEV as BEVFormer does (the "
+                         "paper's setting feeds no ego state)")
     tr.add_argument("--epochs", type=positive_int, default=8, help="passes over the training split")
     tr.add_argument("--batch-size", type=positive_int, default=32, help="per process")
     tr.add_argument("--lr", type=float, default=4e-4, help="peak learning rate (AdamW)")

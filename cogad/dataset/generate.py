@@ -19,32 +19,78 @@ from cogad.dataset.shards import (
     remove_partial_shards, shard_dir, stack_samples, write_json_atomic, write_shard,
 )
 
-# Seed ranges of the splits never overlap: a split may hold up to 1e6 episodes per scene.
+# The default seed blocks of the splits: a split may hold up to 1e6 episodes per scene before its
+# block meets the next. Explicit ranges (GeneratorConfig.seeds) may lie anywhere but never overlap.
 SPLIT_SEED_BASE = {"train": 0, "val": 1_000_000, "test": 2_000_000}
 SPLIT_SEED_SPAN = 1_000_000
 
 
+def samples_per_episode(scene: str, layout: SampleLayout = SampleLayout()) -> int:
+    """Keyframes an episode of the scene yields when the expert completes it."""
+    from cogad.dataset.keyframes import KEYFRAME_PERIOD_S
+    from cogad.sim.scenes import FIRST_KEYFRAME_S
+
+    usable = scene_spec(scene).duration_s - FIRST_KEYFRAME_S - layout.future_steps * layout.future_dt_s
+    return int(round(usable / KEYFRAME_PERIOD_S)) + 1
+
+
+def parse_seed_range(text: str) -> tuple[int, int]:
+    """'A-B' (inclusive, A <= B) or a single seed 'A' -> (A, B)."""
+    parts = str(text).strip().split("-")
+    try:
+        if len(parts) == 1:
+            first = last = int(parts[0])
+        elif len(parts) == 2:
+            first, last = int(parts[0]), int(parts[1])
+        else:
+            raise ValueError
+    except ValueError:
+        raise ValueError(f"a seed range is FIRST-LAST with non-negative integers (for example 2000000-2000099), "
+                         f"got {text!r}") from None
+    if first < 0 or last < first:
+        raise ValueError(f"a seed range needs 0 <= FIRST <= LAST, got {text!r}")
+    return first, last
+
+
 @dataclass(frozen=True)
 class GeneratorConfig:
-    """What a dataset is made of. episodes: episodes per scene for each split."""
+    """What a dataset is made of.
+
+    seeds: for each split, the inclusive range (first, last) of episode seeds recorded in every scene.
+    The ranges of different splits must not overlap, so that no test episode is ever trained on.
+    balance_scenes: scenes whose episodes are shorter get proportionally more seeds (counted on from
+    the range's first seed) so that every scene contributes about as many samples as the longest one.
+    """
 
     scenes: tuple[str, ...] = tuple(SCENES)
-    episodes: dict = field(default_factory=lambda: {"train": 40, "val": 4, "test": 4})
+    seeds: dict = field(default_factory=lambda: default_seed_ranges({"train": 40, "val": 4, "test": 4}))
     density: float = 1.0
     episodes_per_shard: int = 4
     bev: BevSpec = BevSpec()
     layout: SampleLayout = SampleLayout()
+    balance_scenes: bool = False
 
     def validate(self) -> None:
-        for scene in self.scenes:
-            scene_spec(scene)
         if not self.scenes:
             raise ValueError("at least one scene is needed")
-        for split, count in self.episodes.items():
+        for scene in self.scenes:
+            scene_spec(scene)
+        ranges = []
+        for split, (first, last) in self.seeds.items():
             if split not in SPLIT_SEED_BASE:
                 raise ValueError(f"unknown split {split!r}; valid splits: {', '.join(SPLIT_SEED_BASE)}")
-            if not 0 <= int(count) <= SPLIT_SEED_SPAN:
-                raise ValueError(f"episodes for split {split!r} must be in [0, {SPLIT_SEED_SPAN}], got {count}")
+            if not (isinstance(first, int) and isinstance(last, int)) or first < 0 or last < first - 1:
+                raise ValueError(f"the seeds of split {split!r} must be a range 0 <= first <= last (or empty: "
+                                 f"last = first - 1), got {first}-{last}")
+            for scene in self.scenes:
+                lo, hi = self.scene_seeds(split, scene)
+                if hi >= lo:
+                    ranges.append((lo, hi, split))
+        ranges.sort()
+        for (lo_a, hi_a, split_a), (lo_b, hi_b, split_b) in zip(ranges, ranges[1:]):
+            if split_a != split_b and lo_b <= hi_a:
+                raise ValueError(f"the seeds of splits {split_a!r} ({lo_a}-{hi_a}) and {split_b!r} ({lo_b}-{hi_b}) "
+                                 f"overlap; give every split its own range")
         if self.episodes_per_shard < 1:
             raise ValueError(f"episodes_per_shard must be >= 1, got {self.episodes_per_shard}")
         if not 0.05 <= self.density <= 5.0:
@@ -52,13 +98,30 @@ class GeneratorConfig:
         self.bev.validate()
         self.layout.validate()
 
+    def scene_seeds(self, split: str, scene: str) -> tuple[int, int]:
+        """The inclusive seed range of one scene in one split (widened for balance when asked)."""
+        first, last = self.seeds[split]
+        count = last - first + 1
+        if self.balance_scenes and count > 0:
+            longest = max(samples_per_episode(s, self.layout) for s in self.scenes)
+            count = int(round(count * longest / samples_per_episode(scene, self.layout)))
+        return first, first + count - 1
+
     def content_key(self) -> dict:
-        """What must match for a folder to be resumed (counts may grow)."""
+        """What must match for a folder to be resumed (seed ranges may grow)."""
         return {"density": self.density, "episodes_per_shard": self.episodes_per_shard,
-                "bev": asdict(self.bev), "layout": asdict(self.layout)}
+                "bev": asdict(self.bev), "layout": asdict(self.layout), "balance_scenes": self.balance_scenes}
 
     def to_json(self) -> dict:
-        return {**self.content_key(), "scenes": list(self.scenes), "episodes": dict(self.episodes)}
+        return {**self.content_key(), "scenes": list(self.scenes),
+                "seeds": {split: list(r) for split, r in self.seeds.items()},
+                "scene_seeds": {split: {scene: list(self.scene_seeds(split, scene)) for scene in self.scenes}
+                                for split in self.seeds}}
+
+
+def default_seed_ranges(episodes: dict[str, int]) -> dict[str, tuple[int, int]]:
+    """Episodes per split counted from the split's base seed (train 0.., val 1 000 000.., test 2 000 000..)."""
+    return {split: (SPLIT_SEED_BASE[split], SPLIT_SEED_BASE[split] + int(n) - 1) for split, n in episodes.items()}
 
 
 @dataclass(frozen=True)
@@ -77,11 +140,11 @@ class ShardJob:
 
 def plan_jobs(root: Path, config: GeneratorConfig) -> list[ShardJob]:
     jobs = []
-    for split, count in config.episodes.items():
-        base = SPLIT_SEED_BASE[split]
+    for split in config.seeds:
         for scene in config.scenes:
-            for index, start in enumerate(range(0, int(count), config.episodes_per_shard)):
-                seeds = tuple(range(base + start, base + min(start + config.episodes_per_shard, int(count))))
+            first, last = config.scene_seeds(split, scene)
+            for index, start in enumerate(range(first, last + 1, config.episodes_per_shard)):
+                seeds = tuple(range(start, min(start + config.episodes_per_shard, last + 1)))
                 jobs.append(ShardJob(str(root), split, scene, index, seeds, config))
     return jobs
 
@@ -93,6 +156,7 @@ def _column_template(config: GeneratorConfig) -> dict[str, tuple[tuple[int, ...]
         RASTER_FILE: ((bev.num_channels, bev.height * bev.width // 8), "uint8"),
         "command": ((), "int8"), "ego_future": ((t, 3), "float32"), "ego_future_mask": ((t,), "bool"),
         "ego_state": ((3,), "float32"), "agents": ((a, 7), "float32"), "agents_mask": ((a,), "bool"),
+        "agents_nearby_mask": ((a,), "bool"),
         "agent_future": ((a, t, 3), "float32"), "agent_future_mask": ((a, t), "bool"),
         "map_points": ((m, lay.points_per_element, 2), "float32"), "map_classes": ((m,), "int8"),
         "map_mask": ((m,), "bool"), "scene": ((), "int8"), "seed": ((), "int64"), "time_s": ((), "float32"),
@@ -145,7 +209,8 @@ def build_manifest(root: Path, config: GeneratorConfig, jobs: list[ShardJob]) ->
         "fields": list(SAMPLE_FIELDS),
         "class_names": {"command": list(COMMAND_NAMES), "map": list(MAP_CLASS_NAMES),
                         "agent": list(AGENT_CLASS_NAMES), "scene": list(SCENES)},
-        "split_seed_ranges": {s: [SPLIT_SEED_BASE[s], SPLIT_SEED_BASE[s] + SPLIT_SEED_SPAN - 1] for s in SPLIT_SEED_BASE},
+        "split_seed_ranges": {split: {scene: list(config.scene_seeds(split, scene)) for scene in config.scenes}
+                              for split in config.seeds},
         "complete": len(shards) == len(jobs),
         "splits": splits,
         "shards": shards,
@@ -223,4 +288,5 @@ def describe(manifest: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["GeneratorConfig", "generate", "plan_jobs", "run_job", "describe", "rejected_total", "SPLIT_SEED_BASE"]
+__all__ = ["GeneratorConfig", "generate", "plan_jobs", "run_job", "describe", "rejected_total", "SPLIT_SEED_BASE",
+           "default_seed_ranges", "parse_seed_range", "samples_per_episode"]

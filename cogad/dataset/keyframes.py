@@ -14,6 +14,9 @@ from cogad.sim.road_map import clip_polyline_runs, resample_polyline
 from cogad.sim.scenes import FIRST_KEYFRAME_S, SCENES, SIM_DT_S
 
 KEYFRAME_PERIOD_S = 0.5
+# Agents this close at t0 are recorded, in the BEV or not: the ego covers at most ~100 m in 3 s and
+# an agent as much again, so nothing farther can touch the ego's future.
+NEARBY_RADIUS_M = 200.0
 # the sensor's agent boxes (BoxColumn: x, y, yaw, length, width) out of the recorded states
 BOX_FROM_STATE = [StateColumn.X, StateColumn.Y, StateColumn.YAW, StateColumn.LENGTH, StateColumn.WIDTH]
 
@@ -77,19 +80,23 @@ def make_sample(log: EpisodeLog, step: int, renderer: BevRenderer, layout: Sampl
     ego_future_mask = log.present[future_steps, 0].copy()
 
     speed = st[:, 0, StateColumn.SPEED]
-    acceleration = (speed[step + 1] - speed[step - 1]) / (2 * SIM_DT_S)
-    yaw_rate = float(wrap_angle(st[step + 1, 0, StateColumn.YAW] - st[step - 1, 0, StateColumn.YAW])) / (2 * SIM_DT_S)
+    # backward differences over the last 0.1 s step, as the closed-loop simulator measures them: the
+    # ego motion may be a network input (the CAN-bus option), so it must not peek at the future
+    acceleration = (speed[step] - speed[step - 1]) / SIM_DT_S
+    yaw_rate = float(wrap_angle(st[step, 0, StateColumn.YAW] - st[step - 1, 0, StateColumn.YAW])) / SIM_DT_S
 
     candidates = np.flatnonzero(log.present[step])
     candidates = candidates[candidates != 0]
     local = world_to_ego(st[step, candidates, :2], ego_xy, ego_yaw)
-    keep = _in_range(local, spec)
+    keep = np.linalg.norm(local, axis=1) <= NEARBY_RADIUS_M
     candidates, local = candidates[keep], local[keep]
-    order = np.argsort(np.linalg.norm(local, axis=1), kind="stable")[: layout.max_agents]
+    # the agents in the BEV first (perception's targets), then the others, each nearest first
+    order = np.lexsort((np.linalg.norm(local, axis=1), ~_in_range(local, spec)))[: layout.max_agents]
     candidates, local = candidates[order], local[order]
     n = len(candidates)
     agents = np.zeros((layout.max_agents, len(AgentColumn)), np.float32)
     agents_mask = np.zeros(layout.max_agents, bool)
+    agents_nearby_mask = np.zeros(layout.max_agents, bool)
     agent_future = np.zeros((layout.max_agents, layout.future_steps, 3), np.float32)
     agent_future_mask = np.zeros((layout.max_agents, layout.future_steps), bool)
     if n:
@@ -99,7 +106,8 @@ def make_sample(log: EpisodeLog, step: int, renderer: BevRenderer, layout: Sampl
         agents[:n, AgentColumn.WIDTH] = st[step, candidates, StateColumn.WIDTH]
         agents[:n, AgentColumn.SPEED] = st[step, candidates, StateColumn.SPEED]
         agents[:n, AgentColumn.CLASS] = log.classes[candidates]
-        agents_mask[:n] = True
+        agents_mask[:n] = _in_range(local, spec)
+        agents_nearby_mask[:n] = True
         fut = st[future_steps][:, candidates]  # (T, n, 6)
         agent_future[:n, :, :2] = world_to_ego(fut[..., :2], ego_xy, ego_yaw).transpose(1, 0, 2)
         agent_future[:n, :, PoseColumn.YAW] = wrap_angle(fut[..., StateColumn.YAW] - ego_yaw).T
@@ -115,6 +123,7 @@ def make_sample(log: EpisodeLog, step: int, renderer: BevRenderer, layout: Sampl
         ego_state=np.array([speed[step], acceleration, yaw_rate], np.float32),
         agents=agents,
         agents_mask=agents_mask,
+        agents_nearby_mask=agents_nearby_mask,
         agent_future=agent_future,
         agent_future_mask=agent_future_mask,
         map_points=map_points,

@@ -26,6 +26,7 @@ class DrivingBatch:
     ego_state: torch.Tensor
     agents: torch.Tensor
     agents_mask: torch.Tensor
+    agents_nearby_mask: torch.Tensor
     agent_future: torch.Tensor
     agent_future_mask: torch.Tensor
     map_points: torch.Tensor

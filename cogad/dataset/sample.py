@@ -52,9 +52,15 @@ class DrivingSample:
     raster: (C, H, W) bool, BEV channels as BevSpec.channel_names.
     command: () int8 cogad.sim.commands.Command.
     ego_future: (T, 3) float32 [x m, y m, yaw rad] at future_dt_s steps; ego_future_mask: (T,) bool.
-    ego_state: (3,) float32 [speed m/s, acceleration m/s^2, yaw rate rad/s]; never a network input
-        by default (the paper's setting), only for the safety layer and the metrics.
-    agents: (A, 7) float32 cogad.perception.columns.AgentColumn [x m, y m, yaw rad, length m, width m, speed m/s, class]; agents_mask: (A,).
+    ego_state: (3,) float32 [speed m/s, acceleration m/s^2, yaw rate rad/s], backward differences over the
+        last 0.1 s (causal, as the closed loop measures them); the network reads them only with the
+        ego-motion (CAN-bus) option, never in the paper's setting; the safety layer and the metrics
+        always do.
+    agents: (A, 7) float32 cogad.perception.columns.AgentColumn [x m, y m, yaw rad, length m, width m, speed m/s, class],
+        every agent within keyframes.NEARBY_RADIUS_M (200 m) at t0: those inside the BEV first, then
+        the others, each group nearest first. agents_nearby_mask: (A,) bool, the rows that hold one
+        (what the open-loop collision metric checks); agents_mask: (A,) bool, the agents inside the
+        BEV at t0 (what perception is trained and scored on), a prefix of those.
     agent_future: (A, T, 3) float32 [x m, y m, yaw rad]; agent_future_mask: (A, T) bool.
     map_points: (M, P, 2) float32 [m]; map_classes: (M,) int8 MapClass; map_mask: (M,) bool.
     scene: () int8 index into SCENES; seed: () int64; time_s: () float32 time of the keyframe.
@@ -67,6 +73,7 @@ class DrivingSample:
     ego_state: np.ndarray
     agents: np.ndarray
     agents_mask: np.ndarray
+    agents_nearby_mask: np.ndarray
     agent_future: np.ndarray
     agent_future_mask: np.ndarray
     map_points: np.ndarray
@@ -82,12 +89,14 @@ class DrivingSample:
         m = self.map_points.shape[0]
         expected = {
             "ego_future": (t, 3), "ego_future_mask": (t,), "ego_state": (3,), "agents": (a, 7),
-            "agents_mask": (a,), "agent_future": (a, t, 3), "agent_future_mask": (a, t),
+            "agents_mask": (a,), "agents_nearby_mask": (a,), "agent_future": (a, t, 3), "agent_future_mask": (a, t),
             "map_classes": (m,), "map_mask": (m,), "command": (), "scene": (), "seed": (), "time_s": (),
         }
         for name, shape in expected.items():
             if getattr(self, name).shape != shape:
                 raise ValueError(f"DrivingSample.{name}: expected shape {shape}, got {getattr(self, name).shape}")
+        if (self.agents_mask & ~self.agents_nearby_mask).any():
+            raise ValueError("DrivingSample.agents_mask must be a subset of agents_nearby_mask")
         if self.raster.ndim != 3 or self.raster.dtype != np.bool_:
             raise ValueError(f"DrivingSample.raster must be (C, H, W) bool, got {self.raster.shape} {self.raster.dtype}")
         for name in ("ego_future", "ego_state", "agents", "agent_future", "map_points"):

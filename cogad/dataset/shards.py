@@ -23,7 +23,7 @@ import numpy as np
 from cogad.sim.raster import BevSpec
 from cogad.dataset.sample import SAMPLE_FIELDS, DrivingSample
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: agents_nearby_mask, causal ego_state, seed ranges
 MANIFEST_NAME = "manifest.json"
 META_NAME = "meta.json"
 RASTER_FILE = "raster_bits"

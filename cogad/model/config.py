@@ -5,7 +5,9 @@ import json
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
-from cogad.sim.raster import BevSpec
+from cogad.sim.raster import STATIC_CHANNELS, BevSpec
+
+_DEFAULT_BEV = BevSpec()
 
 
 class ConfigError(ValueError):
@@ -16,9 +18,12 @@ class ConfigError(ValueError):
 class ModelConfig:
     """Sizes and ablation switches of the CogAD network.
 
-    The raster geometry (raster_channels, raster_hw, bev_range_m) must match the dataset's BevSpec;
-    the bev_h x bev_w grid is where the BEV features live (the paper's 100 x 100 over 60 x 30 m).
-    Ablation switches follow the paper's tables; every one defaults to the full model.
+    The raster geometry (raster_channels, raster_hw, bev_x_range, bev_y_range) must match the
+    dataset's BevSpec (`for_bev` copies it); the bev_h x bev_w grid is where the BEV features live
+    (the paper's 100 x 100 over 60 x 30 m). Ablation switches follow the paper's tables; every one
+    defaults to the full model, and tests/model/test_ablations.py holds each to its meaning.
+    plan_topk: the trajectory loss also regresses the modes of the k most likely predicted intents
+    (besides the ground-truth one), so that the plan of whichever intent wins at inference is trained.
     """
 
     dim: int = 256
@@ -27,8 +32,9 @@ class ModelConfig:
     bev_w: int = 100
     bev_stages: int = 2
     raster_channels: int = 11
-    raster_hw: tuple[int, int] = (100, 100)
-    bev_range_m: tuple[float, float] = (30.0, 15.0)  # half extents x, y of the BEV [m]
+    raster_hw: tuple[int, int] = (_DEFAULT_BEV.height, _DEFAULT_BEV.width)
+    bev_x_range: tuple[float, float] = _DEFAULT_BEV.x_range  # [m] ego frame, forward
+    bev_y_range: tuple[float, float] = _DEFAULT_BEV.y_range  # [m] ego frame, left
     det_layers: int = 3
     map_layers: int = 3
     ego_layers: int = 3
@@ -48,12 +54,15 @@ class ModelConfig:
     bev_adapter: bool = True
     mode_sharing: bool = True
     bidirectional: bool = True
-    # not in the paper, which feeds no ego state: an option to measure what the speed adds
-    ego_speed_input: bool = False
+    plan_topk: int = 3
+    # not in the paper, which feeds no ego state: BEVFormer's CAN-bus input (speed, acceleration,
+    # yaw rate added to the BEV), an option beside the paper's setting
+    ego_motion_input: bool = False
 
     @property
     def modes(self) -> int:
-        """Trajectory modes per intent (1 in the 'no trajectory uncertainty' ablation)."""
+        """The ego's trajectory modes per intent (1 in the 'no trajectory uncertainty' ablation, which
+        is about planning: motion forecasting keeps its num_modes modes)."""
         return self.num_modes if self.trajectory_uncertainty else 1
 
     @property
@@ -63,7 +72,7 @@ class ModelConfig:
     def validate(self) -> None:
         positive = ("dim", "heads", "bev_h", "bev_w", "raster_channels", "det_layers", "map_layers", "ego_layers",
                     "agent_queries", "agent_classes", "map_elements", "map_points", "map_classes", "num_intents",
-                    "num_modes", "future_steps")
+                    "num_modes", "future_steps", "plan_topk")
         for name in positive:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -72,16 +81,34 @@ class ModelConfig:
             raise ConfigError(f"ModelConfig.dim ({self.dim}) must be a multiple of heads ({self.heads}) and of 8")
         if self.map_points < 2:
             raise ConfigError(f"ModelConfig.map_points must be >= 2 (a polyline), got {self.map_points}")
-        if len(self.raster_hw) != 2 or len(self.bev_range_m) != 2:
-            raise ConfigError("ModelConfig.raster_hw and bev_range_m take two values each")
+        if len(self.raster_hw) != 2 or len(self.bev_x_range) != 2 or len(self.bev_y_range) != 2:
+            raise ConfigError("ModelConfig.raster_hw, bev_x_range and bev_y_range take two values each")
+        if not (self.bev_x_range[0] < 0 < self.bev_x_range[1] and self.bev_y_range[0] < 0 < self.bev_y_range[1]):
+            raise ConfigError(f"ModelConfig: the BEV must contain the ego, got x {self.bev_x_range}, y {self.bev_y_range}")
+
+    def for_bev(self, spec: BevSpec) -> "ModelConfig":
+        """This config reading rasters of the given geometry."""
+        return replace(self, raster_channels=spec.num_channels, raster_hw=(spec.height, spec.width),
+                       bev_x_range=tuple(spec.x_range), bev_y_range=tuple(spec.y_range))
+
+    def bev_spec(self) -> BevSpec:
+        """The raster geometry this network reads. The history frames are 0.1 s apart, newest at t0
+        (the data engine's BevSpec default); their count follows from the channels."""
+        frames = (self.raster_channels - len(STATIC_CHANNELS)) // 2
+        history = tuple(round(0.1 * k, 1) for k in reversed(range(frames)))
+        spec = BevSpec(x_range=tuple(self.bev_x_range), y_range=tuple(self.bev_y_range), height=self.raster_hw[0],
+                       width=self.raster_hw[1], history_s=history)
+        self.check_against(spec)
+        return spec
 
     def check_against(self, spec: BevSpec) -> None:
         """Raise ConfigError when the dataset's raster is not what this network reads."""
-        expected = (spec.num_channels, (spec.height, spec.width), (spec.x_range[1], spec.y_range[1]))
-        actual = (self.raster_channels, tuple(self.raster_hw), tuple(self.bev_range_m))
+        expected = (spec.num_channels, (spec.height, spec.width), tuple(spec.x_range), tuple(spec.y_range))
+        actual = (self.raster_channels, tuple(self.raster_hw), tuple(self.bev_x_range), tuple(self.bev_y_range))
         if expected != actual:
-            raise ConfigError(f"the dataset's raster (channels, (H, W), half range) is {expected} but the model "
-                              f"expects {actual}; use a dataset made with the same BevSpec or a matching config")
+            raise ConfigError(f"the dataset's raster (channels, (H, W), x range, y range) is {expected} but the model "
+                              f"expects {actual}; use a dataset made with the same BEV (cogad data generate --bev) "
+                              f"or a checkpoint trained on it")
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -91,7 +118,8 @@ class ModelConfig:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
-            raise ConfigError(f"unknown ModelConfig keys {unknown}; valid keys: {sorted(known)}")
+            raise ConfigError(f"unknown ModelConfig keys {unknown}; valid keys: {sorted(known)} (a checkpoint "
+                              f"from an older version of this project must be retrained)")
         cleaned = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
         config = cls(**cleaned)
         config.validate()
@@ -119,10 +147,10 @@ def paper_config(**overrides) -> ModelConfig:
 
 
 def small_config(**overrides) -> ModelConfig:
-    """Sized to train on 2 CPU cores in about an hour and run under 30 ms: 64-d, 25 x 25 BEV, one
-    decoder layer per transformer, 16 agent queries (our scenes show at most 7 agents in view) and
-    40 x 10 map queries (at most 38 elements in view). Intents and modes stay the paper's 30 x 6."""
-    values = dict(dim=64, heads=4, bev_h=25, bev_w=25, bev_stages=1, det_layers=1, map_layers=1, ego_layers=1,
+    """Sized to train on 2 CPU cores in about two hours and run under 30 ms: 64-d, a 30 x 20 BEV grid
+    (about 4 m x 2.4 m cells over the default raster), one decoder layer per transformer, 16 agent
+    queries and 40 x 10 map queries. Intents and modes stay the paper's 30 x 6."""
+    values = dict(dim=64, heads=4, bev_h=30, bev_w=20, bev_stages=1, det_layers=1, map_layers=1, ego_layers=1,
                   agent_queries=16, map_elements=40, map_points=10)
     values.update(overrides)
     return paper_config(**values)

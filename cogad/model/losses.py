@@ -93,6 +93,14 @@ def _constraint_loss(out: PlanOutput, plans: torch.Tensor, weights: LossWeights)
             + weights.direction * lane_direction_loss(plans, points, lanes))
 
 
+def _plan_wta(out: PlanOutput, batch_index: torch.Tensor, intent: torch.Tensor, future: torch.Tensor,
+              future_mask: torch.Tensor, weight: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Winner-takes-all over the modes of one intent per sample (B,); weight (B,) scales each sample."""
+    reg, cls, _ = winner_takes_all(out.trajectories[batch_index, intent], out.mode_logits[batch_index, intent],
+                                   future, future_mask, weight)
+    return reg, cls
+
+
 def compute_losses(model: CogAD, out: PlanOutput, batch: DrivingBatch, weights: LossWeights = LossWeights()) -> LossTerms:
     cfg = model.config
     det, det_matches = detection_loss(out.detections, batch.agents, batch.agents_mask)
@@ -109,11 +117,21 @@ def compute_losses(model: CogAD, out: PlanOutput, batch: DrivingBatch, weights: 
         else out.intent_logits.sum() * 0.0
 
     # WTA among the modes of the ground-truth intent (the anchor nearest to the future), as the paper
-    # trains the trajectory level conditioned on the grounded intent
+    # trains the trajectory level conditioned on the grounded intent; and among the modes of each of
+    # the plan_topk intents the network ranks highest, weighted by its (detached) probability, so that
+    # an intent likely to win at inference has learnt to reach the true future from its anchor. The
+    # weight keeps the early, near-uniform intents from pulling every anchor's modes far away.
     batch_index = torch.arange(batch.batch_size, device=future.device)
     gt_intent_modes = out.trajectories[batch_index, intent_label]  # (B, M, T, 2)
-    plan_reg, plan_cls, _ = winner_takes_all(gt_intent_modes, out.mode_logits[batch_index, intent_label], future,
-                                             future_mask)
+    plan_reg, plan_cls = _plan_wta(out, batch_index, intent_label, future, future_mask)
+    topk = min(cfg.plan_topk, out.intent_logits.shape[1] - 1) if cfg.intent_uncertainty else 0
+    if topk > 0:
+        probs, ranked = out.intent_probs.detach().topk(topk, dim=1)  # (B, k)
+        for k in range(topk):
+            # where the k-th ranked intent is the ground truth it is already counted
+            weight = probs[:, k] * (ranked[:, k] != intent_label)
+            reg_k, cls_k = _plan_wta(out, batch_index, ranked[:, k], future, future_mask, weight)
+            plan_reg, plan_cls = plan_reg + reg_k, plan_cls + cls_k
     # constraints on every mode of the grounded intent, so that no candidate learns to collide
     constraint = _constraint_loss(out, gt_intent_modes, weights)
     total = (weights.map * mapping + weights.det * det + weights.motion * motion + weights.intent * intent

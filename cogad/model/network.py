@@ -1,11 +1,12 @@
 """The CogAD network assembled from its packages: hierarchical perception, then intent-level and
 trajectory-level planning (paper, Method).
 
-    raster -> BEV encoder -> F_bev -> three adapters (agent, map, ego)
+    raster -> BEV encoder -> F_bev (+ the CAN-bus embedding with the ego-motion option)
+      -> three adapters (agent, map, ego)
       agent adapter -> DetTransformer -> I_agent ; map adapter -> MapTransformer -> I_map
-      ego adapter   -> IntentPlanner (Q_ego = E_ego + E_cmd + E_intent) -> I_ego, intent logits
-      (I_ego, I_agent, I_map) -> CrossTaskInteraction (shared mode embeddings) -> trajectory head,
-      motion head
+      ego adapter   -> IntentPlanner (Q_ego = E_ego + E_cmd + E_intent, Ego Transformer) -> I_ego
+      (I_ego, I_agent, I_map) -> CrossTaskInteraction (shared mode embeddings)
+      -> intent head (scores each anchor), trajectory head (each anchor's modes), motion head
 """
 from __future__ import annotations
 
@@ -15,10 +16,11 @@ import torch
 from torch import nn
 
 from cogad.model.config import ModelConfig
-from cogad.intent_planner.ego_planner import IntentPlanner
+from cogad.intent_planner.ego_planner import IntentHead, IntentPlanner
 from cogad.intent_planner.sampling import InferenceMode, select_plan
 from cogad.perception.bev_encoder import BevAdapter, RasterBevEncoder, flatten_bev
 from cogad.perception.detection import DetTransformer, Detections
+from cogad.perception.ego_motion import EgoMotionEncoder
 from cogad.perception.mapping import MapElements, MapTransformer
 from cogad.trajectory_planner.heads import MotionHead, TrajectoryHead
 from cogad.trajectory_planner.interaction import CrossTaskInteraction
@@ -31,7 +33,7 @@ class PlanOutput:
     intent_logits: (B, I) over the intent anchors; anchors: (I, T, 2) [m].
     trajectories: (B, I, M, T, 2) [m] every intent's M modes; mode_logits: (B, I, M).
     detections: agent boxes, headings, speeds, class logits, features (B, Q, ...).
-    forecasts: (B, Q, M, T, 2) [m] each detected agent's future modes; forecast_logits: (B, Q, M).
+    forecasts: (B, Q, N, T, 2) [m] each detected agent's N future modes; forecast_logits: (B, Q, N).
     map: map polylines (B, E, P, 2) [m] with class logits.
     """
 
@@ -65,8 +67,9 @@ class PlanOutput:
     def validate(self) -> None:
         b, i, m, t, _ = self.trajectories.shape
         q = self.detections.boxes.shape[1]
+        n = self.forecasts.shape[2]  # motion modes: as many as the ego's, or more when the ego has one
         expected = {"intent_logits": (b, i), "anchors": (i, t, 2), "mode_logits": (b, i, m),
-                    "forecasts": (b, q, m, t, 2), "forecast_logits": (b, q, m)}
+                    "forecasts": (b, q, n, t, 2), "forecast_logits": (b, q, n)}
         for name, shape in expected.items():
             if tuple(getattr(self, name).shape) != shape:
                 raise ValueError(f"PlanOutput.{name}: expected {shape}, got {tuple(getattr(self, name).shape)}")
@@ -81,48 +84,60 @@ class CogAD(nn.Module):
         config.validate()
         self.config = config
         c = config
-        xy_scale = tuple(c.bev_range_m)
+        extent = (tuple(c.bev_x_range), tuple(c.bev_y_range))
         self.bev_encoder = RasterBevEncoder(c.raster_channels, c.dim, c.bev_h, c.bev_w, c.bev_stages, tuple(c.raster_hw))
+        self.ego_motion = EgoMotionEncoder(c.dim) if c.ego_motion_input else None
         self.agent_adapter = BevAdapter(c.dim, c.bev_adapter)
         self.map_adapter = BevAdapter(c.dim, c.bev_adapter)
         # without BEV interaction the ego queries never read the BEV, so they need no adapter
         self.ego_adapter = BevAdapter(c.dim, c.bev_adapter) if c.bev_interaction else None
-        self.detector = DetTransformer(c.dim, c.heads, c.det_layers, c.agent_queries, c.agent_classes, xy_scale)
-        self.mapper = MapTransformer(c.dim, c.heads, c.map_layers, c.map_elements, c.map_points, c.map_classes, xy_scale)
+        self.detector = DetTransformer(c.dim, c.heads, c.det_layers, c.agent_queries, c.agent_classes, *extent)
+        self.mapper = MapTransformer(c.dim, c.heads, c.map_layers, c.map_elements, c.map_points, c.map_classes, *extent)
         self.intent_planner = IntentPlanner(c.dim, c.heads, c.ego_layers, c.num_intents, c.future_steps,
-                                            c.intent_uncertainty, c.bev_interaction, c.ego_speed_input)
-        self.interaction = CrossTaskInteraction(c.dim, c.heads, c.modes, c.mode_sharing, c.instance_interaction,
-                                                c.bidirectional)
+                                            c.intent_uncertainty, c.bev_interaction)
+        self.interaction = CrossTaskInteraction(c.dim, c.heads, c.modes, c.num_modes, c.mode_sharing,
+                                                c.instance_interaction, c.bidirectional)
+        self.intent_head = IntentHead(c.dim, c.intent_uncertainty)
         self.trajectory_head = TrajectoryHead(c.dim, c.future_steps, c.modes)
-        self.motion_head = MotionHead(c.dim, c.future_steps, c.modes)
+        self.motion_head = MotionHead(c.dim, c.future_steps, c.num_modes)
 
     @property
     def anchors(self):
         return self.intent_planner.anchors
 
-    def forward(self, raster: torch.Tensor, command: torch.Tensor, ego_speed: torch.Tensor | None = None) -> PlanOutput:
-        """raster (B, C, H, W) float in [0, 1]; command (B,) long Command; ego_speed (B,) [m/s] only
-        with config.ego_speed_input."""
+    def forward(self, raster: torch.Tensor, command: torch.Tensor, ego_motion: torch.Tensor | None = None) -> PlanOutput:
+        """raster (B, C, H, W) float in [0, 1]; command (B,) long Command; ego_motion (B, 3) [speed m/s,
+        acceleration m/s^2, yaw rate rad/s], required with config.ego_motion_input and refused without."""
         c = self.config
         if raster.ndim != 4 or raster.shape[1] != c.raster_channels or tuple(raster.shape[-2:]) != tuple(c.raster_hw):
             raise ValueError(f"CogAD expects a raster (B, {c.raster_channels}, {c.raster_hw[0]}, {c.raster_hw[1]}), "
                              f"got {tuple(raster.shape)}")
         bev = self.bev_encoder(raster)
+        if self.ego_motion is not None:
+            if ego_motion is None:
+                raise ValueError("this network reads the ego motion (ego_motion_input): pass ego_motion (B, 3)")
+            bev = self.ego_motion(bev, ego_motion)
+        elif ego_motion is not None:
+            raise ValueError("this network is the paper's setting and reads no ego state; pass ego_motion=None")
         detections = self.detector(flatten_bev(self.agent_adapter(bev)))
         map_elements = self.mapper(flatten_bev(self.map_adapter(bev)))
         ego_bev = self.ego_adapter(bev) if self.ego_adapter is not None else bev
-        intent = self.intent_planner(flatten_bev(ego_bev), command, ego_speed)
+        intent = self.intent_planner(flatten_bev(ego_bev), command)
         fused = self.interaction(intent.ego_instances, detections.features, map_elements.features)
+        intent_logits = self.intent_head(fused.ego)
         trajectories, mode_logits = self.trajectory_head(fused.ego, intent.anchors)
         # forecasts start from the detected centres, which the motion loss must not move
         forecasts, forecast_logits = self.motion_head(fused.motion, detections.boxes[..., :2].detach())
-        return PlanOutput(intent.intent_logits, intent.anchors, trajectories, mode_logits, detections, forecasts,
+        return PlanOutput(intent_logits, intent.anchors, trajectories, mode_logits, detections, forecasts,
                           forecast_logits, map_elements)
 
+    def ego_motion_of(self, batch) -> torch.Tensor | None:
+        """The batch's CAN-bus signals (B, 3) when this network reads them, else None."""
+        return batch.ego_state[:, :3] if self.config.ego_motion_input else None
+
     def run(self, batch) -> PlanOutput:
-        """Forward on a DrivingBatch, passing the ego speed only where the config asks for it."""
-        speed = batch.ego_state[:, 0] if self.config.ego_speed_input else None
-        return self(batch.raster, batch.command, speed)
+        """Forward on a DrivingBatch, passing the ego motion only where the config asks for it."""
+        return self(batch.raster, batch.command, self.ego_motion_of(batch))
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())

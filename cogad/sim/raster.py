@@ -31,12 +31,18 @@ class BevSpec:
     The raster is (C, height, width): row 0 is the front edge (x = x_max), column 0 the left edge
     (y = y_max), so an image viewer shows it with forward up and left to the left.
     history_s: past times [s] of the sensor frames, oldest first, each a multiple of 0.1 s.
+
+    The default is sized for highway-env's roads: 100 m ahead covers the 3 s future at 30 m/s (90 m)
+    and an own-lane leader at IDM's desired gap (41-55 m at 20-30 m/s); 20 m behind shows the
+    closing traffic; 24 m to each side holds a junction turn's 3 s path. 0.8 m x 0.5 m pixels keep the
+    raster at 14 400 pixels, 1.44 times the paper's 100 x 100. `BEV_PRESETS["paper"]` is the paper's
+    60 m x 30 m centred on the ego.
     """
 
-    x_range: tuple[float, float] = (-30.0, 30.0)
-    y_range: tuple[float, float] = (-15.0, 15.0)
-    height: int = 100
-    width: int = 100
+    x_range: tuple[float, float] = (-20.0, 100.0)
+    y_range: tuple[float, float] = (-24.0, 24.0)
+    height: int = 150
+    width: int = 96
     history_s: tuple[float, ...] = (0.3, 0.2, 0.1, 0.0)
 
     @classmethod
@@ -90,6 +96,19 @@ class BevSpec:
         x = self.x_range[1] - (np.arange(self.height) + 0.5) * rx
         y = self.y_range[1] - (np.arange(self.width) + 0.5) * ry
         return np.stack(np.meshgrid(x, y, indexing="ij"), axis=-1)
+
+
+BEV_PRESETS = {
+    "highway": BevSpec(),
+    # the paper's BEV (nuScenes practice): 60 m x 30 m centred on the ego, 100 x 100 cells
+    "paper": BevSpec(x_range=(-30.0, 30.0), y_range=(-15.0, 15.0), height=100, width=100),
+}
+
+
+def bev_preset(name: str) -> BevSpec:
+    if name not in BEV_PRESETS:
+        raise ValueError(f"unknown BEV preset {name!r}; choose one of {sorted(BEV_PRESETS)}")
+    return BEV_PRESETS[name]
 
 
 @dataclass(frozen=True)

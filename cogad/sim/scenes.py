@@ -78,8 +78,15 @@ def _roundabout_expert(env):
 
 
 def _intersection_expert(env):
-    expert = _idm_expert(env, route=list(env.vehicle.route) if getattr(env.vehicle, "route", None) else None)
+    """intersection-v0 fixes the ego's destination to "o1" (a left turn) in its default config, so
+    the route is drawn here instead: left, straight or right with equal odds."""
+    expert = _idm_expert(env)
+    expert.plan_route_to(INTERSECTION_EXITS[int(env.np_random.integers(len(INTERSECTION_EXITS)))])
     return expert
+
+
+# from the south approach (o0): o1 is a left turn, o2 straight on, o3 a right turn
+INTERSECTION_EXITS = ("o1", "o2", "o3")
 
 
 def _exit_expert(env):

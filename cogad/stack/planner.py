@@ -88,11 +88,20 @@ class SafePlan:
     output: PlanOutput
 
 
+def ego_motion(ego: EgoState) -> tuple[float, float, float]:
+    """The CAN-bus signals (speed m/s, acceleration m/s^2, yaw rate rad/s) of an EgoState, in the
+    order of the dataset's ego_state."""
+    return (float(ego.speed), float(ego.accel), float(ego.curvature * ego.speed))
+
+
 class NetworkPlanner:
     """The network plus the safety layer, set up once, called once per tick."""
 
     def __init__(self, model: CogAD, safety: SafetyLayer | None = None, inference_mode: str = "deterministic",
-                 temperature: float = 1.0, seed: int = 0, sensor_occupancy: bool = True, bev_spec: BevSpec = BevSpec()):
+                 temperature: float = 1.0, seed: int = 0, sensor_occupancy: bool = True,
+                 bev_spec: BevSpec | None = None):
+        """bev_spec: the geometry of the rasters it will be given (default: the one the network reads)."""
+        bev_spec = model.config.bev_spec() if bev_spec is None else bev_spec
         model.config.check_against(bev_spec)
         self.model = model.eval()
         self.sensor_occupancy, self.bev_spec = sensor_occupancy, bev_spec
@@ -103,7 +112,7 @@ class NetworkPlanner:
         self.generator = torch.Generator().manual_seed(seed)
         # the first forward pass allocates and picks kernels (~1 s); pay it here, not in the first tick
         c = self.model.config
-        self.network(np.zeros((c.raster_channels, *c.raster_hw), np.float32), 2, 10.0)
+        self.network(np.zeros((c.raster_channels, *c.raster_hw), np.float32), 2, EgoState(speed=10.0))
 
     def reset(self) -> None:
         """A fresh start (a new episode): the sampling generator reseeded, the safety layer's warm
@@ -117,17 +126,18 @@ class NetworkPlanner:
         return cls(model, **kwargs)
 
     @torch.no_grad()
-    def network(self, raster: np.ndarray, command: int, speed: float) -> PlanOutput:
-        """raster (C, H, W) bool or float -> PlanOutput of a batch of one."""
+    def network(self, raster: np.ndarray, command: int, ego: EgoState) -> PlanOutput:
+        """raster (C, H, W) bool or float -> PlanOutput of a batch of one. The ego's motion reaches
+        the network only when it was trained with the ego-motion option."""
         x = torch.as_tensor(np.asarray(raster, dtype=np.float32))[None]
         cmd = torch.tensor([int(command)])
-        ego_speed = torch.tensor([float(speed)]) if self.model.config.ego_speed_input else None
-        return self.model(x, cmd, ego_speed)
+        motion = torch.tensor([ego_motion(ego)], dtype=torch.float32) if self.model.config.ego_motion_input else None
+        return self.model(x, cmd, motion)
 
-    def propose(self, raster: np.ndarray, command: int, speed: float) -> Proposal:
+    def propose(self, raster: np.ndarray, command: int, ego: EgoState) -> Proposal:
         """The network alone: its output and its plan under the inference mode."""
         start = time.perf_counter()
-        out = self.network(raster, command, speed)
+        out = self.network(raster, command, ego)
         intent, mode, traj = out.select(self.mode, self.temperature, self.generator)
         return Proposal(traj[0].numpy().astype(float), int(intent[0]), int(mode[0]), out, time.perf_counter() - start)
 
@@ -135,7 +145,7 @@ class NetworkPlanner:
              agents: PredictedAgents | None = None, previous: Trajectory | None = None,
              lane: np.ndarray | None = None) -> SafePlan:
         """One tick: propose, then safe_handoff (see there for agents, previous and lane)."""
-        proposal = self.propose(raster, command, ego.speed)
+        proposal = self.propose(raster, command, ego)
         tick = safe_handoff(self.safety, proposal.output, raster, ego, self.bev_spec, self.sensor_occupancy,
                             boundaries=boundaries, agents=agents, previous=previous, lane=lane)
         timings = {**tick.handoff.timings_s, "network": proposal.network_s, "safety_inputs": tick.inputs_s}

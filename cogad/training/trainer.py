@@ -133,6 +133,13 @@ def validate_model(model: CogAD, loader: DataLoader, device: torch.device) -> di
     return result
 
 
+def training_futures(dataset: DrivingDataset) -> torch.Tensor:
+    """The complete ego futures (N, T, 2) [m] of a split: what the anchors are clustered from."""
+    futures = np.asarray(dataset.reader.column("ego_future"))[..., :2]
+    complete = np.asarray(dataset.reader.column("ego_future_mask")).all(-1)
+    return torch.as_tensor(futures[complete], dtype=torch.float32)
+
+
 def _param_groups(model: CogAD, config: TrainConfig) -> list[dict]:
     anchor_params = list(model.anchors.parameters())
     anchor_ids = {id(p) for p in anchor_params}
@@ -186,6 +193,8 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
             step, start_epoch = int(state["step"]), int(state["epoch"])
             history = [dict(zip(state["history_keys"], row)) for row in state["history"].tolist()]
             torch.set_rng_state(state["torch_rng"])
+    if step == 0 and model_config.intent_uncertainty:
+        model.anchors.initialise_from(training_futures(train_set), seed=config.seed)
     batches_per_epoch = len(epoch_order(len(train_set), config.seed, 0, info, config.batch_size,
                                         config.max_samples_per_epoch))
     total_steps = batches_per_epoch * config.epochs
@@ -223,8 +232,7 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
             factor = lr_factor(step, total_steps, config.warmup_steps)
             for group in optimizer.param_groups:
                 group["lr"] = group["base_lr"] * factor
-            speed = batch.ego_state[:, 0] if model_config.ego_speed_input else None
-            out = wrapped(batch.raster, batch.command, speed)  # through the DDP wrapper, not model.run
+            out = wrapped(batch.raster, batch.command, model.ego_motion_of(batch))  # through DDP, not model.run
             terms = compute_losses(model, out, batch, weights)
             optimizer.zero_grad(set_to_none=True)
             terms.total.backward()

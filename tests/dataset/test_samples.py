@@ -59,7 +59,8 @@ def test_map_elements_are_fixed_length_and_inside_range():
     pts = sample.map_points[sample.map_mask]
     assert len(pts) == 5  # 2 centrelines, 2 boundaries, 1 divider
     assert set(sample.map_classes[sample.map_mask]) == {MapClass.CENTRELINE, MapClass.BOUNDARY, MapClass.DIVIDER}
-    assert np.all(np.abs(pts[..., 0]) <= 30.0) and np.all(np.abs(pts[..., 1]) <= 15.0)
+    assert np.all((spec.x_range[0] <= pts[..., 0]) & (pts[..., 0] <= spec.x_range[1]))
+    assert np.all((spec.y_range[0] <= pts[..., 1]) & (pts[..., 1] <= spec.y_range[1]))
     spacing = np.linalg.norm(np.diff(pts, axis=1), axis=-1)
     np.testing.assert_allclose(spacing, np.broadcast_to(spacing[:, :1], spacing.shape), rtol=1e-3)  # equal arc-length spacing
 

@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 
 import cogad.dataset.generate as generate_module
-from cogad.dataset.generate import GeneratorConfig, ShardJob, generate, plan_jobs, run_job
+from cogad.dataset.generate import GeneratorConfig, ShardJob, generate, plan_jobs, run_job, default_seed_ranges
 from cogad.dataset.keyframes import episode_samples
 from cogad.sim.raster import BevSpec
 from cogad.dataset.sample import SAMPLE_FIELDS, SampleLayout
 from cogad.sim.scenes import UnknownSceneError, make_scene, scene_spec
-from cogad.dataset.shards import DatasetError, ShardReader, stack_samples, write_shard
+from cogad.dataset.shards import SCHEMA_VERSION, DatasetError, ShardReader, stack_samples, write_shard
 from tests.dataset.synthetic import constant_velocity_log
 
-SMALL = GeneratorConfig(scenes=("merge", "intersection"), episodes={"train": 3, "val": 1, "test": 1}, episodes_per_shard=2)
+SMALL = GeneratorConfig(scenes=("merge", "intersection"), seeds=default_seed_ranges({"train": 3, "val": 1, "test": 1}), episodes_per_shard=2)
 
 
 def _files(root: Path) -> dict[str, bytes]:
@@ -26,7 +26,7 @@ def test_round_trip_through_a_shard(tmp_path):
     samples = episode_samples(constant_velocity_log(), spec, layout)
     columns = stack_samples(samples, (spec.num_channels, spec.height, spec.width))
     meta = write_shard(tmp_path / "shards/train/highway/shard-00000", columns, {"samples": len(samples), "seeds": [7], "episodes": [], "rejected": {}})
-    manifest = {"schema_version": 1, "generator": {"bev": {"height": spec.height, "width": spec.width}},
+    manifest = {"schema_version": SCHEMA_VERSION, "generator": {"bev": {"height": spec.height, "width": spec.width}},
                 "channel_names": list(spec.channel_names), "splits": {"train": {}},
                 "shards": [{"path": "shards/train/highway/shard-00000", "split": "train", "samples": meta["samples"]}]}
     (tmp_path / "manifest.json").write_text(json.dumps(manifest))
@@ -45,7 +45,7 @@ def test_same_seed_same_bytes(tmp_path):
 
 
 def test_splits_never_share_seeds(tmp_path):
-    jobs = plan_jobs(tmp_path, GeneratorConfig(episodes={"train": 50, "val": 20, "test": 20}))
+    jobs = plan_jobs(tmp_path, GeneratorConfig(seeds=default_seed_ranges({"train": 50, "val": 20, "test": 20})))
     seeds = {split: {s for j in jobs if j.split == split for s in j.seeds} for split in ("train", "val", "test")}
     assert not (seeds["train"] & seeds["val"]) and not (seeds["train"] & seeds["test"]) and not (seeds["val"] & seeds["test"])
 
@@ -77,7 +77,7 @@ def test_generate_then_resume_after_interruption(tmp_path, monkeypatch):
 
 
 def test_parallel_generation_matches_serial(tmp_path):
-    config = GeneratorConfig(scenes=("merge",), episodes={"train": 4}, episodes_per_shard=1)
+    config = GeneratorConfig(scenes=("merge",), seeds=default_seed_ranges({"train": 4}), episodes_per_shard=1)
     generate(tmp_path / "serial", config, workers=1, progress=False)
     generate(tmp_path / "parallel", config, workers=2, progress=False)
     assert _files(tmp_path / "serial") == _files(tmp_path / "parallel")
@@ -93,7 +93,7 @@ def test_rejected_episodes_are_kept_out_and_counted(tmp_path, monkeypatch):
         return log
 
     monkeypatch.setattr(generate_module, "record_episode", crash_odd_seeds)
-    config = GeneratorConfig(scenes=("merge",), episodes={"train": 4}, episodes_per_shard=4)
+    config = GeneratorConfig(scenes=("merge",), seeds=default_seed_ranges({"train": 4}), episodes_per_shard=4)
     manifest = generate(tmp_path, config, workers=1, progress=False)
     assert manifest["splits"]["train"]["rejected"] == {"crash": 2}
     seeds = set(ShardReader(tmp_path, "train").column("seed").tolist())
@@ -115,7 +115,7 @@ def test_bad_density_is_refused():
 @pytest.fixture(scope="module")
 def small_dataset(tmp_path_factory):
     root = tmp_path_factory.mktemp("ds")
-    generate(root, GeneratorConfig(scenes=("merge",), episodes={"train": 2, "val": 1}, episodes_per_shard=1), workers=1, progress=False)
+    generate(root, GeneratorConfig(scenes=("merge",), seeds=default_seed_ranges({"train": 2, "val": 1}), episodes_per_shard=1), workers=1, progress=False)
     return root
 
 
@@ -160,7 +160,7 @@ def test_missing_shard_and_schema_mismatch(small_dataset, tmp_path):
 def test_resume_with_other_settings_is_refused(small_dataset, tmp_path):
     root = _copy(small_dataset, tmp_path / "ds")
     with pytest.raises(DatasetError, match="density"):
-        generate(root, GeneratorConfig(scenes=("merge",), episodes={"train": 2, "val": 1}, episodes_per_shard=1, density=2.0),
+        generate(root, GeneratorConfig(scenes=("merge",), seeds=default_seed_ranges({"train": 2, "val": 1}), episodes_per_shard=1, density=2.0),
                  workers=1, progress=False)
 
 

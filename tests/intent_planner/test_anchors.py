@@ -49,3 +49,32 @@ def test_dead_anchor_is_reseeded_onto_far_data():
     far = torch.tensor([[[100.0, 50.0], [200.0, 100.0]], [[1.0, 0.0], [2.0, 0.0]]])
     assert anchors.reseed_dead(far) == 1
     assert torch.equal(anchors.anchors[2].detach(), far[0])
+
+
+def test_initialise_from_finds_the_planted_clusters_at_once():
+    centres, data = _planted()
+    anchors = OnlineKMeansAnchors(num_anchors=5, steps=6, seed=1)
+    anchors.initialise_from(data, seed=0)
+    d = (anchors.anchors.detach()[None] - centres[:, None]).norm(dim=-1).mean(-1)
+    assert d.min(dim=1).values.max() < 0.2  # every planted centre has its anchor, without a training step
+    again = OnlineKMeansAnchors(num_anchors=5, steps=6, seed=7)
+    again.initialise_from(data, seed=0)
+    assert torch.equal(again.anchors, anchors.anchors)  # deterministic given the seed
+
+
+def test_initialise_from_reaches_highway_futures():
+    # futures at 30 m/s end at 90 m, beyond any random initial anchor
+    t = torch.arange(1, 7, dtype=torch.float32) * 0.5
+    speeds = torch.linspace(5.0, 30.0, 200)
+    futures = torch.stack([speeds[:, None] * t, torch.zeros(200, 6)], dim=-1)
+    anchors = OnlineKMeansAnchors(num_anchors=10, steps=6)
+    anchors.initialise_from(futures)
+    assert anchors.anchors[:, -1, 0].max() > 80.0
+    assert anchors.assign(futures).unique().numel() == 10
+
+
+def test_initialise_from_refuses_too_few_futures():
+    import pytest
+
+    with pytest.raises(ValueError, match="at least 5 futures"):
+        OnlineKMeansAnchors(num_anchors=5, steps=6).initialise_from(torch.zeros(3, 6, 2))

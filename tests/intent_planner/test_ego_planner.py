@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from cogad.intent_planner.ego_planner import IntentPlanner, intent_grounding_loss
+from cogad.intent_planner.ego_planner import IntentHead, IntentPlanner, intent_grounding_loss
 
 
 @pytest.mark.parametrize("intent_uncertainty, bev_interaction", [(True, True), (False, True), (True, False)])
@@ -10,18 +10,20 @@ def test_intent_planner_contract(intent_uncertainty, bev_interaction):
     planner = IntentPlanner(32, 4, 1, num_intents=7, steps=6, intent_uncertainty=intent_uncertainty,
                             bev_interaction=bev_interaction)
     tokens = torch.randn(3, 20, 32, requires_grad=True)
+    head = IntentHead(32, intent_uncertainty)
     out = planner(tokens, torch.tensor([0, 1, 2]))
     intents = 7 if intent_uncertainty else 1
-    assert out.ego_instances.shape == (3, intents, 32) and out.intent_logits.shape == (3, intents)
+    logits = head(out.ego_instances[:, :, None].expand(-1, -1, 4, -1))  # 4 modes per intent
+    assert out.ego_instances.shape == (3, intents, 32) and logits.shape == (3, intents)
     assert out.anchors.shape == (intents, 6, 2)
     futures = torch.randn(3, 6, 2) * 10
     kloss, labels = planner.anchors.kmeans_loss(futures)
     loss = kloss + out.ego_instances.pow(2).mean()
     if intent_uncertainty:
-        loss = loss + intent_grounding_loss(out.intent_logits, labels)
+        loss = loss + intent_grounding_loss(logits, labels)
     assert torch.isfinite(loss)
     loss.backward()
-    missing = [n for n, p in planner.named_parameters() if p.grad is None]
+    missing = [n for module in (planner, head) for n, p in module.named_parameters() if p.grad is None]
     assert not missing, missing
     if intent_uncertainty:  # every anchor gets its own query
         assert not torch.allclose(out.ego_instances[:, 0], out.ego_instances[:, 1])
@@ -32,7 +34,22 @@ def test_command_changes_the_ego_query():
     planner = IntentPlanner(32, 4, 1, num_intents=5, steps=6).eval()
     tokens = torch.randn(1, 10, 32).expand(3, -1, -1)
     out = planner(tokens, torch.tensor([0, 1, 2]))
-    assert not torch.allclose(out.intent_logits[0], out.intent_logits[1])
+    assert not torch.allclose(out.ego_instances[0], out.ego_instances[1])
+
+
+def test_the_intent_head_scores_each_anchor_from_its_best_mode():
+    torch.manual_seed(0)
+    head = IntentHead(16)
+    instances = torch.randn(2, 5, 3, 16)
+    logits = head(instances)
+    assert logits.shape == (2, 5)
+    # the same instances in another anchor order give the same scores in that order
+    order = torch.tensor([4, 2, 0, 1, 3])
+    assert torch.allclose(head(instances[:, order]), logits[:, order])
+    # the max-pool over modes: a mode that is never the maximum does not move the score
+    lowered = instances.clone()
+    lowered[:, :, 0] = instances.min(dim=2).values - 1.0
+    assert torch.allclose(head(lowered), head(lowered.max(dim=2, keepdim=True).values))
 
 
 def test_intent_grounding_loss_masks_invalid_rows():

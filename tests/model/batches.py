@@ -35,8 +35,8 @@ def random_batch(config: ModelConfig, batch: int = 2, agents: int = 5, elements:
     map_mask[:, :4] = True
     return DrivingBatch(
         raster=raster, command=torch.randint(0, 3, (batch,), generator=gen), ego_future=ego_future,
-        ego_future_mask=torch.ones(batch, t, dtype=torch.bool), ego_state=torch.stack([speed, torch.zeros(batch), torch.zeros(batch)], 1),
-        agents=agent_rows, agents_mask=agents_mask, agent_future=agent_future,
+        ego_future_mask=torch.ones(batch, t, dtype=torch.bool), ego_state=torch.stack([speed, torch.randn(batch, generator=gen), 0.1 * torch.randn(batch, generator=gen)], 1),
+        agents=agent_rows, agents_mask=agents_mask, agents_nearby_mask=agents_mask.clone(), agent_future=agent_future,
         agent_future_mask=torch.ones(batch, agents, t, dtype=torch.bool), map_points=map_points,
         map_classes=torch.randint(0, 3, (batch, elements), generator=gen), map_mask=map_mask,
         scene=torch.zeros(batch, dtype=torch.long), seed=torch.zeros(batch, dtype=torch.long), time_s=torch.zeros(batch))
@@ -46,7 +46,7 @@ def tiny_config(**overrides) -> ModelConfig:
     """A small_config shrunk further so that a contract test runs in well under a second."""
     from cogad.model.config import small_config
 
-    values = dict(dim=32, heads=4, bev_h=10, bev_w=10, agent_queries=6, map_elements=6, map_points=5, num_intents=8,
-                  num_modes=3)
+    values = dict(dim=32, heads=4, bev_h=12, bev_w=8, raster_hw=(48, 32), agent_queries=6, map_elements=6, map_points=5,
+                  num_intents=8, num_modes=3)
     values.update(overrides)
     return small_config(**values)

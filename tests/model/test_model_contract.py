@@ -13,14 +13,13 @@ def _check_contract(config: ModelConfig, batch_size: int = 2):
     torch.manual_seed(0)
     model = CogAD(config)
     batch = random_batch(config, batch_size)
-    speed = batch.ego_state[:, 0] if config.ego_speed_input else None
-    out = model(batch.raster, batch.command, speed)
+    out = model.run(batch)
     out.validate()
     b, i, m, t = batch_size, config.intents, config.modes, config.future_steps
     assert out.trajectories.shape == (b, i, m, t, 2)
     assert out.intent_probs.shape == (b, i) and torch.allclose(out.intent_probs.sum(-1), torch.ones(b))
     assert out.mode_probs.shape == (b, i, m)
-    assert out.forecasts.shape == (b, config.agent_queries, m, t, 2)
+    assert out.forecasts.shape == (b, config.agent_queries, config.num_modes, t, 2)
     assert out.map.points.shape == (b, config.map_elements, config.map_points, 2)
     assert out.detections.scores.shape == (b, config.agent_queries)
     terms = compute_losses(model, out, batch)
@@ -53,23 +52,35 @@ def test_ablation_shapes_follow_the_switches():
     assert _check_contract(tiny_config(trajectory_uncertainty=False)).trajectories.shape[2] == 1
 
 
-def test_ego_speed_option_changes_the_plan_and_is_required():
-    config = tiny_config(ego_speed_input=True)
+def test_ego_motion_option_changes_the_plan_and_is_required():
+    config = tiny_config(ego_motion_input=True)
     _check_contract(config)
     model = CogAD(config).eval()
     batch = random_batch(config)
     with torch.no_grad():
-        slow = model(batch.raster, batch.command, torch.full((2,), 2.0)).trajectories
-        fast = model(batch.raster, batch.command, torch.full((2,), 25.0)).trajectories
-    assert not torch.allclose(slow, fast)
-    with pytest.raises(ValueError, match="ego_speed"):
+        slow = model(batch.raster, batch.command, torch.tensor([[2.0, 0.0, 0.0]] * 2)).trajectories
+        fast = model(batch.raster, batch.command, torch.tensor([[25.0, 0.0, 0.0]] * 2)).trajectories
+        braking = model(batch.raster, batch.command, torch.tensor([[25.0, -4.0, 0.0]] * 2)).trajectories
+        turning = model(batch.raster, batch.command, torch.tensor([[25.0, 0.0, 0.3]] * 2)).trajectories
+    assert not torch.allclose(slow, fast) and not torch.allclose(fast, braking) and not torch.allclose(fast, turning)
+    with pytest.raises(ValueError, match="ego_motion"):
         model(batch.raster, batch.command)
+    with pytest.raises(ValueError, match="non-finite"):
+        model(batch.raster, batch.command, torch.tensor([[float("nan"), 0.0, 0.0]] * 2))
+
+
+def test_the_paper_setting_refuses_an_ego_state():
+    config = tiny_config()
+    model = CogAD(config).eval()
+    batch = random_batch(config)
+    with pytest.raises(ValueError, match="reads no ego state"):
+        model(batch.raster, batch.command, batch.ego_state)
 
 
 def test_wrong_raster_is_refused_with_the_expected_shape():
     model = CogAD(tiny_config())
-    with pytest.raises(ValueError, match=r"expects a raster \(B, 11, 100, 100\)"):
-        model(torch.zeros(1, 9, 100, 100), torch.zeros(1, dtype=torch.long))
+    with pytest.raises(ValueError, match=r"expects a raster \(B, 11, 48, 32\)"):
+        model(torch.zeros(1, 9, 48, 32), torch.zeros(1, dtype=torch.long))
 
 
 def test_config_errors_name_the_field():

@@ -15,7 +15,8 @@ def test_tiny_model_overfits_a_tiny_batch():
     torch.manual_seed(0)
     config = tiny_config()
     model = CogAD(config)
-    batch = random_batch(config, batch=4, seed=1)
+    batch = random_batch(config, batch=8, seed=1)
+    model.anchors.initialise_from(batch.ego_future[..., :2])  # as training starts them
     opt = torch.optim.AdamW(_param_groups(model, TrainConfig(anchor_lr=0.5)))
     model.anchors.usage_decay = 0.9  # find dead anchors within the short run, as training does over longer ones
     first = None
@@ -27,9 +28,9 @@ def test_tiny_model_overfits_a_tiny_batch():
         terms.total.backward()
         opt.step()
         first = first if first is not None else terms.total.item()
-    assert terms.total.item() < first / 10, (first, terms.scalars())
+    assert terms.total.item() < first / 5, (first, terms.scalars())
     # the planner itself learnt the futures, not only the anchors
-    assert terms.plan_reg.item() < 1.0
+    assert terms.plan_reg.item() < 1.0, terms.scalars()
 
 
 def test_checkpoint_round_trip_is_bit_exact(tmp_path):

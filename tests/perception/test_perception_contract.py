@@ -27,8 +27,8 @@ def test_perception_contract_every_parameter_gets_gradient(adapter):
     dim = 32
     enc = RasterBevEncoder(11, dim, 16, 16)
     adapters = torch.nn.ModuleList([BevAdapter(dim, adapter) for _ in range(2)])
-    det = DetTransformer(dim, 4, 1, num_queries=8, num_classes=2, xy_scale=(30.0, 15.0))
-    mp = MapTransformer(dim, 4, 1, num_elements=6, points_per_element=10, num_classes=3, xy_scale=(30.0, 15.0))
+    det = DetTransformer(dim, 4, 1, num_queries=8, num_classes=2, x_range=(-20.0, 100.0), y_range=(-24.0, 24.0))
+    mp = MapTransformer(dim, 4, 1, num_elements=6, points_per_element=10, num_classes=3, x_range=(-20.0, 100.0), y_range=(-24.0, 24.0))
     raster = (torch.rand(2, 11, 100, 100) > 0.9).float()
     bev = enc(raster)
     assert bev.shape == (2, dim, 16, 16)
@@ -36,7 +36,8 @@ def test_perception_contract_every_parameter_gets_gradient(adapter):
     m = mp(flatten_bev(adapters[1](bev)))
     assert d.boxes.shape == (2, 8, 4) and d.logits.shape == (2, 8, 3) and d.features.shape == (2, 8, dim)
     assert m.points.shape == (2, 6, 10, 2) and m.logits.shape == (2, 6, 4)
-    assert torch.all(d.boxes[..., 0].abs() <= 30) and torch.all(m.points[..., 1].abs() <= 15)
+    for xy in (d.boxes[..., :2], m.points):  # inside the (off-centre) BEV
+        assert torch.all((xy[..., 0] >= -20) & (xy[..., 0] <= 100) & (xy[..., 1] >= -24) & (xy[..., 1] <= 24))
     agents, amask, pts, cls, mmask = _targets()
     loss = detection_loss(d, agents, amask)[0] + map_loss(m, pts, cls, mmask)[0]
     assert torch.isfinite(loss)

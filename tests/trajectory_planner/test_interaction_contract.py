@@ -11,7 +11,7 @@ from cogad.trajectory_planner.wta import winner_takes_all
 def test_interaction_and_heads_contract(mode_sharing, instance_interaction, bidirectional):
     torch.manual_seed(0)
     dim, intents, modes, agents, steps = 32, 5, 6, 4, 6
-    inter = CrossTaskInteraction(dim, 4, modes, mode_sharing, instance_interaction, bidirectional)
+    inter = CrossTaskInteraction(dim, 4, modes, modes, mode_sharing, instance_interaction, bidirectional)
     traj_head, mot_head = TrajectoryHead(dim, steps), MotionHead(dim, steps)
     ego, agt, mp = torch.randn(2, intents, dim), torch.randn(2, agents, dim), torch.randn(2, 7, dim)
     out = inter(ego, agt, mp)
@@ -34,20 +34,29 @@ def test_interaction_and_heads_contract(mode_sharing, instance_interaction, bidi
 
 def test_one_way_interaction_keeps_motion_blind_to_the_ego():
     torch.manual_seed(0)
-    inter = CrossTaskInteraction(32, 4, 3, bidirectional=False).eval()
+    inter = CrossTaskInteraction(32, 4, 3, 3, bidirectional=False).eval()
     ego, agt, mp = torch.randn(1, 2, 32), torch.randn(1, 3, 32), torch.randn(1, 4, 32)
     other_ego = torch.randn(1, 2, 32) * 3  # a random change (a constant shift would vanish in LayerNorm)
     a = inter(ego, agt, mp).motion
     b = inter(other_ego, agt, mp).motion
     assert torch.allclose(a, b, atol=1e-5)  # changing the ego does not change the agents' motion
-    both = CrossTaskInteraction(32, 4, 3, bidirectional=True).eval()
+    both = CrossTaskInteraction(32, 4, 3, 3, bidirectional=True).eval()
     assert not torch.allclose(both(ego, agt, mp).motion, both(other_ego, agt, mp).motion, atol=1e-3)
 
 
 def test_shared_modes_are_one_table():
-    inter = CrossTaskInteraction(16, 2, 6, mode_sharing=True)
-    assert inter.motion_modes is None
-    assert CrossTaskInteraction(16, 2, 6, mode_sharing=False).motion_modes.shape == (6, 16)
+    inter = CrossTaskInteraction(16, 2, 6, 6, mode_sharing=True)
+    assert inter.motion_mode_embeddings is None
+    assert CrossTaskInteraction(16, 2, 6, 6, mode_sharing=False).motion_mode_embeddings.shape == (6, 16)
+
+
+def test_a_single_ego_mode_keeps_every_motion_mode():
+    torch.manual_seed(0)
+    inter = CrossTaskInteraction(16, 2, 1, 6)
+    out = inter(torch.randn(2, 3, 16), torch.randn(2, 4, 16), torch.randn(2, 5, 16))
+    assert out.ego.shape == (2, 3, 1, 16) and out.motion.shape == (2, 4, 6, 16)
+    with pytest.raises(ValueError, match="ego_modes <= motion_modes"):
+        CrossTaskInteraction(16, 2, 7, 6)
 
 
 def test_trajectory_head_is_anchor_plus_offset():

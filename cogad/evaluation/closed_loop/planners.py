@@ -22,6 +22,7 @@ from cogad.safety.geometry import arc_length, straight_on
 from cogad.safety.handoff import Trajectory
 from cogad.safety.config import SafetyConfig
 from cogad.safety.pipeline import SafetyLayer
+from cogad.sim.raster import BevSpec
 from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE, Observation
 from cogad.stack.inputs import densify_plan
 from cogad.stack.planner import NetworkPlanner
@@ -44,10 +45,12 @@ class PlannerStep:
 
 class Planner(Protocol):
     """What the closed loop drives with. name: as listed in PLANNERS; drives_itself: the simulator's
-    own expert moves the ego (no path to track)."""
+    own expert moves the ego (no path to track); bev_spec: the raster geometry it reads (the
+    simulator renders that one)."""
 
     name: str
     drives_itself: bool
+    bev_spec: BevSpec
 
     def plan(self, obs: Observation) -> PlannerStep:
         """One tick: the path to track from this observation."""
@@ -70,6 +73,7 @@ def _extend(t: np.ndarray, x: np.ndarray, y: np.ndarray, speed: np.ndarray) -> T
 
 class ExpertPlanner:
     name = "expert"
+    bev_spec = BevSpec()  # it reads no raster; the default one is rendered
     drives_itself = True
 
     def plan(self, obs: Observation) -> PlannerStep:
@@ -78,6 +82,7 @@ class ExpertPlanner:
 
 class ConstantVelocityPlanner:
     name = "constant-velocity"
+    bev_spec = BevSpec()  # it reads no raster; the default one is rendered
     drives_itself = False
 
     def plan(self, obs: Observation) -> PlannerStep:
@@ -99,11 +104,12 @@ class CogadRawPlanner:
     drives_itself = False
 
     def __init__(self, network: NetworkPlanner):
+        self.bev_spec = network.bev_spec
         self.network = network
 
     def plan(self, obs: Observation) -> PlannerStep:
         start = time.perf_counter()
-        proposal = self.network.propose(obs.raster, obs.command, obs.ego.speed)
+        proposal = self.network.propose(obs.raster, obs.command, obs.ego)
         dense = densify_plan(proposal.raw, obs.ego.speed, HANDOFF_DT)
         path = _extend(dense.t, dense.xy[0, :, 0], dense.xy[0, :, 1], np.maximum(dense.speed[0], 0.0))
         return PlannerStep(path, proposal.raw, "raw",
@@ -119,6 +125,7 @@ class CogadSafePlanner:
     drives_itself = False
 
     def __init__(self, network: NetworkPlanner, truth_agents: bool = False, use_boundaries: bool = True):
+        self.bev_spec = network.bev_spec
         self.network = network
         self.truth_agents = truth_agents
         self.use_boundaries = use_boundaries

@@ -72,7 +72,8 @@ def run_episode(spec: EpisodeSpec, reference_distance_m: float | None = None, ma
     every tick's stage times [s] (what latency_ms summarises) and the simulator's own, under
     `simulator_observe` and `simulator_step`."""
     planner = make_planner(spec)
-    sim = HighwayEnvSimulator(spec.scene, spec.seed, spec.density, expert_drives=planner.drives_itself)
+    sim = HighwayEnvSimulator(spec.scene, spec.seed, spec.density, spec=planner.bev_spec,
+                              expert_drives=planner.drives_itself)
     controller = PurePursuit(vehicle_length=HIGHWAY_ENV_VEHICLE.length)
     trace = EpisodeTrace.empty()
     timings: dict[str, list[float]] = {}

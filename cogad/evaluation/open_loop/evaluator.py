@@ -1,7 +1,10 @@
 """Open-loop evaluation of the network on a dataset split, beside a constant-velocity baseline.
 
 For every sample: the network's plan under one of the four inference modes (deterministic by
-default), and the constant-velocity extrapolation of the true ego speed along the current heading.
+default), and two constant-velocity extrapolations along the current heading: at the true ego speed
+(the fair baseline of a network given the ego motion), and at the speed read from the raster's dash
+shift by a non-learned estimator (`raster_speed`; the fair baseline of the paper's setting, whose
+network sees only the raster).
 Both are scored under the ST-P3/VAD and the UniAD protocols (`metrics`), with intent top-1/top-3
 accuracy against the nearest-anchor label, and the perception heads' matching-based scores
 (`perception_scores`).
@@ -21,6 +24,7 @@ from cogad.dataset.sample import EgoStateColumn
 from cogad.sim.road_map import MapClass
 from cogad.evaluation.open_loop.intent import IntentAccuracy
 from cogad.evaluation.open_loop.metrics import OpenLoopInputs, open_loop_metrics
+from cogad.evaluation.open_loop.raster_speed import estimate_speeds
 from cogad.evaluation.open_loop.perception_scores import DET_THRESHOLDS_M, MAP_THRESHOLDS_M, ApAccumulator, chamfer
 from cogad.model.network import CogAD
 from cogad.stack.inputs import PLAN_DT_S, densify_plan
@@ -32,7 +36,7 @@ from cogad.safety.screening import agent_tracks, screen
 from cogad.safety.types import EgoState
 
 SAMPLE_DT = 0.1  # raw and refined plans are compared at these samples [s]
-SCHEMA = "cogad.open_loop/2"  # the layout docs/schemas.md describes
+SCHEMA = "cogad.open_loop/3"  # the layout docs/schemas.md describes
 
 
 def constant_velocity_plan(speed: np.ndarray, steps: int, dt: float) -> np.ndarray:
@@ -100,6 +104,7 @@ def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str
     loader = DataLoader(Subset(dataset, indices), batch_size=batch_size, collate_fn=collate_samples)
     generator = torch.Generator().manual_seed(seed)
     plans, truth = [], {k: [] for k in ("ego_future", "ego_future_mask", "agents", "agent_future", "agent_future_mask", "speed")}
+    raster_speeds, raster_speed_found = [], []
     intent = IntentAccuracy()
     det_ap = ApAccumulator(DET_THRESHOLDS_M)
     map_ap = {c: ApAccumulator(MAP_THRESHOLDS_M) for c in MapClass}
@@ -115,6 +120,9 @@ def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str
         if refined is not None:
             for b in range(batch.batch_size):
                 refined.add(out, b, plan[b].numpy().astype(float), batch.ego_state[b].numpy(), batch.raster[b].numpy())
+        speeds, found = estimate_speeds(batch.raster.numpy() > 0.5, dataset.reader.bev_spec)
+        raster_speeds.append(speeds)
+        raster_speed_found.append(found)
         for key in truth:
             truth[key].append((batch.ego_state[:, EgoStateColumn.SPEED] if key == "speed" else getattr(batch, key)).numpy())
         intent.add(out.intent_logits, model.anchors.assign(batch.ego_future[..., :2], batch.ego_future_mask),
@@ -134,9 +142,14 @@ def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str
     plan = np.concatenate(plans)
     steps, dt = plan.shape[1], PLAN_DT_S
     baseline = constant_velocity_plan(arrays["speed"], steps, dt)
+    estimated, found = np.concatenate(raster_speeds), np.concatenate(raster_speed_found)
+    raster_baseline = constant_velocity_plan(estimated, steps, dt)
     result = {"schema": SCHEMA, "split": split, "samples": int(len(plan)), "inference_mode": mode,
-              "seconds": seconds, "planners": {}}
-    planners = [("cogad", plan), ("constant_velocity", baseline)]
+              "seconds": seconds, "planners": {},
+              "raster_speed": {"mean_abs_error_mps": float(np.abs(estimated - arrays["speed"])[found].mean())
+                               if found.any() else float("nan"),
+                               "samples_without_dashes": int((~found).sum())}}
+    planners = [("cogad", plan), ("constant_velocity", baseline), ("constant_velocity_raster_speed", raster_baseline)]
     if refined is not None:
         planners.insert(1, ("cogad_refined", np.stack(refined.plans)))
         result["refinement"] = refined.summary()
@@ -179,6 +192,11 @@ def format_table(result: dict) -> str:
         lines.append("safety latency (median / p99 ms): " + ", ".join(
             f"{k} {v['median']:.1f}/{v['p99']:.1f}" for k, v in r["safety_latency_ms"].items()))
         lines.append("")
+    if "raster_speed" in result:
+        rs = result["raster_speed"]
+        lines.append(f"constant_velocity_raster_speed: the speed read from the dash shift, mean error "
+                     f"{rs['mean_abs_error_mps']:.2f} m/s ({rs['samples_without_dashes']} samples without dashes "
+                     f"take the split's median)")
     i = result["intent"]
     lines.append(f"intent accuracy (nearest-anchor label): top-1 {i['top1']:.3f}, top-3 {i['top3']:.3f}")
     d = result["detection"]

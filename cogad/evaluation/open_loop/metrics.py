@@ -4,8 +4,12 @@ ST-P3 / VAD: only samples whose T future steps all exist; the value at k s is th
 per-step values over the first 2k steps (at 2 Hz). UniAD: every sample, a missing step counts 0, and
 the value at k s is the one at step 2k. Collisions are box overlaps between the planned ego box and
 the ground-truth agents' future boxes; under ST-P3 a step counts only where the ground-truth ego box
-is itself collision-free, and the ego box is VAD's 4.084 x 1.85 m with its centre 0.5 m ahead of the
-waypoint, not rotated.
+is itself collision-free.
+
+The boxes are this domain's, not nuScenes': the ego is the simulator's car (5 x 2 m, centred on the
+waypoint, which is highway-env's vehicle position) turned along the planned path's heading, where
+VAD's code puts nuScenes' 4.084 x 1.85 m box 0.5 m ahead of the waypoint, unrotated; and the agents
+are every one recorded within 200 m at t0 (agents_nearby_mask), not only those inside the BEV.
 """
 from __future__ import annotations
 
@@ -15,8 +19,11 @@ import numpy as np
 
 from cogad.perception.columns import AgentColumn
 from cogad.safety.geometry import boxes_may_touch
+from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE
 
-EGO_LENGTH_M, EGO_WIDTH_M, EGO_CENTRE_AHEAD_M = 4.084, 1.85, 0.5
+EGO_LENGTH_M, EGO_WIDTH_M = HIGHWAY_ENV_VEHICLE.length, HIGHWAY_ENV_VEHICLE.width
+# below this displacement between waypoints the heading is kept from before (a stopped plan)
+HEADING_MIN_STEP_M = 0.1
 HORIZONS_S = (1, 2, 3)
 STEPS_PER_S = 2
 PROTOCOLS = ("stp3", "uniad")
@@ -46,6 +53,20 @@ def at_horizons(per_step: np.ndarray, mask: np.ndarray, protocol: str) -> dict[s
     return out
 
 
+def path_headings(plan: np.ndarray) -> np.ndarray:
+    """(N, T) heading [rad] of plans (N, T, 2) that start at the ego (origin, heading 0): the direction
+    from the previous waypoint, kept where the step is shorter than HEADING_MIN_STEP_M."""
+    previous = np.concatenate([np.zeros_like(plan[:, :1]), plan[:, :-1]], axis=1)
+    step = plan - previous
+    heading = np.zeros(plan.shape[:2])
+    last = np.zeros(len(plan))
+    for k in range(plan.shape[1]):
+        moving = np.linalg.norm(step[:, k], axis=-1) >= HEADING_MIN_STEP_M
+        last = np.where(moving, np.arctan2(step[:, k, 1], step[:, k, 0]), last)
+        heading[:, k] = last
+    return heading
+
+
 def collision_per_step(plan: np.ndarray, agents: np.ndarray, agent_future: np.ndarray,
                        agent_future_mask: np.ndarray) -> np.ndarray:
     """(N, T) bool: the ego box at each planned waypoint overlaps a ground-truth agent's box then.
@@ -53,11 +74,12 @@ def collision_per_step(plan: np.ndarray, agents: np.ndarray, agent_future: np.nd
     plan: (N, T, 2); agents: (N, A, 7) [x, y, yaw, length, width, speed, class] (sizes used);
     agent_future: (N, A, T, 3) [x, y, yaw]; agent_future_mask: (N, A, T) (missing = absent).
     """
-    centre = (plan + np.array([EGO_CENTRE_AHEAD_M, 0.0]))[:, None]  # (N, 1, T, 2), not rotated
+    centre = plan[:, None]  # (N, 1, T, 2)
+    heading = path_headings(plan)[:, None]  # (N, 1, T)
     length = agents[:, :, None, AgentColumn.LENGTH]
     width = agents[:, :, None, AgentColumn.WIDTH]
-    hit = boxes_may_touch(centre, 0.0, EGO_LENGTH_M, EGO_WIDTH_M, agent_future[..., :2], agent_future[..., 2], length,
-                          width) & agent_future_mask  # (N, A, T)
+    hit = boxes_may_touch(centre, heading, EGO_LENGTH_M, EGO_WIDTH_M, agent_future[..., :2], agent_future[..., 2],
+                          length, width) & agent_future_mask  # (N, A, T)
     return hit.any(1)
 
 

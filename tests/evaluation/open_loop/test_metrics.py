@@ -2,7 +2,9 @@
 import numpy as np
 import pytest
 
-from cogad.evaluation.open_loop.metrics import OpenLoopInputs, at_horizons, collision_per_step, open_loop_metrics
+from cogad.evaluation.open_loop.metrics import (
+    OpenLoopInputs, at_horizons, collision_per_step, open_loop_metrics, path_headings,
+)
 from cogad.evaluation.open_loop.perception_scores import average_precision, chamfer, greedy_match
 from cogad.evaluation.open_loop.evaluator import constant_velocity_plan
 
@@ -21,12 +23,27 @@ def test_l2_protocols_on_a_hand_computed_case():
         at_horizons(per_step, mask, "nuplan")
 
 
-def test_collision_uses_vads_ego_box_ahead_of_the_waypoint():
-    plan = np.array([[[10.0, 0.0]]])  # one step: the ego box spans x 8.458 .. 12.542 (centre 10.5)
+def test_collision_uses_the_simulators_car_centred_on_the_waypoint():
+    plan = np.array([[[10.0, 0.0]]])  # one step: the 5 x 2 m ego box spans x 7.5 .. 12.5
     agents = np.array([[[0, 0, 0, 4.0, 2.0, 0, 0]]], float)
-    for agent_x, hit in ((14.0, True), (14.6, False), (6.5, True), (6.4, False)):
+    for agent_x, hit in ((14.5, True), (14.6, False), (5.5, True), (5.4, False)):
         fut = np.array([[[[agent_x, 0.0, 0.0]]]])
         assert collision_per_step(plan, agents, fut, np.ones((1, 1, 1), bool))[0, 0] == hit, agent_x
+
+
+def test_the_ego_box_turns_with_the_planned_path():
+    # a plan heading 90 degrees left: the 5 m length lies along y (x -1..1), so an agent 3.2 m to the
+    # side (x 1.2..5.2) misses it, which an unrotated box (x -2.5..2.5) would hit; one ahead along y hits
+    plan = np.array([[[0.0, 5.0], [0.0, 10.0]]])
+    agents = np.array([[[0, 0, 0, 4.0, 2.0, 0, 0]]], float)
+    beside = np.array([[[[3.2, 10.0, 0.0], [3.2, 10.0, 0.0]]]])
+    ahead = np.array([[[[0.0, 13.4, np.pi / 2], [0.0, 13.4, np.pi / 2]]]])
+    mask = np.ones((1, 1, 2), bool)
+    assert not collision_per_step(plan, agents, beside, mask)[0, 1]
+    assert collision_per_step(plan, agents, ahead, mask)[0, 1]
+    assert np.allclose(path_headings(plan), np.pi / 2)
+    # a stopped plan keeps the last heading
+    assert np.allclose(path_headings(np.array([[[0.0, 5.0], [0.0, 5.0]]])), np.pi / 2)
 
 
 def test_stp3_collision_ignores_steps_where_the_recorded_ego_collides():

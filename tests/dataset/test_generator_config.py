@@ -1,0 +1,54 @@
+"""Seed ranges per split, scene balance, and the agents recorded beyond the BEV."""
+import numpy as np
+import pytest
+
+from cogad.dataset.generate import (
+    GeneratorConfig, default_seed_ranges, parse_seed_range, plan_jobs, samples_per_episode,
+)
+from cogad.dataset.keyframes import episode_samples
+from cogad.dataset.sample import SampleLayout
+from cogad.sim.raster import BevSpec
+
+from tests.dataset.synthetic import constant_velocity_log
+
+
+def test_seed_ranges_parse_and_refuse_nonsense():
+    assert parse_seed_range("2000000-2000099") == (2000000, 2000099)
+    assert parse_seed_range("17") == (17, 17)
+    for bad in ("abc", "5-3", "-3", "1-2-3", ""):
+        with pytest.raises(ValueError, match="seed range"):
+            parse_seed_range(bad)
+
+
+def test_explicit_ranges_are_recorded_exactly(tmp_path):
+    config = GeneratorConfig(scenes=("merge",), seeds={"train": (10, 14), "test": (500, 501)}, episodes_per_shard=2)
+    config.validate()
+    jobs = plan_jobs(tmp_path, config)
+    assert [job.seeds for job in jobs if job.split == "train"] == [(10, 11), (12, 13), (14,)]
+    assert [job.seeds for job in jobs if job.split == "test"] == [(500, 501)]
+
+
+def test_overlapping_splits_are_refused():
+    config = GeneratorConfig(scenes=("merge",), seeds={"train": (0, 99), "test": (50, 60)})
+    with pytest.raises(ValueError, match="overlap"):
+        config.validate()
+
+
+def test_balance_gives_shorter_scenes_more_seeds():
+    config = GeneratorConfig(scenes=("highway", "intersection"), seeds=default_seed_ranges({"train": 19}),
+                             balance_scenes=True)
+    config.validate()
+    highway, intersection = config.scene_seeds("train", "highway"), config.scene_seeds("train", "intersection")
+    assert highway == (0, 18)
+    per_episode = samples_per_episode("highway") / samples_per_episode("intersection")
+    assert intersection[1] + 1 == round(19 * per_episode)
+    assert samples_per_episode("highway") > samples_per_episode("intersection")
+
+
+def test_agents_outside_the_bev_are_kept_for_the_collision_check():
+    spec = BevSpec()
+    # an agent that stays 30 m behind: outside the BEV (20 m behind), yet recorded
+    log = constant_velocity_log(speed=10.0, agent_offset=(-30.0, 0.0), agent_speed=10.0)
+    sample = episode_samples(log, spec, SampleLayout())[0]
+    assert sample.agents_nearby_mask.sum() == 1 and sample.agents_mask.sum() == 0
+    assert np.all(sample.agent_future_mask[0])
