@@ -3,19 +3,51 @@
 A ruckig stop profile under the comfortable limits, or the emergency ones where the comfortable stop
 would collide (a hard stop has its own risks: the traffic behind); in the lane when its centre line
 is given and the ego is on it, else along the current path (its curvature held).
+
+The stop starts from the measured state: the profile from the measured acceleration (the limits
+widen to contain it, so ruckig need not clip it), the steering from the measured angle, moving
+toward the path's at most at the steering-rate limit; the path is integrated from those steering
+angles, so it is the one the car can drive. It never moves backwards: once the speed reaches zero
+the car stands, and a car that stands already stays where it is.
 """
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
 
 from cogad.safety.config import SafetyConfig
+from cogad.safety.geometry import wrap_angle
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory
 from cogad.safety.profiles import ProfileLimits, speed_profile
 from cogad.safety.stop_path import arc_path, lane_path
 from cogad.safety.types import EgoState, VehicleParams
+
+STOPPED_MPS = 0.05  # at or below this the car stands: braking holds it, nothing moves
+
+
+@dataclass(frozen=True)
+class StopCheck:
+    """What a collision check found on a stop: collides, and the first hit's time [s] and agent (the
+    caller's index), or -1."""
+
+    collides: bool
+    time_s: float = float("inf")
+    agent: int = -1
+
+
+def _monotone_profile(t: np.ndarray, v: np.ndarray, a: np.ndarray, dt: float) -> tuple[np.ndarray, ...]:
+    """s, v, a, jerk with the car standing from the first time its speed reaches zero."""
+    v = np.maximum(v, 0.0)
+    stopped = np.flatnonzero(v <= 1e-6)
+    if len(stopped):
+        v[stopped[0]:] = 0.0
+        a = a.copy()
+        a[stopped[0]:] = 0.0
+    s = np.r_[0.0, np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)]
+    return s, v, a, np.gradient(a, dt) if len(a) > 1 else np.zeros_like(a)
 
 
 class Fallback:
@@ -31,36 +63,89 @@ class Fallback:
         mark = time.perf_counter()
         brake = veh.emergency_brake if urgent else veh.max_brake
         jerk = veh.emergency_jerk if urgent else veh.max_jerk
-        limits = ProfileLimits(veh.max_speed, veh.max_accel, brake, jerk)
+        standing = ego.speed <= STOPPED_MPS
+        accel0 = 0.0 if standing else float(ego.accel)
+        # the measured acceleration is where the profile starts: widen the limits to contain it
+        limits = ProfileLimits(veh.max_speed, max(veh.max_accel, accel0), max(brake, -accel0), jerk)
         # long enough to reach the stop, and never shorter than the hand-off horizon
-        duration = max(cfg.handoff_horizon_s, ego.speed / brake + brake / jerk + max(ego.accel, 0.0) / jerk + 1.0)
-        profile = speed_profile(ego.speed, ego.accel, 0.0, limits, cfg.handoff_dt, duration)
-        if profile.ok:
-            p = profile.solution
-            t, s, v, a, j = p.t, p.s, p.v, p.a, p.jerk
-        else:  # ruckig refused: a constant deceleration stop, still finite and within braking
-            t = np.arange(int(round(duration / cfg.handoff_dt)) + 1) * cfg.handoff_dt
-            v = np.maximum(ego.speed - brake * t, 0.0)
-            s = np.r_[0.0, np.cumsum(0.5 * (v[1:] + v[:-1]) * cfg.handoff_dt)]
-            a = np.gradient(v, cfg.handoff_dt)
-            j = np.gradient(a, cfg.handoff_dt)
-            reasons = reasons + (f"fallback_profile_{profile.reason}",)
-        kappa = float(np.clip(ego.curvature, -veh.max_curvature, veh.max_curvature))
-        geometry, why = lane_path(s, lane, ego.speed) if lane is not None else (None, "")
-        if geometry is None:
-            geometry = arc_path(s, kappa)
-            reasons = reasons + ((f"fallback_{why}",) if why else ())
-        x, y, yaw, curvature = geometry
-        curvature = np.clip(curvature, -veh.max_curvature, veh.max_curvature)
-        steer = np.arctan(veh.wheelbase * curvature)
+        duration = max(cfg.handoff_horizon_s, ego.speed / brake + limits.max_brake / jerk + max(accel0, 0.0) / jerk + 1.0)
+        t = np.arange(int(round(duration / cfg.handoff_dt)) + 1) * cfg.handoff_dt
+        if standing:
+            v, a = np.zeros_like(t), np.zeros_like(t)
+            reasons = reasons + (("ego_standing",) if ego.speed > 0 or ego.accel else ())
+        else:
+            profile = speed_profile(ego.speed, accel0, 0.0, limits, cfg.handoff_dt, duration)
+            if profile.ok:
+                v, a = profile.solution.v.copy(), profile.solution.a.copy()
+            else:  # ruckig refused: a constant deceleration stop, still finite and within braking
+                v = np.maximum(ego.speed - brake * t, 0.0)
+                a = np.where(v > 0, -brake, 0.0)
+                reasons = reasons + (f"fallback_profile_{profile.reason}",)
+        s, v, a, j = _monotone_profile(t, v, a, cfg.handoff_dt)
+        reference, why = self._reference(ego, s, lane)
+        if why:
+            reasons = reasons + (f"fallback_{why}",)
+        x, y, yaw, steer = self._follow(ego, s, reference, cfg.handoff_dt)
+        curvature = np.tan(steer) / veh.wheelbase
         timings["fallback"] = time.perf_counter() - mark
         return Trajectory(t, x, y, yaw, v, a, j, curvature, steer, PlanStatus.FALLBACK,
-                          tuple(reasons), -1, tuple(verdicts), timings)
+                          tuple(reasons), -1, tuple(verdicts), timings, emergency=urgent)
+
+    def _reference(self, ego: EgoState, s: np.ndarray, lane: np.ndarray | None) -> tuple[tuple[np.ndarray, ...], str]:
+        """The path the stop follows (x, y, yaw, curvature at arc lengths s): onto the lane centre, or
+        along the current curvature; and the reason when the lane could not be used."""
+        veh = self.vehicle
+        why = ""
+        if lane is not None:
+            geometry, why = lane_path(s, lane, ego.speed)
+            if geometry is not None:
+                x, y, yaw, kappa = geometry
+                return (x, y, yaw, np.clip(kappa, -veh.max_curvature, veh.max_curvature)), ""
+        kappa = float(np.clip(ego.curvature, -veh.max_curvature, veh.max_curvature))
+        return arc_path(s, kappa), why
+
+    def _follow(self, ego: EgoState, s: np.ndarray, reference: tuple[np.ndarray, ...],
+                dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """x, y, yaw and steering of the car driving the reference from the measured steering: the
+        curvature asked is the reference's plus a critically damped correction of the lateral and
+        heading errors over a preview distance, the steering moves toward it within the rate limit,
+        and the pose is integrated step by step over the arc lengths s."""
+        veh = self.vehicle
+        ref_x, ref_y, ref_yaw, ref_kappa = reference
+        preview = max(5.0, 0.7 * ego.speed)  # [m] the errors fade over about this distance
+        k_lateral, k_heading = 1.0 / preview ** 2, 2.0 / preview
+        rate = veh.max_steer_rate * dt
+        n = len(s)
+        x, y, yaw, steer = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+        steer[0] = float(np.clip(ego.steering_angle(veh.wheelbase), -veh.max_steer, veh.max_steer))
+        for k in range(1, n):
+            ds = s[k] - s[k - 1]
+            kappa = np.tan(steer[k - 1]) / veh.wheelbase
+            heading = yaw[k - 1] + 0.5 * kappa * ds
+            x[k] = x[k - 1] + np.cos(heading) * ds
+            y[k] = y[k - 1] + np.sin(heading) * ds
+            yaw[k] = yaw[k - 1] + kappa * ds
+            normal = np.array([-np.sin(ref_yaw[k]), np.cos(ref_yaw[k])])
+            lateral = float(normal @ np.array([ref_x[k] - x[k], ref_y[k] - y[k]]))
+            wanted = ref_kappa[k] + k_lateral * lateral + k_heading * wrap_angle(ref_yaw[k] - yaw[k])
+            wanted = np.clip(np.arctan(veh.wheelbase * wanted), -veh.max_steer, veh.max_steer)
+            steer[k] = np.clip(wanted, steer[k - 1] - rate, steer[k - 1] + rate)
+        return x, y, yaw, steer
 
     def safe_stop(self, ego: EgoState, reasons: tuple[str, ...], verdicts: tuple[CandidateVerdict, ...],
-                  timings: dict, lane: np.ndarray | None, collides: Callable[[Trajectory], bool]) -> Trajectory:
-        """The comfortable stop, or the emergency one where the comfortable stop collides."""
+                  timings: dict, lane: np.ndarray | None, check: Callable[[Trajectory], StopCheck] | None) -> Trajectory:
+        """The comfortable stop, or the emergency one where the comfortable stop collides; an
+        emergency stop that still collides says so (`emergency_stop_collides`, with the time and the
+        agent). check None: the world cannot be checked, so the stop is the emergency one."""
+        if check is None:
+            return self.stop(ego, reasons + ("emergency_stop:world_unchecked",), verdicts, timings, urgent=True,
+                             lane=lane)
         stop = self.stop(ego, reasons, verdicts, timings, lane=lane)
-        if collides(stop):
-            stop = self.stop(ego, reasons + ("comfortable_stop_collides",), verdicts, timings, urgent=True, lane=lane)
+        if not check(stop).collides:
+            return stop
+        stop = self.stop(ego, reasons + ("comfortable_stop_collides",), verdicts, timings, urgent=True, lane=lane)
+        hit = check(stop)
+        if hit.collides:
+            stop = replace(stop, reasons=stop.reasons + (f"emergency_stop_collides:t={hit.time_s:.2f}s:agent={hit.agent}",))
         return stop
+

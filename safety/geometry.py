@@ -67,3 +67,14 @@ def boxes_may_touch(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width
             & (np.abs(-dx * sa + dy * ca) <= wa + lb * s + wb * c + slack)
             & (np.abs(dx * cb + dy * sb) <= lb + la * c + wa * s + slack)
             & (np.abs(-dx * sb + dy * cb) <= wb + la * s + wa * c + slack))
+
+
+def integrate_curvature(s: np.ndarray, curvature: np.ndarray, start=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x, y, yaw along arc lengths s (P,) with curvature (P,) from the pose start (x, y, yaw), by the
+    midpoint rule: the path a car drives with that curvature."""
+    ds = np.diff(s)
+    yaw = start[2] + np.r_[0.0, np.cumsum(0.5 * (curvature[1:] + curvature[:-1]) * ds)]
+    mid = 0.5 * (yaw[1:] + yaw[:-1])
+    x = start[0] + np.r_[0.0, np.cumsum(np.cos(mid) * ds)]
+    y = start[1] + np.r_[0.0, np.cumsum(np.sin(mid) * ds)]
+    return x, y, yaw

@@ -46,7 +46,8 @@ class Trajectory:
 
     t [s] from now; x, y [m]; yaw [rad]; speed [m/s]; accel [m/s^2]; jerk [m/s^3]; curvature [1/m];
     steering [rad] front wheel angle. status and reasons say what this is and why; verdicts hold one
-    entry per input candidate; timings_s the wall time of each stage."""
+    entry per input candidate; timings_s the wall time of each stage; emergency: a stop under the
+    emergency limits (Apollo's is_estop)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -63,6 +64,7 @@ class Trajectory:
     verdicts: tuple[CandidateVerdict, ...] = ()
     timings_s: dict[str, float] = field(default_factory=dict)
     age_s: float = 0.0  # how long ago the plan was made (> 0 only for a stitched previous plan)
+    emergency: bool = False
 
     @property
     def duration(self) -> float:
@@ -112,7 +114,7 @@ class Trajectory:
         dx, dy = values.pop("x") - x, values.pop("y") - y
         return Trajectory(t - elapsed_s, c * dx + s * dy, -s * dx + c * dy, plan_yaw - yaw, status=self.status,
                           reasons=self.reasons, selected=self.selected, verdicts=(), timings_s={},
-                          age_s=self.age_s + elapsed_s, **values)
+                          age_s=self.age_s + elapsed_s, emergency=self.emergency, **values)
 
     def feed(self, controller_dt: float | None = None):
         """Iterate the points a controller polls, one per tick of controller_dt (default: the
@@ -149,7 +151,7 @@ class Trajectory:
                    "v": float(self.speed[k]), "a": float(self.accel[k]), "relative_time": float(self.t[k]),
                    "steer": float(self.steering[k])} for k in range(len(self.t))]
         kind = "SPEED_FALLBACK" if self.is_fallback else "NORMAL"
-        return {"trajectory_point": points, "estop": {"is_estop": False, "reason": ";".join(self.reasons)},
+        return {"trajectory_point": points, "estop": {"is_estop": self.emergency, "reason": ";".join(self.reasons)},
                 "gear": "GEAR_DRIVE", "trajectory_type": kind}
 
     def to_json(self) -> str:
@@ -157,7 +159,7 @@ class Trajectory:
             return None if isinstance(v, float) and not np.isfinite(v) else v
         body = {f: [float(v) for v in getattr(self, f)] for f in POINT_FIELDS}
         body.update(status=self.status.value, reasons=list(self.reasons), selected=self.selected,
-                    timings_s=self.timings_s, age_s=self.age_s,
+                    timings_s=self.timings_s, age_s=self.age_s, emergency=self.emergency,
                     verdicts=[{k: clean(v) for k, v in vars(vd).items()} for vd in self.verdicts])
         return json.dumps(body)
 

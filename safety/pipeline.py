@@ -21,7 +21,7 @@ import numpy as np
 from cogad.safety.config import SafetyConfig
 from cogad.safety.context import TickContext
 from cogad.safety.densify import DenseTrajectories, densify
-from cogad.safety.fallback import Fallback
+from cogad.safety.fallback import Fallback, StopCheck
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory, handoff_from_plan
 from cogad.safety.refine import Refiner
 from cogad.safety.road import boundary_points, first_boundary_crossing
@@ -43,6 +43,7 @@ class ScreenedWorld:
 
     tracks: AgentTracks
     road_points: np.ndarray
+    agent_index: np.ndarray  # the caller's index of each validated agent
 
 
 class SafetyLayer:
@@ -100,12 +101,28 @@ class SafetyLayer:
         try:
             return self._plan(candidates, ego, agents, boundaries, previous, lane, ctx)
         except Exception as exc:  # the control loop must get a trajectory, whatever happened
+            return self._after_error(exc, ego, agents, lane, ctx)
+
+    def _after_error(self, exc: Exception, ego, agents, lane, ctx: TickContext) -> Trajectory:
+        """The stop after an internal error, chosen as every other stop is: the comfortable one unless
+        it collides with the agents (when they can still be read), else the emergency one."""
+        try:
             safe_ego = ego.sanitised(self.vehicle)[0] if isinstance(ego, EgoState) else EgoState(0.0)
-            why = (f"internal_error:{type(exc).__name__}:{exc}",)
+        except Exception:
+            safe_ego = EgoState(0.0)
+        why = tuple(ctx.reasons) + (f"internal_error:{type(exc).__name__}:{exc}",)
+        try:
+            val = validate_inputs(Candidates(np.zeros((0, 1, 2)), np.zeros(0), np.zeros(0, int), np.zeros(0, int)),
+                                  agents if agents is not None else PredictedAgents.empty())
+            check = None if val.world_unusable else self._stop_check(self._world(val, np.zeros((0, 2))))
+        except Exception:
+            check = None
+        for use_lane in (lane, None):
             try:
-                return self.fallback(safe_ego, why, (), ctx.timings, lane=lane)
-            except Exception:  # not even the lane could be used: stop along the current path
-                return self.fallback(safe_ego, why, (), ctx.timings)
+                return self.fallbacks.safe_stop(safe_ego, why, (), ctx.timings, use_lane, check)
+            except Exception:  # the lane (or the check) failed too: stop along the current path
+                check = None
+        return self.fallbacks.stop(EgoState(0.0), why + ("fallback_failed",), (), ctx.timings, urgent=True)
 
     def _plan(self, candidates, ego, agents, boundaries, previous, lane, ctx: TickContext) -> Trajectory:
         cfg, veh = self.config, self.vehicle
@@ -116,6 +133,9 @@ class SafetyLayer:
         val = validate_inputs(candidates, agents)
         ctx.reasons += val.problems
         mark = ctx.stage("validate", ctx.started)
+        if val.world_unusable:  # an agent is somewhere unknown: nothing can be checked, so stop now
+            verdicts = candidate_verdicts(candidates, val, None, None, None, {})
+            return self.fallbacks.safe_stop(ego, tuple(ctx.reasons), verdicts, ctx.timings, lane, None)
         # 2 densify
         dense = densify(val.candidates.waypoints, val.candidates.dt, ego.speed, cfg.dt, cfg.horizon_s) \
             if val.candidates.count else None
@@ -123,9 +143,8 @@ class SafetyLayer:
         road_points = boundary_points(boundaries)
         if dense is None or dense.count == 0:
             verdicts = candidate_verdicts(candidates, val, None, None, None, {})
-            tracks = agent_tracks(val.agents, self._screening_times(), cfg.min_confidence, cfg.min_mode_prob)
             ctx.reasons.append("no_valid_candidates")
-            return self._last_resort(ctx, ego, ScreenedWorld(tracks, road_points), verdicts, previous, lane)
+            return self._last_resort(ctx, ego, self._world(val, road_points), verdicts, previous, lane)
         # 3 screen
         tracks = agent_tracks(val.agents, dense.t, cfg.min_confidence, cfg.min_mode_prob)
         screening = screen(dense, tracks, *self._screen_box, cfg.near_distance_m)
@@ -168,9 +187,24 @@ class SafetyLayer:
         elif "time_budget_exceeded" not in ctx.reasons:
             ctx.reasons.append("refinement_failed_for_all_attempts")
         verdicts = candidate_verdicts(candidates, val, screening, scores, crossing, failures)
-        return self._last_resort(ctx, ego, ScreenedWorld(tracks, road_points), verdicts, previous, lane)
+        return self._last_resort(ctx, ego, self._world(val, road_points), verdicts, previous, lane)
 
     # ---- 6b the previous plan, then 7 ---------------------------------------------------------
+    def _world(self, val, road_points: np.ndarray) -> ScreenedWorld:
+        """The agents at the fallback's screening times (the whole hand-off) and the road."""
+        tracks = agent_tracks(val.agents, self._fallback_times(), self.config.min_confidence, self.config.min_mode_prob)
+        return ScreenedWorld(tracks, road_points, val.agent_index)
+
+    def _stop_check(self, world: ScreenedWorld):
+        def check(stop: Trajectory) -> StopCheck:
+            result = screen(stop.dense(self._fallback_times()), world.tracks, *self._screen_box,
+                            self.config.near_distance_m)
+            if not result.collides[0]:
+                return StopCheck(False)
+            agent = int(world.agent_index[world.tracks.agent[result.hit_agent[0]]]) if result.hit_agent[0] >= 0 else -1
+            return StopCheck(True, float(result.first_collision_s[0]), agent)
+        return check
+
     def _last_resort(self, ctx: TickContext, ego: EgoState, world: ScreenedWorld, verdicts: tuple,
                      previous: Trajectory | None, lane: np.ndarray | None) -> Trajectory:
         def collides(dense: DenseTrajectories) -> bool:
@@ -179,14 +213,14 @@ class SafetyLayer:
         if previous is not None:
             mark = time.perf_counter()
             why = previous_problem(previous, ego, self.config, self.vehicle, collides, world.road_points,
-                                   self._screening_times())
+                                   self._fallback_times())
             ctx.stage("previous_plan", mark)
             if why is None:
                 return extended(previous, self.config.handoff_horizon_s, self.config.handoff_dt, PlanStatus.PREVIOUS_PLAN,
-                                tuple(ctx.reasons), ctx.finish(), tuple(verdicts))
+                                tuple(ctx.reasons), ctx.finish(), self.vehicle, tuple(verdicts))
             ctx.reasons.append(f"previous_plan_rejected:{why}")
-        return self.fallbacks.safe_stop(ego, tuple(ctx.reasons), verdicts, ctx.timings, lane,
-                                        lambda stop: collides(stop.dense(self._screening_times())))
+        return self.fallbacks.safe_stop(ego, tuple(ctx.reasons), verdicts, ctx.timings, lane, self._stop_check(world))
 
-    def _screening_times(self) -> np.ndarray:
-        return np.arange(self.config.steps + 1) * self.config.dt
+    def _fallback_times(self) -> np.ndarray:
+        """A stop is checked over the whole hand-off, at the screening step."""
+        return np.arange(int(round(self.config.handoff_horizon_s / self.config.dt)) + 1) * self.config.dt

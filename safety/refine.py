@@ -94,7 +94,7 @@ class Refiner:
             states = np.stack([ref_xy[:, 0], ref_xy[:, 1], dense.yaw[0], speed.v], -1)
             controls = np.stack([speed.a, steer], -1)
             return Refinement(RefinedPlan(speed.t, states, controls))
-        result = self.mpc.solve(ego.speed, ego.accel, ego.steering, ref_xy[1:], speed.v[1:])
+        result = self.mpc.solve(ego.speed, ego.accel, ego.steering_angle(self.vehicle.wheelbase), ref_xy[1:], speed.v[1:])
         ctx.stage("refine_mpc", mark)
         if not result.ok:
             return Refinement(None, f"mpc_{result.status.value}")

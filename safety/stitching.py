@@ -12,7 +12,7 @@ import numpy as np
 
 from cogad.safety.config import SafetyConfig
 from cogad.safety.densify import DenseTrajectories
-from cogad.safety.geometry import straight_on
+from cogad.safety.geometry import integrate_curvature
 from cogad.safety.handoff import PlanStatus, Trajectory
 from cogad.safety.road import first_boundary_crossing
 from cogad.safety.types import EgoState, VehicleParams
@@ -35,35 +35,48 @@ def reuse_problem(previous: Trajectory, speed: float, horizon_s: float, max_age_
 
 
 def extended(previous: Trajectory, horizon_s: float, dt: float, status: PlanStatus, reasons: tuple[str, ...],
-             timings: dict, verdicts: tuple = ()) -> Trajectory:
-    """The stitched plan at the hand-off rate, continued straight at its last speed (and no
-    acceleration) up to horizon_s when it ends earlier, as the refined plans are."""
+             timings: dict, vehicle: VehicleParams, verdicts: tuple = ()) -> Trajectory:
+    """The stitched plan at the hand-off rate, continued past its end up to horizon_s when it ends
+    earlier: the acceleration eases to zero at the jerk limit and the steering straightens at the
+    steering-rate limit, and the path is integrated from them (so no field jumps where the plan
+    ended, and the jerk reads what the acceleration does)."""
     t = np.arange(int(round(max(horizon_s, previous.duration) / dt)) + 1) * dt
-    inside = np.minimum(t, previous.duration)
-    values = {f: np.interp(inside, previous.t, getattr(previous, f)) for f in ("speed", "accel", "jerk", "curvature", "steering")}
-    yaw = np.interp(inside, previous.t, np.unwrap(previous.yaw))
-    x, y = np.interp(inside, previous.t, previous.x), np.interp(inside, previous.t, previous.y)
-    past = t > inside
-    if past.any():
-        end = np.array([x[-1], y[-1]])
-        beyond = straight_on(end, np.array([np.cos(yaw[-1]), np.sin(yaw[-1])]), (t - inside)[past] * values["speed"][-1])
-        x[past], y[past] = beyond[:, 0], beyond[:, 1]
-    for name in ("accel", "jerk", "curvature", "steering"):
-        values[name][past] = 0.0
-    return Trajectory(t, x, y, yaw, status=status, reasons=reasons, selected=-1, verdicts=verdicts, timings_s=timings,
+    inside = t <= previous.duration + 1e-9
+    values = {f: np.interp(t[inside], previous.t, getattr(previous, f))
+              for f in ("x", "y", "speed", "accel", "jerk", "curvature", "steering")}
+    values["yaw"] = np.interp(t[inside], previous.t, np.unwrap(previous.yaw))
+    extra = int((~inside).sum())
+    if extra:
+        accel, steer, speed = [values["accel"][-1]], [values["steering"][-1]], [values["speed"][-1]]
+        for _ in range(extra):
+            accel.append(float(np.clip(0.0, accel[-1] - vehicle.max_jerk * dt, accel[-1] + vehicle.max_jerk * dt)))
+            steer.append(float(np.clip(0.0, steer[-1] - vehicle.max_steer_rate * dt, steer[-1] + vehicle.max_steer_rate * dt)))
+            speed.append(max(speed[-1] + 0.5 * (accel[-1] + accel[-2]) * dt, 0.0))
+        accel, steer, speed = np.array(accel), np.array(steer), np.array(speed)
+        accel[speed <= 0.0] = 0.0
+        curvature = np.tan(steer) / vehicle.wheelbase
+        s = np.r_[0.0, np.cumsum(0.5 * (speed[1:] + speed[:-1]) * dt)]
+        x, y, yaw = integrate_curvature(s, curvature, (values["x"][-1], values["y"][-1], values["yaw"][-1]))
+        for name, tail in (("x", x), ("y", y), ("yaw", yaw), ("speed", speed), ("accel", accel),
+                           ("curvature", curvature), ("steering", steer)):
+            values[name] = np.r_[values[name], tail[1:]]
+        values["jerk"] = np.r_[values["jerk"], np.diff(accel) / dt]
+    return Trajectory(t, status=status, reasons=reasons, selected=-1, verdicts=verdicts, timings_s=timings,
                       age_s=previous.age_s, **values)
 
 
 def previous_problem(previous: Trajectory, ego: EgoState, config: SafetyConfig, vehicle: VehicleParams,
                      collides: Callable[[DenseTrajectories], bool], road_points: np.ndarray,
                      screening_times: np.ndarray) -> str | None:
-    """None when the stitched previous plan is still safe to follow, else why not. collides: the
-    screening of one trajectory sampled at screening_times."""
+    """None when the stitched previous plan, as it would be handed off again (extended to the
+    hand-off horizon), is still safe to follow, else why not. collides: the screening of one
+    trajectory sampled at screening_times (the whole hand-off)."""
     why = reuse_problem(previous, ego.speed, config.horizon_s, config.max_plan_reuse_s, config.reuse_tolerance_m,
                         config.reuse_speed_tolerance)
     if why is not None:
         return why
-    dense = previous.dense(screening_times)
+    handed = extended(previous, config.handoff_horizon_s, config.handoff_dt, PlanStatus.PREVIOUS_PLAN, (), {}, vehicle)
+    dense = handed.dense(screening_times)
     if collides(dense):
         return "collides"
     if np.isfinite(first_boundary_crossing(dense, road_points, vehicle.length, vehicle.width)[0]):

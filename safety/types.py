@@ -61,18 +61,23 @@ class VehicleParams:
 class EgoState:
     """The ego now. Its pose is the origin of the ego frame by definition, so only the motion is
     given: speed [m/s] (>= 0), longitudinal acceleration [m/s^2], curvature [1/m] of the current
-    path, steering angle [rad]."""
+    path, steering angle [rad] of the front wheels (None when not measured: the fallback then starts
+    from the steering that holds the curvature)."""
 
     speed: float
     accel: float = 0.0
     curvature: float = 0.0
-    steering: float = 0.0
+    steering: float | None = None
 
     @classmethod
-    def from_yaw_rate(cls, speed: float, accel: float, yaw_rate: float) -> "EgoState":
+    def from_yaw_rate(cls, speed: float, accel: float, yaw_rate: float, steering: float | None = None) -> "EgoState":
         """From the speed [m/s] and the measured yaw rate [rad/s]: curvature = yaw rate / speed, and
         zero below 0.5 m/s, where that quotient is noise."""
-        return cls(speed=speed, accel=accel, curvature=yaw_rate / speed if speed > 0.5 else 0.0)
+        return cls(speed=speed, accel=accel, curvature=yaw_rate / speed if speed > 0.5 else 0.0, steering=steering)
+
+    def steering_angle(self, wheelbase: float) -> float:
+        """The measured steering, or where none was measured the angle that holds the curvature."""
+        return float(self.steering) if self.steering is not None else float(np.arctan(wheelbase * self.curvature))
 
     def sanitised(self, vehicle: VehicleParams) -> tuple["EgoState", list[str]]:
         """A finite state inside the vehicle's envelope, and the reasons for each change made."""
@@ -80,6 +85,9 @@ class EgoState:
         for name, limit in (("speed", vehicle.max_speed), ("accel", vehicle.emergency_brake),
                             ("curvature", vehicle.max_curvature), ("steering", vehicle.max_steer)):
             value = getattr(self, name)
+            if value is None:  # steering not measured
+                values[name] = None
+                continue
             if not np.isfinite(value):
                 reasons.append(f"ego_{name}_not_finite")
                 value = 0.0
@@ -105,6 +113,9 @@ class Candidates:
     intent_ids: np.ndarray
     mode_ids: np.ndarray
     dt: float = 0.5
+
+    def __post_init__(self):
+        self.validate()
 
     @staticmethod
     def from_grid(trajectories: np.ndarray, intent_probs: np.ndarray, mode_probs: np.ndarray, dt: float = 0.5) -> "Candidates":
@@ -148,6 +159,9 @@ class PredictedAgents:
     futures: np.ndarray
     mode_probs: np.ndarray
     dt: float = 0.5
+
+    def __post_init__(self):
+        self.validate()
 
     @staticmethod
     def empty(modes: int = 6, steps: int = 6, dt: float = 0.5) -> "PredictedAgents":

@@ -1,29 +1,51 @@
-"""Step 1: drop candidates and agents that cannot be used, each with a reason; never raise."""
+"""Step 1: make the inputs usable, never by forgetting what they say; never raise.
+
+A candidate that cannot be used is dropped with a reason: it is only a proposal. An agent is
+evidence that something is there, so it is never dropped while its position is known:
+  - a size that is not finite, not positive or beyond any road user becomes the largest size of its
+    class (MAX_CLASS_SIZE_M);
+  - a heading that is not finite becomes a square box as wide as the box's diagonal (any heading);
+  - a forecast pose that is not finite or out of range is replaced by the last usable pose of that
+    mode, or by the agent standing still;
+  - a confidence or mode probability that is not a number in [0, 1] becomes 1 (screened);
+  - an unknown class becomes a vehicle (the larger).
+Each repair is a reason `agent_<j>_<what>`. What cannot be repaired makes the world unknown, and the
+pipeline then stops (`world_unusable`): an agent without a usable position, an agents array of the
+wrong shape, or a forecast time step that is not a positive number. So is a candidate time step,
+which leaves no candidate to follow (the candidates are dropped, the last plan or the stop follows).
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from cogad.safety.types import BoxColumn, Candidates, PredictedAgents
+from cogad.safety.types import BoxColumn, Candidates, PoseColumn, PredictedAgents
 
 # beyond this the numbers are not a trajectory of a road vehicle over a few seconds
 MAX_ABS_COORD_M = 1e4
+# the largest road user of each class the callers use (0 vehicle: an articulated lorry or bus of the
+# EU's 18.75 m x 2.55 m limits, rounded up; 1 static obstacle: a broken-down lorry, the same)
+MAX_CLASS_SIZE_M = {0: (19.0, 2.6), 1: (19.0, 2.6)}
+MAX_AGENT_SIZE_M = 100.0  # a length or width beyond this is not a road user
 
 
 @dataclass(frozen=True)
 class ValidatedInputs:
-    """Usable candidates and agents, and why each dropped one was dropped.
+    """Usable candidates and agents, and what was done to make them so.
 
     candidate_index: (N',) indices of the kept candidates in the caller's array; dropped_candidates:
-    {index: reason}; likewise for agents."""
+    {index: reason}; agent_index: (A',) indices of the kept agents (every agent with a usable
+    position); repaired_agents: {index: reasons}; world_unusable: the reason the agents cannot be
+    trusted at all ('' when they can); problems: every reason, for the hand-off."""
 
     candidates: Candidates
     candidate_index: np.ndarray
     dropped_candidates: dict[int, str]
     agents: PredictedAgents
     agent_index: np.ndarray
-    dropped_agents: dict[int, str]
+    repaired_agents: dict[int, tuple[str, ...]]
+    world_unusable: str
     problems: list[str]
 
 
@@ -37,14 +59,30 @@ def _candidate_reason(way: np.ndarray, prob: float) -> str | None:
     return None
 
 
-def validate_inputs(candidates: Candidates, agents: PredictedAgents, steps: int | None = None) -> ValidatedInputs:
-    """Check shapes and values; anything unusable is dropped with a reason, not raised."""
+def _usable_dt(dt) -> float | None:
+    try:
+        value = float(dt)
+    except (TypeError, ValueError):
+        return None
+    return value if np.isfinite(value) and value > 0 else None
+
+
+def validate_candidates(candidates: Candidates) -> tuple[Candidates, np.ndarray, dict[int, str], list[str]]:
     problems: list[str] = []
-    way = np.asarray(candidates.waypoints, dtype=float)
-    if way.ndim != 3 or way.shape[-1] != 2 or (steps is not None and way.shape[0] and way.shape[1] < 1):
+    try:
+        way = np.asarray(candidates.waypoints, dtype=float)
+    except (TypeError, ValueError):
+        way = np.zeros((0, 1, 2))
+        problems.append("candidates_unreadable")
+    if way.ndim != 3 or way.shape[-1] != 2 or way.shape[1] < 1:
         problems.append(f"candidates_bad_shape:{tuple(way.shape)}")
-        way = np.zeros((0, max(steps or 1, 1), 2))
+        way = np.zeros((0, 1, 2))
     n = way.shape[0]
+    dt = _usable_dt(getattr(candidates, "dt", None))
+    if dt is None and n:
+        problems.append(f"candidates_dt_unusable:{getattr(candidates, 'dt', None)!r}")
+        return Candidates(np.zeros((0, way.shape[1], 2)), np.zeros(0), np.zeros(0, int), np.zeros(0, int)), \
+            np.zeros(0, int), {i: "dt_unusable" for i in range(n)}, problems
     prob = np.asarray(candidates.probabilities, dtype=float).reshape(-1)
     if prob.shape != (n,):
         problems.append("candidate_probabilities_bad_shape")
@@ -54,50 +92,98 @@ def validate_inputs(candidates: Candidates, agents: PredictedAgents, steps: int 
     if intent.shape != (n,) or mode.shape != (n,):
         problems.append("candidate_ids_bad_shape")
         intent, mode = np.arange(n), np.zeros(n, int)
-    dropped_c, keep_c = {}, []
+    dropped, keep = {}, []
     for i in range(n):
         reason = _candidate_reason(way[i], prob[i])
         if reason:
-            dropped_c[i] = reason
+            dropped[i] = reason
         else:
-            keep_c.append(i)
-    keep_c = np.asarray(keep_c, dtype=int)
-    dt = float(candidates.dt) if np.isfinite(candidates.dt) and candidates.dt > 0 else 0.5
-    kept_candidates = Candidates(way[keep_c], prob[keep_c], intent[keep_c].astype(int), mode[keep_c].astype(int), dt)
+            keep.append(i)
+    keep = np.asarray(keep, dtype=int)
+    kept = Candidates(way[keep], prob[keep], intent[keep].astype(int), mode[keep].astype(int), dt or 0.5)
+    return kept, keep, dropped, problems
 
-    boxes = np.asarray(agents.boxes, dtype=float)
-    fut = np.asarray(agents.futures, dtype=float)
-    a = boxes.shape[0] if boxes.ndim == 2 and boxes.shape[1] == 5 else -1
-    shapes_ok = (a >= 0 and fut.ndim == 4 and fut.shape[0] == a and fut.shape[-1] == 3
-                 and np.asarray(agents.mode_probs).shape == fut.shape[:2]
-                 and np.asarray(agents.confidence).reshape(-1).shape == (a,))
-    if not shapes_ok:
-        problems.append("agents_bad_shape: all agents dropped")
-        kept_agents = PredictedAgents.empty()
-        return ValidatedInputs(kept_candidates, keep_c, dropped_c, kept_agents, np.zeros(0, int), {}, problems)
-    conf = np.asarray(agents.confidence, dtype=float).reshape(-1)
-    mprob = np.asarray(agents.mode_probs, dtype=float).copy()
-    classes = np.asarray(agents.classes).reshape(-1) if np.asarray(agents.classes).size == a else np.zeros(a, int)
-    dropped_a, keep_a = {}, []
-    fut = fut.copy()
+
+def _repair_forecast(box: np.ndarray, future: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Each mode's unusable poses replaced by its last usable one (or the pose now)."""
+    usable = np.isfinite(future).all(-1) & (np.abs(future[..., :2]).max(-1) <= MAX_ABS_COORD_M)
+    if usable.all():
+        return future, False
+    fixed = future.copy()
+    for k in range(future.shape[0]):
+        last = box[:len(PoseColumn)]  # x, y, yaw now
+        for step in range(future.shape[1]):
+            if usable[k, step]:
+                last = fixed[k, step]
+            else:
+                fixed[k, step] = last
+    return fixed, True
+
+
+def validate_agents(agents) -> tuple[PredictedAgents, np.ndarray, dict[int, tuple[str, ...]], str, list[str]]:
+    """(usable agents, their indices, repairs, world_unusable reason, problems)."""
+    try:
+        boxes = np.asarray(agents.boxes, dtype=float)
+        fut = np.asarray(agents.futures, dtype=float)
+        conf = np.asarray(agents.confidence, dtype=float).reshape(-1)
+        mprob = np.asarray(agents.mode_probs, dtype=float)
+        raw_classes = np.asarray(agents.classes).reshape(-1)
+        dt = _usable_dt(agents.dt)
+    except (AttributeError, TypeError, ValueError) as exc:
+        return PredictedAgents.empty(), np.zeros(0, int), {}, f"agents_unreadable:{type(exc).__name__}", []
+    a = boxes.shape[0] if boxes.ndim == 2 and boxes.shape[1] == len(BoxColumn) else -1
+    if not (a >= 0 and fut.ndim == 4 and fut.shape[0] == a and fut.shape[-1] == len(PoseColumn)
+            and mprob.shape == fut.shape[:2] and conf.shape == (a,)):
+        shapes = f"boxes {boxes.shape}, futures {fut.shape}, mode_probs {mprob.shape}, confidence {conf.shape}"
+        return PredictedAgents.empty(), np.zeros(0, int), {}, f"agents_bad_shape:{shapes}", []
+    if a == 0:
+        return PredictedAgents.empty(fut.shape[1] or 6, fut.shape[2] or 6, dt or 0.5), np.zeros(0, int), {}, "", []
+    if dt is None:
+        return PredictedAgents.empty(), np.zeros(0, int), {}, f"agents_dt_unusable:{agents.dt!r}", []
+    boxes, fut, mprob = boxes.copy(), fut.copy(), mprob.copy()
+    classes = raw_classes if raw_classes.shape == (a,) else np.zeros(a, int)
+    repairs: dict[int, tuple[str, ...]] = {}
+    unusable = []
     for j in range(a):
-        if np.isfinite(boxes[j]).all() and not np.isfinite(fut[j]).all():
-            # a seen agent with a broken forecast is still there: screen it as standing still
-            fut[j] = boxes[j, :BoxColumn.LENGTH]  # the pose now: x, y, yaw
-            mprob[j] = 1.0 / max(mprob.shape[1], 1)
-            problems.append(f"agent_{j}_forecast_not_finite_held_static")
-        if not np.isfinite(boxes[j]).all():
-            dropped_a[j] = "non_finite_agent"
-        elif np.abs(fut[j][..., :2]).max(initial=0.0) > MAX_ABS_COORD_M or np.abs(boxes[j, :2]).max() > MAX_ABS_COORD_M:
-            dropped_a[j] = "agent_out_of_range"
-        elif not (0 < boxes[j, BoxColumn.LENGTH] < 100 and 0 < boxes[j, BoxColumn.WIDTH] < 100):
-            dropped_a[j] = "bad_agent_size"
-        elif not (np.isfinite(conf[j]) and np.isfinite(mprob[j]).all()):
-            dropped_a[j] = "bad_agent_probabilities"
-        else:
-            keep_a.append(j)
-    keep_a = np.asarray(keep_a, dtype=int)
-    adt = float(agents.dt) if np.isfinite(agents.dt) and agents.dt > 0 else 0.5
-    kept_agents = PredictedAgents(boxes[keep_a], np.clip(conf[keep_a], 0, 1), classes[keep_a], fut[keep_a],
-                                  np.clip(mprob[keep_a], 0, 1), adt)
-    return ValidatedInputs(kept_candidates, keep_c, dropped_c, kept_agents, keep_a, dropped_a, problems)
+        done: list[str] = []
+        if not (np.isfinite(boxes[j, :2]).all() and np.abs(boxes[j, :2]).max() <= MAX_ABS_COORD_M):
+            unusable.append(j)
+            continue
+        cls = int(classes[j]) if np.isfinite(classes[j]) and int(classes[j]) in MAX_CLASS_SIZE_M else None
+        if cls is None:
+            classes[j], cls = 0, 0
+            done.append("class_unknown_taken_as_vehicle")
+        length, width = boxes[j, BoxColumn.LENGTH], boxes[j, BoxColumn.WIDTH]
+        if not all(np.isfinite(v) and 0 < v <= MAX_AGENT_SIZE_M for v in (length, width)):
+            boxes[j, BoxColumn.LENGTH], boxes[j, BoxColumn.WIDTH] = MAX_CLASS_SIZE_M[cls]
+            done.append("size_unusable_largest_of_class")
+        if not np.isfinite(boxes[j, BoxColumn.YAW]):
+            side = float(np.hypot(boxes[j, BoxColumn.LENGTH], boxes[j, BoxColumn.WIDTH]))
+            boxes[j, BoxColumn.YAW], boxes[j, BoxColumn.LENGTH], boxes[j, BoxColumn.WIDTH] = 0.0, side, side
+            fut[j, ..., PoseColumn.YAW] = np.where(np.isfinite(fut[j, ..., PoseColumn.YAW]), fut[j, ..., PoseColumn.YAW], 0.0)
+            done.append("heading_unusable_square_box")
+        fut[j], repaired = _repair_forecast(boxes[j], fut[j])
+        if repaired:
+            done.append("forecast_unusable_held")
+        if not (np.isfinite(conf[j]) and 0.0 <= conf[j] <= 1.0):
+            conf[j] = 1.0
+            done.append("confidence_unusable_taken_as_1")
+        bad_modes = ~(np.isfinite(mprob[j]) & (mprob[j] >= 0.0) & (mprob[j] <= 1.0))
+        if bad_modes.any():
+            mprob[j, bad_modes] = 1.0
+            done.append("mode_probability_unusable_taken_as_1")
+        if done:
+            repairs[j] = tuple(done)
+    problems = [f"agent_{j}_{what}" for j, whats in repairs.items() for what in whats]
+    world = f"agents_without_position:{','.join(map(str, unusable))}" if unusable else ""
+    keep = np.array([j for j in range(a) if j not in unusable], dtype=int)
+    kept = PredictedAgents(boxes[keep], conf[keep], classes[keep].astype(int), fut[keep], mprob[keep], dt)
+    return kept, keep, repairs, world, problems
+
+
+def validate_inputs(candidates: Candidates, agents: PredictedAgents) -> ValidatedInputs:
+    """Usable inputs and the reasons for every change (see the module docstring)."""
+    kept_c, keep_c, dropped_c, problems = validate_candidates(candidates)
+    kept_a, keep_a, repaired, world, agent_problems = validate_agents(agents)
+    problems = problems + agent_problems + ([f"world_unusable:{world}"] if world else [])
+    return ValidatedInputs(kept_c, keep_c, dropped_c, kept_a, keep_a, repaired, world, problems)

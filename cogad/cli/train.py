@@ -39,7 +39,7 @@ def run(args) -> int:
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                          num_workers=args.loader_workers, max_samples_per_epoch=args.max_samples_per_epoch,
                          max_val_samples=args.max_val_samples, threads=args.threads,
-                         save_every_steps=args.save_every)
+                         save_every_steps=args.save_every, validate_every_steps=args.validate_every)
     ablations = tuple(name for name in ABLATIONS if getattr(args, f"no_{name}"))
     metrics = train(Path(args.data), Path(args.out), model_config(args.preset, args.model_config, ablations, args.ego_motion, args.data),
                     config, resume=not args.restart, device=args.device, progress=not args.quiet)
@@ -69,6 +69,8 @@ def add_arguments(subparsers) -> None:
     tr.add_argument("--max-samples-per-epoch", type=non_negative_int, default=0, help="cap per epoch (0: all)")
     tr.add_argument("--max-val-samples", type=non_negative_int, default=0, help="cap on validation samples (0: all)")
     tr.add_argument("--save-every", type=positive_int, default=200, help="steps between resumable checkpoints")
+    tr.add_argument("--validate-every", type=non_negative_int, default=0,
+                    help="also validate every N steps inside an epoch, for a finer learning curve (0: per epoch only)")
     tr.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
     tr.add_argument("--restart", action="store_true", help="ignore out/last and start afresh")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")

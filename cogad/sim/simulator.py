@@ -87,6 +87,7 @@ class HighwayEnvSimulator:
         self.start_time_s = self.time_s
         self._last_speed = float(self.ego.speed)
         self._accel = 0.0
+        self._steering: float | None = None  # the last steering applied (None: the expert steers itself)
 
     # ---- state -------------------------------------------------------------------------------
     def pose(self) -> EgoPose:
@@ -138,7 +139,7 @@ class HighwayEnvSimulator:
         yaw_rate = 0.0
         if len(frames) >= 2:
             yaw_rate = float(wrap_angle(frames[-1].ego_yaw - frames[-2].ego_yaw)) / SIM_DT_S
-        ego = EgoState.from_yaw_rate(max(pose.speed, 0.0), self._accel, yaw_rate)
+        ego = EgoState.from_yaw_rate(max(pose.speed, 0.0), self._accel, yaw_rate, self._steering)
         return Observation(raster, int(self.command()), ego, self.truth_agents(), self.boundaries(), self.centreline(),
                            self.time_s, pose)
 
@@ -227,7 +228,8 @@ class HighwayEnvSimulator:
             # highway-env integrates speed without a floor: braking at a standstill would reverse the car
             a = max(a, -float(self.ego.speed) / SIM_DT_S)
             # highway-env's heading grows toward its +y, which is our right: the sign flips
-            self.ego.act({"acceleration": a, "steering": float(-np.clip(steering, -MAX_STEERING, MAX_STEERING))})
+            self._steering = float(np.clip(steering, -MAX_STEERING, MAX_STEERING))
+            self.ego.act({"acceleration": a, "steering": -self._steering})
         before = float(self.ego.speed)
         self._advance()
         self._accel = (float(self.ego.speed) - before) / SIM_DT_S

@@ -24,6 +24,7 @@ from cogad.model.checkpoint import load_trainer_state, load_weights, read_config
 from cogad.model.config import ConfigError, ModelConfig
 from cogad.dataset.loader import DrivingDataset, collate_samples
 from cogad.evaluation.open_loop.intent import IntentAccuracy
+from cogad.figures.training import plot_learning_curves
 from cogad.evaluation.open_loop.metrics import HORIZONS_S, STEPS_PER_S
 from cogad.model.losses import LossWeights, compute_losses
 from cogad.model.network import CogAD
@@ -36,7 +37,8 @@ class TrainConfig:
     """epochs, batch_size per process; lr and weight_decay are the paper's. anchor_lr: the intent anchors
     move through L_k-means alone, in their own parameter group, because at the network's lr they would
     take ~10^5 steps to travel the tens of metres between futures. grad_clip: max norm of the network's
-    gradients (VAD's 35). save_every_steps: a mid-epoch checkpoint for resuming. max_samples_per_epoch /
+    gradients (VAD's 35). save_every_steps: a mid-epoch checkpoint for resuming. validate_every_steps: also
+validate (and checkpoint) inside epochs, for a finer learning curve. max_samples_per_epoch /
     max_val_samples cap the epoch for quick runs (0 = all)."""
 
     epochs: int = 8
@@ -49,6 +51,7 @@ class TrainConfig:
     seed: int = 0
     num_workers: int = 1
     save_every_steps: int = 200
+    validate_every_steps: int = 0  # 0: validate at the end of each epoch only
     reseed_every_steps: int = 50
     max_samples_per_epoch: int = 0
     max_val_samples: int = 0
@@ -62,7 +65,7 @@ class TrainConfig:
             if not getattr(self, name) > 0:
                 raise ConfigError(f"TrainConfig.{name} must be > 0, got {getattr(self, name)}")
         for name in ("weight_decay", "warmup_steps", "grad_clip", "num_workers", "max_samples_per_epoch",
-                     "max_val_samples", "threads"):
+                     "max_val_samples", "threads", "validate_every_steps"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)}")
 
@@ -216,6 +219,28 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
         return {"train": asdict(config), "data_root": str(data_root), "step": step, "world_size": info.world_size,
                 "history": history}
 
+    interval_sums = {"train_total": 0.0, "train_plan_reg": 0.0, "count": 0}
+
+    def record_validation(epoch: float, started: float, seen: int) -> None:
+        """Validate, append to the history (with the training loss since the last validation) and
+        redraw the learning curves."""
+        metrics = validate_model(model, val_loader, dev)
+        count = max(interval_sums["count"], 1)
+        metrics.update(epoch=epoch, step=step, samples_per_s=seen / max(time.perf_counter() - started, 1e-9),
+                       lr=optimizer.param_groups[0]["lr"], train_total=interval_sums["train_total"] / count,
+                       train_plan_reg=interval_sums["train_plan_reg"] / count)
+        interval_sums.update(train_total=0.0, train_plan_reg=0.0, count=0)
+        history.append(metrics)
+        for name, value in metrics.items():
+            writer.add_scalar(f"val/{name}", value, step)
+        tqdm.write(f"epoch {epoch:.2f}: val L2 (ST-P3) 1s {metrics['l2_1s']:.2f} 2s {metrics['l2_2s']:.2f} "
+                   f"3s {metrics['l2_3s']:.2f} m, intent top-1 {metrics['intent_top1']:.3f} "
+                   f"top-3 {metrics['intent_top3']:.3f}, {metrics['samples_per_s']:.1f} samples/s")
+        plot_learning_curves(history, out_dir / "learning_curves.png", f"{out_dir.name}: {model_config_label()}")
+
+    def model_config_label() -> str:
+        return "ego motion (CAN bus)" if model_config.ego_motion_input else "paper setting (no ego state)"
+
     weights = LossWeights()
     model.train()
     for epoch in range(start_epoch, config.epochs):
@@ -228,6 +253,11 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
                    initial=0, dynamic_ncols=True)
         started, seen = time.perf_counter(), 0
         for batch in bar:
+            due = step and config.validate_every_steps and step % config.validate_every_steps == 0
+            # not at an epoch's end (validated there anyway), nor again right after a resume
+            if info.is_main and due and step % batches_per_epoch and not (history and history[-1]["step"] == step):
+                record_validation(epoch + (step - epoch * batches_per_epoch) / batches_per_epoch, started, seen)
+                save_checkpoint(last, model, meta(), trainer_state(epoch))
             batch = batch.to(dev)
             factor = lr_factor(step, total_steps, config.warmup_steps)
             for group in optimizer.param_groups:
@@ -246,6 +276,9 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
                 _broadcast_anchors(model, info)
             if info.is_main:
                 scalars = terms.scalars()
+                interval_sums["train_total"] += scalars["total"]
+                interval_sums["train_plan_reg"] += scalars["plan_reg"]
+                interval_sums["count"] += 1
                 bar.set_postfix(loss=f"{scalars['total']:.2f}", plan=f"{scalars['plan_reg']:.2f}")
                 if step % 10 == 0:
                     for name, value in scalars.items():
@@ -256,14 +289,7 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
                 if step % config.save_every_steps == 0:
                     save_checkpoint(last, model, meta(), trainer_state(epoch))
         if info.is_main:
-            metrics = validate_model(model, val_loader, dev)
-            metrics.update(epoch=epoch + 1, step=step, samples_per_s=seen / max(time.perf_counter() - started, 1e-9))
-            history.append(metrics)
-            for name, value in metrics.items():
-                writer.add_scalar(f"val/{name}", value, step)
-            tqdm.write(f"epoch {epoch + 1}: val L2 (ST-P3) 1s {metrics['l2_1s']:.2f} 2s {metrics['l2_2s']:.2f} "
-                       f"3s {metrics['l2_3s']:.2f} m, intent top-1 {metrics['intent_top1']:.3f} "
-                       f"top-3 {metrics['intent_top3']:.3f}, {metrics['samples_per_s']:.1f} samples/s")
+            record_validation(float(epoch + 1), started, seen)
             save_checkpoint(last, model, meta(), trainer_state(epoch + 1))
         if info.world_size > 1:
             dist.barrier()

@@ -46,7 +46,7 @@ def tiny_config(**overrides) -> ModelConfig:
     """A small_config shrunk further so that a contract test runs in well under a second."""
     from cogad.model.config import small_config
 
-    values = dict(dim=32, heads=4, bev_h=12, bev_w=8, raster_hw=(48, 32), agent_queries=6, map_elements=6, map_points=5,
-                  num_intents=8, num_modes=3)
+    values = dict(dim=32, heads=4, bev_h=12, bev_w=8, agent_queries=6, map_elements=6, map_points=5, num_intents=8,
+                  num_modes=3)
     values.update(overrides)
     return small_config(**values)

@@ -79,8 +79,8 @@ def test_the_paper_setting_refuses_an_ego_state():
 
 def test_wrong_raster_is_refused_with_the_expected_shape():
     model = CogAD(tiny_config())
-    with pytest.raises(ValueError, match=r"expects a raster \(B, 11, 48, 32\)"):
-        model(torch.zeros(1, 9, 48, 32), torch.zeros(1, dtype=torch.long))
+    with pytest.raises(ValueError, match=r"expects a raster \(B, 11, 150, 96\)"):
+        model(torch.zeros(1, 9, 150, 96), torch.zeros(1, dtype=torch.long))
 
 
 def test_config_errors_name_the_field():

@@ -96,7 +96,9 @@ def test_fallback_stops_in_the_lane():
     ego = EgoState(20.0, curvature=-0.01)
     stop = LAYER.fallback(ego, ("test",), lane=lane)
     assert stop.status == PlanStatus.FALLBACK and stop.speed[-1] == 0.0
-    assert abs(stop.y[-1] - 1.2) < 0.05 and np.all(np.abs(stop.y - 0.6) <= 0.6 + 1e-6)
+    # it starts with the wheel turned right, so it drifts right a few centimetres before the steering
+    # (rate-limited) turns it back toward the lane; it never overshoots the centre line
+    assert abs(stop.y[-1] - 1.2) < 0.05 and np.all(stop.y >= -0.05) and np.all(stop.y <= 1.2 + 0.02)
     assert np.abs(stop.curvature).max() < 0.02 and stop.is_finite()
     # along the curvature instead, it would have ended metres to the right
     assert LAYER.fallback(ego, ("test",)).y[-1] < -5.0

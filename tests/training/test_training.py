@@ -10,6 +10,8 @@ import torch
 from safetensors.torch import load_file
 
 import cogad.training.trainer as training
+from cogad.dataset.loader import DrivingDataset
+from cogad.model.checkpoint import load_model
 from cogad.model.config import ConfigError
 from cogad.training.trainer import TrainConfig, train
 
@@ -48,6 +50,24 @@ def test_resume_after_interruption_matches_an_uninterrupted_run(tiny_dataset, tm
     meta = json.loads((tmp_path / "resumed" / "final" / "config.json").read_text())["meta"]
     assert len(meta["history"]) == 2 and meta["step"] == 6
     assert any(p.name.startswith("events") for p in (tmp_path / "resumed" / "tensorboard").iterdir())
+
+
+def test_mid_epoch_validation_draws_the_learning_curves_and_resumes_without_repeats(tiny_dataset, tmp_path):
+    quick = TrainConfig(**{**QUICK, "validate_every_steps": 2})
+    train(tiny_dataset, tmp_path / "run", tiny_config(ego_motion_input=True), quick, progress=False)
+    meta = json.loads((tmp_path / "run" / "final" / "config.json").read_text())["meta"]
+    history = meta["history"]
+    # 3 steps an epoch: a mid-epoch row at step 2 and 4, an epoch row at 3 and 6
+    assert [h["step"] for h in history] == [2, 3, 4, 6]
+    assert history[0]["epoch"] == pytest.approx(2 / 3) and history[1]["epoch"] == 1.0
+    assert all(h["train_total"] > 0 and "lr" in h for h in history)
+    png = tmp_path / "run" / "learning_curves.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the anchors started from k-means of the training futures: each lies among the futures
+    model, _ = load_model(tmp_path / "run" / "final")
+    futures = training.training_futures(DrivingDataset(tiny_dataset, "train"))
+    gap = (model.anchors.anchors.detach()[:, None] - futures[None]).norm(dim=-1).mean(-1).min(dim=1).values
+    assert gap.max() < 3.0, gap
 
 
 def test_resuming_with_another_model_config_is_refused(tiny_dataset, tmp_path):

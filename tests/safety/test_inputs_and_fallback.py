@@ -1,0 +1,173 @@
+"""Unusable input is never an empty road, and the fallback starts from the measured state, never
+reverses, and says when even the emergency stop collides."""
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from cogad.safety.handoff import PlanStatus
+from cogad.safety.pipeline import SafetyLayer
+from cogad.safety.config import SafetyConfig
+from cogad.safety.types import Candidates, EgoState, PredictedAgents, VehicleParams
+
+from tests.safety.scenes import straight_candidates
+
+LAYER = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
+
+
+def _straight(speed: float, count: int = 1) -> Candidates:
+    way = straight_candidates([speed] * count)
+    return Candidates(way, np.full(count, 1.0 / count), np.arange(count), np.zeros(count, int))
+
+
+def _car(x: float, y: float = 0.0, length: float = 4.5, width: float = 2.0, speed: float = 0.0) -> PredictedAgents:
+    t = np.arange(1, 7) * 0.5
+    future = np.stack([x + speed * t, np.full(6, y), np.zeros(6)], -1)[None, None]
+    return PredictedAgents(np.array([[x, y, 0.0, length, width]]), np.ones(1), np.zeros(1, int), future, np.ones((1, 1)))
+
+
+def _with(agents: PredictedAgents, **changes) -> SimpleNamespace:
+    """The agents with some arrays replaced, bypassing the container's own checks (as a caller's
+    duck-typed object or a corrupted message would)."""
+    fields = dict(boxes=agents.boxes.copy(), confidence=agents.confidence.copy(), classes=agents.classes.copy(),
+                  futures=agents.futures.copy(), mode_probs=agents.mode_probs.copy(), dt=agents.dt)
+    fields.update(changes)
+    return SimpleNamespace(**fields, count=len(fields["boxes"]))
+
+
+def _ends_before(traj, x_limit: float) -> bool:
+    return float(np.max(traj.x)) + LAYER.vehicle.length / 2 < x_limit
+
+
+@pytest.mark.parametrize("length", [-4.5, 0.0, 150.0, 1e12, float("nan"), float("inf")])
+def test_a_car_of_unusable_size_is_still_screened(length):
+    agents = _car(30.0)
+    agents.boxes[0, 3] = length
+    plan = LAYER.plan(_straight(15.0), EgoState(15.0), agents)
+    assert plan.status != PlanStatus.REFINED_NOMINAL or _ends_before(plan, 30.0 - 2.25)
+    assert "agent_0_size_unusable_largest_of_class" in plan.reasons
+    assert "agent_0_size_unusable_largest_of_class" in json.loads(plan.to_json())["reasons"]
+
+
+@pytest.mark.parametrize("field, value, reason", [
+    ("confidence", np.array([np.nan]), "agent_0_confidence_unusable_taken_as_1"),
+    ("mode_probs", np.array([[np.nan]]), "agent_0_mode_probability_unusable_taken_as_1"),
+])
+def test_a_nan_probability_keeps_the_agent(field, value, reason):
+    agents = _with(_car(30.0), **{field: value})
+    plan = LAYER.plan(_straight(15.0), EgoState(15.0), agents)
+    assert reason in plan.reasons
+    assert plan.status != PlanStatus.REFINED_NOMINAL or _ends_before(plan, 27.75)
+
+
+def test_a_broken_forecast_holds_the_agent_where_it_was_last_seen():
+    agents = _car(30.0)
+    agents.futures[0, 0, 2:] = 1e12  # from 1.5 s on the forecast is garbage
+    plan = LAYER.plan(_straight(15.0), EgoState(15.0), agents)
+    assert "agent_0_forecast_unusable_held" in plan.reasons
+    assert plan.status != PlanStatus.REFINED_NOMINAL or _ends_before(plan, 27.75)
+
+
+def test_an_unknown_heading_becomes_a_box_that_covers_every_heading():
+    agents = _car(30.0)
+    agents.boxes[0, 2] = np.nan
+    plan = LAYER.plan(_straight(15.0), EgoState(15.0), agents)
+    assert "agent_0_heading_unusable_square_box" in plan.reasons
+
+
+@pytest.mark.parametrize("boxes", [np.array([[np.nan, 0.0, 0.0, 4.5, 2.0]]), np.array([[None, 0.0, 0.0, 4.5, 2.0]]),
+                                   np.array([[1e12, 0.0, 0.0, 4.5, 2.0]])])
+def test_an_agent_without_a_usable_position_stops_the_car(boxes):
+    agents = _with(_car(30.0), boxes=boxes)
+    plan = LAYER.plan(_straight(15.0), EgoState(15.0), agents)
+    assert plan.status == PlanStatus.FALLBACK and plan.emergency
+    assert any(r.startswith("world_unusable:agents_without_position:0") for r in plan.reasons)
+
+
+def test_agents_of_the_wrong_shape_stop_the_car():
+    agents = _with(_car(30.0), futures=np.zeros((1, 1, 6, 2)))  # poses without a yaw
+    plan = LAYER.plan(_straight(15.0), EgoState(15.0), agents)
+    assert plan.status == PlanStatus.FALLBACK
+    assert any(r.startswith("world_unusable:agents_bad_shape") for r in plan.reasons)
+
+
+@pytest.mark.parametrize("dt", [-0.5, 0.0, float("nan")])
+def test_a_candidate_time_step_that_is_not_a_time_step_is_not_taken_as_half_a_second(dt):
+    c = _straight(15.0)
+    bad = SimpleNamespace(waypoints=c.waypoints, probabilities=c.probabilities, intent_ids=c.intent_ids,
+                          mode_ids=c.mode_ids, dt=dt)
+    plan = LAYER.plan(bad, EgoState(15.0), PredictedAgents.empty())
+    assert plan.status == PlanStatus.FALLBACK
+    assert any(r.startswith("candidates_dt_unusable") for r in plan.reasons)
+    assert plan.verdicts[0].verdict == "dropped:dt_unusable"
+
+
+def test_the_containers_refuse_bad_shapes_at_construction():
+    with pytest.raises(ValueError, match="PredictedAgents.futures"):
+        PredictedAgents(np.zeros((1, 5)), np.ones(1), np.zeros(1, int), np.zeros((1, 1, 6, 2)), np.ones((1, 1)))
+    with pytest.raises(ValueError, match="Candidates.dt"):
+        Candidates(np.zeros((1, 6, 2)), np.ones(1), np.zeros(1, int), np.zeros(1, int), dt=0.0)
+
+
+def test_after_an_internal_error_the_stop_is_chosen_as_always(monkeypatch):
+    layer = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(layer, "_plan", broken)
+    plan = layer.plan(_straight(20.0), EgoState(20.0), _car(40.0))
+    assert plan.status == PlanStatus.FALLBACK and any(r.startswith("internal_error:RuntimeError") for r in plan.reasons)
+    # the comfortable stop from 20 m/s needs ~57 m: it would hit the car at 40 m, so the stop is the emergency one
+    assert plan.emergency and "comfortable_stop_collides" in plan.reasons
+
+
+def test_an_emergency_stop_that_still_collides_says_so_and_sets_apollos_estop():
+    plan = LAYER.plan(_straight(20.0, 3), EgoState(20.0), _car(30.0))
+    assert plan.status == PlanStatus.FALLBACK and plan.emergency
+    hit = [r for r in plan.reasons if r.startswith("emergency_stop_collides")]
+    assert len(hit) == 1 and hit[0].endswith("agent=0")
+    assert plan.to_apollo()["estop"]["is_estop"] is True
+
+
+@pytest.mark.parametrize("accel", [-4.0, 0.0, 2.0])
+def test_a_standing_car_stays_where_it_is(accel):
+    stop = LAYER.fallback(EgoState(0.0, accel=accel), ("test",))
+    assert np.all(stop.x == 0.0) and np.all(stop.y == 0.0) and np.all(stop.speed == 0.0)
+
+
+@pytest.mark.parametrize("speed, accel", [(0.3, -4.0), (2.0, -6.0), (8.0, 1.5), (25.0, -1.0)])
+def test_the_stop_never_goes_backwards_and_starts_from_the_measured_acceleration(speed, accel):
+    vehicle = VehicleParams(emergency_brake=8.0)
+    layer = SafetyLayer(vehicle, SafetyConfig(time_budget_s=0.0))
+    stop = layer.fallback(EgoState(speed, accel=accel), ("test",))
+    assert np.all(np.diff(stop.x) >= -1e-9) and np.all(stop.speed >= 0.0) and stop.speed[-1] == 0.0
+    assert stop.accel[0] == pytest.approx(accel, abs=1e-6)
+    moving = (stop.speed[:-1] > 0) & (stop.speed[1:] > 0)
+    # while moving, the acceleration changes no faster than the jerk limit
+    assert np.all(np.abs(np.diff(stop.accel))[moving] / 0.05 <= vehicle.max_jerk * 1.001)
+
+
+def test_the_stop_starts_from_the_measured_steering():
+    ego = EgoState(15.0, curvature=0.0, steering=0.25)
+    stop = LAYER.fallback(ego, ("test",))
+    assert stop.steering[0] == pytest.approx(0.25)
+    rate = np.abs(np.diff(stop.steering)) / 0.05
+    assert rate.max() <= LAYER.vehicle.max_steer_rate * 1.001
+
+
+def test_a_stitched_plan_eases_off_past_its_end():
+    from cogad.safety.stitching import extended
+
+    plan = LAYER.plan(_straight(20.0), EgoState(20.0), PredictedAgents.empty())
+    short = plan.moved(0.0, 0.0, 0.0, 0.0)
+    cut = type(short)(**{**vars(short), **{f: getattr(short, f)[:61] for f in ("t", "x", "y", "yaw", "speed",
+                                                                             "accel", "jerk", "curvature", "steering")}})
+    # a plan that ends while accelerating hard
+    cut = type(cut)(**{**vars(cut), "accel": np.full(61, 1.5)})
+    longer = extended(cut, 5.0, 0.05, PlanStatus.PREVIOUS_PLAN, (), {}, LAYER.vehicle)
+    assert longer.duration == pytest.approx(5.0)
+    da = np.abs(np.diff(longer.accel[60:])) / 0.05
+    assert da.max() <= LAYER.vehicle.max_jerk * 1.001
+    assert np.allclose(longer.jerk[61:], np.diff(longer.accel[60:]) / 0.05)
