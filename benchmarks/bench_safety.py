@@ -20,12 +20,12 @@ import numpy as np
 
 from cogad.benchmarks.safety_scene import highway_scene
 from cogad.safety.config import SafetyConfig
+from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE
 from cogad.safety.densify import densify
 from cogad.safety.mpc import BicycleMpc
 from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.screening import agent_tracks, screen
 from cogad.safety.smoothing import SmoothingLimits, TrajectorySmoother, solve_with_qpsolvers
-from cogad.safety.types import VehicleParams
 
 
 def _rss_mb() -> float:
@@ -59,7 +59,7 @@ def _stats(values) -> dict:
 
 
 def run(repeats: int = 200, memory_cycles: int = 10_000, naive: bool = True, markdown: str | None = None) -> dict:
-    vehicle, config = VehicleParams(), SafetyConfig()
+    vehicle, config = HIGHWAY_ENV_VEHICLE, SafetyConfig()  # the stack's car (cogad.stack.planner.STACK_VEHICLE)
     length, width = vehicle.length + 2 * config.longitudinal_margin_m, vehicle.width + 2 * config.lateral_margin_m
     candidates, agents, ego = highway_scene(0)
     dense = densify(candidates.waypoints, candidates.dt, ego.speed, config.dt, config.horizon_s)

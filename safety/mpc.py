@@ -7,7 +7,8 @@ car can drive and comes with its controls (acceleration, steering angle).
     subject to a in [-brake, accel], |delta| <= max_steer, |ddelta| <= steer_rate dt, |da| <= jerk dt,
                0 <= v <= max_speed, |v^2 tan(delta) / wheelbase| <= max_lateral_accel
 The problem is built once per horizon as a casadi Function (SQP with the qrqp QP solver on an
-expanded graph, ~3 ms warm) and warm-started from the previous solution.
+expanded graph, ~3 ms warm). Every solve starts from its own reference, never from an earlier tick's
+solution, so that the same inputs give the same plan whatever ran before.
 """
 from __future__ import annotations
 
@@ -71,7 +72,6 @@ class BicycleMpc:
                                   "print_iteration": False, "print_time": False, "print_status": False, "error_on_fail": False,
                                   "qpsol_options": qp_options})
         self._function = opti.to_function("bicycle_mpc", [x0, u_prev, ref, X, U], [X, U])
-        self._warm: tuple[np.ndarray, np.ndarray] | None = None
 
     def solve(self, speed0: float, accel0: float, steer0: float, reference_xy: np.ndarray,
               reference_speed: np.ndarray) -> SolverResult:
@@ -80,22 +80,19 @@ class BicycleMpc:
         started = time.perf_counter()
         x0 = np.array([0.0, 0.0, 0.0, max(speed0, 0.0)])
         ref = np.vstack([reference_xy.T, reference_speed[None]])
-        if self._warm is None:
-            x_init = np.vstack([np.c_[np.zeros(2), reference_xy.T], np.zeros((1, self.steps + 1)),
-                                np.r_[speed0, reference_speed][None]])
-            x_init[2, 1:] = np.arctan2(np.diff(np.c_[np.zeros(2), reference_xy.T][1]), np.diff(np.c_[np.zeros(2), reference_xy.T][0]))
-            u_init = np.zeros((2, self.steps))
-        else:
-            x_init, u_init = self._warm
+        # the initial guess is the reference itself, never an earlier tick's solution: the SQP stops
+        # after a few iterations, so a guess carried over from another scene would move the answer
+        x_init = np.vstack([np.c_[np.zeros(2), reference_xy.T], np.zeros((1, self.steps + 1)),
+                            np.r_[speed0, reference_speed][None]])
+        x_init[2, 1:] = np.arctan2(np.diff(np.c_[np.zeros(2), reference_xy.T][1]), np.diff(np.c_[np.zeros(2), reference_xy.T][0]))
+        u_init = np.zeros((2, self.steps))
         try:
             X, U = self._function(x0, np.array([accel0, steer0]), ref, x_init, u_init)
         except Exception as exc:
-            self._warm = None
             return SolverResult("casadi", SolverStatus.FAILED, reason=f"{type(exc).__name__}: {exc}",
                                 time_s=time.perf_counter() - started)
         X, U = np.asarray(X), np.asarray(U)
         if not np.isfinite(X).all() or not np.isfinite(U).all():
-            self._warm = None
             return SolverResult("casadi", SolverStatus.FAILED, reason="non-finite solution",
                                 time_s=time.perf_counter() - started)
         # judged by the model's own residual rather than Function.stats(), which keeps ~0.7 KB per call
@@ -104,11 +101,8 @@ class BicycleMpc:
         status = (SolverStatus.SOLVED if residual < 1e-4 else SolverStatus.SOLVED_INACCURATE if residual < 0.05
                   else SolverStatus.FAILED)
         if status == SolverStatus.FAILED:
-            self._warm = None
             return SolverResult("casadi", status, reason=f"dynamics residual {residual:.3g}",
                                 time_s=time.perf_counter() - started)
-        # shift the solution by one step for the next cycle's warm start
-        self._warm = (np.c_[X[:, 1:], X[:, -1:]], np.c_[U[:, 1:], U[:, -1:]])
         return SolverResult("casadi", status, MpcSolution(X.T.copy(), U.T.copy()),
                             f"dynamics residual {residual:.2g}", time.perf_counter() - started)
 
@@ -121,4 +115,4 @@ class BicycleMpc:
         return float(np.abs(X[:, 1:] - predicted).max())
 
     def reset(self) -> None:
-        self._warm = None
+        """Nothing to forget: every solve starts from its own reference."""

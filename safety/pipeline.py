@@ -47,7 +47,7 @@ class ScreenedWorld:
 
 
 class SafetyLayer:
-    """Set up once per vehicle; call plan() every tick. Holds the warm-started solvers."""
+    """Set up once per vehicle; call plan() every tick. Holds the solvers, set up once."""
 
     def __init__(self, vehicle: VehicleParams = VehicleParams(), config: SafetyConfig = SafetyConfig()):
         vehicle.validate()
@@ -79,8 +79,10 @@ class SafetyLayer:
             self.refiner.mpc.reset()
 
     def reset(self) -> None:
-        """Forget the solvers' warm starts, so that what follows (a new episode, a new drive) does not
-        depend on what the layer solved before: the same inputs then give the same plans."""
+        """Forget the recent refinement times that the time budget's estimate uses (a new episode, a new
+        drive). The plans never depend on what was solved before: every solve starts from its own
+        problem, so the same inputs give the same hand-off with or without a reset (with no time
+        budget; a wall-clock budget makes a tick depend on the machine's speed)."""
         self.refiner.reset()
         self._attempt_s.clear()
 

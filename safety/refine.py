@@ -49,7 +49,7 @@ class Refinement:
 
 
 class Refiner:
-    """The warm-started solvers of step 5, set up once per vehicle."""
+    """The solvers of step 5, set up once per vehicle (their set-up is reused, never their answers)."""
 
     def __init__(self, vehicle: VehicleParams, config: SafetyConfig):
         v = vehicle
@@ -61,7 +61,7 @@ class Refiner:
         self.profile_limits = ProfileLimits(v.max_speed, v.max_accel, v.max_brake, v.max_jerk)
 
     def reset(self) -> None:
-        """Forget the warm starts."""
+        """Set the solvers up afresh on the next solve."""
         self.smoother.reset()
         if self.mpc is not None:
             self.mpc.reset()

@@ -1,5 +1,5 @@
-"""Step 5a: smooth a trajectory with a quadratic program, solved by OSQP (warm-started, one solver per
-problem shape) or by any qpsolvers backend (for users and for cross-checks).
+"""Step 5a: smooth a trajectory with a quadratic program, solved by OSQP (set up once per problem shape,
+its factorisation reused, its iterates started afresh each solve) or by any qpsolvers backend (for users and for cross-checks).
 
 Variables: the positions p_1..p_S (x then y) at dt, then one longitudinal slack e_i per step. The ego now is p_0 = 0 and a virtual p_-1 =
 (-v0 dt, 0) carries the current velocity, so the first accelerations and jerks join the present.
@@ -84,7 +84,7 @@ _SLACK_AXIS = 2
 
 
 MAX_ITERATE_RESIDUAL = 1e-3  # [m], on the corridor rows; accelerations and jerks are scaled to match
-# OSQP (ADMM) converges in a few hundred warm iterations when the limits are slack, but stalls on
+# OSQP (ADMM) converges in a few hundred iterations when the limits are slack, but stalls on
 # problems whose acceleration and jerk limits are active over many steps (a car braking hard whose
 # plan wants it faster: measured in closed loop, most such solves ran to 4000 iterations, 25 ms).
 # It therefore gets a short budget, and what it does not solve goes to DAQP, an exact active-set
@@ -94,7 +94,8 @@ SECOND_SOLVER = "daqp"
 
 
 class TrajectorySmoother:
-    """One OSQP solver per horizon length, warm-started from the previous cycle.
+    """One OSQP solver per horizon length, set up once; each solve starts from zero iterates, so that
+an earlier tick's answer never moves this one.
 
     The longitudinal corridor is soft: a slack per step, penalised by slack_weight, lets the timing
     move as far as the acceleration and jerk limits require (a planner that misjudges the current
@@ -198,7 +199,7 @@ class TrajectorySmoother:
         self._solver = None
 
     def solve(self, problem: QPProblem) -> SolverResult:
-        """OSQP, warm-started; when it does not reach a solution within its iteration budget, the
+        """OSQP; when it does not reach a solution within its iteration budget, the
         second solver (through qpsolvers) solves the same problem. The result names the solver that
         gave it, and its reason says what OSQP reported."""
         first = self.solve_osqp(problem)
@@ -210,7 +211,7 @@ class TrajectorySmoother:
                             first.iterations)
 
     def solve_osqp(self, problem: QPProblem) -> SolverResult:
-        """OSQP alone, set up once and then updated and warm-started."""
+        """OSQP alone, set up once and then updated (its iterates reset)."""
         started = time.perf_counter()
         try:
             if self._solver is None:
@@ -220,6 +221,9 @@ class TrajectorySmoother:
                                    max_iter=self.osqp_max_iterations)
             else:
                 self._solver.update(q=problem.q, l=problem.l, u=problem.u, Ax=problem.A.data)
+            # the factorisation is reused, the iterates are not: an earlier tick's answer must not
+            # move this one (OSQP stops at a tolerance, so where it starts shows in where it stops)
+            self._solver.warm_start(x=np.zeros(problem.P.shape[0]), y=np.zeros(problem.A.shape[0]))
             res = self._solver.solve(raise_error=False)
         except Exception as exc:  # the adapter's contract: a result, never an exception
             self._solver = None

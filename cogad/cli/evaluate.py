@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import asdict
 from pathlib import Path
 
 from cogad.cli.common import (DEFAULT_CHECKPOINT, EXIT_OK, NO_OCCUPANCY_HELP, UsageError, add_command, all_scenes,
@@ -17,16 +18,17 @@ def eval_open_loop(data: str | Path, checkpoint: str | Path = DEFAULT_CHECKPOINT
     from cogad.dataset.shards import write_json_atomic
     from cogad.evaluation.open_loop.evaluator import evaluate, format_table
     from cogad.model.checkpoint import load_model
-    from cogad.safety.config import SafetyConfig
-    from cogad.safety.pipeline import SafetyLayer
+    from cogad.stack.planner import stack_safety_layer
 
     model, _ = load_model(checkpoint)
     # offline, the budget is generous so that machine load cannot turn refinements into fallbacks;
     # the latencies are reported beside the figures
-    safety = SafetyLayer(config=SafetyConfig(time_budget_s=time_budget)) if refine else None
+    safety = stack_safety_layer(time_budget) if refine else None
     result = evaluate(model, data, split, mode, batch_size, max_samples, seed, progress=not quiet, safety=safety,
                       sensor_occupancy=sensor_occupancy)
     result["checkpoint"] = str(checkpoint)
+    if safety is not None:
+        result["vehicle"] = asdict(safety.vehicle)
     print(format_table(result))
     if out:
         print(f"wrote {write_json_atomic(out, result)}")

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 from pathlib import Path
 
 from cogad.cli.common import (DEFAULT_CHECKPOINT, EXIT_OK, NO_OCCUPANCY_HELP, UsageError, add_command,
@@ -16,18 +17,16 @@ def plan_sample(data: str | Path, split: str = "test", index: int = 0, checkpoin
     """Plans sample `index` of `split`; writes the plan JSON (and the BEV figure); returns the JSON body."""
     from cogad.dataset.sample import EgoStateColumn
     from cogad.dataset.shards import ShardReader, write_json_atomic
-    from cogad.safety.config import SafetyConfig
-    from cogad.safety.pipeline import SafetyLayer
     from cogad.safety.types import EgoState, RoadBoundaries
     from cogad.sim.road_map import MapClass
-    from cogad.stack.planner import NetworkPlanner
+    from cogad.stack.planner import NetworkPlanner, stack_safety_layer
 
     reader = ShardReader(Path(data), split)
     if not 0 <= index < len(reader):
         raise UsageError(f"--index {index} out of range: split {split!r} has {len(reader)} samples")
     sample = reader[index]
     planner = NetworkPlanner.from_checkpoint(checkpoint, inference_mode=mode, seed=seed,
-                                             safety=SafetyLayer(config=SafetyConfig(time_budget_s=time_budget)),
+                                             safety=stack_safety_layer(time_budget),
                                              sensor_occupancy=sensor_occupancy, bev_spec=reader.bev_spec)
     road = None
     if boundaries == "ground-truth":
@@ -41,7 +40,8 @@ def plan_sample(data: str | Path, split: str = "test", index: int = 0, checkpoin
             "scene": int(sample.scene), "seed": int(sample.seed), "time_s": float(sample.time_s),
             "command": int(sample.command), "ego_state": [float(v) for v in sample.ego_state],
             "raw": {"xy": result.raw.tolist(), "intent": result.intent, "mode": result.mode},
-            "ground_truth": sample.ego_future[:, :2].tolist(), "handoff": json.loads(h.to_json())}
+            "ground_truth": sample.ego_future[:, :2].tolist(), "handoff": json.loads(h.to_json()),
+            "vehicle": asdict(planner.safety.vehicle)}
     print(f"status {h.status.value} {list(h.reasons)}; selected candidate {h.selected}; "
           f"{len(h.t)} points over {h.duration:.2f} s; network {result.network_s * 1e3:.1f} ms, "
           f"safety {h.timings_s.get('total', sum(v for k, v in h.timings_s.items() if k != 'network')) * 1e3:.1f} ms")

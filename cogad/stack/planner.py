@@ -19,9 +19,11 @@ from cogad.intent_planner.sampling import InferenceMode
 from cogad.model.checkpoint import load_model
 from cogad.model.network import CogAD, PlanOutput
 from cogad.safety.handoff import Trajectory
+from cogad.safety.config import SafetyConfig
 from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.types import EgoState, PredictedAgents, RoadBoundaries
 from cogad.sim.raster import BevSpec
+from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE
 from cogad.stack.inputs import to_safety_inputs
 from cogad.stack.occupancy import merged, occupancy_agents, supported
 
@@ -88,6 +90,16 @@ class SafePlan:
     output: PlanOutput
 
 
+# The one car of every entry point (plan, open loop, closed loop, demo, benchmarks): highway-env's,
+# which the data were driven with and the closed loop drives, braking at most at its 5 m/s^2.
+STACK_VEHICLE = HIGHWAY_ENV_VEHICLE
+
+
+def stack_safety_layer(time_budget_s: float = SafetyConfig().time_budget_s) -> SafetyLayer:
+    """The safety layer for STACK_VEHICLE (time_budget_s 0: no wall-clock budget, reproducible)."""
+    return SafetyLayer(STACK_VEHICLE, SafetyConfig(time_budget_s=time_budget_s))
+
+
 def ego_motion(ego: EgoState) -> tuple[float, float, float]:
     """The CAN-bus signals (speed m/s, acceleration m/s^2, yaw rate rad/s) of an EgoState, in the
     order of the dataset's ego_state."""
@@ -105,7 +117,7 @@ class NetworkPlanner:
         model.config.check_against(bev_spec)
         self.model = model.eval()
         self.sensor_occupancy, self.bev_spec = sensor_occupancy, bev_spec
-        self.safety = safety or SafetyLayer()
+        self.safety = safety or stack_safety_layer()
         self.mode = InferenceMode(inference_mode)
         self.temperature = temperature
         self.seed = seed

@@ -171,3 +171,21 @@ def test_a_stitched_plan_eases_off_past_its_end():
     da = np.abs(np.diff(longer.accel[60:])) / 0.05
     assert da.max() <= LAYER.vehicle.max_jerk * 1.001
     assert np.allclose(longer.jerk[61:], np.diff(longer.accel[60:]) / 0.05)
+
+
+def test_the_same_inputs_give_the_same_hand_off_whatever_was_planned_before():
+    from cogad.benchmarks.safety_scene import highway_scene
+
+    used = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))  # never reset: carries every scene's solves
+    fresh = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))  # reset before each scene
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for seed in range(40):
+        candidates, agents, ego = highway_scene(seed, ego_speed=float(rng.uniform(5, 30)))
+        ego = EgoState(ego.speed, accel=float(rng.uniform(-3, 2)), curvature=float(rng.uniform(-0.01, 0.01)))
+        a = used.plan(candidates, ego, agents)
+        fresh.reset()
+        b = fresh.plan(candidates, ego, agents)
+        assert (a.status, a.selected, len(a.t)) == (b.status, b.selected, len(b.t)), seed
+        worst = max(worst, float(np.hypot(a.x - b.x, a.y - b.y).max()))
+    assert worst < 0.01

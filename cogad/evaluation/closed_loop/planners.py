@@ -20,12 +20,10 @@ import numpy as np
 from cogad.evaluation.closed_loop.controller import TrackedPath
 from cogad.safety.geometry import arc_length, straight_on
 from cogad.safety.handoff import Trajectory
-from cogad.safety.config import SafetyConfig
-from cogad.safety.pipeline import SafetyLayer
 from cogad.sim.raster import BevSpec
-from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE, Observation
+from cogad.sim.simulator import Observation
 from cogad.stack.inputs import densify_plan
-from cogad.stack.planner import NetworkPlanner
+from cogad.stack.planner import NetworkPlanner, stack_safety_layer
 
 HANDOFF_DT = 0.05
 HANDOFF_S = 5.0
@@ -161,7 +159,7 @@ def network_planner(checkpoint: str, mode: str = "deterministic", time_budget_s:
     if key not in _NETWORK_CACHE:
         _NETWORK_CACHE[key] = NetworkPlanner.from_checkpoint(
             checkpoint, inference_mode=mode, sensor_occupancy=sensor_occupancy,
-            safety=SafetyLayer(HIGHWAY_ENV_VEHICLE, SafetyConfig(time_budget_s=time_budget_s)))
+            safety=stack_safety_layer(time_budget_s))
     _NETWORK_CACHE[key].reset()
     return _NETWORK_CACHE[key]
 

@@ -20,6 +20,7 @@ from cogad.evaluation.closed_loop.controller import PurePursuit
 from cogad.evaluation.closed_loop.metrics import EpisodeTrace, episode_scores
 from cogad.evaluation.closed_loop.planners import PLANNER_BUILDERS, PLANNERS, Planner
 from cogad.safety.types import BoxColumn
+from cogad.stack.planner import STACK_VEHICLE
 from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE, HighwayEnvSimulator, Observation
 from cogad.dataset.shards import write_json_atomic
 
@@ -116,7 +117,7 @@ def run_episode(spec: EpisodeSpec, reference_distance_m: float | None = None, ma
         for name, values in (timings | simulator).items():
             tick_timings.setdefault(name, []).extend(values)
     result = {"schema": SCHEMA, "episode": asdict(spec), "duration_s": sim.time_s - sim.start_time_s,
-              "statuses": statuses,
+              "statuses": statuses, "vehicle": asdict(STACK_VEHICLE),
               "latency_ms": {k: {"median": 1e3 * float(np.median(v)), "p99": 1e3 * float(np.percentile(v, 99))}
                              for k, v in timings.items()},
               **episode_scores(trace, collided, off_road, reference_distance_m)}
