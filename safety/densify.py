@@ -41,6 +41,11 @@ class DenseTrajectories:
     def count(self) -> int:
         return int(self.xy.shape[0])
 
+    def take_samples(self, count: int) -> "DenseTrajectories":
+        """The first `count` samples of every trajectory."""
+        return DenseTrajectories(self.t[:count], self.xy[:, :count], self.yaw[:, :count], self.speed[:, :count],
+                                 self.accel[:, :count], self.jerk[:, :count], self.curvature[:, :count])
+
     def take(self, index) -> "DenseTrajectories":
         return DenseTrajectories(self.t, self.xy[index], self.yaw[index], self.speed[index], self.accel[index],
                                  self.jerk[index], self.curvature[index])

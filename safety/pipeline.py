@@ -147,8 +147,9 @@ class SafetyLayer:
             verdicts = candidate_verdicts(candidates, val, None, None, None, {})
             ctx.reasons.append("no_valid_candidates")
             return self._last_resort(ctx, ego, self._world(val, road_points), verdicts, previous, lane)
-        # 3 screen
-        tracks = agent_tracks(val.agents, dense.t, cfg.min_confidence, cfg.min_mode_prob)
+        # 3 screen (the agents are resampled once, over the whole hand-off, for verification and the stop)
+        world = self._world(val, road_points)
+        tracks = world.tracks.first(len(dense.t))
         screening = screen(dense, tracks, *self._screen_box, cfg.near_distance_m)
         crossing = first_boundary_crossing(dense, road_points, veh.length, veh.width)
         mark = ctx.stage("screen", mark)
@@ -172,7 +173,7 @@ class SafetyLayer:
             refinement = self.refiner.refine(dense.take(np.array([local])), ego, clearance, ctx)
             why = refinement.failure
             if refinement.ok:
-                why = self.verifier.problem(refinement.plan, tracks, road_points, clearance, ctx)
+                why = self.verifier.problem(refinement.plan, world.tracks, road_points, clearance, ctx)
             self._attempt_s.append(time.perf_counter() - attempt_start)
             expected = max(expected, self._attempt_s[-1])
             if why is None:
@@ -189,7 +190,7 @@ class SafetyLayer:
         elif "time_budget_exceeded" not in ctx.reasons:
             ctx.reasons.append("refinement_failed_for_all_attempts")
         verdicts = candidate_verdicts(candidates, val, screening, scores, crossing, failures)
-        return self._last_resort(ctx, ego, self._world(val, road_points), verdicts, previous, lane)
+        return self._last_resort(ctx, ego, world, verdicts, previous, lane)
 
     # ---- 6b the previous plan, then 7 ---------------------------------------------------------
     def _world(self, val, road_points: np.ndarray) -> ScreenedWorld:

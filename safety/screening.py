@@ -1,23 +1,26 @@
-"""Step 3: collision screening of every candidate against every likely agent mode with python-fcl.
+"""Step 3: collision screening of every candidate against every likely agent mode, continuously in
+time, with python-fcl confirming every collision.
 
-A box-box `fcl.collide` costs a few microseconds, but a Python loop over the 1.6 million
-(candidate, step, agent mode) pairs of a busy scene costs seconds, so vectorised numpy decides which
-pairs FCL must see, in four stages:
-  1. per step, the axis-aligned box of each candidate against the box around all modes of an agent;
-  2. per step, the circumscribed circles of the two boxes;
-  3. per step, a cover of each box by discs along its length (a 5 x 2 m box by three discs of 1.3 m),
-     whose distance is a lower bound of the boxes' distance;
-  4. a separating-axis test on the four box axes, which no overlapping pair can fail.
-Only pairs left after stage 4 go to `fcl.collide`, in time order, stopping at the first confirmed
-hit of each (candidate, agent mode). Stages 1 to 3 over-approximate the boxes and stage 4 is exact
-up to rounding (pairs within 1 mm of touching are passed on), so no collision is lost; the oracle
-tests check the verdicts against shapely on random scenes, and the benchmark against a plain FCL loop.
+Between two samples (0.1 s apart) both boxes move linearly, as the hand-off's interpolation and the
+agents' forecasts do, so a small or fast object may cross the ego's box where neither sample shows it
+(at 30 m/s a 0.3 m object travels 3 m a step). Each step interval is therefore screened as a whole:
+  1. per interval, the axis-aligned box swept by each candidate against the one swept by all modes
+     of an agent (and the box around all candidates, first);
+  2. per interval, the closest approach of the two circumscribed circles along the relative motion;
+  3. the separating-axis test over the interval: on each of the four box axes the projections
+     overlap during one sub-interval of time, and the boxes overlap at some instant exactly where
+     the four sub-intervals meet. This is exact for a translation; a box that also turns is covered
+     by its box at the interval's middle heading grown by R |dyaw| / 2 (R its half diagonal), with
+     the interval cut into parts until that growth is under ROTATION_TOLERANCE_M;
+  4. `fcl.collide` confirms each (candidate, agent mode) at the middle of its first overlap, with
+     the same boxes, in time order, stopping at the first confirmed hit.
+Stages 1 and 2 over-approximate and stage 3 is exact for translations (pairs within 1 mm of touching
+are passed on), so no collision between samples is lost; the oracle tests check the verdicts against
+shapely at 0.01 s sub-steps on random scenes, and the benchmark against a plain FCL loop.
 
-The minimum clearance comes from FCL too. Each near (candidate, agent mode) pair is taken at its step
-of closest approach (by circle gap, which follows the box distance closely for smooth motion); the
-disc bounds order a candidate's pairs, and `fcl.distance` is called on them in that order until no
-remaining bound can beat the best exact distance (branch and bound, capped at MAX_DISTANCE_QUERIES
-queries a candidate).
+The minimum clearance is the exact box-to-box distance at every sample of every near pair (a
+vertex of one box to the other box, both ways, in numpy; pruned by the circles' gap, a lower bound),
+so it is never over-estimated; the tests check it against shapely and FCL.
 """
 from __future__ import annotations
 
@@ -28,13 +31,12 @@ import fcl
 import numpy as np
 
 from cogad.safety.densify import DenseTrajectories
-from cogad.safety.geometry import boxes_may_touch
+from cogad.safety.geometry import box_corners, boxes_may_touch
 from cogad.safety.types import BoxColumn, PredictedAgents
 
-DISCS = 3
-MAX_DISTANCE_QUERIES = 3
 BOX_HEIGHT = 1.0
 SAT_SLACK_M = 1e-3  # pairs within this of touching go on to FCL: the test only filters
+ROTATION_TOLERANCE_M = 0.05  # the most a turning box is grown by, per part of an interval
 
 
 @dataclass(frozen=True)
@@ -56,10 +58,17 @@ class AgentTracks:
     def count(self) -> int:
         return int(self.xy.shape[0])
 
+    def first(self, samples: int) -> "AgentTracks":
+        """The tracks at their first `samples` times."""
+        return AgentTracks(self.xy[:, :samples], self.yaw[:, :samples], self.length, self.width, self.agent, self.mode,
+                           self.weight)
+
 
 def agent_tracks(agents: PredictedAgents, t: np.ndarray, min_confidence: float, min_mode_prob: float) -> AgentTracks:
     """Agent modes above the thresholds (each confident agent's most likely mode always), linearly
-    resampled at times t (t[0] = 0 is the box now; beyond the forecast the last pose is held)."""
+    resampled at times t (t[0] = 0 is the box now). Beyond the forecast an agent keeps the velocity
+    of its last forecast step and its last heading (a car that was moving does not stop where its
+    forecast ends)."""
     a, k = agents.futures.shape[:2] if agents.count else (0, 0)
     if a == 0:
         z = np.zeros(0)
@@ -73,11 +82,12 @@ def agent_tracks(agents: PredictedAgents, t: np.ndarray, min_confidence: float, 
     now = np.broadcast_to(agents.boxes[ai, None, :BoxColumn.LENGTH], (len(ai), 1, 3))  # x, y, yaw
     path = np.concatenate([now, agents.futures[ai, mi]], axis=1)  # (M, steps+1, 3)
     yaw_path = np.unwrap(path[..., 2], axis=1)
-    tt = np.clip(t, 0.0, knots_t[-1])
+    tt = np.maximum(t, 0.0)
     idx = np.clip(np.searchsorted(knots_t, tt, side="right") - 1, 0, steps - 1)
-    frac = ((tt - knots_t[idx]) / agents.dt)[None, :]
+    frac = ((tt - knots_t[idx]) / agents.dt)[None, :]  # > 1 past the forecast: extrapolated
     xy = path[:, idx, :2] * (1 - frac[..., None]) + path[:, idx + 1, :2] * frac[..., None]
-    yaw = yaw_path[:, idx] * (1 - frac) + yaw_path[:, idx + 1] * frac
+    held = np.minimum(frac, 1.0)
+    yaw = yaw_path[:, idx] * (1 - held) + yaw_path[:, idx + 1] * held
     weight = agents.confidence[ai] * agents.mode_probs[ai, mi]
     return AgentTracks(xy, yaw, agents.boxes[ai, BoxColumn.LENGTH], agents.boxes[ai, BoxColumn.WIDTH], ai, mi, weight)
 
@@ -99,30 +109,6 @@ class ScreeningResult:
     ttc_s: np.ndarray
     fcl_calls: int
     timing_s: float
-
-
-def _disc_centres(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray) -> np.ndarray:
-    """Centres (..., DISCS, 2) of the discs that cover boxes along their length."""
-    offsets = (np.arange(DISCS) + 0.5) / DISCS - 0.5  # -1/3, 0, 1/3 of the length
-    along = np.asarray(length)[..., None] * offsets  # (..., DISCS)
-    heading = np.stack([np.cos(yaw), np.sin(yaw)], -1)  # (..., 2)
-    return xy[..., None, :] + along[..., None] * heading[..., None, :]
-
-
-def _disc_bound(ego: DenseTrajectories, tracks: AgentTracks, ci, ti, si, ego_length: float, ego_width: float) -> np.ndarray:
-    """Lower bound (P,) [m] of the distance between the ego box and the agent box of pairs
-    (candidate ci, track ti, step si), from disc covers. float32 halves the cost; it only filters
-    and orders, the verdicts and distances come from FCL in float64."""
-    ego_d = _disc_centres(ego.xy[ci, si].astype(np.float32), ego.yaw[ci, si].astype(np.float32),
-                          np.full(len(ci), ego_length, np.float32))  # (P, D, 2)
-    agt_d = _disc_centres(tracks.xy[ti, si].astype(np.float32), tracks.yaw[ti, si].astype(np.float32),
-                          tracks.length[ti].astype(np.float32))
-    centre_gap = np.sqrt(((ego_d[:, :, None] - agt_d[:, None]) ** 2).sum(-1).min((1, 2))).astype(float)
-    return np.maximum(centre_gap - _disc_radius(ego_length, ego_width) - _disc_radius(tracks.length[ti], tracks.width[ti]), 0.0)
-
-
-def _disc_radius(length, width) -> np.ndarray:
-    return np.hypot(np.asarray(length) / (2 * DISCS), np.asarray(width) / 2)
 
 
 class _ObjectPool:
@@ -147,58 +133,43 @@ class _ObjectPool:
 _POOL = _ObjectPool()
 
 
-class _LazyObjects:
-    """The tracks' FCL objects, taken from the pool on first use: most tracks never reach FCL."""
+class _FclWorld:
+    """The FCL objects of one screening call: pool slots 0 (the ego) and 1 (an agent), resized for
+    each confirmation, since a turning box is confirmed grown as the swept test grew it."""
 
     def __init__(self, tracks: AgentTracks):
         self.tracks = tracks
-        self.objects: dict[int, fcl.CollisionObject] = {}
-
-    def __getitem__(self, track: int) -> fcl.CollisionObject:
-        obj = self.objects.get(track)
-        if obj is None:
-            obj = self.objects[track] = _POOL.get(len(self.objects) + 1, float(self.tracks.length[track]),
-                                                  float(self.tracks.width[track]))
-        return obj
-
-
-class _FclWorld:
-    """FCL objects of one screening call: slot 0 of the pool for the (inflated) ego, the next for the tracks."""
-
-    def __init__(self, ego_length: float, ego_width: float, tracks: AgentTracks):
-        self.ego = _POOL.get(0, ego_length, ego_width)
-        self.agents = _LazyObjects(tracks)
         self.request = fcl.CollisionRequest()
-        self.distance_request = fcl.DistanceRequest()
         self.calls = 0
 
     @staticmethod
-    def poses(xy: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Translations (P, 3) and rotation quaternions (P, 4) [w, x, y, z] of planar poses, computed
-        in one vectorised pass: building them per call in Python is what makes FCL loops slow."""
-        trans = np.zeros((len(yaw), 3))
-        trans[:, :2] = xy
-        quat = np.zeros((len(yaw), 4))
-        quat[:, 0], quat[:, 3] = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
-        return trans, quat
+    def _place(obj: fcl.CollisionObject, xy: np.ndarray, yaw: float) -> None:
+        obj.setTranslation(np.array([xy[0], xy[1], 0.0]))
+        obj.setQuatRotation(np.array([np.cos(0.5 * yaw), 0.0, 0.0, np.sin(0.5 * yaw)]))
 
-    @staticmethod
-    def place(obj: fcl.CollisionObject, translation: np.ndarray, quaternion: np.ndarray) -> None:
-        obj.setTranslation(translation)
-        obj.setQuatRotation(quaternion)
-
-    def collide(self, track: int) -> bool:
+    def collide_moving(self, pose: dict, r: int, fraction: float, ego_length: float, ego_width: float,
+                       agent_length: float, agent_width: float) -> bool:
+        """fcl.collide of part r's two boxes at `fraction` of the part, each at its middle heading
+        grown by its turn as in swept_overlap."""
         self.calls += 1
-        return fcl.collide(self.ego, self.agents[track], self.request, fcl.CollisionResult()) > 0
-
-    def distance(self, track: int) -> float:
-        self.calls += 1
-        return float(fcl.distance(self.ego, self.agents[track], self.distance_request, fcl.DistanceResult()))
+        boxes = []
+        for side, (length, width) in (("a", (ego_length, ego_width)), ("b", (agent_length, agent_width))):
+            y0, y1 = float(pose[f"y{side}0"][r]), float(pose[f"y{side}1"][r])
+            grow = 0.5 * float(np.hypot(length, width)) * abs(y1 - y0)
+            xy = pose[f"{side}0"][r] + (pose[f"{side}1"][r] - pose[f"{side}0"][r]) * fraction
+            boxes.append((length + 2 * grow, width + 2 * grow, xy, 0.5 * (y0 + y1)))
+        ego = _POOL.get(0, boxes[0][0], boxes[0][1])
+        agent = _POOL.get(1, boxes[1][0], boxes[1][1])
+        self._place(ego, boxes[0][2], boxes[0][3])
+        self._place(agent, boxes[1][2], boxes[1][3])
+        return fcl.collide(ego, agent, self.request, fcl.CollisionResult()) > 0
 
 
 def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_width: float,
            near_distance: float = 2.0) -> ScreeningResult:
-    """Screen every candidate (N) against every track (M) at every step but the present."""
+    """Screen every candidate (N) against every track (M) over every interval between samples (the
+    present included: a collision right after now counts), continuously; clearances at every sample
+    but the present."""
     started = time.perf_counter()
     n, s1 = ego.xy.shape[:2]
     steps = s1 - 1
@@ -216,111 +187,166 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
     agent_r = 0.5 * np.hypot(tracks.length, tracks.width)
     reach = near_distance  # pairs this close are kept for the clearance
 
-    # 1. per step, each candidate's box (grown by the near distance, so near pairs survive too)
-    # against the box that holds all screened modes of one agent; tracks are grouped by agent
+    # 1. per interval, each candidate's swept box (grown by the near distance, so near pairs survive
+    # too) against the swept box of all screened modes of one agent; tracks are grouped by agent
     starts = np.flatnonzero(np.r_[True, tracks.agent[1:] != tracks.agent[:-1]])
     counts = np.diff(np.r_[starts, m])
-    lo = np.minimum.reduceat(tracks.xy[:, 1:] - agent_r[:, None, None], starts, axis=0)  # (G, S, 2)
-    hi = np.maximum.reduceat(tracks.xy[:, 1:] + agent_r[:, None, None], starts, axis=0)
+    track_lo = np.minimum(tracks.xy[:, :-1], tracks.xy[:, 1:]) - agent_r[:, None, None]  # (M, S, 2)
+    track_hi = np.maximum(tracks.xy[:, :-1], tracks.xy[:, 1:]) + agent_r[:, None, None]
+    lo = np.minimum.reduceat(track_lo, starts, axis=0)  # (G, S, 2)
+    hi = np.maximum.reduceat(track_hi, starts, axis=0)
     grow = ego_r + reach
-    # first per step against the box around all candidates, which drops most (step, agent) pairs
-    all_lo = ego.xy[:, 1:].min(0) - grow  # (S, 2)
-    all_hi = ego.xy[:, 1:].max(0) + grow
-    live_s, live_g = np.nonzero(((all_lo[None] <= hi) & (lo <= all_hi[None])).all(-1).T)  # (step - 1, group)
-    e = ego.xy[:, 1 + live_s]  # (N, L, 2)
-    overlap = ((e + grow >= lo[live_g, live_s][None]) & (e - grow <= hi[live_g, live_s][None])).all(-1)  # (N, L)
-    ci, li = np.nonzero(overlap)
-    si, gi = live_s[li], live_g[li]  # (candidate, step - 1, agent group)
-    world = _FclWorld(ego_length, ego_width, tracks)
+    ego_lo = np.minimum(ego.xy[:, :-1], ego.xy[:, 1:]) - grow  # (N, S, 2)
+    ego_hi = np.maximum(ego.xy[:, :-1], ego.xy[:, 1:]) + grow
+    # first per interval against the box around all candidates, which drops most (interval, agent) pairs
+    live_k, live_g = np.nonzero(((ego_lo.min(0)[None] <= hi) & (lo <= ego_hi.max(0)[None])).all(-1).T)
+    overlap = ((ego_lo[:, live_k] <= hi[live_g, live_k][None]) & (lo[live_g, live_k][None] <= ego_hi[:, live_k])).all(-1)
+    ci, li = np.nonzero(overlap)  # (candidate, live pair)
+    world = _FclWorld(tracks)
     if len(ci):
-        # 2. per step circles, for every screened mode of the agents that passed
+        ki, gi = live_k[li], live_g[li]
         reps = counts[gi]
-        first_track = np.repeat(starts[gi], reps)
-        ti = first_track + (np.arange(reps.sum()) - np.repeat(np.cumsum(reps) - reps, reps))
-        ci = np.repeat(ci, reps)
-        si = np.repeat(si, reps) + 1
-        gap = np.linalg.norm(ego.xy[ci, si] - tracks.xy[ti, si], axis=-1) - ego_r - agent_r[ti]
-        # 3-4. where the circles touch: disc covers, then the separating-axis test, then FCL confirms
-        t_ = np.flatnonzero(gap <= 0.0)
-        bound_t = _disc_bound(ego, tracks, ci[t_], ti[t_], si[t_], ego_length, ego_width)
-        t_ = t_[bound_t <= 1e-3]
-        touching = t_[boxes_may_touch(ego.xy[ci[t_], si[t_]], ego.yaw[ci[t_], si[t_]], ego_length, ego_width,
-                                       tracks.xy[ti[t_], si[t_]], tracks.yaw[ti[t_], si[t_]], tracks.length[ti[t_]],
-                                       tracks.width[ti[t_]], slack=SAT_SLACK_M)]
-        _confirm_collisions(world, ego, tracks, ci[touching], ti[touching], si[touching], collides, first, hit_agent,
-                            hit_mode, risk)
-        # clearance of the collision-free candidates: each near (candidate, agent mode) pair at its
-        # step of closest approach (by circle gap), with its disc bound
-        near = np.flatnonzero((gap < reach) & ~collides[ci])
-        order = near[np.lexsort((gap[near], ti[near], ci[near]))]
-        keep = order[np.r_[True, (ci[order][1:] != ci[order][:-1]) | (ti[order][1:] != ti[order][:-1])]] if len(order) else order
-        ci, ti, si = ci[keep], ti[keep], si[keep]
-        bound = _disc_bound(ego, tracks, ci, ti, si, ego_length, ego_width)
-        _clearances(world, ego, tracks, ci, ti, si, bound, clearance)
+        ti = np.repeat(starts[gi], reps) + (np.arange(reps.sum()) - np.repeat(np.cumsum(reps) - reps, reps))
+        ci, ki = np.repeat(ci, reps), np.repeat(ki, reps)
+        # 2. the circles' closest approach along the relative motion over the interval
+        p0 = tracks.xy[ti, ki] - ego.xy[ci, ki]
+        d = (tracks.xy[ti, ki + 1] - ego.xy[ci, ki + 1]) - p0
+        tau = np.clip(-(p0 * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-12), 0.0, 1.0)
+        swept_gap = np.linalg.norm(p0 + tau[:, None] * d, axis=-1) - ego_r - agent_r[ti]
+        touch = np.flatnonzero(swept_gap <= SAT_SLACK_M)
+        # 3-4. the separating-axis test over the interval, then FCL confirms
+        _collisions(world, ego, tracks, ci[touch], ti[touch], ki[touch], ego_length, ego_width, collides, first,
+                    hit_agent, hit_mode, risk)
+        # clearance of the collision-free candidates at each interval's end sample, where the
+        # circles (a lower bound of the boxes' distance) are nearer than the near distance
+        end_gap = np.linalg.norm(p0 + d, axis=-1) - ego_r - agent_r[ti]
+        near = np.flatnonzero((end_gap < reach) & ~collides[ci])
+        if len(near):
+            c, t_, k = ci[near], ti[near], ki[near] + 1
+            dist = box_distance(ego.xy[c, k], ego.yaw[c, k], ego_length, ego_width, tracks.xy[t_, k], tracks.yaw[t_, k],
+                                tracks.length[t_], tracks.width[t_])
+            np.minimum.at(clearance, c, dist)
     clearance[collides] = 0.0
     return ScreeningResult(collides, first, hit_agent, hit_mode, risk, clearance, first.copy(), world.calls,
                            time.perf_counter() - started)
 
 
-def _confirm_collisions(world: _FclWorld, ego: DenseTrajectories, tracks: AgentTracks, ci, ti, si, collides, first,
-                        hit_agent, hit_mode, risk) -> None:
-    """FCL on the disc-touching pairs in time order; one confirmed hit per (candidate, track) suffices."""
+def _parts(ci, ti, ki, ego: DenseTrajectories, tracks: AgentTracks, ego_r: float, agent_r: np.ndarray):
+    """Each (candidate, track, interval) cut into parts whose rotation growth is under the tolerance:
+    (pair index, part start and end as fractions of the interval)."""
+    turn = np.maximum(ego_r * np.abs(ego.yaw[ci, ki + 1] - ego.yaw[ci, ki]),
+                      agent_r[ti] * np.abs(tracks.yaw[ti, ki + 1] - tracks.yaw[ti, ki])) / 2
+    count = np.maximum(np.ceil(turn / ROTATION_TOLERANCE_M), 1).astype(int)
+    pair = np.repeat(np.arange(len(ci)), count)
+    index = np.arange(len(pair)) - np.repeat(np.cumsum(count) - count, count)
+    return pair, index / count[pair], (index + 1) / count[pair]
+
+
+def swept_overlap(a0, a1, yaw_a0, yaw_a1, length_a, width_a, b0, b1, yaw_b0, yaw_b1, length_b, width_b,
+                  slack: float = 0.0):
+    """(hit (P,), first (P,), last (P,)): whether boxes A and B, each moving linearly from pose 0 to
+    pose 1 (centres (P, 2), yaws (P,)), overlap at some instant, and the fractions of the motion
+    between which they do (first > last where they never do). Each box is taken at its middle
+    heading, grown by its half diagonal times half its turn, which covers it at every heading in
+    between (exact for a translation)."""
+    grow_a = 0.5 * np.hypot(length_a, width_a) * np.abs(yaw_a1 - yaw_a0)
+    grow_b = 0.5 * np.hypot(length_b, width_b) * np.abs(yaw_b1 - yaw_b0)
+    half_a = np.stack([np.broadcast_to(0.5 * np.asarray(length_a) + grow_a, grow_a.shape),
+                       np.broadcast_to(0.5 * np.asarray(width_a) + grow_a, grow_a.shape)], -1)
+    half_b = np.stack([0.5 * np.asarray(length_b) + grow_b, 0.5 * np.asarray(width_b) + grow_b], -1)
+    mid_a, mid_b = 0.5 * (yaw_a0 + yaw_a1), 0.5 * (yaw_b0 + yaw_b1)
+    axes_a = np.stack([np.stack([np.cos(mid_a), np.sin(mid_a)], -1), np.stack([-np.sin(mid_a), np.cos(mid_a)], -1)], 1)
+    axes_b = np.stack([np.stack([np.cos(mid_b), np.sin(mid_b)], -1), np.stack([-np.sin(mid_b), np.cos(mid_b)], -1)], 1)
+    p0 = b0 - a0  # B's centre relative to A's
+    dp = (b1 - a1) - p0
+    first = np.zeros(len(p0))
+    last = np.ones(len(p0))
+    for axes in (axes_a, axes_b):
+        for k in range(2):
+            n = axes[:, k]  # (P, 2)
+            reach = (np.abs((axes_a * n[:, None]).sum(-1)) * half_a).sum(-1) \
+                + (np.abs((axes_b * n[:, None]).sum(-1)) * half_b).sum(-1) + slack
+            c0, c1 = (p0 * n).sum(-1), (dp * n).sum(-1)
+            moving = np.abs(c1) > 1e-12
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t_in = np.where(moving, (-reach - c0) / c1, -np.inf)
+                t_out = np.where(moving, (reach - c0) / c1, np.inf)
+            low, high = np.minimum(t_in, t_out), np.maximum(t_in, t_out)
+            static_apart = ~moving & (np.abs(c0) > reach)
+            low, high = np.where(static_apart, np.inf, low), np.where(static_apart, -np.inf, high)
+            first, last = np.maximum(first, low), np.minimum(last, high)
+    return first <= last, first, last
+
+
+def _collisions(world: "_FclWorld", ego: DenseTrajectories, tracks: AgentTracks, ci, ti, ki, ego_length: float,
+                ego_width: float, collides, first, hit_agent, hit_mode, risk) -> None:
+    """Stages 3 and 4 on the (candidate, track, interval) triples whose circles touch: the swept
+    separating-axis test on each part of each interval, then FCL at the middle of the first overlap
+    of each (candidate, track), in time order; one confirmed hit per (candidate, track) suffices."""
     if len(ci) == 0:
         return
-    order = np.lexsort((si, ti, ci))
-    ci, ti, si = ci[order], ti[order], si[order]
-    # one group per (candidate, track), steps in time order; the separating-axis test is exact, so
-    # FCL normally confirms a group's first step and the rest of the group is never visited
-    starts = np.flatnonzero(np.r_[True, (ci[1:] != ci[:-1]) | (ti[1:] != ti[:-1])])
-    ends = np.r_[starts[1:], len(ci)]
-    hit_weight: dict[int, dict[int, float]] = {}
+    ego_r = 0.5 * np.hypot(ego_length, ego_width)
+    agent_r = 0.5 * np.hypot(tracks.length, tracks.width)
+    pair, f0, f1 = _parts(ci, ti, ki, ego, tracks, ego_r, agent_r)
+    c, t_, k = ci[pair], ti[pair], ki[pair]
+    pose = {}
+    for name, frac in (("0", f0), ("1", f1)):
+        pose["a" + name] = ego.xy[c, k] + (ego.xy[c, k + 1] - ego.xy[c, k]) * frac[:, None]
+        pose["ya" + name] = ego.yaw[c, k] + (ego.yaw[c, k + 1] - ego.yaw[c, k]) * frac
+        pose["b" + name] = tracks.xy[t_, k] + (tracks.xy[t_, k + 1] - tracks.xy[t_, k]) * frac[:, None]
+        pose["yb" + name] = tracks.yaw[t_, k] + (tracks.yaw[t_, k + 1] - tracks.yaw[t_, k]) * frac
+    hit, enter, leave = swept_overlap(pose["a0"], pose["a1"], pose["ya0"], pose["ya1"], ego_length, ego_width,
+                                      pose["b0"], pose["b1"], pose["yb0"], pose["yb1"], tracks.length[t_],
+                                      tracks.width[t_], slack=SAT_SLACK_M)
+    rows = np.flatnonzero(hit)
+    if len(rows) == 0:
+        return
+    # time order within each (candidate, track): interval, then part
+    when = k[rows] + f0[rows] + (f1[rows] - f0[rows]) * enter[rows]
+    rows = rows[np.lexsort((when, t_[rows], c[rows]))]
+    starts = np.flatnonzero(np.r_[True, (c[rows][1:] != c[rows][:-1]) | (t_[rows][1:] != t_[rows][:-1])])
+    ends = np.r_[starts[1:], len(rows)]
     dt = float(ego.t[1] - ego.t[0])
-    ego_t, ego_q = world.poses(ego.xy[ci, si], ego.yaw[ci, si])
-    agent_t, agent_q = world.poses(tracks.xy[ti, si], tracks.yaw[ti, si])
-    steps = si.tolist()
+    hit_weight: dict[int, dict[int, float]] = {}
     for a, b in zip(starts.tolist(), ends.tolist()):
-        c, tr = int(ci[a]), int(ti[a])
-        obj = world.agents[tr]
-        for j in range(a, b):
-            s = steps[j]
-            world.place(world.ego, ego_t[j], ego_q[j])
-            world.place(obj, agent_t[j], agent_q[j])
-            if world.collide(tr):
-                agent = int(tracks.agent[tr])
-                per_agent = hit_weight.setdefault(c, {})
-                per_agent[agent] = per_agent.get(agent, 0.0) + float(tracks.weight[tr])
-                t_hit = s * dt
-                if t_hit < first[c]:
-                    first[c], hit_agent[c], hit_mode[c] = t_hit, agent, int(tracks.mode[tr])
-                collides[c] = True
-                break
-    for c, per_agent in hit_weight.items():
-        risk[c] = 1.0 - np.prod([1.0 - min(w, 1.0) for w in per_agent.values()])
+        for r in rows[a:b].tolist():
+            middle = 0.5 * (enter[r] + leave[r])  # within the part, where the overlap is deepest in time
+            if not world.collide_moving(pose, r, middle, ego_length, ego_width, float(tracks.length[t_[r]]),
+                                        float(tracks.width[t_[r]])):
+                continue
+            cand, track = int(c[r]), int(t_[r])
+            agent = int(tracks.agent[track])
+            per_agent = hit_weight.setdefault(cand, {})
+            per_agent[agent] = per_agent.get(agent, 0.0) + float(tracks.weight[track])
+            t_hit = (k[r] + f0[r] + (f1[r] - f0[r]) * max(enter[r], 0.0)) * dt
+            if t_hit < first[cand]:
+                first[cand], hit_agent[cand], hit_mode[cand] = t_hit, agent, int(tracks.mode[track])
+            collides[cand] = True
+            break
+    for cand, per_agent in hit_weight.items():
+        risk[cand] = 1.0 - np.prod([1.0 - min(w, 1.0) for w in per_agent.values()])
 
 
-def _clearances(world: _FclWorld, ego: DenseTrajectories, tracks: AgentTracks, ci, ti, si, bound, clearance) -> None:
-    """Exact minimum FCL distance per candidate of the near pairs given (those of the collision-free
-    candidates), branch and bound over the lower bounds."""
-    if len(ci) == 0:
-        return
-    order = np.lexsort((bound, ci))
-    ci, ti, si, bound = ci[order], ti[order], si[order], bound[order]
-    starts = np.flatnonzero(np.r_[True, ci[1:] != ci[:-1]])
-    ends = np.r_[starts[1:], len(ci)]
-    # only each candidate's first MAX_DISTANCE_QUERIES pairs (by bound) can be queried
-    rank = np.arange(len(ci)) - np.repeat(starts, ends - starts)
-    head = np.flatnonzero(rank < MAX_DISTANCE_QUERIES)
-    ego_t, ego_q = world.poses(ego.xy[ci[head], si[head]], ego.yaw[ci[head], si[head]])
-    agent_t, agent_q = world.poses(tracks.xy[ti[head], si[head]], tracks.yaw[ti[head], si[head]])
-    slot = {int(j): k for k, j in enumerate(head)}
-    bounds, track_list = bound.tolist(), ti.tolist()
-    for a, b in zip(starts.tolist(), ends.tolist()):
-        best = np.inf
-        for j in range(a, min(b, a + MAX_DISTANCE_QUERIES)):
-            if bounds[j] >= best:
-                break
-            k = slot[j]
-            world.place(world.ego, ego_t[k], ego_q[k])
-            world.place(world.agents[track_list[j]], agent_t[k], agent_q[k])
-            best = min(best, max(world.distance(track_list[j]), 0.0))
-        clearance[ci[a]] = best if np.isfinite(best) else bounds[a]
+def box_distance(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b) -> np.ndarray:
+    """Exact distance (P,) [m] between oriented boxes (0 where they overlap): for two separate convex
+    polygons the nearest points are a vertex of one and the other's boundary, so it is the least
+    distance from a corner of either box to the other box."""
+    xy_a, xy_b = np.asarray(xy_a, float), np.asarray(xy_b, float)
+    shape = np.broadcast_shapes(xy_a.shape[:-1], xy_b.shape[:-1])
+    length_a, width_a, length_b, width_b = (np.broadcast_to(np.asarray(v, float), shape)
+                                            for v in (length_a, width_a, length_b, width_b))
+    yaw_a, yaw_b = np.broadcast_to(np.asarray(yaw_a, float), shape), np.broadcast_to(np.asarray(yaw_b, float), shape)
+
+    def corners_to_box(xy_p, yaw_p, l_p, w_p, xy_q, yaw_q, l_q, w_q):
+        corners = box_corners(xy_p, yaw_p, l_p, w_p)  # (P, 4, 2)
+        rel = corners - xy_q[..., None, :]
+        c, s = np.cos(yaw_q)[..., None], np.sin(yaw_q)[..., None]
+        along, across = rel[..., 0] * c + rel[..., 1] * s, -rel[..., 0] * s + rel[..., 1] * c
+        out_l = np.maximum(np.abs(along) - 0.5 * l_q[..., None], 0.0)
+        out_w = np.maximum(np.abs(across) - 0.5 * w_q[..., None], 0.0)
+        return np.hypot(out_l, out_w).min(-1)
+
+    d = np.minimum(corners_to_box(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b),
+                   corners_to_box(xy_b, yaw_b, length_b, width_b, xy_a, yaw_a, length_a, width_a))
+    touching = boxes_may_touch(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b)
+    return np.where(touching, 0.0, d)

@@ -90,6 +90,7 @@ MAX_ITERATE_RESIDUAL = 1e-3  # [m], on the corridor rows; accelerations and jerk
 # It therefore gets a short budget, and what it does not solve goes to DAQP, an exact active-set
 # solver that takes ~2.5 ms on these 90-variable problems whatever their active set.
 OSQP_MAX_ITERATIONS = 400
+OSQP_INITIAL_RHO = 0.1  # OSQP's default step size, restored before every solve
 SECOND_SOLVER = "daqp"
 
 
@@ -217,12 +218,14 @@ an earlier tick's answer never moves this one.
             if self._solver is None:
                 self._solver = osqp.OSQP()
                 self._solver.setup(P=problem.P, q=problem.q, A=problem.A, l=problem.l, u=problem.u, verbose=False,
-                                   warm_starting=True, polishing=False, eps_abs=1e-6, eps_rel=1e-6,
+                                   warm_starting=True, polishing=False, eps_abs=1e-6, eps_rel=1e-6, rho=OSQP_INITIAL_RHO,
                                    max_iter=self.osqp_max_iterations)
             else:
                 self._solver.update(q=problem.q, l=problem.l, u=problem.u, Ax=problem.A.data)
-            # the factorisation is reused, the iterates are not: an earlier tick's answer must not
-            # move this one (OSQP stops at a tolerance, so where it starts shows in where it stops)
+            # the set-up is reused, the iterates and the adapted step size are not: an earlier tick's
+            # answer must not move this one (OSQP stops at a tolerance, so where it starts shows in
+            # where it stops)
+            self._solver.update_settings(rho=OSQP_INITIAL_RHO)
             self._solver.warm_start(x=np.zeros(problem.P.shape[0]), y=np.zeros(problem.A.shape[0]))
             res = self._solver.solve(raise_error=False)
         except Exception as exc:  # the adapter's contract: a result, never an exception

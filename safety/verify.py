@@ -1,5 +1,7 @@
-"""Step 6: verification of a refined plan: screened again against the agents (never less clear than
-the candidate it came from), checked against the road, and against every kinematic limit."""
+"""Step 6: verification of a refined plan over the whole hand-off (5 s, not only the 3 s the
+candidates span): screened again against the agents continuously (and never less clear over the
+candidate's horizon than the candidate it came from), checked against the road, and against every
+kinematic limit."""
 from __future__ import annotations
 
 import time
@@ -23,22 +25,26 @@ class Verifier:
 
     def problem(self, plan: RefinedPlan, tracks: AgentTracks, road_points: np.ndarray, candidate_clearance: float,
                 ctx: TickContext) -> str | None:
-        """None when the refined plan is safe and within every limit, else the first reason it is not."""
+        """None when the refined plan is safe and within every limit, else the first reason it is not.
+        tracks: the agents at the plan's times (the whole hand-off)."""
         mark = time.perf_counter()
         cfg, veh = self.config, self.vehicle
         try:
             if not (np.isfinite(plan.states).all() and np.isfinite(plan.controls).all()):
                 return "refined_not_finite"
-            n = cfg.steps + 1
-            xy = plan.states[None, :n, :2]
-            dense = DenseTrajectories(plan.t[:n], xy, plan.states[None, :n, 2], plan.states[None, :n, 3],
-                                      plan.controls[None, :n, 0], np.zeros((1, n)), np.zeros((1, n)))
-            again = screen(dense, tracks, *self.screen_box, cfg.near_distance_m)
+            n = min(len(plan.t), tracks.xy.shape[1]) if tracks.count else len(plan.t)
+            dense = DenseTrajectories(plan.t[:n], plan.states[None, :n, :2], plan.states[None, :n, 2],
+                                      plan.states[None, :n, 3], plan.controls[None, :n, 0], np.zeros((1, n)),
+                                      np.zeros((1, n)))
+            again = screen(dense, tracks.first(n), *self.screen_box, cfg.near_distance_m)
             if again.collides[0]:
                 return "refined_collides"
-            # never less safe than the candidate: keep its clearance up to the comfortable distance
+            # never less safe than the candidate over its horizon: keep its clearance up to the
+            # comfortable distance
+            k = min(cfg.steps + 1, n)
+            near = screen(dense.take_samples(k), tracks.first(k), *self.screen_box, cfg.near_distance_m)
             needed = min(candidate_clearance, cfg.comfortable_clearance_m) - CLEARANCE_TOLERANCE_M
-            if again.min_clearance_m[0] < needed:
+            if near.min_clearance_m[0] < needed:
                 return "refined_less_clear_than_candidate"
             if np.isfinite(first_boundary_crossing(dense, road_points, veh.length, veh.width)[0]):
                 return "refined_leaves_road"

@@ -1,12 +1,16 @@
-"""Screening verdicts against an independent geometry library (shapely), box pair by box pair and
-step by step on random scenes."""
+"""Screening verdicts against an independent geometry library (shapely): box pair by box pair, and
+on random moving scenes at 0.01 s sub-steps between the 0.1 s samples (the claim: no overlap at any
+instant is missed); clearances against shapely's exact distances."""
+import fcl
 import numpy as np
 import pytest
 from shapely.geometry import Polygon
 
-from cogad.safety.screening import screen
+from cogad.safety.screening import ROTATION_TOLERANCE_M, box_distance, screen, swept_overlap
 
 from tests.safety.scenes import dense_from_poses, tracks_from_poses
+
+SUBSTEPS = 10  # the oracle looks every 0.01 s
 
 
 def _polygon(x, y, yaw, length, width):
@@ -20,57 +24,133 @@ def test_thousands_of_random_box_pairs_agree_with_shapely():
     rng = np.random.default_rng(0)
     pairs = 3000
     ego_l, ego_w = 4.8, 2.0
-    # pair k lives 1 km from pair k+1, so screening can only ever pair candidate k with track k
+    # pair k lives 1 km from pair k+1, so screening can only ever pair candidate k with track k;
+    # nothing moves, so the interval's verdict is the pose's
     base = np.arange(pairs) * 1000.0
     ego_xy = np.zeros((pairs, 2, 2))
     ego_xy[:, :, 0] = base[:, None]
-    ego_yaw = np.zeros((pairs, 2))
-    ego_yaw[:, 1] = rng.uniform(-np.pi, np.pi, pairs)
+    ego_yaw = np.repeat(rng.uniform(-np.pi, np.pi, pairs)[:, None], 2, 1)
     offset = rng.uniform(-7, 7, (pairs, 2))
     agent_xy = np.repeat((np.c_[base, np.zeros(pairs)] + offset)[:, None], 2, 1)
     agent_yaw = np.repeat(rng.uniform(-np.pi, np.pi, pairs)[:, None], 2, 1)
     length, width = rng.uniform(1, 8, pairs), rng.uniform(0.5, 3, pairs)
     result = screen(dense_from_poses(ego_xy, ego_yaw), tracks_from_poses(agent_xy, agent_yaw, length, width), ego_l, ego_w)
-    truth = np.array([_polygon(base[k], 0, ego_yaw[k, 1], ego_l, ego_w).intersects(
-        _polygon(*agent_xy[k, 1], agent_yaw[k, 1], length[k], width[k])) for k in range(pairs)])
+    polygons = [(_polygon(base[k], 0, ego_yaw[k, 1], ego_l, ego_w), _polygon(*agent_xy[k, 1], agent_yaw[k, 1], length[k], width[k]))
+                for k in range(pairs)]
+    truth = np.array([a.intersects(b) for a, b in polygons])
     assert 0.2 < truth.mean() < 0.8  # the sample holds both verdicts in number
     assert np.array_equal(result.collides, truth)
-    # clearance: exact where FCL measured it, never more than the true distance
-    for k in np.flatnonzero(~truth)[:300]:
-        d = _polygon(base[k], 0, ego_yaw[k, 1], ego_l, ego_w).distance(_polygon(*agent_xy[k, 1], agent_yaw[k, 1], length[k], width[k]))
+    # clearance: the exact distance wherever it is within the near distance, never more
+    for k in np.flatnonzero(~truth):
+        d = polygons[k][0].distance(polygons[k][1])
         if d < 2.0:
-            assert result.min_clearance_m[k] == pytest.approx(d, abs=1e-3)
+            assert result.min_clearance_m[k] == pytest.approx(d, abs=1e-9)
+
+
+def test_box_distance_agrees_with_shapely_and_fcl():
+    rng = np.random.default_rng(1)
+    k = 500
+    a, b = rng.uniform(-6, 6, (k, 2)), rng.uniform(-6, 6, (k, 2))
+    ya, yb = rng.uniform(-np.pi, np.pi, k), rng.uniform(-np.pi, np.pi, k)
+    la, wa, lb, wb = rng.uniform(1, 16, k), rng.uniform(0.3, 3, k), rng.uniform(0.2, 16, k), rng.uniform(0.2, 3, k)
+    ours = box_distance(a, ya, la, wa, b, yb, lb, wb)
+    request = fcl.DistanceRequest()
+    for i in range(k):
+        pa, pb = _polygon(*a[i], ya[i], la[i], wa[i]), _polygon(*b[i], yb[i], lb[i], wb[i])
+        assert ours[i] == pytest.approx(pa.distance(pb), abs=1e-9)
+        if ours[i] > 1e-3:
+            oa = fcl.CollisionObject(fcl.Box(la[i], wa[i], 1.0), fcl.Transform(
+                np.array([np.cos(ya[i] / 2), 0, 0, np.sin(ya[i] / 2)]), np.r_[a[i], 0.0]))
+            ob = fcl.CollisionObject(fcl.Box(lb[i], wb[i], 1.0), fcl.Transform(
+                np.array([np.cos(yb[i] / 2), 0, 0, np.sin(yb[i] / 2)]), np.r_[b[i], 0.0]))
+            assert ours[i] == pytest.approx(fcl.distance(oa, ob, request, fcl.DistanceResult()), abs=1e-6)
+
+
+def test_the_long_agent_beside_the_path_is_as_close_as_it_really_is():
+    # ego at 10 m/s for 3 s, a static 16 x 2.5 m agent at (15, 3.5) turned 0.2 rad toward the road:
+    # the circles are closest at 1.5 s, the boxes near its rear corner a second earlier, so a
+    # clearance taken at the circles' nearest step over-estimates it
+    t = np.arange(31) * 0.1
+    ego_xy = np.stack([10 * t, np.zeros(31)], -1)[None]
+    result = screen(dense_from_poses(ego_xy, np.zeros((1, 31))),
+                    tracks_from_poses(np.tile([15.0, 3.5], (1, 31, 1)), np.full((1, 31), 0.2), [16.0], [2.5]), 5.0, 2.0)
+    gaps = [_polygon(10 * s, 0, 0, 5.0, 2.0).distance(_polygon(15, 3.5, 0.2, 16, 2.5)) for s in t[1:]]
+    assert result.min_clearance_m[0] == pytest.approx(min(gaps), abs=1e-9)
+    assert min(gaps) < gaps[14] - 0.1  # the step of the circles' closest approach is not the nearest
+
+
+def _interpolate(xy, yaw, s, j):
+    """Pose at sample s + j / SUBSTEPS (linear, as the hand-off and the forecasts move)."""
+    f = j / SUBSTEPS
+    return xy[..., s, :] * (1 - f) + xy[..., s + 1, :] * f, yaw[..., s] * (1 - f) + yaw[..., s + 1] * f
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_random_scenes_agree_with_shapely_at_every_step(seed):
+def test_random_moving_scenes_miss_no_overlap_at_any_instant(seed):
     rng = np.random.default_rng(100 + seed)
-    n, m, steps, dt = 25, 8, 30, 0.1
+    n, m, steps, dt = 20, 10, 30, 0.1
     t = np.arange(steps + 1) * dt
     speeds = rng.uniform(0, 25, n)
     lateral = rng.uniform(-4, 4, n)
     blend = 0.5 - 0.5 * np.cos(np.pi * t / t[-1])
     ego_xy = np.stack([speeds[:, None] * t, lateral[:, None] * blend], -1)
     ego_yaw = np.arctan2(np.gradient(ego_xy[..., 1], dt, axis=1), np.maximum(np.gradient(ego_xy[..., 0], dt, axis=1), 1e-3))
-    start = np.c_[rng.uniform(-20, 100, 4 * m), rng.uniform(-9, 9, 4 * m)]
+    start = np.c_[rng.uniform(-20, 100, 4 * m), rng.uniform(-30, 30, 4 * m)]
     start = start[(np.abs(start[:, 0]) > 8) | (np.abs(start[:, 1]) > 3)][:m]  # nobody on the ego now
-    vel = np.c_[rng.uniform(-5, 25, m), rng.uniform(-1, 1, m)]
+    # cars and small fast objects, some crossing the road: the ones that tunnel between samples
+    vel = np.c_[rng.uniform(-30, 30, m), rng.uniform(-30, 30, m)]
     agent_xy = start[:, None] + vel[:, None] * t[None, :, None]
-    agent_yaw = np.repeat(np.arctan2(vel[:, 1], vel[:, 0])[:, None], steps + 1, 1)
-    length, width = rng.uniform(4, 6, m), rng.uniform(1.8, 2.2, m)
+    turn = rng.uniform(-0.5, 0.5, m)
+    agent_yaw = np.arctan2(vel[:, 1], vel[:, 0])[:, None] + turn[:, None] * t[None]
+    small = rng.uniform(size=m) < 0.5
+    length = np.where(small, rng.uniform(0.2, 0.5, m), rng.uniform(4, 6, m))
+    width = np.where(small, rng.uniform(0.2, 0.5, m), rng.uniform(1.8, 2.2, m))
     ego_l, ego_w = 5.6, 2.6
     result = screen(dense_from_poses(ego_xy, ego_yaw), tracks_from_poses(agent_xy, agent_yaw, length, width), ego_l, ego_w)
-    hits = np.zeros((n, m, steps + 1), bool)
+    hit = np.zeros(n, bool)
+    first = np.full(n, np.inf)
+    nearest = np.full(n, np.inf)  # the oracle's least distance, to judge the conservative verdicts
+    between_only = 0
     for i in range(n):
-        for s in range(1, steps + 1):
-            ego_poly = _polygon(*ego_xy[i, s], ego_yaw[i, s], ego_l, ego_w)
-            for j in range(m):
-                hits[i, j, s] = ego_poly.intersects(_polygon(*agent_xy[j, s], agent_yaw[j, s], length[j], width[j]))
-    truth = hits.any((1, 2))
-    assert truth.any() and not truth.all()
-    assert np.array_equal(result.collides, truth)
-    first = np.where(truth, hits.any(1).argmax(1) * dt, np.inf)
-    assert np.allclose(result.first_collision_s, first)
-    # the agent reported is one that is hit at that first step
-    for i in np.flatnonzero(truth):
-        assert hits[i, result.hit_agent[i], int(round(first[i] / dt))]
+        for s in range(steps):
+            for j in range(SUBSTEPS + 1):
+                exy, eyaw = _interpolate(ego_xy[i], ego_yaw[i], s, j)
+                axy, ayaw = _interpolate(agent_xy, agent_yaw, s, j)
+                ego_poly = _polygon(*exy, eyaw, ego_l, ego_w)
+                for a in range(m):
+                    d = ego_poly.distance(_polygon(*axy[a], ayaw[a], length[a], width[a]))
+                    nearest[i] = min(nearest[i], d)
+                    if d == 0.0 and not hit[i]:
+                        hit[i], first[i] = True, (s + j / SUBSTEPS) * dt
+                        between_only += 0 < j < SUBSTEPS
+    assert hit.any() and not hit.all()
+    # no false negative; a verdict the oracle does not share is within the rotation growth
+    assert not (hit & ~result.collides).any()
+    extra = result.collides & ~hit
+    assert np.all(nearest[extra] < 2 * ROTATION_TOLERANCE_M), nearest[extra]
+    # the first contact is found no later than the oracle's sub-step sees it, and earlier only by the
+    # sub-step and the few centimetres a turning box is grown by
+    assert np.all(result.first_collision_s[hit] <= first[hit] + 1e-9)
+    assert np.all(result.first_collision_s[hit] >= first[hit] - 0.05)
+
+
+def test_a_small_fast_object_between_samples_is_a_collision():
+    # straight(20): at t = 1.05 s the ego is at x = 21 m, where a 0.3 x 0.3 m object crosses the road
+    # at 34 m/s; at 1.0 s and 1.1 s it is 1.7 m to either side, beyond the ego's half width
+    t = np.arange(31) * 0.1
+    ego_xy = np.stack([20 * t, np.zeros(31)], -1)[None]
+    agent_xy = np.stack([np.full(31, 21.0), -34.0 * (t - 1.05)], -1)[None]
+    result = screen(dense_from_poses(ego_xy, np.zeros((1, 31))),
+                    tracks_from_poses(agent_xy, np.full((1, 31), -np.pi / 2), [0.3], [0.3]), 5.0, 2.0)
+    assert result.collides[0]
+    assert 1.0 < result.first_collision_s[0] < 1.05
+
+
+def test_swept_overlap_is_exact_for_translations():
+    # a unit box passing a unit box at a lateral offset of exactly 1 m (touching) and 1.01 m (not)
+    a = np.zeros((2, 2))
+    b0, b1 = np.array([[-5.0, 1.0], [-5.0, 1.01]]), np.array([[5.0, 1.0], [5.0, 1.01]])
+    z = np.zeros(2)
+    hit, first, last = swept_overlap(a, a, z, z, 1.0, 1.0, b0, b1, z, z, np.ones(2), np.ones(2))
+    assert hit.tolist() == [True, False]
+    assert first[0] == pytest.approx(0.4) and last[0] == pytest.approx(0.6)
