@@ -51,11 +51,13 @@ def box_corners(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.n
     return np.stack([xy[..., :1] + c * local_x - s * local_y, xy[..., 1:2] + s * local_x + c * local_y], axis=-1)
 
 
-def boxes_may_touch(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b, slack: float = 0.0) -> np.ndarray:
-    """Separating-axis test for pairs of oriented boxes (broadcast over leading dimensions): False
-    only where one of the four box axes separates them by more than slack [m]. With slack 0,
-    touching boxes count as overlapping. For two rectangles the projections reduce to the cosine and
-    sine of the relative yaw, so the test is written out rather than projected corner by corner."""
+def box_separation(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b) -> np.ndarray:
+    """The separating-axis gap [m] of pairs of oriented boxes (broadcast over leading dimensions):
+    the largest, over the four box axes, of the gap between the boxes' projections. Positive only
+    where an axis separates them, and then a lower bound of their distance (equal to it where the
+    nearest features face each other, as for boxes side by side). For two rectangles the
+    projections reduce to the cosine and sine of the relative yaw, so the test is written out rather
+    than projected corner by corner."""
     la, wa = 0.5 * np.asarray(length_a), 0.5 * np.asarray(width_a)
     lb, wb = 0.5 * np.asarray(length_b), 0.5 * np.asarray(width_b)
     xy_a, xy_b = np.asarray(xy_a), np.asarray(xy_b)
@@ -63,10 +65,16 @@ def boxes_may_touch(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width
     ca, sa, cb, sb = np.cos(yaw_a), np.sin(yaw_a), np.cos(yaw_b), np.sin(yaw_b)
     c = np.abs(ca * cb + sa * sb)  # |cos(b - a)|
     s = np.abs(sa * cb - ca * sb)  # |sin(b - a)|
-    return ((np.abs(dx * ca + dy * sa) <= la + lb * c + wb * s + slack)
-            & (np.abs(-dx * sa + dy * ca) <= wa + lb * s + wb * c + slack)
-            & (np.abs(dx * cb + dy * sb) <= lb + la * c + wa * s + slack)
-            & (np.abs(-dx * sb + dy * cb) <= wb + la * s + wa * c + slack))
+    return np.maximum.reduce([np.abs(dx * ca + dy * sa) - (la + lb * c + wb * s),
+                              np.abs(-dx * sa + dy * ca) - (wa + lb * s + wb * c),
+                              np.abs(dx * cb + dy * sb) - (lb + la * c + wa * s),
+                              np.abs(-dx * sb + dy * cb) - (wb + la * s + wa * c)])
+
+
+def boxes_may_touch(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b, slack: float = 0.0) -> np.ndarray:
+    """Separating-axis test for pairs of oriented boxes: False only where one of the four box axes
+    separates them by more than slack [m]. With slack 0, touching boxes count as overlapping."""
+    return box_separation(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b) <= slack
 
 
 def integrate_curvature(s: np.ndarray, curvature: np.ndarray, start=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -6,14 +6,16 @@ agents' forecasts do, so a small or fast object may cross the ego's box where ne
 (at 30 m/s a 0.3 m object travels 3 m a step). Each step interval is therefore screened as a whole:
   1. per interval, the axis-aligned box swept by each candidate against the one swept by all modes
      of an agent (and the box around all candidates, first);
-  2. per interval, the closest approach of the two circumscribed circles along the relative motion;
+  2. per interval, the closest approach of the two circumscribed circles along the relative motion,
+     then the separating-axis gap at the interval's ends less the relative motion in between (which
+     tells a car in the next lane from one in the way);
   3. the separating-axis test over the interval: on each of the four box axes the projections
      overlap during one sub-interval of time, and the boxes overlap at some instant exactly where
      the four sub-intervals meet. This is exact for a translation; a box that also turns is covered
      by its box at the interval's middle heading grown by R |dyaw| / 2 (R its half diagonal), with
      the interval cut into parts until that growth is under ROTATION_TOLERANCE_M;
-  4. `fcl.collide` confirms each (candidate, agent mode) at the middle of its first overlap, with
-     the same boxes, in time order, stopping at the first confirmed hit.
+  4. `fcl.collide` confirms each candidate's earliest hit at the middle of its overlap, with the same
+     boxes (and the next hit where it does not); the risk sums every hit mode of each agent.
 Stages 1 and 2 over-approximate and stage 3 is exact for translations (pairs within 1 mm of touching
 are passed on), so no collision between samples is lost; the oracle tests check the verdicts against
 shapely at 0.01 s sub-steps on random scenes, and the benchmark against a plain FCL loop.
@@ -31,7 +33,7 @@ import fcl
 import numpy as np
 
 from cogad.safety.densify import DenseTrajectories
-from cogad.safety.geometry import box_corners, boxes_may_touch
+from cogad.safety.geometry import box_corners, box_separation, boxes_may_touch
 from cogad.safety.types import BoxColumn, PredictedAgents
 
 BOX_HEIGHT = 1.0
@@ -214,21 +216,48 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
         tau = np.clip(-(p0 * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-12), 0.0, 1.0)
         swept_gap = np.linalg.norm(p0 + tau[:, None] * d, axis=-1) - ego_r - agent_r[ti]
         touch = np.flatnonzero(swept_gap <= SAT_SLACK_M)
+        touch = touch[_interval_gap(ego, tracks, ci[touch], ti[touch], ki[touch], ego_length, ego_width) <= SAT_SLACK_M]
         # 3-4. the separating-axis test over the interval, then FCL confirms
         _collisions(world, ego, tracks, ci[touch], ti[touch], ki[touch], ego_length, ego_width, collides, first,
                     hit_agent, hit_mode, risk)
-        # clearance of the collision-free candidates at each interval's end sample, where the
-        # circles (a lower bound of the boxes' distance) are nearer than the near distance
-        end_gap = np.linalg.norm(p0 + d, axis=-1) - ego_r - agent_r[ti]
-        near = np.flatnonzero((end_gap < reach) & ~collides[ci])
+        # clearance of the collision-free candidates at each interval's end sample, branch and bound
+        # on lower bounds only: the circumscribed circles' gap, then the separating-axis gap; the
+        # exact distance of each candidate's pair with the least bound is an upper bound of its
+        # clearance, and only the pairs whose bound is below it can be nearer
+        lower = np.linalg.norm(p0 + d, axis=-1) - ego_r - agent_r[ti]
+        near = np.flatnonzero((lower < reach) & ~collides[ci])
         if len(near):
             c, t_, k = ci[near], ti[near], ki[near] + 1
-            dist = box_distance(ego.xy[c, k], ego.yaw[c, k], ego_length, ego_width, tracks.xy[t_, k], tracks.yaw[t_, k],
-                                tracks.length[t_], tracks.width[t_])
-            np.minimum.at(clearance, c, dist)
+            poses = (ego.xy[c, k], ego.yaw[c, k], ego_length, ego_width, tracks.xy[t_, k], tracks.yaw[t_, k],
+                     tracks.length[t_], tracks.width[t_])
+            bound = np.maximum(box_separation(*poses), 0.0)
+            order = np.lexsort((bound, c))
+            best = order[np.r_[True, c[order][1:] != c[order][:-1]]]  # each candidate's least bound
+            upper = np.full(n, np.inf)
+            upper[c[best]] = box_distance(*(v[best] if np.ndim(v) else v for v in poses))
+            rest = np.flatnonzero(bound < upper[c])
+            rest = rest[~np.isin(rest, best)]
+            np.minimum.at(upper, c[rest], box_distance(*(v[rest] if np.ndim(v) else v for v in poses)))
+            clearance = np.minimum(clearance, upper)
     clearance[collides] = 0.0
     return ScreeningResult(collides, first, hit_agent, hit_mode, risk, clearance, first.copy(), world.calls,
                            time.perf_counter() - started)
+
+
+def _interval_gap(ego: DenseTrajectories, tracks: AgentTracks, ci, ti, ki, ego_length: float,
+                  ego_width: float) -> np.ndarray:
+    """A lower bound (P,) [m] of the boxes' distance over each interval: the separating-axis gap at
+    either end, less the relative displacement of the centres over the interval and the most a
+    corner moves by turning (R |dyaw| for each box). Between the ends every relative pose lies
+    within those distances of both end poses. The gap is exact for boxes side by side, so a car in
+    the next lane is told apart from one in the way."""
+    def separation(k):
+        return box_separation(ego.xy[ci, k], ego.yaw[ci, k], ego_length, ego_width, tracks.xy[ti, k], tracks.yaw[ti, k],
+                              tracks.length[ti], tracks.width[ti])
+    moved = np.linalg.norm((tracks.xy[ti, ki + 1] - tracks.xy[ti, ki]) - (ego.xy[ci, ki + 1] - ego.xy[ci, ki]), axis=-1)
+    turned = (0.5 * np.hypot(ego_length, ego_width) * np.abs(ego.yaw[ci, ki + 1] - ego.yaw[ci, ki])
+              + 0.5 * np.hypot(tracks.length[ti], tracks.width[ti]) * np.abs(tracks.yaw[ti, ki + 1] - tracks.yaw[ti, ki]))
+    return np.maximum(separation(ki), separation(ki + 1)) - moved - turned
 
 
 def _parts(ci, ti, ki, ego: DenseTrajectories, tracks: AgentTracks, ego_r: float, agent_r: np.ndarray):
@@ -280,11 +309,23 @@ def swept_overlap(a0, a1, yaw_a0, yaw_a1, length_a, width_a, b0, b1, yaw_b0, yaw
 
 def _collisions(world: "_FclWorld", ego: DenseTrajectories, tracks: AgentTracks, ci, ti, ki, ego_length: float,
                 ego_width: float, collides, first, hit_agent, hit_mode, risk) -> None:
-    """Stages 3 and 4 on the (candidate, track, interval) triples whose circles touch: the swept
-    separating-axis test on each part of each interval, then FCL at the middle of the first overlap
-    of each (candidate, track), in time order; one confirmed hit per (candidate, track) suffices."""
+    """Stages 3 and 4 on the (candidate, track, interval) triples whose circles touch.
+
+    A (candidate, track) that overlaps at a sample collides there already; only the intervals up to
+    its first such sample can hold an earlier contact, so the swept test runs on those alone (a car
+    parked ahead is not swept interval after interval). The swept separating-axis test then gives
+    every colliding (candidate, track) and its first contact; FCL confirms each candidate's earliest
+    hit (the next one where it does not), and the risk sums the hit modes of each agent."""
     if len(ci) == 0:
         return
+    m = tracks.count
+    at_end = boxes_may_touch(ego.xy[ci, ki + 1], ego.yaw[ci, ki + 1], ego_length, ego_width, tracks.xy[ti, ki + 1],
+                             tracks.yaw[ti, ki + 1], tracks.length[ti], tracks.width[ti], slack=SAT_SLACK_M)
+    pair_id = ci * m + ti
+    first_end = np.full(len(collides) * m, np.iinfo(np.int64).max)
+    np.minimum.at(first_end, pair_id[at_end], ki[at_end] + 1)
+    keep = np.flatnonzero(ki + 1 <= first_end[pair_id])
+    ci, ti, ki = ci[keep], ti[keep], ki[keep]
     ego_r = 0.5 * np.hypot(ego_length, ego_width)
     agent_r = 0.5 * np.hypot(tracks.length, tracks.width)
     pair, f0, f1 = _parts(ci, ti, ki, ego, tracks, ego_r, agent_r)
@@ -301,30 +342,34 @@ def _collisions(world: "_FclWorld", ego: DenseTrajectories, tracks: AgentTracks,
     rows = np.flatnonzero(hit)
     if len(rows) == 0:
         return
-    # time order within each (candidate, track): interval, then part
-    when = k[rows] + f0[rows] + (f1[rows] - f0[rows]) * enter[rows]
-    rows = rows[np.lexsort((when, t_[rows], c[rows]))]
-    starts = np.flatnonzero(np.r_[True, (c[rows][1:] != c[rows][:-1]) | (t_[rows][1:] != t_[rows][:-1])])
-    ends = np.r_[starts[1:], len(rows)]
     dt = float(ego.t[1] - ego.t[0])
-    hit_weight: dict[int, dict[int, float]] = {}
+    when = (k[rows] + f0[rows] + (f1[rows] - f0[rows]) * np.maximum(enter[rows], 0.0)) * dt
+    # each (candidate, track) once, at its first contact, candidates' hits in time order
+    order = np.lexsort((when, t_[rows], c[rows]))
+    rows, when = rows[order], when[order]
+    firsts = np.r_[True, (c[rows][1:] != c[rows][:-1]) | (t_[rows][1:] != t_[rows][:-1])]
+    rows, when = rows[firsts], when[firsts]
+    order = np.lexsort((when, c[rows]))
+    rows, when = rows[order], when[order]
+    starts = np.flatnonzero(np.r_[True, c[rows][1:] != c[rows][:-1]])
+    ends = np.r_[starts[1:], len(rows)]
     for a, b in zip(starts.tolist(), ends.tolist()):
-        for r in rows[a:b].tolist():
-            middle = 0.5 * (enter[r] + leave[r])  # within the part, where the overlap is deepest in time
-            if not world.collide_moving(pose, r, middle, ego_length, ego_width, float(tracks.length[t_[r]]),
-                                        float(tracks.width[t_[r]])):
-                continue
-            cand, track = int(c[r]), int(t_[r])
-            agent = int(tracks.agent[track])
-            per_agent = hit_weight.setdefault(cand, {})
-            per_agent[agent] = per_agent.get(agent, 0.0) + float(tracks.weight[track])
-            t_hit = (k[r] + f0[r] + (f1[r] - f0[r]) * max(enter[r], 0.0)) * dt
-            if t_hit < first[cand]:
-                first[cand], hit_agent[cand], hit_mode[cand] = t_hit, agent, int(tracks.mode[track])
-            collides[cand] = True
-            break
-    for cand, per_agent in hit_weight.items():
-        risk[cand] = 1.0 - np.prod([1.0 - min(w, 1.0) for w in per_agent.values()])
+        cand = int(c[rows[a]])
+        for j in range(a, b):
+            r = int(rows[j])
+            middle = 0.5 * (max(enter[r], 0.0) + min(leave[r], 1.0))  # where the overlap is deepest in time
+            if world.collide_moving(pose, r, middle, ego_length, ego_width, float(tracks.length[t_[r]]),
+                                    float(tracks.width[t_[r]])):
+                track = int(t_[r])
+                first[cand], hit_agent[cand], hit_mode[cand] = float(when[j]), int(tracks.agent[track]), int(tracks.mode[track])
+                collides[cand] = True
+                break
+        if collides[cand]:
+            per_agent: dict[int, float] = {}
+            for r in rows[a:b].tolist():
+                agent = int(tracks.agent[t_[r]])
+                per_agent[agent] = per_agent.get(agent, 0.0) + float(tracks.weight[t_[r]])
+            risk[cand] = 1.0 - np.prod([1.0 - min(w, 1.0) for w in per_agent.values()])
 
 
 def box_distance(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b) -> np.ndarray:
