@@ -16,6 +16,10 @@ from cogad.trajectory_planner.constraints import agent_collision_loss, boundary_
 from cogad.trajectory_planner.wta import winner_takes_all
 
 
+# an anchor within this RMS distance [m] of the recorded future is a neighbour of the true intent
+NEIGHBOUR_ANCHOR_M = 3.0
+
+
 @dataclass(frozen=True)
 class LossWeights:
     map: float = 2.0
@@ -118,20 +122,24 @@ def compute_losses(model: CogAD, out: PlanOutput, batch: DrivingBatch, weights: 
 
     # WTA among the modes of the ground-truth intent (the anchor nearest to the future), as the paper
     # trains the trajectory level conditioned on the grounded intent; and among the modes of each of
-    # the plan_topk intents the network ranks highest, so that whichever intent wins at inference
-    # has learnt to reach the true future from its anchor. Measured on the first half epoch without
-    # it (probability-weighted instead): the plan of the intent that won was no better than its bare
-    # anchor (2.9 m average error against 0.96 m for the ground-truth intent's plan).
+    # the plan_topk intents the network ranks highest whose anchor is a neighbour of the future
+    # (within NEIGHBOUR_ANCHOR_M of it), so that when the intent head picks a neighbouring anchor, as
+    # it mostly does when it errs, that anchor's plan has learnt to reach the true future. Measured
+    # after half an epoch without it: the plan of the intent that won was no better than its bare
+    # anchor (2.9 m average error against 0.96 m for the ground-truth intent's plan). Regressing
+    # every top-ranked intent instead (far anchors included) made the plan loss 50 m and stalled.
     batch_index = torch.arange(batch.batch_size, device=future.device)
     gt_intent_modes = out.trajectories[batch_index, intent_label]  # (B, M, T, 2)
     plan_reg, plan_cls = _plan_wta(out, batch_index, intent_label, future, future_mask)
     topk = min(cfg.plan_topk, out.intent_logits.shape[1] - 1) if cfg.intent_uncertainty else 0
     if topk > 0:
         ranked = out.intent_logits.detach().topk(topk, dim=1).indices  # (B, k)
+        with torch.no_grad():
+            anchor_error = model.anchors.distances(future, future_mask).sqrt()  # (B, I) RMS [m]
         for k in range(topk):
-            # where the k-th ranked intent is the ground truth it is already counted
-            weight = (ranked[:, k] != intent_label).to(future.dtype)
-            reg_k, cls_k = _plan_wta(out, batch_index, ranked[:, k], future, future_mask, weight)
+            # the ground truth is counted already; far anchors are other intents, not confusions
+            near = (ranked[:, k] != intent_label) & (anchor_error.gather(1, ranked[:, k:k + 1])[:, 0] <= NEIGHBOUR_ANCHOR_M)
+            reg_k, cls_k = _plan_wta(out, batch_index, ranked[:, k], future, future_mask, near.to(future.dtype))
             plan_reg, plan_cls = plan_reg + reg_k, plan_cls + cls_k
     # constraints on every mode of the grounded intent, so that no candidate learns to collide
     constraint = _constraint_loss(out, gt_intent_modes, weights)

@@ -225,3 +225,11 @@ def test_the_whole_hand_off_is_verified_not_only_the_first_three_seconds():
     plan = LAYER.plan(_straight(20.0), EgoState(20.0), _car(80.0, length=4.5))
     assert _overlaps_at_any_instant(plan, _car(80.0, length=4.5)) is None, (plan.status, plan.reasons)
     assert plan.status != PlanStatus.REFINED_NOMINAL
+
+
+def test_a_short_candidate_is_refused_with_its_reason_not_an_internal_error():
+    t = np.arange(1, 5) * 0.5  # 2 s, shorter than the 3 s horizon
+    short = Candidates(np.stack([15 * t, 0 * t], -1)[None], np.ones(1), np.zeros(1, int), np.zeros(1, int))
+    plan = LAYER.plan(short, EgoState(15.0), _car(60.0))
+    assert not any(r.startswith("internal_error") for r in plan.reasons)
+    assert plan.verdicts[0].verdict == "refine_failed:candidate_shorter_than_horizon"

@@ -6,13 +6,16 @@ call per tick from an Observation to a PlannerStep.
   cogad-raw          the network's trajectory under the inference mode, only densified for tracking
   cogad-safe         the network followed by the safety layer (screening the network's own predicted
                      agents, or the simulator's ground truth with truth_agents=True, for diagnosis)
+  constant-velocity-safe  the constant-velocity path as the one candidate of the same safety layer,
+                     screened against the agents read off the raster's occupancy (no network at
+                     all): what the layer does for a planner that is not ours
 
 PLANNERS lists them once, by name, with what builds each from an episode's settings.
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Protocol
 
 import numpy as np
@@ -22,7 +25,10 @@ from cogad.safety.geometry import arc_length, straight_on
 from cogad.safety.handoff import Trajectory
 from cogad.sim.raster import BevSpec
 from cogad.sim.simulator import Observation
-from cogad.stack.inputs import densify_plan
+from cogad.safety.pipeline import SafetyLayer
+from cogad.safety.types import Candidates
+from cogad.stack.inputs import PLAN_DT_S, densify_plan
+from cogad.stack.occupancy import occupancy_agents
 from cogad.stack.planner import NetworkPlanner, stack_safety_layer
 
 HANDOFF_DT = 0.05
@@ -78,6 +84,14 @@ class ExpertPlanner:
         return PlannerStep(None, status="expert")
 
 
+def lane_keeping_path(obs: Observation, t: np.ndarray) -> np.ndarray:
+    """(len(t), 2) [m]: along the route's lane centre at the current speed, at times t."""
+    line = obs.centreline
+    arc = arc_length(line)
+    s = np.minimum(obs.ego.speed * t, arc[-1])
+    return np.stack([np.interp(s, arc, line[:, 0]), np.interp(s, arc, line[:, 1])], -1)
+
+
 class ConstantVelocityPlanner:
     name = "constant-velocity"
     bev_spec = BevSpec()  # it reads no raster; the default one is rendered
@@ -85,13 +99,57 @@ class ConstantVelocityPlanner:
 
     def plan(self, obs: Observation) -> PlannerStep:
         start = time.perf_counter()
-        line = obs.centreline
-        arc = arc_length(line)
         t = np.arange(0.0, HANDOFF_S + 1e-9, HANDOFF_DT)
-        s = np.minimum(obs.ego.speed * t, arc[-1])
-        x, y = np.interp(s, arc, line[:, 0]), np.interp(s, arc, line[:, 1])
-        path = TrackedPath(t, x, y, np.full_like(t, obs.ego.speed), np.zeros_like(t))
+        xy = lane_keeping_path(obs, t)
+        path = TrackedPath(t, xy[:, 0], xy[:, 1], np.full_like(t, obs.ego.speed), np.zeros_like(t))
         return PlannerStep(path, status="lane_keeping", timings_s={"planner": time.perf_counter() - start})
+
+
+class _HandoffMemory:
+    """The last hand-off, carried into each tick by odometry (the safety layer follows it again when
+    no new candidate passes)."""
+
+    def __init__(self):
+        self._last: tuple[Trajectory, Observation] | None = None
+
+    def previous(self, obs: Observation) -> Trajectory | None:
+        """The last hand-off seen from this tick: the ego's motion since then, in the last frame."""
+        if self._last is None:
+            return None
+        handoff, then = self._last
+        dx, dy = obs.pose.x - then.pose.x, obs.pose.y - then.pose.y
+        c, s = np.cos(then.pose.yaw), np.sin(then.pose.yaw)
+        return handoff.moved(c * dx + s * dy, -s * dx + c * dy, obs.pose.yaw - then.pose.yaw, obs.time_s - then.time_s)
+
+    def step(self, handoff: Trajectory, obs: Observation, raw: np.ndarray | None = None) -> PlannerStep:
+        self._last = (handoff, obs)
+        path = TrackedPath(handoff.t, handoff.x, handoff.y, handoff.speed, handoff.accel)
+        return PlannerStep(path, raw, handoff.status.value, handoff.reasons, dict(handoff.timings_s))
+
+
+class ConstantVelocitySafePlanner:
+    """The constant-velocity lane keeper's 3 s path (its 0.5 s waypoints) as the one candidate of the
+    safety layer, with the road boundaries, the lane and the stitched last hand-off, as cogad-safe
+    has them. It has no perception of its own, so the layer screens the agents read off the raster's
+    occupancy (cogad.stack.occupancy), the part of cogad-safe's screening that needs no network."""
+
+    name = "constant-velocity-safe"
+    bev_spec = BevSpec()
+    drives_itself = False
+
+    def __init__(self, safety: SafetyLayer):
+        self.safety = safety
+        self.memory = _HandoffMemory()
+
+    def plan(self, obs: Observation) -> PlannerStep:
+        start = time.perf_counter()
+        waypoints = lane_keeping_path(obs, np.arange(1, 7) * PLAN_DT_S)
+        candidates = Candidates(waypoints[None], np.ones(1), np.zeros(1, int), np.zeros(1, int), PLAN_DT_S)
+        agents = occupancy_agents(obs.raster, self.bev_spec, obs.ego.speed)
+        mark = time.perf_counter()
+        handoff = self.safety.plan(candidates, obs.ego, agents, obs.boundaries, self.memory.previous(obs), obs.centreline)
+        timings = dict(handoff.timings_s, safety_inputs=mark - start)
+        return self.memory.step(replace(handoff, timings_s=timings), obs, waypoints)
 
 
 class CogadRawPlanner:
@@ -127,24 +185,13 @@ class CogadSafePlanner:
         self.network = network
         self.truth_agents = truth_agents
         self.use_boundaries = use_boundaries
-        self._last: tuple[Trajectory, Observation] | None = None
-
-    def _previous(self, obs: Observation) -> Trajectory | None:
-        """The last hand-off seen from this tick: the ego's motion since then, in the last frame."""
-        if self._last is None:
-            return None
-        handoff, then = self._last
-        dx, dy = obs.pose.x - then.pose.x, obs.pose.y - then.pose.y
-        c, s = np.cos(then.pose.yaw), np.sin(then.pose.yaw)
-        return handoff.moved(c * dx + s * dy, -s * dx + c * dy, obs.pose.yaw - then.pose.yaw, obs.time_s - then.time_s)
+        self.memory = _HandoffMemory()
 
     def plan(self, obs: Observation) -> PlannerStep:
         result = self.network.plan(obs.raster, obs.command, obs.ego, obs.boundaries if self.use_boundaries else None,
-                                   obs.truth_agents if self.truth_agents else None, self._previous(obs), obs.centreline)
-        h = result.handoff
-        self._last = (h, obs)
-        path = TrackedPath(h.t, h.x, h.y, h.speed, h.accel)
-        return PlannerStep(path, result.raw, h.status.value, h.reasons, dict(h.timings_s))
+                                   obs.truth_agents if self.truth_agents else None, self.memory.previous(obs),
+                                   obs.centreline)
+        return self.memory.step(result.handoff, obs, result.raw)
 
 
 _NETWORK_CACHE: dict = {}
@@ -177,6 +224,7 @@ def _network_builder(build: Callable[[NetworkPlanner, "object"], Planner], scree
 PLANNER_BUILDERS: dict[str, Callable[..., Planner]] = {
     "expert": lambda spec: ExpertPlanner(),
     "constant-velocity": lambda spec: ConstantVelocityPlanner(),
+    "constant-velocity-safe": lambda spec: ConstantVelocitySafePlanner(stack_safety_layer(spec.time_budget_s)),
     "cogad-raw": _network_builder(lambda network, spec: CogadRawPlanner(network), screens=False),
     "cogad-safe": _network_builder(lambda network, spec: CogadSafePlanner(network, truth_agents=spec.truth_agents),
                                    screens=True),

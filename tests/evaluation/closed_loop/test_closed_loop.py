@@ -77,7 +77,7 @@ def test_simulator_command_follows_the_route():
     sim.close()
 
 
-@pytest.mark.parametrize("planner", ["constant-velocity", "cogad-safe"])
+@pytest.mark.parametrize("planner", ["constant-velocity", "cogad-safe", "constant-velocity-safe"])
 def test_a_whole_episode_through_the_handoff(planner, tmp_path):
     gif = tmp_path / "ep.gif"
     result = run_episode(EpisodeSpec(planner, "merge", 2_000_000, CHECKPOINT, record=str(gif), time_budget_s=1.0), 250.0)
@@ -87,6 +87,10 @@ def test_a_whole_episode_through_the_handoff(planner, tmp_path):
     json.dumps(result)  # the episode record is JSON as it is
     if planner == "cogad-safe":
         assert "network" in result["latency_ms"] and sum(result["statuses"].values()) > 40
+    if planner == "constant-velocity-safe":  # the safety layer's statuses, without a network
+        assert "network" not in result["latency_ms"] and "screen" in result["latency_ms"]
+        assert set(result["statuses"]) <= {"refined_nominal", "other_candidate", "previous_plan", "fallback"}
+    assert result["vehicle"]["emergency_brake"] == 5.0  # the one car, written into the record
 
 
 def test_an_episode_is_reproducible_whatever_ran_before_it():
