@@ -18,4 +18,18 @@ Imports run one way: sim <- dataset <- model <- training; stack, evaluation, fig
 top. Nothing below cogad (perception, intent_planner, trajectory_planner, safety) imports it.
 """
 
+from pathlib import Path
+
 __version__ = "0.1.0"
+
+# the checkpoints shipped inside the package; the first is the stack's default (see the README)
+SHIPPED_CHECKPOINTS = ("small-ego-motion", "small")
+
+
+def shipped_checkpoint(name: str | None = None) -> Path:
+    """The folder of a shipped checkpoint (`cogad.model.checkpoint.load_model` reads it): the
+    default one, or `name` from SHIPPED_CHECKPOINTS."""
+    name = SHIPPED_CHECKPOINTS[0] if name is None else name
+    if name not in SHIPPED_CHECKPOINTS:
+        raise ValueError(f"no shipped checkpoint {name!r}; shipped: {', '.join(SHIPPED_CHECKPOINTS)}")
+    return Path(__file__).resolve().parent / "checkpoints" / name

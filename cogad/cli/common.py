@@ -5,9 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from cogad import shipped_checkpoint
+
 EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_DATA = 0, 1, 2, 3
-# the shipped checkpoint of the `small` preset (README: how it was trained)
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "small"
+# the stack's default shipped checkpoint (README: which, why, and how it was trained)
+DEFAULT_CHECKPOINT = shipped_checkpoint()
 NO_OCCUPANCY_HELP = "screen only the network's predicted agents, not also the raster's own occupancy (ablation)"
 HELP_FORMAT = argparse.ArgumentDefaultsHelpFormatter
 
@@ -51,13 +53,17 @@ def seed_range(text: str) -> tuple[int, ...]:
     seeds: list[int] = []
     for part in text.split(","):
         part = part.strip()
-        if "-" in part:
-            lo, hi = (int(v) for v in part.split("-", 1))
-            if hi < lo:
-                raise argparse.ArgumentTypeError(f"empty seed range {part!r}")
-            seeds += range(lo, hi + 1)
-        elif part:
-            seeds.append(int(part))
+        try:
+            if "-" in part:
+                lo, hi = (int(v) for v in part.split("-", 1))
+                if hi < lo:
+                    raise argparse.ArgumentTypeError(f"empty seed range {part!r}")
+                seeds += range(lo, hi + 1)
+            elif part:
+                seeds.append(int(part))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{part!r} is not a seed or a FIRST-LAST range of seeds "
+                                             f"(for example 2000000-2000009)") from None
     if not seeds:
         raise argparse.ArgumentTypeError("no seeds given")
     return tuple(seeds)

@@ -36,7 +36,7 @@ def generate_dataset(out: str | Path, scenes: tuple[str, ...], seeds: dict[str, 
     return Path(out)
 
 
-def seed_range(text: str) -> tuple[int, int]:
+def split_seed_range(text: str) -> tuple[int, int]:
     from cogad.dataset.generate import parse_seed_range
 
     try:
@@ -116,7 +116,7 @@ def add_arguments(subparsers) -> None:
     gen.add_argument("--val", type=non_negative_int, default=4, help="validation episodes per scene (seeds 1000000..)")
     gen.add_argument("--test", type=non_negative_int, default=4, help="test episodes per scene (seeds 2000000..)")
     for split in ("train", "val", "test"):
-        gen.add_argument(f"--{split}-seeds", type=seed_range, default=None, metavar="FIRST-LAST",
+        gen.add_argument(f"--{split}-seeds", type=split_seed_range, default=None, metavar="FIRST-LAST",
                          help=f"explicit inclusive seed range of the {split} split (replaces --{split}); the "
                               f"splits' ranges must not overlap")
     gen.add_argument("--balance-scenes", action="store_true",

@@ -49,7 +49,7 @@ def eval_closed_loop(seeds: tuple[int, ...], out: str | Path, scenes: tuple[str,
                      planners: tuple[str, ...] | None = None, checkpoint: str | Path = DEFAULT_CHECKPOINT,
                      mode: str = "deterministic", truth_agents: bool = False, sensor_occupancy: bool = True,
                      workers: int = 2, record: int = 0, allow_training_seeds: bool = False, time_budget: float = 0.0,
-                     quiet: bool = False) -> dict:
+                     quiet: bool = False, force: bool = False) -> dict:
     """Every planner on every (scene, seed); the summary (also in out/summary.json), its table printed."""
     from cogad.dataset.generate import SPLIT_SEED_BASE
     from cogad.evaluation.closed_loop.planners import PLANNERS
@@ -60,7 +60,7 @@ def eval_closed_loop(seeds: tuple[int, ...], out: str | Path, scenes: tuple[str,
         raise UsageError(f"seeds below {train_hi} are the data engine's training seeds; evaluate on seeds from "
                          f"{SPLIT_SEED_BASE['test']} (test) or pass --allow-training-seeds to override")
     summary = run(scenes or all_scenes(), seeds, planners or PLANNERS, checkpoint, out, workers, mode, truth_agents,
-                  record, progress=not quiet, time_budget_s=time_budget, sensor_occupancy=sensor_occupancy)
+                  record, progress=not quiet, time_budget_s=time_budget, sensor_occupancy=sensor_occupancy, force=force)
     print(format_summary(summary))
     print(f"wrote {Path(out) / 'summary.json'} and one JSON per episode in {Path(out) / 'episodes'}")
     return summary
@@ -75,7 +75,7 @@ def run_open_loop(args) -> int:
 def run_closed_loop(args) -> int:
     eval_closed_loop(args.seeds, args.out, args.scenes, args.planners, args.checkpoint, args.mode, args.truth_agents,
                      not args.no_sensor_occupancy, args.workers, args.record, args.allow_training_seeds,
-                     args.time_budget, args.quiet)
+                     args.time_budget, args.quiet, args.force)
     return EXIT_OK
 
 
@@ -114,5 +114,8 @@ def add_arguments(subparsers) -> None:
                     help="safety layer wall-clock budget per tick [s]; 0: none, so that episodes are "
                          "reproducible under any load (max 3 refinement attempts still bound the work; "
                          "`cogad bench stack` measures the latency under the real-time budget)")
+    cl.add_argument("--force", action="store_true",
+                    help="run every episode again, even one recorded in --out with the same settings (an episode "
+                         "recorded with other settings, weights or code is always run again)")
     cl.add_argument("--quiet", action="store_true", help="no progress bar")
     cl.set_defaults(func=run_closed_loop)

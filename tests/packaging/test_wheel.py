@@ -28,7 +28,8 @@ CHECK = textwrap.dedent(f"""
         if path and Path(path).resolve().is_relative_to(root):
             assert path not in files, f"{{path}} imported as {{files[path]}} and {{name}}"
             files[path] = name
-    assert (root / "checkpoints" / "small" / "model.safetensors").is_file(), "shipped checkpoint missing"
+    for name in ("small", "small-ego-motion"):
+        assert (root / "checkpoints" / name / "model.safetensors").is_file(), f"shipped checkpoint {name} missing"
     print(len(names))
 """)
 

@@ -6,6 +6,7 @@ other planners' route completion is measured against.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import multiprocessing as mp
 import os
@@ -107,7 +108,7 @@ def run_episode(spec: EpisodeSpec, reference_distance_m: float | None = None, ma
         for name, value in tick_s.items():
             timings.setdefault(name, []).append(float(value))
         if spec.record:
-            frames.append(_frame_image(obs, step))
+            frames.append(_frame_image(obs, step, planner.bev_spec))
         start = time.perf_counter()
         sim.step(accel, steering)
         simulator["simulator_step"].append(time.perf_counter() - start)
@@ -126,8 +127,13 @@ def run_episode(spec: EpisodeSpec, reference_distance_m: float | None = None, ma
     return result
 
 
-def _frame_image(obs: Observation, step):
-    """One GIF frame: the BEV raster (drivable grey, lines white, agents orange) and the tracked path."""
+GIF_PIXELS_PER_M = 3.0
+
+
+def _frame_image(obs: Observation, step, spec):
+    """One GIF frame at GIF_PIXELS_PER_M in both directions (so that distances and headings look as
+    they are): the BEV raster (drivable grey, lines white, agents orange), the ego's box (green),
+    the tracked path (red) and the network's own plan (blue), forward up."""
     from PIL import Image, ImageDraw
 
     r = obs.raster
@@ -136,17 +142,20 @@ def _frame_image(obs: Observation, step):
     img[r[0]] = (60, 60, 60)
     img[r[1] | r[2]] = (200, 200, 200)
     img[r[-1]] = (255, 140, 0)
-    image = Image.fromarray(img).resize((w * 3, h * 3), Image.NEAREST)
+    size = (int(round((spec.y_range[1] - spec.y_range[0]) * GIF_PIXELS_PER_M)),
+            int(round((spec.x_range[1] - spec.x_range[0]) * GIF_PIXELS_PER_M)))
+    image = Image.fromarray(img).resize(size, Image.NEAREST)
     draw = ImageDraw.Draw(image)
-    cx, cy = w * 1.5, h * 1.5  # the ego sits at the raster's centre; 60 m x 30 m over the image
-    scale_x, scale_y = h * 3 / 60.0, w * 3 / 30.0
-    draw.rectangle([cx - 1.0 * scale_y, cy - 2.5 * scale_x, cx + 1.0 * scale_y, cy + 2.5 * scale_x], outline=(0, 200, 0))
+
+    def pixel(x, y):
+        return ((spec.y_range[1] - y) * GIF_PIXELS_PER_M, (spec.x_range[1] - x) * GIF_PIXELS_PER_M)
+
+    half_l, half_w = 0.5 * HIGHWAY_ENV_VEHICLE.length, 0.5 * HIGHWAY_ENV_VEHICLE.width
+    draw.rectangle([pixel(half_l, half_w), pixel(-half_l, -half_w)], outline=(0, 200, 0))
     if step.path is not None:
-        pts = [(cx - y * scale_y, cy - x * scale_x) for x, y in zip(step.path.x[::4], step.path.y[::4])]
-        draw.line(pts, fill=(255, 0, 0), width=2)
+        draw.line([pixel(x, y) for x, y in zip(step.path.x[::4], step.path.y[::4])], fill=(255, 0, 0), width=2)
     if step.raw is not None:
-        pts = [(cx - y * scale_y, cy - x * scale_x) for x, y in step.raw]
-        draw.line([(cx, cy)] + pts, fill=(80, 120, 255), width=1)
+        draw.line([pixel(0.0, 0.0)] + [pixel(x, y) for x, y in step.raw], fill=(80, 120, 255), width=1)
     draw.text((4, 4), f"{step.status} t={obs.time_s:.1f}s", fill=(255, 255, 255))
     return image
 
@@ -160,21 +169,56 @@ def _init_worker(threads: int) -> None:
     torch.set_num_threads(threads)
 
 
+def episode_settings(spec: "EpisodeSpec") -> dict:
+    """What an episode's result depends on: its spec (but where its GIF goes), the weights it drove
+    with (their sha256, for the network planners), the car and the code's version. A recorded
+    episode is reused only when these are the request's."""
+    from cogad import __version__
+
+    uses_network = spec.planner.startswith("cogad")
+    weights = Path(spec.checkpoint) / "model.safetensors"
+    digest = hashlib.sha256(weights.read_bytes()).hexdigest() if uses_network and weights.is_file() else ""
+    episode = {k: v for k, v in asdict(spec).items() if k != "record"}
+    if not uses_network:  # the checkpoint does not matter to these
+        episode.pop("checkpoint")
+    return {"episode": episode, "checkpoint_sha256": digest, "vehicle": asdict(STACK_VEHICLE),
+            "code_version": f"{__version__}/{SCHEMA}"}
+
+
+def recorded_settings(result: dict) -> dict:
+    """episode_settings() as a recorded episode file states them."""
+    episode = {k: v for k, v in result.get("episode", {}).items() if k != "record"}
+    if not str(episode.get("planner", "")).startswith("cogad"):
+        episode.pop("checkpoint", None)
+    return {"episode": episode, "checkpoint_sha256": result.get("checkpoint_sha256"), "vehicle": result.get("vehicle"),
+            "code_version": result.get("code_version")}
+
+
 def _worker(args):
-    spec, reference, out_dir = args
+    spec, reference, out_dir, force = args
     path = Path(out_dir) / "episodes" / f"{spec.name}.json"
-    if path.exists():
-        return json.loads(path.read_text())
-    result = run_episode(spec, reference)
+    wanted = episode_settings(spec)
+    if path.exists() and not force:
+        try:
+            recorded = json.loads(path.read_text())
+        except ValueError:
+            recorded = {}
+        if recorded_settings(recorded) == wanted:
+            return recorded
+        differ = sorted(k for k in wanted if recorded_settings(recorded).get(k) != wanted[k])
+        tqdm.write(f"{path.name}: recorded with other settings ({', '.join(differ)}); running it again")
+    result = {**run_episode(spec, reference), **{k: v for k, v in wanted.items() if k != "episode"}}
     write_json_atomic(path, result)
     return result
 
 
 def run(scenes, seeds, planners, checkpoint: str, out_dir: str | Path, workers: int = 2, inference_mode: str = "deterministic",
         truth_agents: bool = False, record: int = 0, progress: bool = True, time_budget_s: float = 0.0,
-        sensor_occupancy: bool = True) -> dict:
+        sensor_occupancy: bool = True, force: bool = False) -> dict:
     """Run every planner on every (scene, seed); returns the summary (also written to out_dir/summary.json).
-    record: how many (scene, seed) pairs to save as GIFs per planner."""
+    record: how many (scene, seed) pairs to save as GIFs per planner. An episode already in
+    out_dir/episodes is reused only when it was recorded with the same settings (episode_settings);
+    force: run every episode again."""
     out_dir = Path(out_dir)
     (out_dir / "episodes").mkdir(parents=True, exist_ok=True)
     pairs = [(scene, seed) for scene in scenes for seed in seeds]
@@ -188,11 +232,11 @@ def run(scenes, seeds, planners, checkpoint: str, out_dir: str | Path, workers: 
     results: list[dict] = []
     threads = max(1, (os.cpu_count() or 1) // workers)
     with ctx.Pool(workers, initializer=_init_worker, initargs=(threads,)) as pool:
-        experts = [(spec("expert", s, d, k), None, out_dir) for k, (s, d) in enumerate(pairs)]
+        experts = [(spec("expert", s, d, k), None, out_dir, force) for k, (s, d) in enumerate(pairs)]
         expert_results = list(tqdm(pool.imap(_worker, experts), total=len(experts), desc="expert", disable=not progress))
         results += expert_results
         reference = {(r["episode"]["scene"], r["episode"]["seed"]): max(r["travelled_m"], 1.0) for r in expert_results}
-        others = [(spec(p, s, d, k), reference[(s, d)], out_dir) for p in planners if p != "expert"
+        others = [(spec(p, s, d, k), reference[(s, d)], out_dir, force) for p in planners if p != "expert"
                   for k, (s, d) in enumerate(pairs)]
         results += list(tqdm(pool.imap(_worker, others), total=len(others), desc="planners", disable=not progress))
     summary = summarise(results, [p for p in planners])

@@ -1,4 +1,5 @@
 """Closed loop: the controller, the scores, and whole (short) episodes through the same hand-off."""
+import dataclasses
 import json
 
 import numpy as np
@@ -106,3 +107,34 @@ def test_an_episode_is_reproducible_whatever_ran_before_it():
 def test_training_seeds_are_refused_for_evaluation(capsys):
     assert main(["eval", "closed-loop", "--seeds", "0-3", "--out", "/tmp/never"]) == EXIT_USAGE
     assert "training seeds" in capsys.readouterr().err
+
+
+def test_a_recorded_episode_is_reused_only_with_the_same_settings(tmp_path, monkeypatch):
+    import cogad.evaluation.closed_loop.runner as runner
+
+    calls = []
+
+    def fake_episode(spec, reference):
+        calls.append(spec)
+        return {"episode": dataclasses.asdict(spec), "driving_score": 50.0 + len(calls)}
+
+    monkeypatch.setattr(runner, "run_episode", fake_episode)
+    spec = EpisodeSpec("cogad-safe", "merge", 2_000_000, CHECKPOINT)
+    first = runner._worker((spec, 100.0, tmp_path, False))
+    assert len(calls) == 1 and first["checkpoint_sha256"] and first["code_version"]
+    assert runner._worker((spec, 100.0, tmp_path, False))["driving_score"] == first["driving_score"]  # reused
+    assert len(calls) == 1
+    other_budget = dataclasses.replace(spec, time_budget_s=0.07)
+    runner._worker((other_budget, 100.0, tmp_path, False))  # another budget: run again
+    assert len(calls) == 2
+    runner._worker((other_budget, 100.0, tmp_path, True))  # --force
+    assert len(calls) == 3
+    # weights that differ by one byte are other weights
+    weights = tmp_path / "ck"
+    weights.mkdir()
+    (weights / "model.safetensors").write_bytes(b"abc")
+    moved = dataclasses.replace(other_budget, checkpoint=str(weights))
+    runner._worker((moved, 100.0, tmp_path / "b", False))
+    (weights / "model.safetensors").write_bytes(b"abd")
+    runner._worker((moved, 100.0, tmp_path / "b", False))
+    assert len(calls) == 5
