@@ -24,6 +24,12 @@ from cogad.safety.types import EgoState, PredictedAgents, RoadBoundaries, Vehicl
 
 COMMAND_HORIZON_S = 3.0
 MAX_STEERING = np.pi / 4  # highway-env's continuous-action range
+# the hand-over to the planner waits, from FIRST_KEYFRAME_S, until the expert's steering is at most
+# HANDOVER_MAX_STEERING [rad] and moved at most HANDOVER_MAX_STEERING_STEP in its last step, but no
+# later than HANDOVER_LATEST_S [s]
+HANDOVER_MAX_STEERING = 0.3
+HANDOVER_MAX_STEERING_STEP = 0.05
+HANDOVER_LATEST_S = 4.0
 MAX_ACCEL = 5.0  # [m/s^2] highway-env's continuous-action range
 # highway-env's car (5 x 2 m, its Vehicle.LENGTH and WIDTH), braking at most at MAX_ACCEL: an emergency
 # stop planned harder would be longer than planned
@@ -78,18 +84,39 @@ class HighwayEnvSimulator:
         self._record()
         while self.time_s < FIRST_KEYFRAME_S - 1e-9:  # the expert drives the first second
             self._advance()
+        # The planner takes over once the expert steers steadily: highway-env's lateral controller
+        # starts a lane change with a steering spike (0.4-0.5 rad for a step or two, yaw rates near
+        # 2 rad/s), and a planner handed the car in one starts from a swerve it did not make. The car
+        # it gets keeps the expert's last controls, so that it moves on as the expert was moving and
+        # the measured yaw rate is the one it has (a steady turn in a roundabout included).
+        previous = self._expert_steering(expert)
+        while self.time_s < HANDOVER_LATEST_S - 1e-9:
+            steering = self._expert_steering(expert)
+            if abs(steering) <= HANDOVER_MAX_STEERING and abs(steering - previous) <= HANDOVER_MAX_STEERING_STEP:
+                break
+            previous = steering
+            self._advance()
+        handover_steering = None
         if not expert_drives:
             ego = Vehicle(self.road, np.array(expert.position, float), float(expert.heading), float(expert.speed))
-            ego.action = {"acceleration": 0.0, "steering": 0.0}
+            last = dict(getattr(expert, "action", None) or {})
+            ego.action = {"acceleration": float(last.get("acceleration", 0.0)),
+                          "steering": float(np.clip(last.get("steering", 0.0), -MAX_STEERING, MAX_STEERING))}
+            handover_steering = -ego.action["steering"]  # highway-env steers toward its +y, our right
             self.road.vehicles[self.road.vehicles.index(expert)] = ego
             self.env.controlled_vehicles = [ego]
             self.ego = ego
         self.start_time_s = self.time_s
         self._last_speed = float(self.ego.speed)
         self._accel = 0.0
-        self._steering: float | None = None  # the last steering applied (None: the expert steers itself)
+        self._steering: float | None = handover_steering  # the last steering applied (None: the expert's own)
 
     # ---- state -------------------------------------------------------------------------------
+    @staticmethod
+    def _expert_steering(expert) -> float:
+        """The expert's last steering command [rad] (highway-env's sign)."""
+        return float((getattr(expert, "action", None) or {}).get("steering", 0.0))
+
     def pose(self) -> EgoPose:
         xy, yaw = from_highway_env(np.asarray(self.ego.position, float), float(self.ego.heading))
         return EgoPose(float(xy[0]), float(xy[1]), float(yaw), float(self.ego.speed))

@@ -1,11 +1,12 @@
 """The stack latency benchmark runs end to end and reports every stage it promises (a smoke test of
 the measuring code; the figures themselves are in docs/benchmarks.md, never asserted on)."""
+from cogad import shipped_checkpoint
 from cogad.benchmarks.bench_stack import run
 
 
 def test_stack_benchmark_reports_each_stage(tmp_path):
     md = tmp_path / "stack.md"
-    figures = run("cogad/checkpoints/small", scenes=("highway",), max_ticks=4, markdown=str(md))
+    figures = run(str(shipped_checkpoint()), scenes=("highway",), max_ticks=4, markdown=str(md))
     safe, raw = figures["cogad-safe"], figures["cogad-raw"]
     assert safe["ticks"] == raw["ticks"] == 4 and sum(safe["statuses"].values()) == 4
     for stage in ("network", "safety_inputs", "validate", "densify", "screen", "score", "controller", "tick"):

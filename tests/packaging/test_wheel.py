@@ -29,7 +29,7 @@ CHECK = textwrap.dedent(f"""
             assert path not in files, f"{{path}} imported as {{files[path]}} and {{name}}"
             files[path] = name
     for name in ("small", "small-ego-motion"):
-        assert (root / "checkpoints" / name / "model.safetensors").is_file(), f"shipped checkpoint {name} missing"
+        assert (root / "checkpoints" / name / "model.safetensors").is_file(), f"shipped checkpoint {{name}} missing"
     print(len(names))
 """)
 

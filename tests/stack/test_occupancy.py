@@ -56,7 +56,7 @@ def test_detections_over_empty_road_are_not_supported():
     inside = (np.abs(truth.boxes[:, 0]) < 27) & (np.abs(truth.boxes[:, 1]) < 13)
     real = truth.boxes[inside]
     ghost = np.array([[-10.0, -8.0, 0.0, 5.0, 2.0]])  # on empty road, well inside the raster
-    far = np.array([[80.0, 0.0, 0.0, 5.0, 2.0]])  # beyond the raster: the sensor cannot tell, kept
+    far = np.array([[130.0, 0.0, 0.0, 5.0, 2.0]])  # beyond the raster (100 m ahead): the sensor cannot tell, kept
     boxes = np.vstack([real, ghost, far])
     n = len(boxes)
     agents = PredictedAgents(boxes, np.ones(n), np.zeros(n, int), np.repeat(boxes[:, None, None, :3], 6, 2), np.ones((n, 1)))

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from cogad import shipped_checkpoint
 from cogad.cli import EXIT_USAGE, main
 from cogad.evaluation.closed_loop.controller import PurePursuit, TrackedPath
 from cogad.evaluation.closed_loop.metrics import EpisodeTrace, comfort_share, episode_scores
@@ -13,7 +14,7 @@ from cogad.sim.simulator import HighwayEnvSimulator
 from cogad.sim.commands import Command
 from cogad.safety.types import EgoState
 
-CHECKPOINT = "cogad/checkpoints/small"
+CHECKPOINT = str(shipped_checkpoint())
 
 
 def _arc(curvature, speed=10.0):
@@ -70,11 +71,21 @@ def test_comfort_and_driving_score_golden():
 def test_simulator_command_follows_the_route():
     sim = HighwayEnvSimulator("highway", 2_000_000)
     obs = sim.observe()
-    assert obs.raster.shape == (11, 100, 100) and obs.command == Command.STRAIGHT
+    assert obs.raster.shape == (11, 150, 96) and obs.command == Command.STRAIGHT
     assert abs(obs.centreline[0, 1]) < 2.5 and obs.centreline[-1, 0] > 60  # the lane ahead, ego frame
     speed = obs.ego.speed
     sim.step(2.0, 0.0)
     assert sim.ego.speed == pytest.approx(speed + 0.2, abs=1e-6)
+    sim.close()
+
+
+def test_the_planner_takes_over_a_steadily_steering_car_with_the_experts_controls():
+    # highway test seed 2 000 100: at 1.0 s the expert is in a lane-change steering spike (0.42 rad);
+    # the hand-over waits for it to settle, and the car keeps the expert's steering
+    sim = HighwayEnvSimulator("highway", 2_000_100)
+    assert 1.0 < sim.start_time_s <= 4.0
+    assert sim._steering is not None and abs(sim._steering) <= 0.3
+    assert sim.ego.action["steering"] == pytest.approx(-sim._steering)
     sim.close()
 
 

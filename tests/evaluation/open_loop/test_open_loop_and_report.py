@@ -15,7 +15,7 @@ def test_open_loop_with_refinement_and_the_report(tiny_dataset, tmp_path, capsys
     model = CogAD(tiny_config())
     result = evaluate(model, tiny_dataset, "test", max_samples=8, progress=False,
                       safety=SafetyLayer(config=SafetyConfig(time_budget_s=5.0)))
-    assert set(result["planners"]) == {"cogad", "cogad_refined", "constant_velocity"}
+    assert set(result["planners"]) == {"cogad", "cogad_refined", "constant_velocity", "constant_velocity_raster_speed"}
     for metrics in result["planners"].values():
         assert set(metrics) == {"stp3", "uniad"}
         assert set(metrics["stp3"]["l2_m"]) == {"1s", "2s", "3s", "avg"}
