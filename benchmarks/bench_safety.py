@@ -1,11 +1,12 @@
 """Safety-layer speed on the standard scene (180 candidates, 3 s at 0.1 s, 50 agents x 6 modes on a
 four-lane highway, benchmarks/safety_scene.py), each against a reference measured in the same run:
 
-- screening: the layer's prefiltered FCL screening vs a plain loop of `fcl.collide` over every
-  (candidate, step, agent mode) pair; verdicts must be identical;
+- screening: the layer's continuous screening vs a plain loop of `fcl.collide` over every
+  (candidate, time, agent mode) at the samples and 0.02 s between them; verdicts must agree (a
+  difference is counted and reported);
 - the whole pipeline per tick: median and p99 over seeded scenes;
-- OSQP: warm-started solve vs setup plus solve of the same problem;
-- casadi MPC: warm solve;
+- OSQP: a solve on the set-up solver (its iterates reset) vs setup plus solve of the same problem;
+- casadi MPC: a solve on the built function;
 - memory: resident set size over many cycles (it must stay flat).
 """
 from __future__ import annotations
@@ -37,19 +38,32 @@ def _transform(x: float, y: float, yaw: float) -> fcl.Transform:
     return fcl.Transform(np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]), np.array([x, y, 0.0]))
 
 
+NAIVE_SUBSTEPS = 5  # the plain loop looks every 0.02 s between the 0.1 s samples
+
+
 def _naive_screen(dense, tracks, length, width) -> np.ndarray:
-    """The reference: every (candidate, step, agent mode) pair through fcl.collide, objects reused."""
+    """The reference: every (candidate, time, agent mode) pair through fcl.collide, at the samples and
+    NAIVE_SUBSTEPS - 1 points between each two (both boxes moving linearly), objects reused."""
     ego = fcl.CollisionObject(fcl.Box(length, width, 1.0), fcl.Transform())
     agents = [fcl.CollisionObject(fcl.Box(float(l), float(w), 1.0), fcl.Transform()) for l, w in zip(tracks.length, tracks.width)]
     request = fcl.CollisionRequest()
     hit = np.zeros(dense.count, bool)
+    fractions = np.arange(1, NAIVE_SUBSTEPS + 1) / NAIVE_SUBSTEPS
     for n in range(dense.count):
-        for s in range(1, dense.xy.shape[1]):
-            ego.setTransform(_transform(*dense.xy[n, s], dense.yaw[n, s]))
-            for m, agent in enumerate(agents):
-                agent.setTransform(_transform(*tracks.xy[m, s], tracks.yaw[m, s]))
-                if fcl.collide(ego, agent, request, fcl.CollisionResult()) > 0:
-                    hit[n] = True
+        for s in range(dense.xy.shape[1] - 1):
+            for f in fractions:
+                e_xy = dense.xy[n, s] + f * (dense.xy[n, s + 1] - dense.xy[n, s])
+                ego.setTransform(_transform(*e_xy, dense.yaw[n, s] + f * (dense.yaw[n, s + 1] - dense.yaw[n, s])))
+                for m, agent in enumerate(agents):
+                    a_xy = tracks.xy[m, s] + f * (tracks.xy[m, s + 1] - tracks.xy[m, s])
+                    agent.setTransform(_transform(*a_xy, tracks.yaw[m, s] + f * (tracks.yaw[m, s + 1] - tracks.yaw[m, s])))
+                    if fcl.collide(ego, agent, request, fcl.CollisionResult()) > 0:
+                        hit[n] = True
+                        break
+                if hit[n]:
+                    break
+            if hit[n]:
+                break
     return hit
 
 
@@ -78,7 +92,8 @@ def run(repeats: int = 200, memory_cycles: int = 10_000, naive: bool = True, mar
         figures["naive_screening_ms"] = naive_s * 1e3
         figures["naive_speedup"] = naive_s * 1e3 / figures["screening"]["median_ms"]
         figures["verdicts_identical"] = bool(np.array_equal(reference, result.collides))
-        figures["naive_fcl_calls"] = dense.count * (dense.xy.shape[1] - 1) * tracks.count
+        figures["verdicts_differing"] = int((reference != result.collides).sum())
+        figures["naive_fcl_calls"] = dense.count * (dense.xy.shape[1] - 1) * NAIVE_SUBSTEPS * tracks.count
 
     # whole pipeline over different seeded scenes (a fresh scene each tick, as traffic moves)
     layer = SafetyLayer(vehicle, config)
@@ -147,12 +162,13 @@ def format_report(f: dict, cycles: int) -> str:
              f"| screening, {f['candidates']} candidates x {f['tracks']} agent modes x 30 steps | "
              f"{f['screening']['median_ms']:.2f} ms | {f['screening']['p99_ms']:.2f} ms | < 10 ms | "
              + (f"plain fcl.collide loop {f['naive_screening_ms']:.0f} ms ({f['naive_fcl_calls']} calls): "
-                f"{f['naive_speedup']:.0f}x faster, verdicts identical: {f['verdicts_identical']} |" if "naive_speedup" in f else "not run |"),
+                f"{f['naive_speedup']:.0f}x faster, verdicts identical: {f['verdicts_identical']} "
+                f"({f['verdicts_differing']} differ) |" if "naive_speedup" in f else "not run |"),
              f"| whole pipeline per tick | {f['pipeline']['median_ms']:.2f} ms | {f['pipeline']['p99_ms']:.2f} ms | "
              f"median < 25 ms, p99 < 50 ms | statuses {f['pipeline_statuses']} |",
-             f"| OSQP warm-started solve | {f['osqp_warm']['median_ms']:.3f} ms | {f['osqp_warm']['p99_ms']:.3f} ms | < 1 ms | "
+             f"| OSQP solve, set up once | {f['osqp_warm']['median_ms']:.3f} ms | {f['osqp_warm']['p99_ms']:.3f} ms | < 1 ms | "
              f"cold setup + solve {f['osqp_cold_setup_and_solve']['median_ms']:.3f} ms |",
-             f"| casadi bicycle MPC (50 steps) warm solve | {f['mpc_warm']['median_ms']:.2f} ms | {f['mpc_warm']['p99_ms']:.2f} ms | < 10 ms | |",
+             f"| casadi bicycle MPC (50 steps) solve | {f['mpc_warm']['median_ms']:.2f} ms | {f['mpc_warm']['p99_ms']:.2f} ms | < 10 ms | |",
              "", "pipeline stages (median ms): " + ", ".join(f"{k} {v:.2f}" for k, v in f["pipeline_stages_median_ms"].items()),
              f"FCL calls in screening: {f['screen_fcl_calls']}; colliding candidates: {f['colliding_candidates']} of {f['candidates']}",
              f"memory over {cycles} cycles (RSS MB at each tenth): " + ", ".join(f"{v:.0f}" for v in f["memory_rss_mb"])

@@ -45,7 +45,7 @@ def add_arguments(subparsers) -> None:
     bsafe = add_command(bench, "safety", "safety layer: screening vs a plain FCL loop, pipeline, OSQP, MPC, memory")
     bsafe.add_argument("--repeats", type=positive_int, default=200, help="timed repetitions of each measurement")
     bsafe.add_argument("--memory-cycles", type=positive_int, default=10_000, help="pipeline calls of the memory check")
-    bsafe.add_argument("--no-naive", action="store_true", help="skip the plain FCL loop reference (about 20 s)")
+    bsafe.add_argument("--no-naive", action="store_true", help="skip the plain FCL loop reference (about 2 min: every pair at 0.02 s)")
     bsafe.add_argument("--markdown", default=None, help=markdown)
     bsafe.set_defaults(func=run_safety)
 
