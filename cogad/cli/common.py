@@ -3,7 +3,6 @@ that more than one command uses."""
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from cogad import shipped_checkpoint
 
