@@ -9,8 +9,10 @@ follows the controls it is given. highway-env's frame is mirrored (y to the righ
 """
 from __future__ import annotations
 
+import copy
 from collections import deque
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -52,7 +54,9 @@ class Observation:
     EgoState; truth_agents: the simulator's agents with constant-velocity futures (diagnosis only);
     boundaries: the road boundaries near the ego; centreline (K, 2) [m]: the route's lane centre ahead
     (what a lane-keeping baseline follows, and where a fallback stops); time_s since the episode
-    start; pose: the ego's world pose (odometry, to carry a plan from one tick into the next)."""
+    start; pose: the ego's world pose (odometry, to carry a plan from one tick into the next);
+    expert_plan: called, the expert's own plan from this state (its 0.5 s waypoints over 3 s, ego
+    frame), for planners that filter the expert (costly: a rollout of the road)."""
 
     raster: np.ndarray
     command: int
@@ -62,6 +66,7 @@ class Observation:
     centreline: np.ndarray
     time_s: float
     pose: EgoPose
+    expert_plan: Callable[[], np.ndarray] | None = None
 
 
 class HighwayEnvSimulator:
@@ -81,6 +86,7 @@ class HighwayEnvSimulator:
         self.road_map = extract_road_map(self.road, (x0 - reach, y0 - reach, x0 + reach, y0 + reach))
         self.renderer = BevRenderer(spec, self.road_map)
         self.ego = expert
+        self._expert = expert  # its route and settings, for the expert's rollouts
         self._record()
         while self.time_s < FIRST_KEYFRAME_S - 1e-9:  # the expert drives the first second
             self._advance()
@@ -168,7 +174,33 @@ class HighwayEnvSimulator:
             yaw_rate = float(wrap_angle(frames[-1].ego_yaw - frames[-2].ego_yaw)) / SIM_DT_S
         ego = EgoState.from_yaw_rate(max(pose.speed, 0.0), self._accel, yaw_rate, self._steering)
         return Observation(raster, int(self.command()), ego, self.truth_agents(), self.boundaries(), self.centreline(),
-                           self.time_s, pose)
+                           self.time_s, pose, self.expert_rollout)
+
+    def expert_rollout(self, steps: int = 6, dt: float = 0.5) -> np.ndarray:
+        """(steps, 2) [m] ego frame: where the expert would drive from the ego's state now, at dt
+        steps. The road is copied, the ego in the copy replaced by an IDM/MOBIL vehicle with the
+        expert's route and settings, and the copy driven forward (the other road users by their own
+        models, as they will move)."""
+        from highway_env.vehicle.behavior import IDMVehicle
+
+        k = self.road.vehicles.index(self.ego)
+        road = copy.deepcopy(self.road)
+        ego = road.vehicles[k]
+        shadow = IDMVehicle(road, np.array(ego.position, float), heading=float(ego.heading), speed=float(ego.speed),
+                            target_lane_index=ego.lane_index, route=list(self.route) or None)
+        for name in ("target_speed", "DISTANCE_WANTED", "TIME_WANTED", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN"):
+            if hasattr(self._expert, name):
+                setattr(shadow, name, getattr(self._expert, name))
+        road.vehicles[k] = shadow
+        substeps = int(round(dt / SIM_DT_S))
+        points = []
+        for step in range(steps * substeps):
+            road.act()
+            road.step(SIM_DT_S)
+            if (step + 1) % substeps == 0:
+                points.append(np.array(shadow.position, float))
+        pose = self.pose()
+        return world_to_ego(from_highway_env(np.array(points)), np.array([pose.x, pose.y]), pose.yaw)
 
     def centreline(self, length: float = 80.0, spacing: float = 2.0) -> np.ndarray:
         """(K, 2) points of the route's lane centre from the ego onward, ego frame."""

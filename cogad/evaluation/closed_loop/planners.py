@@ -9,6 +9,8 @@ call per tick from an Observation to a PlannerStep.
   constant-velocity-safe  the constant-velocity path as the one candidate of the same safety layer,
                      screened against the agents read off the raster's occupancy (no network at
                      all): what the layer does for a planner that is not ours
+  expert-safe        likewise with the expert's own plan (a rollout of its IDM/MOBIL from the ego's
+                     state) as the candidate
 
 PLANNERS lists them once, by name, with what builds each from an episode's settings.
 """
@@ -127,13 +129,14 @@ class _HandoffMemory:
         return PlannerStep(path, raw, handoff.status.value, handoff.reasons, dict(handoff.timings_s))
 
 
-class ConstantVelocitySafePlanner:
-    """The constant-velocity lane keeper's 3 s path (its 0.5 s waypoints) as the one candidate of the
-    safety layer, with the road boundaries, the lane and the stitched last hand-off, as cogad-safe
-    has them. It has no perception of its own, so the layer screens the agents read off the raster's
-    occupancy (cogad.stack.occupancy), the part of cogad-safe's screening that needs no network."""
+class SafetyFilteredPlanner:
+    """Another planner's 3 s path (its 0.5 s waypoints) as the one candidate of the safety layer, with
+    the road boundaries, the lane and the stitched last hand-off, as cogad-safe has them. These
+    planners have no perception of their own, so the layer screens the agents read off the raster's
+    occupancy (cogad.stack.occupancy), the part of cogad-safe's screening that needs no network.
+    Subclasses say whose path: `waypoints(obs)` -> (6, 2) [m]."""
 
-    name = "constant-velocity-safe"
+    name = ""
     bev_spec = BevSpec()
     drives_itself = False
 
@@ -141,15 +144,41 @@ class ConstantVelocitySafePlanner:
         self.safety = safety
         self.memory = _HandoffMemory()
 
+    def waypoints(self, obs: Observation) -> np.ndarray:
+        raise NotImplementedError
+
     def plan(self, obs: Observation) -> PlannerStep:
         start = time.perf_counter()
-        waypoints = lane_keeping_path(obs, np.arange(1, 7) * PLAN_DT_S)
+        waypoints = self.waypoints(obs)
         candidates = Candidates(waypoints[None], np.ones(1), np.zeros(1, int), np.zeros(1, int), PLAN_DT_S)
         agents = occupancy_agents(obs.raster, self.bev_spec, obs.ego.speed)
         mark = time.perf_counter()
         handoff = self.safety.plan(candidates, obs.ego, agents, obs.boundaries, self.memory.previous(obs), obs.centreline)
         timings = dict(handoff.timings_s, safety_inputs=mark - start)
         return self.memory.step(replace(handoff, timings_s=timings), obs, waypoints)
+
+
+class ConstantVelocitySafePlanner(SafetyFilteredPlanner):
+    """The constant-velocity lane keeper through the safety layer."""
+
+    name = "constant-velocity-safe"
+
+    def waypoints(self, obs: Observation) -> np.ndarray:
+        return lane_keeping_path(obs, np.arange(1, 7) * PLAN_DT_S)
+
+
+class ExpertSafePlanner(SafetyFilteredPlanner):
+    """The expert through the safety layer: each tick, its own plan from the ego's state (a rollout of
+    highway-env's IDM/MOBIL on a copy of the road, Observation.expert_plan) is the candidate. The
+    rollout is the expert's intention, which the real expert does not state; it costs about 100 ms a
+    tick, so this planner is for evaluation, not for latency."""
+
+    name = "expert-safe"
+
+    def waypoints(self, obs: Observation) -> np.ndarray:
+        if obs.expert_plan is None:
+            raise ValueError("expert-safe needs Observation.expert_plan (the simulator's expert rollout)")
+        return obs.expert_plan()
 
 
 class CogadRawPlanner:
@@ -225,6 +254,7 @@ PLANNER_BUILDERS: dict[str, Callable[..., Planner]] = {
     "expert": lambda spec: ExpertPlanner(),
     "constant-velocity": lambda spec: ConstantVelocityPlanner(),
     "constant-velocity-safe": lambda spec: ConstantVelocitySafePlanner(stack_safety_layer(spec.time_budget_s)),
+    "expert-safe": lambda spec: ExpertSafePlanner(stack_safety_layer(spec.time_budget_s)),
     "cogad-raw": _network_builder(lambda network, spec: CogadRawPlanner(network), screens=False),
     "cogad-safe": _network_builder(lambda network, spec: CogadSafePlanner(network, truth_agents=spec.truth_agents),
                                    screens=True),

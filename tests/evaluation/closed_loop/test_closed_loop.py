@@ -89,7 +89,7 @@ def test_the_planner_takes_over_a_steadily_steering_car_with_the_experts_control
     sim.close()
 
 
-@pytest.mark.parametrize("planner", ["constant-velocity", "cogad-safe", "constant-velocity-safe"])
+@pytest.mark.parametrize("planner", ["constant-velocity", "cogad-safe", "constant-velocity-safe", "expert-safe"])
 def test_a_whole_episode_through_the_handoff(planner, tmp_path):
     gif = tmp_path / "ep.gif"
     result = run_episode(EpisodeSpec(planner, "merge", 2_000_000, CHECKPOINT, record=str(gif), time_budget_s=1.0), 250.0)
@@ -99,7 +99,7 @@ def test_a_whole_episode_through_the_handoff(planner, tmp_path):
     json.dumps(result)  # the episode record is JSON as it is
     if planner == "cogad-safe":
         assert "network" in result["latency_ms"] and sum(result["statuses"].values()) > 40
-    if planner == "constant-velocity-safe":  # the safety layer's statuses, without a network
+    if planner in ("constant-velocity-safe", "expert-safe"):  # the safety layer's statuses, without a network
         assert "network" not in result["latency_ms"] and "screen" in result["latency_ms"]
         assert set(result["statuses"]) <= {"refined_nominal", "other_candidate", "previous_plan", "fallback"}
     assert result["vehicle"]["emergency_brake"] == 5.0  # the one car, written into the record
