@@ -4,7 +4,7 @@ tick-by-tick feed."""
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 
 import numpy as np
@@ -123,13 +123,25 @@ class Trajectory:
         for k in range(int(np.floor(self.duration / dt + 1e-9)) + 1):
             yield self.sample(k * dt)
 
-    def to_autoware(self) -> list[dict]:
-        """autoware_planning_msgs/TrajectoryPoint fields (pose as x, y and a yaw quaternion)."""
+    def in_map_frame(self, x: float, y: float, yaw: float) -> "Trajectory":
+        """This trajectory in the map frame, for an ego that stood at (x, y, yaw) [m, rad] of the map
+        when it was planned (the ego frame's origin and x axis)."""
+        c, s = np.cos(yaw), np.sin(yaw)
+        values = {f: getattr(self, f) for f in POINT_FIELDS}
+        values["x"], values["y"] = x + c * self.x - s * self.y, y + s * self.x + c * self.y
+        values["yaw"] = self.yaw + yaw
+        return replace(self, **values)
+
+    def to_autoware(self, frame_id: str = "base_link", stamp_s: float = 0.0) -> dict:
+        """autoware_planning_msgs/msg/Trajectory as a dict: a std_msgs/Header (frame_id, stamp as
+        builtin_interfaces/Time) and TrajectoryPoints (time_from_start as a Duration, pose with a
+        yaw quaternion). frame_id names the frame the points are in: "base_link" for this ego-frame
+        trajectory, "map" after in_map_frame()."""
         points = []
         for k in range(len(self.t)):
             half = 0.5 * float(self.yaw[k])
             points.append({
-                "time_from_start": float(self.t[k]),
+                "time_from_start": _duration(float(self.t[k])),
                 "pose": {"position": {"x": float(self.x[k]), "y": float(self.y[k]), "z": 0.0},
                          "orientation": {"x": 0.0, "y": 0.0, "z": float(np.sin(half)), "w": float(np.cos(half))}},
                 "longitudinal_velocity_mps": float(self.speed[k]),
@@ -139,19 +151,29 @@ class Trajectory:
                 "front_wheel_angle_rad": float(self.steering[k]),
                 "rear_wheel_angle_rad": 0.0,
             })
-        return points
+        return {"header": {"stamp": _duration(stamp_s), "frame_id": frame_id}, "points": points}
 
-    def to_apollo(self) -> dict:
-        """apollo.planning.ADCTrajectory: trajectory_point with path_point and timing, plus estop,
-        gear and the trajectory type."""
+    def to_apollo(self, stamp_s: float = 0.0, sequence_num: int = 0) -> dict:
+        """apollo.planning.ADCTrajectory as a dict: header, total_path_length and total_path_time,
+        trajectory_point (path_point with s, kappa and dkappa; v, a, da (jerk), relative_time, steer),
+        estop (is_estop on an emergency stop), gear, and trajectory_type: SPEED_FALLBACK for the
+        stop, PATH_REUSED for a stitched previous plan, NORMAL otherwise. Apollo's points are in the
+        frame the trajectory is in (the map frame after in_map_frame())."""
         s = arc_length(np.stack([self.x, self.y], -1))
-        dkappa = np.gradient(self.curvature, s, edge_order=1) if len(s) > 1 and np.all(np.diff(s) > 1e-9) else np.zeros_like(s)
+        # dkappa over the arc length where the car moves; a standing car keeps the last value
+        moving = np.r_[True, np.diff(s) > 1e-6]
+        dkappa = np.zeros_like(s)
+        if moving.sum() > 1:  # each point takes the value of the last point where the car moved
+            dkappa = np.gradient(self.curvature[moving], s[moving], edge_order=1)[np.cumsum(moving) - 1]
         points = [{"path_point": {"x": float(self.x[k]), "y": float(self.y[k]), "theta": float(self.yaw[k]),
                                   "kappa": float(self.curvature[k]), "s": float(s[k]), "dkappa": float(dkappa[k])},
-                   "v": float(self.speed[k]), "a": float(self.accel[k]), "relative_time": float(self.t[k]),
-                   "steer": float(self.steering[k])} for k in range(len(self.t))]
-        kind = "SPEED_FALLBACK" if self.is_fallback else "NORMAL"
-        return {"trajectory_point": points, "estop": {"is_estop": self.emergency, "reason": ";".join(self.reasons)},
+                   "v": float(self.speed[k]), "a": float(self.accel[k]), "da": float(self.jerk[k]),
+                   "relative_time": float(self.t[k]), "steer": float(self.steering[k])} for k in range(len(self.t))]
+        kind = ("SPEED_FALLBACK" if self.is_fallback else "PATH_REUSED" if self.status == PlanStatus.PREVIOUS_PLAN
+                else "NORMAL")
+        return {"header": {"timestamp_sec": float(stamp_s), "module_name": "cogad.safety", "sequence_num": int(sequence_num)},
+                "total_path_length": float(s[-1]) if len(s) else 0.0, "total_path_time": self.duration,
+                "trajectory_point": points, "estop": {"is_estop": self.emergency, "reason": ";".join(self.reasons)},
                 "gear": "GEAR_DRIVE", "trajectory_type": kind}
 
     def to_json(self) -> str:
@@ -162,6 +184,12 @@ class Trajectory:
                     timings_s=self.timings_s, age_s=self.age_s, emergency=self.emergency,
                     verdicts=[{k: clean(v) for k, v in vars(vd).items()} for vd in self.verdicts])
         return json.dumps(body)
+
+
+def _duration(seconds: float) -> dict:
+    """builtin_interfaces/Duration (and Time): whole seconds and nanoseconds."""
+    sec = int(np.floor(seconds))
+    return {"sec": sec, "nanosec": int(round((seconds - sec) * 1e9)) % 1_000_000_000}
 
 
 def handoff_from_plan(plan: RefinedPlan, status: PlanStatus, reasons: tuple[str, ...], selected: int,

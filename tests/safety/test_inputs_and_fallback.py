@@ -233,3 +233,15 @@ def test_a_short_candidate_is_refused_with_its_reason_not_an_internal_error():
     plan = LAYER.plan(short, EgoState(15.0), _car(60.0))
     assert not any(r.startswith("internal_error") for r in plan.reasons)
     assert plan.verdicts[0].verdict == "refine_failed:candidate_shorter_than_horizon"
+
+
+def test_apollo_marks_a_reused_plan_and_keeps_dkappa_while_standing():
+    from cogad.safety.stitching import extended
+
+    plan = LAYER.plan(_straight(20.0), EgoState(20.0), PredictedAgents.empty())
+    reused = extended(plan.moved(2.0, 0.0, 0.0, 0.1), 5.0, 0.05, PlanStatus.PREVIOUS_PLAN, (), {}, LAYER.vehicle)
+    assert reused.to_apollo()["trajectory_type"] == "PATH_REUSED"
+    stop = LAYER.fallback(EgoState(10.0, curvature=0.02), ("test",))
+    dkappa = np.array([p["path_point"]["dkappa"] for p in stop.to_apollo()["trajectory_point"]])
+    standing = stop.speed == 0.0
+    assert standing.any() and np.all(dkappa[standing] == dkappa[np.flatnonzero(~standing)[-1] + 1])

@@ -58,12 +58,23 @@ def test_highway_scene_is_refined_verified_and_handed_off():
 def test_handoff_formats_and_feed():
     candidates, agents, ego = highway_scene(1)
     traj = LAYER.plan(candidates, ego, agents)
-    autoware = traj.to_autoware()
-    assert len(autoware) == len(traj.t)
-    assert autoware[10]["time_from_start"] == traj.t[10] and autoware[10]["longitudinal_velocity_mps"] == traj.speed[10]
-    apollo = traj.to_apollo()
+    autoware = traj.to_autoware(stamp_s=12.25)
+    points = autoware["points"]
+    assert autoware["header"] == {"stamp": {"sec": 12, "nanosec": 250_000_000}, "frame_id": "base_link"}
+    assert len(points) == len(traj.t) and points[10]["longitudinal_velocity_mps"] == traj.speed[10]
+    assert points[10]["time_from_start"] == {"sec": 0, "nanosec": int(round(traj.t[10] * 1e9))}
+    apollo = traj.to_apollo(stamp_s=12.25, sequence_num=7)
+    assert apollo["header"]["timestamp_sec"] == 12.25 and apollo["header"]["sequence_num"] == 7
     assert apollo["trajectory_type"] in ("NORMAL", "SPEED_FALLBACK")
-    assert apollo["trajectory_point"][-1]["path_point"]["s"] > 0
+    assert apollo["trajectory_point"][-1]["path_point"]["s"] == pytest.approx(apollo["total_path_length"])
+    assert apollo["total_path_length"] > 0
+    assert apollo["total_path_time"] == traj.duration
+    assert [p["da"] for p in apollo["trajectory_point"]] == [float(j) for j in traj.jerk]
+    # the map frame: an ego at (100, 50) heading north; its forward axis is the map's +y
+    in_map = traj.in_map_frame(100.0, 50.0, np.pi / 2)
+    assert np.allclose(in_map.x, 100.0 - traj.y) and np.allclose(in_map.y, 50.0 + traj.x)
+    assert np.allclose(in_map.yaw, traj.yaw + np.pi / 2) and np.array_equal(in_map.speed, traj.speed)
+    assert in_map.to_autoware(frame_id="map")["header"]["frame_id"] == "map"
     body = json.loads(traj.to_json())
     assert body["status"] == traj.status.value and len(body["x"]) == len(traj.t) and len(body["verdicts"]) == candidates.count
     ticks = list(traj.feed(0.1))
