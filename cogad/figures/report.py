@@ -68,7 +68,7 @@ def write_report(out_dir: str | Path, open_loop: str | None = None, closed_loop:
         profile_figure(plan, out / "figures" / f"profiles_{k + 1}.png")
         h = plan["handoff"]
         lines += [f"![profiles](figures/profiles_{k + 1}.png)", "",
-                  f"Status `{h['status']}` {h['reasons']}; selected candidate {h['selected']}; "
+                  f"Status `{h['status']}` ({', '.join(h['reasons']) or 'no reasons'}); selected candidate {h['selected']}; "
                   f"{len(h['t'])} points over {h['t'][-1]:.2f} s.", ""]
     if closed_loop:
         data = json.loads(Path(closed_loop).read_text())

@@ -169,7 +169,7 @@ def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str
 def format_table(result: dict) -> str:
     lines = [f"open-loop, split {result['split']}, {result['samples']} samples, inference {result['inference_mode']}", ""]
     for protocol, title in (("stp3", "ST-P3/VAD protocol (mean over the first k s)"), ("uniad", "UniAD protocol (value at k s)")):
-        lines += [title, "| planner | L2 1s | L2 2s | L2 3s | L2 avg | coll 1s % | coll 2s % | coll 3s % | coll avg % |",
+        lines += [title, "", "| planner | L2 1s | L2 2s | L2 3s | L2 avg | coll 1s % | coll 2s % | coll 3s % | coll avg % |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for name, metrics in result["planners"].items():
             m = metrics[protocol]
@@ -182,15 +182,17 @@ def format_table(result: dict) -> str:
         screened = "the network's predicted agents" + (" and the sensor occupancy" if r.get("sensor_occupancy") else "")
         lines.append("raw vs refined: feasibility (mean over samples of the peaks over 3 s) and collisions with what the "
                      f"safety layer screens ({screened})")
-        lines += ["| plan | max accel | max jerk | max lat accel | max yaw rate | max curvature | within nuPlan bounds | "
+        lines += ["", "| plan | max accel | max jerk | max lat accel | max yaw rate | max curvature | within nuPlan bounds | "
                   "collides with screened agents % |", "|---|---|---|---|---|---|---|---|"]
         for name, f in r["feasibility"].items():
             lines.append(f"| {name} | {f['max_accel']:.2f} | {f['max_jerk']:.2f} | {f['max_lateral_accel']:.2f} | "
                          f"{f['max_yaw_rate']:.3f} | {f['max_curvature']:.4f} | {100 * f['within_bounds']:.1f} % | "
                          f"{r['screened_agent_collision_pct'][name]:.2f} |")
-        lines.append(f"safety statuses: {r['statuses']}")
+        lines.append("")
+        lines.append("safety statuses: " + ", ".join(f"{k} {v}" for k, v in r["statuses"].items()) + ".")
+        lines.append("")
         lines.append("safety latency (median / p99 ms): " + ", ".join(
-            f"{k} {v['median']:.1f}/{v['p99']:.1f}" for k, v in r["safety_latency_ms"].items()))
+            f"{k} {v['median']:.1f}/{v['p99']:.1f}" for k, v in r["safety_latency_ms"].items()) + ".")
         lines.append("")
     if "raster_speed" in result:
         rs = result["raster_speed"]
