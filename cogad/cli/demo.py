@@ -11,6 +11,9 @@ from cogad.cli.report import make_report
 from cogad.dataset.generate import default_seed_ranges
 
 DEMO_SEED = 2_000_000  # the first test seed: never trained on
+# every closed-loop planner but expert-safe, whose rollout of the road each tick would double the
+# demo's time (`cogad eval closed-loop` runs it)
+DEMO_PLANNERS = ("expert", "constant-velocity", "constant-velocity-safe", "cogad-raw", "cogad-safe")
 
 
 def demo(out: str | Path = "out/demo", episodes: int = 1, index: int = 10, checkpoint: str | Path = DEFAULT_CHECKPOINT,
@@ -27,7 +30,8 @@ def demo(out: str | Path = "out/demo", episodes: int = 1, index: int = 10, check
     eval_open_loop(dataset, checkpoint, out=out / "open_loop.json", quiet=True)
     plan_sample(dataset, "test", index, checkpoint, boundaries="ground-truth", out=out / "plan.json",
                 figure=out / "plan.png")
-    eval_closed_loop((DEMO_SEED,), out / "closed_loop", checkpoint=checkpoint, workers=workers, record=1)
+    eval_closed_loop((DEMO_SEED,), out / "closed_loop", planners=DEMO_PLANNERS, checkpoint=checkpoint, workers=workers,
+                     record=1)
     make_report(out / "report", out / "open_loop.json", out / "closed_loop" / "summary.json", (out / "plan.json",))
     print(f"demo outputs in {out}: dataset/, stats.json, sample.png, open_loop.json, plan.json, plan.png, "
           f"closed_loop/ (episode JSON, GIFs, summary.json), report/report.md")
