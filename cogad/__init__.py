@@ -23,7 +23,7 @@ from pathlib import Path
 __version__ = "0.1.0"
 
 # the checkpoints shipped inside the package; the first is the stack's default (see the README)
-SHIPPED_CHECKPOINTS = ("small-ego-motion", "small")
+SHIPPED_CHECKPOINTS = ("small", "small-ego-motion")
 
 
 def shipped_checkpoint(name: str | None = None) -> Path:
