@@ -7,8 +7,8 @@ evidence that something is there, so it is never dropped while its position is k
   - a heading that is not finite becomes a square box as wide as the box's diagonal (any heading);
   - a forecast pose that is not finite or out of range is replaced by the last usable pose of that
     mode, or by the agent standing still;
-  - a confidence or mode probability that is not a number in [0, 1] becomes 1 (screened);
-  - an unknown class becomes a vehicle (the larger).
+  - a confidence or mode probability that is not a number in [0, 1] becomes 1 (screened).
+Classes are the caller's labels and pass through; only a size repair reads them.
 Each repair is a reason `agent_<j>_<what>`. What cannot be repaired makes the world unknown, and the
 pipeline then stops (`world_unusable`): an agent without a usable position, an agents array of the
 wrong shape, or a forecast time step that is not a positive number. So is a candidate time step,
@@ -141,7 +141,11 @@ def validate_agents(agents) -> tuple[PredictedAgents, np.ndarray, dict[int, tupl
     if dt is None:
         return PredictedAgents.empty(), np.zeros(0, int), {}, f"agents_dt_unusable:{agents.dt!r}", []
     boxes, fut, mprob = boxes.copy(), fut.copy(), mprob.copy()
-    classes = raw_classes if raw_classes.shape == (a,) else np.zeros(a, int)
+    try:
+        classes = raw_classes.astype(float) if raw_classes.shape == (a,) else np.zeros(a)
+    except (TypeError, ValueError):
+        classes = np.zeros(a)
+    classes = np.where(np.isfinite(classes), classes, -1.0)  # an unreadable label: no class the table knows
     repairs: dict[int, tuple[str, ...]] = {}
     unusable = []
     for j in range(a):
@@ -149,13 +153,12 @@ def validate_agents(agents) -> tuple[PredictedAgents, np.ndarray, dict[int, tupl
         if not (np.isfinite(boxes[j, :2]).all() and np.abs(boxes[j, :2]).max() <= MAX_ABS_COORD_M):
             unusable.append(j)
             continue
-        cls = int(classes[j]) if np.isfinite(classes[j]) and int(classes[j]) in MAX_CLASS_SIZE_M else None
-        if cls is None:
-            classes[j], cls = 0, 0
-            done.append("class_unknown_taken_as_vehicle")
         length, width = boxes[j, BoxColumn.LENGTH], boxes[j, BoxColumn.WIDTH]
         if not all(np.isfinite(v) and 0 < v <= MAX_AGENT_SIZE_M for v in (length, width)):
-            boxes[j, BoxColumn.LENGTH], boxes[j, BoxColumn.WIDTH] = MAX_CLASS_SIZE_M[cls]
+            # a class the table does not know (the caller's own labels) takes the largest of all
+            known = int(classes[j]) in MAX_CLASS_SIZE_M
+            size = MAX_CLASS_SIZE_M[int(classes[j])] if known else max(MAX_CLASS_SIZE_M.values())
+            boxes[j, BoxColumn.LENGTH], boxes[j, BoxColumn.WIDTH] = size
             done.append("size_unusable_largest_of_class")
         if not np.isfinite(boxes[j, BoxColumn.YAW]):
             side = float(np.hypot(boxes[j, BoxColumn.LENGTH], boxes[j, BoxColumn.WIDTH]))
