@@ -157,7 +157,7 @@ class _FclWorld:
         boxes = []
         for side, (length, width) in (("a", (ego_length, ego_width)), ("b", (agent_length, agent_width))):
             y0, y1 = float(pose[f"y{side}0"][r]), float(pose[f"y{side}1"][r])
-            grow = 0.5 * float(np.hypot(length, width)) * abs(y1 - y0)
+            grow = float(_turn_growth(length, width, y0, y1))
             xy = pose[f"{side}0"][r] + (pose[f"{side}1"][r] - pose[f"{side}0"][r]) * fraction
             boxes.append((length + 2 * grow, width + 2 * grow, xy, 0.5 * (y0 + y1)))
         ego = _POOL.get(0, boxes[0][0], boxes[0][1])
@@ -271,6 +271,12 @@ def _parts(ci, ti, ki, ego: DenseTrajectories, tracks: AgentTracks, ego_r: float
     return pair, index / count[pair], (index + 1) / count[pair]
 
 
+def _turn_growth(length, width, yaw0, yaw1):
+    """R |yaw1 - yaw0| / 2 [m], R the box's half diagonal: how far a corner strays from the box at
+    the middle heading while the box turns from yaw0 to yaw1."""
+    return 0.25 * np.hypot(length, width) * np.abs(np.asarray(yaw1) - np.asarray(yaw0))
+
+
 def swept_overlap(a0, a1, yaw_a0, yaw_a1, length_a, width_a, b0, b1, yaw_b0, yaw_b1, length_b, width_b,
                   slack: float = 0.0):
     """(hit (P,), first (P,), last (P,)): whether boxes A and B, each moving linearly from pose 0 to
@@ -278,8 +284,10 @@ def swept_overlap(a0, a1, yaw_a0, yaw_a1, length_a, width_a, b0, b1, yaw_b0, yaw
     between which they do (first > last where they never do). Each box is taken at its middle
     heading, grown by its half diagonal times half its turn, which covers it at every heading in
     between (exact for a translation)."""
-    grow_a = 0.5 * np.hypot(length_a, width_a) * np.abs(yaw_a1 - yaw_a0)
-    grow_b = 0.5 * np.hypot(length_b, width_b) * np.abs(yaw_b1 - yaw_b0)
+    # every point of a box turning about its centre by up to |dyaw| / 2 either side of the middle
+    # heading lies within R |dyaw| / 2 of the same point of the middle-heading box (R: half diagonal)
+    grow_a = _turn_growth(length_a, width_a, yaw_a0, yaw_a1)
+    grow_b = _turn_growth(length_b, width_b, yaw_b0, yaw_b1)
     half_a = np.stack([np.broadcast_to(0.5 * np.asarray(length_a) + grow_a, grow_a.shape),
                        np.broadcast_to(0.5 * np.asarray(width_a) + grow_a, grow_a.shape)], -1)
     half_b = np.stack([0.5 * np.asarray(length_b) + grow_b, 0.5 * np.asarray(width_b) + grow_b], -1)
