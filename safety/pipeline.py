@@ -29,7 +29,7 @@ from cogad.safety.scoring import score_candidates
 from cogad.safety.screening import AgentTracks, agent_tracks, screen
 from cogad.safety.stitching import extended, previous_problem
 from cogad.safety.types import Candidates, EgoState, PredictedAgents, RoadBoundaries, VehicleParams
-from cogad.safety.validate import validate_inputs
+from cogad.safety.validate import validate_agents, validate_inputs
 from cogad.safety.verdicts import candidate_verdicts
 from cogad.safety.verify import Verifier
 
@@ -114,9 +114,8 @@ class SafetyLayer:
             safe_ego = EgoState(0.0)
         why = tuple(ctx.reasons) + (f"internal_error:{type(exc).__name__}:{exc}",)
         try:
-            val = validate_inputs(Candidates(np.zeros((0, 1, 2)), np.zeros(0), np.zeros(0, int), np.zeros(0, int)),
-                                  agents if agents is not None else PredictedAgents.empty())
-            check = None if val.world_unusable else self._stop_check(self._world(val, np.zeros((0, 2))))
+            kept, index, _, world_unusable, _ = validate_agents(agents if agents is not None else PredictedAgents.empty())
+            check = None if world_unusable else self._stop_check(self._world(kept, index, np.zeros((0, 2))))
         except Exception:
             check = None
         for use_lane in (lane, None):
@@ -146,9 +145,9 @@ class SafetyLayer:
         if dense is None or dense.count == 0:
             verdicts = candidate_verdicts(candidates, val, None, None, None, {})
             ctx.reasons.append("no_valid_candidates")
-            return self._last_resort(ctx, ego, self._world(val, road_points), verdicts, previous, lane)
+            return self._last_resort(ctx, ego, self._world(val.agents, val.agent_index, road_points), verdicts, previous, lane)
         # 3 screen (the agents are resampled once, over the whole hand-off, for verification and the stop)
-        world = self._world(val, road_points)
+        world = self._world(val.agents, val.agent_index, road_points)
         tracks = world.tracks.first(len(dense.t))
         screening = screen(dense, tracks, *self._screen_box, cfg.near_distance_m)
         crossing = first_boundary_crossing(dense, road_points, veh.length, veh.width)
@@ -193,10 +192,11 @@ class SafetyLayer:
         return self._last_resort(ctx, ego, world, verdicts, previous, lane)
 
     # ---- 6b the previous plan, then 7 ---------------------------------------------------------
-    def _world(self, val, road_points: np.ndarray) -> ScreenedWorld:
-        """The agents at the fallback's screening times (the whole hand-off) and the road."""
-        tracks = agent_tracks(val.agents, self._fallback_times(), self.config.min_confidence, self.config.min_mode_prob)
-        return ScreenedWorld(tracks, road_points, val.agent_index)
+    def _world(self, agents: PredictedAgents, agent_index: np.ndarray, road_points: np.ndarray) -> ScreenedWorld:
+        """The validated agents at the fallback's screening times (the whole hand-off) and the road;
+        agent_index: the caller's index of each."""
+        tracks = agent_tracks(agents, self._fallback_times(), self.config.min_confidence, self.config.min_mode_prob)
+        return ScreenedWorld(tracks, road_points, agent_index)
 
     def _stop_check(self, world: ScreenedWorld):
         def check(stop: Trajectory) -> StopCheck:

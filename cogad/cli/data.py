@@ -47,13 +47,12 @@ def split_seed_range(text: str) -> tuple[int, int]:
 
 def split_seed_ranges(args) -> dict[str, tuple[int, int]]:
     """Each split's range: --SPLIT-seeds when given, else --SPLIT episodes from the split's base seed."""
-    from cogad.dataset.generate import SPLIT_SEED_BASE
+    from cogad.dataset.generate import SPLIT_SEED_BASE, default_seed_ranges
 
-    ranges = {}
+    ranges = default_seed_ranges({split: getattr(args, split) for split in SPLIT_SEED_BASE})
     for split in SPLIT_SEED_BASE:
-        explicit = getattr(args, f"{split}_seeds")
-        count = getattr(args, split)
-        ranges[split] = explicit if explicit is not None else (SPLIT_SEED_BASE[split], SPLIT_SEED_BASE[split] + count - 1)
+        if getattr(args, f"{split}_seeds") is not None:
+            ranges[split] = getattr(args, f"{split}_seeds")
     return ranges
 
 

@@ -175,23 +175,27 @@ def episode_settings(spec: "EpisodeSpec") -> dict:
     episode is reused only when these are the request's."""
     from cogad import __version__
 
-    uses_network = spec.planner.startswith("cogad")
     weights = Path(spec.checkpoint) / "model.safetensors"
-    digest = hashlib.sha256(weights.read_bytes()).hexdigest() if uses_network and weights.is_file() else ""
-    episode = {k: v for k, v in asdict(spec).items() if k != "record"}
-    if not uses_network:  # the checkpoint does not matter to these
-        episode.pop("checkpoint")
-    return {"episode": episode, "checkpoint_sha256": digest, "vehicle": asdict(STACK_VEHICLE),
+    digest = hashlib.sha256(weights.read_bytes()).hexdigest() if _uses_network(spec.planner) and weights.is_file() else ""
+    return {"episode": _comparable_episode(asdict(spec)), "checkpoint_sha256": digest, "vehicle": asdict(STACK_VEHICLE),
             "code_version": f"{__version__}/{SCHEMA}"}
 
 
 def recorded_settings(result: dict) -> dict:
     """episode_settings() as a recorded episode file states them."""
-    episode = {k: v for k, v in result.get("episode", {}).items() if k != "record"}
-    if not str(episode.get("planner", "")).startswith("cogad"):
-        episode.pop("checkpoint", None)
-    return {"episode": episode, "checkpoint_sha256": result.get("checkpoint_sha256"), "vehicle": result.get("vehicle"),
-            "code_version": result.get("code_version")}
+    return {"episode": _comparable_episode(result.get("episode", {})), "checkpoint_sha256": result.get("checkpoint_sha256"),
+            "vehicle": result.get("vehicle"), "code_version": result.get("code_version")}
+
+
+def _uses_network(planner) -> bool:
+    return str(planner).startswith("cogad")
+
+
+def _comparable_episode(episode: dict) -> dict:
+    """An episode spec as a dict, without what its result does not depend on: where its GIF goes,
+    and the checkpoint of a planner that uses no network."""
+    dropped = {"record"} | (set() if _uses_network(episode.get("planner")) else {"checkpoint"})
+    return {k: v for k, v in episode.items() if k not in dropped}
 
 
 def _worker(args):
@@ -203,9 +207,10 @@ def _worker(args):
             recorded = json.loads(path.read_text())
         except ValueError:
             recorded = {}
-        if recorded_settings(recorded) == wanted:
+        found = recorded_settings(recorded)
+        if found == wanted:
             return recorded
-        differ = sorted(k for k in wanted if recorded_settings(recorded).get(k) != wanted[k])
+        differ = sorted(k for k in wanted if found.get(k) != wanted[k])
         tqdm.write(f"{path.name}: recorded with other settings ({', '.join(differ)}); running it again")
     result = {**run_episode(spec, reference), **{k: v for k, v in wanted.items() if k != "episode"}}
     write_json_atomic(path, result)
