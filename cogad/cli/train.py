@@ -34,6 +34,7 @@ def model_config(preset: str = "small", model_config_file: str | None = None, ab
 
 
 def run(args) -> int:
+    from cogad.model.config import ConfigError
     from cogad.training.trainer import TrainConfig, train
 
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
@@ -41,8 +42,17 @@ def run(args) -> int:
                          max_val_samples=args.max_val_samples, threads=args.threads,
                          save_every_steps=args.save_every, validate_every_steps=args.validate_every)
     ablations = tuple(name for name in ABLATIONS if getattr(args, f"no_{name}"))
-    metrics = train(Path(args.data), Path(args.out), model_config(args.preset, args.model_config, ablations, args.ego_motion, args.data),
-                    config, resume=not args.restart, device=args.device, progress=not args.quiet)
+    if args.init_from:
+        from cogad.model.checkpoint import read_config
+
+        network_config, _ = read_config(args.init_from)  # a CheckpointError names what is wrong with the folder
+        if args.preset != "small" or args.model_config or ablations or args.ego_motion:
+            raise ConfigError("--init-from takes the checkpoint's own model config; drop --preset, --model-config, "
+                              "--ego-motion and the ablation switches")
+    else:
+        network_config = model_config(args.preset, args.model_config, ablations, args.ego_motion, args.data)
+    metrics = train(Path(args.data), Path(args.out), network_config, config, resume=not args.restart,
+                    device=args.device, progress=not args.quiet, init_from=args.init_from)
     if metrics:
         print(json.dumps(metrics, indent=1))
     print(f"checkpoint: {Path(args.out) / 'final'} (resumable state in {Path(args.out) / 'last'})")
@@ -60,6 +70,9 @@ def add_arguments(subparsers) -> None:
     tr.add_argument("--ego-motion", action="store_true",
                     help="feed the CAN-bus speed, acceleration and yaw rate into the BEV as BEVFormer does (the "
                          "paper's setting feeds no ego state)")
+    tr.add_argument("--init-from", default=None, metavar="CHECKPOINT",
+                    help="fine-tune: start from this checkpoint's weights, anchors and model config, with a fresh "
+                         "optimiser and learning-rate schedule")
     tr.add_argument("--epochs", type=positive_int, default=8, help="passes over the training split")
     tr.add_argument("--batch-size", type=positive_int, default=32, help="per process")
     tr.add_argument("--lr", type=float, default=4e-4, help="peak learning rate (AdamW)")

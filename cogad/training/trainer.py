@@ -159,9 +159,12 @@ def _broadcast_anchors(model: CogAD, info: DistInfo) -> None:
 
 
 def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig, config: TrainConfig,
-          resume: bool = True, device: str = "auto", progress: bool = True) -> dict:
+          resume: bool = True, device: str = "auto", progress: bool = True,
+          init_from: str | Path | None = None) -> dict:
     """Train and return the final validation metrics. out_dir/last is the resumable checkpoint; out_dir/final
-    the exported one (weights + config, no optimiser state)."""
+    the exported one (weights + config, no optimiser state). init_from: a checkpoint whose weights and
+    anchors a fresh run starts from (fine-tuning: a new optimiser and a new schedule); its config must
+    equal model_config. A run that resumes from out_dir/last ignores it."""
     config.validate()
     model_config.validate()
     info = init_distributed()
@@ -196,7 +199,13 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
             step, start_epoch = int(state["step"]), int(state["epoch"])
             history = [dict(zip(state["history_keys"], row)) for row in state["history"].tolist()]
             torch.set_rng_state(state["torch_rng"])
-    if step == 0 and model_config.intent_uncertainty:
+    if step == 0 and init_from is not None:
+        start_config, _ = read_config(init_from)
+        if start_config != model_config:
+            raise ConfigError(f"--init-from {init_from} has a different model config; train it with the same preset "
+                              f"and options (differences: {[k for k, v in start_config.to_json().items() if model_config.to_json()[k] != v]})")
+        load_weights(init_from, model)  # the anchors are parameters: they come with the weights
+    elif step == 0 and model_config.intent_uncertainty:
         model.anchors.initialise_from(training_futures(train_set), seed=config.seed)
     batches_per_epoch = len(epoch_order(len(train_set), config.seed, 0, info, config.batch_size,
                                         config.max_samples_per_epoch))
@@ -217,7 +226,7 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
 
     def meta() -> dict:
         return {"train": asdict(config), "data_root": str(data_root), "step": step, "world_size": info.world_size,
-                "history": history}
+                "init_from": None if init_from is None else str(init_from), "history": history}
 
     interval_sums = {"train_total": 0.0, "train_plan_reg": 0.0, "count": 0}
 

@@ -76,6 +76,25 @@ def test_resuming_with_another_model_config_is_refused(tiny_dataset, tmp_path):
         train(tiny_dataset, tmp_path / "run", tiny_config(dim=64), TrainConfig(**QUICK), progress=False)
 
 
+def test_fine_tuning_starts_from_the_checkpoint_and_refuses_another_config(tiny_dataset, tmp_path):
+    one_epoch = TrainConfig(**{**QUICK, "epochs": 1})
+    train(tiny_dataset, tmp_path / "base", tiny_config(), one_epoch, progress=False)
+    base = _weights(tmp_path / "base" / "final")
+    # at a negligible learning rate the tuned weights stay the base's: they were loaded, and the
+    # anchors were not re-clustered by a fresh k-means
+    train(tiny_dataset, tmp_path / "tuned", tiny_config(), TrainConfig(**{**QUICK, "epochs": 1, "lr": 1e-9,
+                                                                          "anchor_lr": 1e-9}),
+          progress=False, init_from=tmp_path / "base" / "final")
+    tuned = _weights(tmp_path / "tuned" / "final")
+    moved = [k for k in base if not k.endswith("anchors.usage") and not torch.allclose(tuned[k], base[k], atol=1e-4)]
+    assert not moved, moved
+    meta = json.loads((tmp_path / "tuned" / "final" / "config.json").read_text())["meta"]
+    assert meta["init_from"].endswith("final") and meta["step"] == 3
+    with pytest.raises(ConfigError, match="different model config.*dim"):
+        train(tiny_dataset, tmp_path / "other", tiny_config(dim=64), one_epoch, progress=False,
+              init_from=tmp_path / "base" / "final")
+
+
 def test_bad_train_config_names_the_field():
     with pytest.raises(ConfigError, match="batch_size"):
         TrainConfig(batch_size=0).validate()
