@@ -26,6 +26,26 @@ __version__ = "0.1.0"
 SHIPPED_CHECKPOINTS = ("small", "small-ego-motion")
 
 
+def source_digest() -> str:
+    """sha256 of every Python source file of the package and its subpackages (paths and contents):
+    what a cached result names as the code it came from, so that a change to the code, not only to
+    the version number, invalidates it."""
+    import hashlib
+    import importlib
+
+    digest = hashlib.sha256()
+    for name in ("cogad", "cogad.perception", "cogad.intent_planner", "cogad.trajectory_planner", "cogad.safety",
+                 "cogad.benchmarks"):
+        folder = Path(importlib.import_module(name).__file__).resolve().parent
+        for path in sorted(folder.rglob("*.py")):
+            if name == "cogad" and path.relative_to(folder).parts[0] in ("perception", "intent_planner",
+                                                                         "trajectory_planner", "safety", "benchmarks"):
+                continue  # an installed wheel nests the subpackages: each is read once, under its own name
+            digest.update(f"{name}:{path.relative_to(folder).as_posix()}".encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
 def shipped_checkpoint(name: str | None = None) -> Path:
     """The folder of a shipped checkpoint (`cogad.model.checkpoint.load_model` reads it): the
     default one, or `name` from SHIPPED_CHECKPOINTS."""

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-
 @dataclass(frozen=True)
 class ScoreWeights:
     """Soft-score weights (PDM-Closed's 5 progress : 5 TTC : 2 comfort, plus the planner's own belief).
@@ -31,7 +30,10 @@ class SafetyConfig:
     reproducible whatever the machine's load.
     max_plan_reuse_s: how long the last verified plan may be followed (stitched and screened again)
     while no new candidate passes; the ego must be within reuse_tolerance_m and reuse_speed_tolerance
-    [m/s] of it."""
+    [m/s] of it.
+    road_check: "footprint" (the car's whole box stays inside the road edges: the default, what a
+    real car needs) or "centre" (its centre never crosses an edge: the rule of a simulator that
+    judges the road by the car's centre on a lane, highway-env's); see road.py."""
 
     dt: float = 0.1
     horizon_s: float = 3.0
@@ -50,6 +52,7 @@ class SafetyConfig:
     max_plan_reuse_s: float = 1.5
     reuse_tolerance_m: float = 0.75
     reuse_speed_tolerance: float = 1.5
+    road_check: str = "footprint"
     weights: ScoreWeights = ScoreWeights()
 
     @property
@@ -65,6 +68,8 @@ class SafetyConfig:
             raise ValueError("SafetyConfig.dt, handoff_dt and horizon_s must be > 0")
         if self.handoff_horizon_s < self.horizon_s:
             raise ValueError("SafetyConfig.handoff_horizon_s must be >= horizon_s")
+        if self.road_check not in ("footprint", "centre"):
+            raise ValueError(f"SafetyConfig.road_check must be 'footprint' or 'centre', got {self.road_check!r}")
         if self.max_plan_reuse_s > self.handoff_horizon_s - self.horizon_s:
             raise ValueError("SafetyConfig.max_plan_reuse_s must leave a whole horizon_s of the reused plan: "
                              "keep it <= handoff_horizon_s - horizon_s")

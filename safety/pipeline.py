@@ -24,7 +24,7 @@ from cogad.safety.densify import DenseTrajectories, densify
 from cogad.safety.fallback import Fallback, StopCheck
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory, handoff_from_plan
 from cogad.safety.refine import Refiner
-from cogad.safety.road import boundary_points, first_boundary_crossing
+from cogad.safety.road import RoadCheck
 from cogad.safety.scoring import score_candidates
 from cogad.safety.screening import AgentTracks, agent_tracks, screen
 from cogad.safety.stitching import extended, previous_problem
@@ -38,11 +38,11 @@ ATTEMPT_HISTORY = 50  # refinement attempts remembered for the budget's estimate
 
 @dataclass(frozen=True)
 class ScreenedWorld:
-    """What a tick screens against: the agent tracks at the screening times and the road boundary
-    points (P, 2) [m]."""
+    """What a tick screens against: the agent tracks at the screening times and the road (its
+    boundaries and the rule that judges them)."""
 
     tracks: AgentTracks
-    road_points: np.ndarray
+    road: RoadCheck
     agent_index: np.ndarray  # the caller's index of each validated agent
 
 
@@ -141,16 +141,16 @@ class SafetyLayer:
         dense = densify(val.candidates.waypoints, val.candidates.dt, ego.speed, cfg.dt, cfg.horizon_s) \
             if val.candidates.count else None
         mark = ctx.stage("densify", mark)
-        road_points = boundary_points(boundaries)
+        road = RoadCheck.of(boundaries, cfg.road_check, veh.length, veh.width)
         if dense is None or dense.count == 0:
             verdicts = candidate_verdicts(candidates, val, None, None, None, {})
             ctx.reasons.append("no_valid_candidates")
-            return self._last_resort(ctx, ego, self._world(val.agents, val.agent_index, road_points), verdicts, previous, lane)
+            return self._last_resort(ctx, ego, self._world(val.agents, val.agent_index, road), verdicts, previous, lane)
         # 3 screen (the agents are resampled once, over the whole hand-off, for verification and the stop)
-        world = self._world(val.agents, val.agent_index, road_points)
+        world = self._world(val.agents, val.agent_index, road)
         tracks = world.tracks.first(len(dense.t))
         screening = screen(dense, tracks, *self._screen_box, cfg.near_distance_m)
-        crossing = first_boundary_crossing(dense, road_points, veh.length, veh.width)
+        crossing = road.first_exit(dense)
         mark = ctx.stage("screen", mark)
         # 4 score and select
         scores = score_candidates(dense, val.candidates.probabilities, screening, crossing, cfg.weights,
@@ -169,10 +169,10 @@ class SafetyLayer:
                 break
             attempt_start = time.perf_counter()
             clearance = float(screening.min_clearance_m[local])
-            refinement = self.refiner.refine(dense.take(np.array([local])), ego, clearance, ctx)
+            refinement = self.refiner.refine(dense.take(np.array([local])), ego, clearance, ctx, road)
             why = refinement.failure
             if refinement.ok:
-                why = self.verifier.problem(refinement.plan, world.tracks, road_points, clearance, ctx)
+                why = self.verifier.problem(refinement.plan, world.tracks, road, clearance, ctx)
             self._attempt_s.append(time.perf_counter() - attempt_start)
             expected = max(expected, self._attempt_s[-1])
             if why is None:
@@ -192,11 +192,11 @@ class SafetyLayer:
         return self._last_resort(ctx, ego, world, verdicts, previous, lane)
 
     # ---- 6b the previous plan, then 7 ---------------------------------------------------------
-    def _world(self, agents: PredictedAgents, agent_index: np.ndarray, road_points: np.ndarray) -> ScreenedWorld:
+    def _world(self, agents: PredictedAgents, agent_index: np.ndarray, road: RoadCheck) -> ScreenedWorld:
         """The validated agents at the fallback's screening times (the whole hand-off) and the road;
         agent_index: the caller's index of each."""
         tracks = agent_tracks(agents, self._fallback_times(), self.config.min_confidence, self.config.min_mode_prob)
-        return ScreenedWorld(tracks, road_points, agent_index)
+        return ScreenedWorld(tracks, road, agent_index)
 
     def _stop_check(self, world: ScreenedWorld):
         def check(stop: Trajectory) -> StopCheck:
@@ -215,7 +215,7 @@ class SafetyLayer:
 
         if previous is not None:
             mark = time.perf_counter()
-            why = previous_problem(previous, ego, self.config, self.vehicle, collides, world.road_points,
+            why = previous_problem(previous, ego, self.config, self.vehicle, collides, world.road,
                                    self._fallback_times())
             ctx.stage("previous_plan", mark)
             if why is None:

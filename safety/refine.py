@@ -19,6 +19,7 @@ from cogad.safety.context import TickContext
 from cogad.safety.densify import DenseTrajectories, from_positions
 from cogad.safety.geometry import along_polyline
 from cogad.safety.mpc import BicycleMpc
+from cogad.safety.road import RoadCheck
 from cogad.safety.profiles import ProfileLimits, speed_profile
 from cogad.safety.smoothing import SmoothingLimits, TrajectorySmoother
 from cogad.safety.types import EgoState, VehicleParams
@@ -66,14 +67,21 @@ class Refiner:
         if self.mpc is not None:
             self.mpc.reset()
 
-    def refine(self, one: DenseTrajectories, ego: EgoState, clearance_m: float, ctx: TickContext) -> Refinement:
-        """One densified candidate (a batch of one) with its minimum clearance [m] to the agents."""
+    def refine(self, one: DenseTrajectories, ego: EgoState, clearance_m: float, ctx: TickContext,
+               road: RoadCheck | None = None) -> Refinement:
+        """One densified candidate (a batch of one) with its minimum clearance [m] to the agents. The
+        corridor is also kept inside the road: no wider at a step than the room between the
+        candidate and the nearest road boundary point (road.room), so that smoothing a path that
+        stays on the road through a narrow junction does not cut it off the road."""
         cfg = self.config
         mark = time.perf_counter()
         corridor = np.full(cfg.steps, max(0.0, min(cfg.corridor_m, clearance_m - CLEARANCE_TOLERANCE_M)))
         steps = min(cfg.steps, one.xy.shape[1] - 1)
         if steps != cfg.steps:
             return Refinement(None, "candidate_shorter_than_horizon")
+        if road is not None:
+            room = road.room(one.xy[0, 1:steps + 1])
+            corridor = np.clip(np.minimum(corridor, room - CLEARANCE_TOLERANCE_M), 0.0, None)
         problem = self.smoother.build(one.xy[0, 1:], corridor, ego.speed, ego.accel, ego.curvature, one.speed[0, 1:],
                                       one.yaw[0, 1:])
         smooth = self.smoother.solve(problem)

@@ -1,10 +1,18 @@
-"""Road-boundary check (part of step 3): does the ego box cross a boundary line at any step?
+"""Road-boundary check (part of step 3): does the car leave the road at any step?
 
-Boundary polylines are resampled every SPACING_M, and a step is off the road when one of those
-points falls inside the ego box (a line crossing a box at least 1 m wide must leave a point inside
-it at this spacing). A k-d tree keeps the test to the points near each box.
+Two rules (SafetyConfig.road_check):
+  footprint  the car's whole box stays inside the road edges: boundary polylines are resampled every
+             SPACING_M, and a step is off the road when one of those points falls inside the box (a
+             line crossing a box at least SPACING_M wide leaves a point inside it). What a real car
+             needs, and the default.
+  centre     the car's centre never crosses a road edge between two steps: exact segment
+             intersection. What a simulator that judges the road by the car's centre on a lane
+             (highway-env) calls leaving the road.
+A k-d tree keeps each test to the boundary near the car.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -12,6 +20,7 @@ from scipy.spatial import cKDTree
 from cogad.safety.densify import DenseTrajectories
 from cogad.safety.types import RoadBoundaries
 
+ROAD_RULES = ("footprint", "centre")
 SPACING_M = 0.25
 NEIGHBOURS = 16
 
@@ -19,15 +28,31 @@ NEIGHBOURS = 16
 def boundary_points(boundaries: RoadBoundaries | None) -> np.ndarray:
     """(P, 2) points every SPACING_M along the boundary polylines' segments between finite points,
     all at once (a map arrives as hundreds of short segments; a Python loop over them cost ms)."""
+    return _resampled(boundaries)[0]
+
+
+def boundary_segments(boundaries: RoadBoundaries | None) -> np.ndarray:
+    """(M, 2, 2) the boundary polylines as segments at most SPACING_M long (between finite points)."""
+    points, starts = _resampled(boundaries)
+    return np.stack([points[starts], points[starts + 1]], 1) if len(starts) else np.zeros((0, 2, 2))
+
+
+def _resampled(boundaries: RoadBoundaries | None) -> tuple[np.ndarray, np.ndarray]:
+    """(P, 2) points every SPACING_M along the polylines, and the indices of the points that start a
+    segment (the next point continues the same line)."""
     if boundaries is None:
-        return np.zeros((0, 2))
+        return np.zeros((0, 2)), np.zeros(0, int)
     try:
         lines = np.asarray(boundaries.points, float)
     except ValueError:  # ragged polylines: each on its own
-        pieces = [boundary_points(RoadBoundaries(line[None])) for line in boundaries.valid_points()]
-        return np.concatenate(pieces) if pieces else np.zeros((0, 2))
+        pieces = [_resampled(RoadBoundaries(line[None])) for line in boundaries.valid_points()]
+        if not pieces:
+            return np.zeros((0, 2)), np.zeros(0, int)
+        offsets = np.cumsum([0] + [len(p) for p, _ in pieces[:-1]])
+        return (np.concatenate([p for p, _ in pieces]),
+                np.concatenate([starts + offset for (_, starts), offset in zip(pieces, offsets)]))
     if lines.ndim != 3 or lines.shape[1] < 2 or lines.shape[2] != 2 or len(lines) == 0:
-        return np.zeros((0, 2))
+        return np.zeros((0, 2)), np.zeros(0, int)
     mask = np.ones(len(lines), bool) if boundaries.mask is None else np.asarray(boundaries.mask, bool)
     lines = lines[mask]
     start, end = lines[:, :-1].reshape(-1, 2), lines[:, 1:].reshape(-1, 2)
@@ -36,14 +61,21 @@ def boundary_points(boundaries: RoadBoundaries | None) -> np.ndarray:
     per_line = keep.reshape(len(lines), -1)
     run_end = (per_line & ~np.c_[per_line[:, 1:], np.zeros((len(lines), 1), bool)]).reshape(-1)
     tail = end[run_end]
+    run_end = run_end[keep.reshape(-1)]
     start, vector = start[keep], (end - start)[keep]
     if len(start) == 0:
-        return np.zeros((0, 2))
+        return np.zeros((0, 2)), np.zeros(0, int)
     counts = np.maximum(np.ceil(np.linalg.norm(vector, axis=-1) / SPACING_M).astype(int), 1)
     segment = np.repeat(np.arange(len(counts)), counts)
     offset = np.arange(len(segment)) - np.repeat(np.cumsum(counts) - counts, counts)
     points = start[segment] + vector[segment] * (offset / counts[segment])[:, None]
-    return np.concatenate([points, tail])
+    # every run's tail goes right after the run's last piece, so that each point that is not a
+    # tail starts a segment to the next point
+    ends_run = (np.cumsum(counts) - 1)[run_end]
+    everything = np.insert(points, ends_run + 1, tail, axis=0)
+    is_tail = np.zeros(len(everything), bool)
+    is_tail[ends_run + 1 + np.arange(len(ends_run))] = True
+    return everything, np.flatnonzero(~is_tail)
 
 
 def first_boundary_crossing(ego: DenseTrajectories, points: np.ndarray, length: float, width: float) -> np.ndarray:
@@ -71,3 +103,79 @@ def first_boundary_crossing(ego: DenseTrajectories, points: np.ndarray, length: 
     rows = hit.any(1)
     first[rows] = (hit[rows].argmax(1) + 1) * dt
     return first
+
+
+
+def first_centre_crossing(ego: DenseTrajectories, segments: np.ndarray, tree: cKDTree | None = None) -> np.ndarray:
+    """(N,) time [s] of the first step whose centre path (from the previous sample) meets a boundary
+    segment (M, 2, 2), touching included (inf if none). tree: a k-d tree of the segments' midpoints,
+    when one is at hand."""
+    n, s1 = ego.xy.shape[:2]
+    first = np.full(n, np.inf)
+    if len(segments) == 0 or n == 0 or s1 < 2:
+        return first
+    a, b = ego.xy[:, :-1].reshape(-1, 2), ego.xy[:, 1:].reshape(-1, 2)
+    c, d = segments[:, 0], segments[:, 1]
+    step_half = 0.5 * np.linalg.norm(b - a, axis=-1)
+    seg_half = 0.5 * np.linalg.norm(d - c, axis=-1)
+    reach = float(step_half.max() + seg_half.max()) + 1e-6
+    tree = cKDTree(0.5 * (c + d)) if tree is None else tree
+    near = tree.query_ball_point(0.5 * (a + b), reach)
+    counts = np.fromiter((len(k) for k in near), int, len(near))
+    if counts.sum() == 0:
+        return first
+    i = np.repeat(np.arange(len(near)), counts)
+    j = np.fromiter((k for ks in near for k in ks), int, int(counts.sum()))
+
+    def cross(u, v):
+        return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+
+    ai, bi, cj, dj = a[i], b[i], c[j], d[j]
+    meets = ((cross(dj - cj, ai - cj) * cross(dj - cj, bi - cj) <= 0)
+             & (cross(bi - ai, cj - ai) * cross(bi - ai, dj - ai) <= 0))
+    hit = np.zeros(len(a), bool)
+    hit[i[meets]] = True
+    hit = hit.reshape(n, s1 - 1)
+    dt = float(ego.t[1] - ego.t[0])
+    rows = hit.any(1)
+    first[rows] = (hit[rows].argmax(1) + 1) * dt
+    return first
+
+
+@dataclass(frozen=True)
+class RoadCheck:
+    """One tick's road: the boundaries resampled once (with their k-d trees), and the rule that
+    judges a trajectory. length, width: the car's box (the footprint rule's)."""
+
+    rule: str
+    length: float
+    width: float
+    points: np.ndarray
+    segments: np.ndarray
+    point_tree: cKDTree | None
+    segment_tree: cKDTree | None
+
+    @classmethod
+    def of(cls, boundaries: RoadBoundaries | None, rule: str, length: float, width: float) -> "RoadCheck":
+        if rule not in ROAD_RULES:
+            raise ValueError(f"road_check must be one of {ROAD_RULES}, got {rule!r}")
+        points = boundary_points(boundaries)
+        segments = boundary_segments(boundaries) if rule == "centre" else np.zeros((0, 2, 2))
+        return cls(rule, float(length), float(width), points, segments,
+                   cKDTree(points) if len(points) else None,
+                   cKDTree(segments.mean(axis=1)) if len(segments) else None)
+
+    def first_exit(self, ego: DenseTrajectories) -> np.ndarray:
+        """(N,) time [s] of the first step at which each trajectory leaves the road (inf if none)."""
+        if self.rule == "centre":
+            return first_centre_crossing(ego, self.segments, self.segment_tree)
+        return first_boundary_crossing(ego, self.points, self.length, self.width)
+
+    def room(self, xy: np.ndarray) -> np.ndarray:
+        """(S,) how far [m] each position xy (S, 2) may move sideways before the rule's checked
+        shape (the centre, or the box's half width to each side) reaches a boundary point: a lower
+        bound on the lateral room (inf without points)."""
+        if self.point_tree is None:
+            return np.full(len(xy), np.inf)
+        distance, _ = self.point_tree.query(xy)
+        return distance - (0.0 if self.rule == "centre" else 0.5 * self.width)

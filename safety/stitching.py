@@ -14,7 +14,7 @@ from cogad.safety.config import SafetyConfig
 from cogad.safety.densify import DenseTrajectories
 from cogad.safety.geometry import integrate_curvature
 from cogad.safety.handoff import PlanStatus, Trajectory
-from cogad.safety.road import first_boundary_crossing
+from cogad.safety.road import RoadCheck
 from cogad.safety.types import EgoState, VehicleParams
 
 
@@ -66,7 +66,7 @@ def extended(previous: Trajectory, horizon_s: float, dt: float, status: PlanStat
 
 
 def previous_problem(previous: Trajectory, ego: EgoState, config: SafetyConfig, vehicle: VehicleParams,
-                     collides: Callable[[DenseTrajectories], bool], road_points: np.ndarray,
+                     collides: Callable[[DenseTrajectories], bool], road: RoadCheck,
                      screening_times: np.ndarray) -> str | None:
     """None when the stitched previous plan, as it would be handed off again (extended to the
     hand-off horizon), is still safe to follow, else why not. collides: the screening of one
@@ -79,6 +79,7 @@ def previous_problem(previous: Trajectory, ego: EgoState, config: SafetyConfig, 
     dense = handed.dense(screening_times)
     if collides(dense):
         return "collides"
-    if np.isfinite(first_boundary_crossing(dense, road_points, vehicle.length, vehicle.width)[0]):
+    planned = dense.take_samples(int(np.searchsorted(dense.t, config.horizon_s + 1e-9)))  # the road as in verification
+    if np.isfinite(road.first_exit(planned)[0]):
         return "leaves_road"
     return None

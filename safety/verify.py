@@ -1,7 +1,7 @@
 """Step 6: verification of a refined plan over the whole hand-off (5 s, not only the 3 s the
 candidates span): screened again against the agents continuously (and never less clear over the
-candidate's horizon than the candidate it came from), checked against the road, and against every
-kinematic limit."""
+candidate's horizon than the candidate it came from), checked against the road over the candidate's
+horizon, and against every kinematic limit."""
 from __future__ import annotations
 
 import time
@@ -12,7 +12,7 @@ from cogad.safety.config import SafetyConfig
 from cogad.safety.context import TickContext
 from cogad.safety.densify import DenseTrajectories
 from cogad.safety.refine import CLEARANCE_TOLERANCE_M, RefinedPlan
-from cogad.safety.road import first_boundary_crossing
+from cogad.safety.road import RoadCheck
 from cogad.safety.screening import AgentTracks, screen
 from cogad.safety.types import VehicleParams
 
@@ -23,7 +23,7 @@ class Verifier:
     def __init__(self, vehicle: VehicleParams, config: SafetyConfig, screen_box: tuple[float, float]):
         self.vehicle, self.config, self.screen_box = vehicle, config, screen_box
 
-    def problem(self, plan: RefinedPlan, tracks: AgentTracks, road_points: np.ndarray, candidate_clearance: float,
+    def problem(self, plan: RefinedPlan, tracks: AgentTracks, road: RoadCheck, candidate_clearance: float,
                 ctx: TickContext) -> str | None:
         """None when the refined plan is safe and within every limit, else the first reason it is not.
         tracks: the agents at the plan's times (the whole hand-off)."""
@@ -46,7 +46,11 @@ class Verifier:
             needed = min(candidate_clearance, cfg.comfortable_clearance_m) - CLEARANCE_TOLERANCE_M
             if near.min_clearance_m[0] < needed:
                 return "refined_less_clear_than_candidate"
-            if np.isfinite(first_boundary_crossing(dense, road_points, veh.length, veh.width)[0]):
+            # the road over what was planned (the candidates' horizon); past it the hand-off runs on
+            # straight along its last heading, an extrapolation the next tick replaces, which on a
+            # curve leaves any road: it is screened against the agents, not against the road
+            planned = dense.take_samples(k)
+            if np.isfinite(road.first_exit(planned)[0]):
                 return "refined_leaves_road"
             return limit_violation(plan, veh, cfg.dt)
         finally:

@@ -137,6 +137,61 @@ def extract_road_map(road, region: tuple[float, float, float, float] | None = No
     return road_map
 
 
+EDGE_PROBE_M = 0.5
+
+
+def _quads_containing(points: np.ndarray, quads: np.ndarray, tree, reach: float) -> list[np.ndarray]:
+    """For each point, the indices of the (convex) quads that hold it."""
+    held = []
+    for point, near in zip(points, tree.query_ball_point(points, reach)):
+        if not near:
+            held.append(np.zeros(0, int))
+            continue
+        near = np.asarray(near)
+        corners = quads[near]
+        edge = np.roll(corners, -1, axis=1) - corners
+        rel = point - corners
+        cross = edge[..., 0] * rel[..., 1] - edge[..., 1] * rel[..., 0]
+        inside = (cross >= -1e-9).all(1) | (cross <= 1e-9).all(1)
+        held.append(near[inside])
+    return held
+
+
+def drivable_edges(road_map: RoadMap, probe_m: float = EDGE_PROBE_M) -> tuple[np.ndarray, ...]:
+    """The BOUNDARY lines cut to where they are edges of the drivable area: each point (P_i, 2) [m]
+    world frame, NaN where the line runs through the road.
+
+    highway-env paints a lane's continuous line along its whole length, also where another lane
+    joins across it: a roundabout ring's outer line runs across every entry and exit, and a car
+    entering the ring drives over it with its centre. Such a point has lanes flowing the same way on
+    both sides (EDGE_PROBE_M to each side lies on a lane, and the two lanes' directions agree); a
+    line between opposing lanes, or with no road beyond it, stays an edge."""
+    from scipy.spatial import cKDTree
+
+    quads = road_map.drivable_quads
+    boundary = [line for line, cls in zip(road_map.lines, road_map.line_classes) if cls == MapClass.BOUNDARY]
+    if len(quads) == 0:
+        return tuple(line.astype(float) for line in boundary)
+    centres = quads.mean(axis=1)
+    reach = float(np.linalg.norm(quads - centres[:, None], axis=-1).max()) + 1e-6
+    tree = cKDTree(centres)
+    along = quads[:, 1] - quads[:, 0]  # side 0's direction: the lane's
+    along = along / np.maximum(np.linalg.norm(along, axis=-1, keepdims=True), 1e-9)
+    edges = []
+    for line in boundary:
+        tangent = np.gradient(line, axis=0)
+        tangent = tangent / np.maximum(np.linalg.norm(tangent, axis=-1, keepdims=True), 1e-9)
+        normal = np.c_[-tangent[:, 1], tangent[:, 0]]
+        left = _quads_containing(line + probe_m * normal, quads, tree, reach)
+        right = _quads_containing(line - probe_m * normal, quads, tree, reach)
+        through = np.array([len(a) > 0 and len(b) > 0 and bool(((along[a] @ along[b].T) > 0).any())
+                            for a, b in zip(left, right)])
+        edge = line.astype(float).copy()
+        edge[through] = np.nan
+        edges.append(edge)
+    return tuple(edges)
+
+
 def resample_polyline(points: np.ndarray, num: int) -> np.ndarray:
     """Resample a polyline (P, 2) to num points equally spaced in arc length."""
     seg = np.linalg.norm(np.diff(points, axis=0), axis=1)

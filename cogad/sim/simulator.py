@@ -19,7 +19,7 @@ import numpy as np
 from cogad.safety.geometry import wrap_angle
 from cogad.sim.frames import from_highway_env, world_to_ego
 from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
-from cogad.sim.road_map import MapClass, extract_road_map
+from cogad.sim.road_map import clip_polyline_runs, drivable_edges, extract_road_map
 from cogad.sim.commands import Command, driving_command
 from cogad.sim.scenes import FIRST_KEYFRAME_S, SIM_DT_S, make_scene, scene_spec
 from cogad.safety.types import EgoState, PredictedAgents, RoadBoundaries, VehicleParams
@@ -85,6 +85,7 @@ class HighwayEnvSimulator:
         x0, y0 = expert.position
         self.road_map = extract_road_map(self.road, (x0 - reach, y0 - reach, x0 + reach, y0 + reach))
         self.renderer = BevRenderer(spec, self.road_map)
+        self._edges = drivable_edges(self.road_map)  # the safety layer's boundaries: static, cut once
         self.ego = expert
         self._expert = expert  # its route and settings, for the expert's rollouts
         self._record()
@@ -265,15 +266,14 @@ class HighwayEnvSimulator:
         return PredictedAgents(np.array(boxes), np.ones(a), np.zeros(a, int), np.array(futures), np.ones((a, 1)), dt)
 
     def boundaries(self) -> RoadBoundaries:
+        """The road's edges near the ego, in its frame: the map's boundary lines cut where lanes join
+        across them (road_map.drivable_edges), each run of edge a polyline of its own."""
         pose = self.pose()
         origin = np.array([pose.x, pose.y])
         lines = []
-        for line, cls in zip(self.road_map.lines, self.road_map.line_classes):
-            if cls != MapClass.BOUNDARY:
-                continue
-            near = np.linalg.norm(line - origin, axis=1) < self.spec.radius + 20
-            if near.sum() >= 2:
-                lines.append(world_to_ego(line[near], origin, pose.yaw))
+        for line in self._edges:
+            near = np.linalg.norm(line - origin, axis=1) < self.spec.radius + 20  # NaN (not an edge): False
+            lines.extend(world_to_ego(run, origin, pose.yaw) for run in clip_polyline_runs(line, near))
         if not lines:
             return RoadBoundaries(np.zeros((0, 2, 2)), np.zeros(0, bool))
         length = max(len(l) for l in lines)

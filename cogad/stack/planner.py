@@ -93,11 +93,17 @@ class SafePlan:
 # The one car of every entry point (plan, open loop, closed loop, demo, benchmarks): highway-env's,
 # which the data were driven with and the closed loop drives, braking at most at its 5 m/s^2.
 STACK_VEHICLE = HIGHWAY_ENV_VEHICLE
+# highway-env judges a car on the road while its centre is on a lane, and its roundabouts bring its
+# own expert's footprint up to 0.76 m over painted edges (the island corners at entries and exits,
+# which the lane centres pass within 0.1-0.4 m): the stack checks the road by the centre, the rule
+# the benchmark judges, not by the whole footprint
+STACK_ROAD_CHECK = "centre"
 
 
 def stack_safety_layer(time_budget_s: float = SafetyConfig().time_budget_s) -> SafetyLayer:
-    """The safety layer for STACK_VEHICLE (time_budget_s 0: no wall-clock budget, reproducible)."""
-    return SafetyLayer(STACK_VEHICLE, SafetyConfig(time_budget_s=time_budget_s))
+    """The safety layer for STACK_VEHICLE on highway-env's roads (time_budget_s 0: no wall-clock
+    budget, reproducible)."""
+    return SafetyLayer(STACK_VEHICLE, SafetyConfig(time_budget_s=time_budget_s, road_check=STACK_ROAD_CHECK))
 
 
 def ego_motion(ego: EgoState) -> tuple[float, float, float]:

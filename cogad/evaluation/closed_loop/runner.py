@@ -6,6 +6,7 @@ other planners' route completion is measured against.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import multiprocessing as mp
@@ -169,16 +170,24 @@ def _init_worker(threads: int) -> None:
     torch.set_num_threads(threads)
 
 
+@functools.lru_cache(maxsize=1)
+def _code_digest() -> str:
+    from cogad import source_digest
+
+    return source_digest()[:16]
+
+
 def episode_settings(spec: "EpisodeSpec") -> dict:
     """What an episode's result depends on: its spec (but where its GIF goes), the weights it drove
-    with (their sha256, for the network planners), the car and the code's version. A recorded
+    with (their sha256, for the network planners), the car and the code's version (with a digest of
+    its sources, so that an edited layer is not taken for the one that drove). A recorded
     episode is reused only when these are the request's."""
     from cogad import __version__
 
     weights = Path(spec.checkpoint) / "model.safetensors"
     digest = hashlib.sha256(weights.read_bytes()).hexdigest() if _uses_network(spec.planner) and weights.is_file() else ""
     return {"episode": _comparable_episode(asdict(spec)), "checkpoint_sha256": digest, "vehicle": asdict(STACK_VEHICLE),
-            "code_version": f"{__version__}/{SCHEMA}"}
+            "code_version": f"{__version__}/{SCHEMA}/{_code_digest()}"}
 
 
 def recorded_settings(result: dict) -> dict:

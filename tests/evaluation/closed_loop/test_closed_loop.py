@@ -149,3 +149,14 @@ def test_a_recorded_episode_is_reused_only_with_the_same_settings(tmp_path, monk
     (weights / "model.safetensors").write_bytes(b"abd")
     runner._worker((moved, 100.0, tmp_path / "b", False))
     assert len(calls) == 5
+    # edited code is other code: an episode recorded before a change to the layer is run again
+    runner._code_digest.cache_clear()
+    import pathlib
+
+    original = pathlib.Path.read_bytes
+    monkeypatch.setattr(pathlib.Path, "read_bytes",
+                        lambda self: original(self) + (b"# edited" if self.name == "road.py" else b""))
+    runner._worker((moved, 100.0, tmp_path / "b", False))
+    assert len(calls) == 6
+    monkeypatch.setattr(pathlib.Path, "read_bytes", original)
+    runner._code_digest.cache_clear()

@@ -1,0 +1,126 @@
+"""The road check's two rules, the corridor kept on the road, the road judged over the planned
+horizon, and the simulator's boundaries cut where lanes join across a painted line."""
+import numpy as np
+import pytest
+
+from cogad.safety.config import SafetyConfig
+from cogad.safety.densify import from_positions
+from cogad.safety.handoff import PlanStatus
+from cogad.safety.pipeline import SafetyLayer
+from cogad.safety.road import RoadCheck, boundary_points, boundary_segments
+from cogad.safety.types import Candidates, EgoState, RoadBoundaries, VehicleParams
+from cogad.sim.road_map import MapClass, RoadMap, drivable_edges
+
+from tests.safety.scenes import straight_candidates
+
+VEHICLE = VehicleParams()
+
+
+def _line(y: float, x0: float = -20.0, x1: float = 120.0, n: int = 60) -> np.ndarray:
+    return np.stack([np.linspace(x0, x1, n), np.full(n, y)], -1)
+
+
+def _one(waypoints: np.ndarray) -> Candidates:
+    return Candidates(waypoints[None], np.ones(1), np.zeros(1, int), np.zeros(1, int))
+
+
+def _path(y_of_x, speed=10.0, seconds=3.0, dt=0.1):
+    t = np.arange(0.0, seconds + 1e-9, dt)
+    x = speed * t
+    return from_positions(t, np.stack([x, y_of_x(x)], -1)[None])
+
+
+def test_segments_follow_each_line_and_break_at_gaps():
+    lines = np.array([[[0, 0], [1, 0], [np.nan, np.nan], [3, 0], [4, 0]]], float)
+    segments = boundary_segments(RoadBoundaries(lines))
+    length = np.linalg.norm(segments[:, 1] - segments[:, 0], axis=-1)
+    assert length.max() <= 0.25 + 1e-9
+    # nothing bridges the gap between x = 1 and x = 3
+    assert not ((segments[:, 0, 0] < 2) & (segments[:, 1, 0] > 2)).any()
+    assert len(boundary_points(RoadBoundaries(lines))) == 10
+
+
+def test_centre_rule_sees_the_centre_cross_between_samples_and_ignores_an_overhanging_corner():
+    line = RoadBoundaries(_line(1.5)[None])
+    footprint = RoadCheck.of(line, "footprint", VEHICLE.length, VEHICLE.width)
+    centre = RoadCheck.of(line, "centre", VEHICLE.length, VEHICLE.width)
+    # 0.8 m to the side of a line at 1.5 m: the box (1 m half width) overhangs it, the centre does not
+    overhang = _path(lambda x: np.full_like(x, 0.8))
+    assert np.isfinite(footprint.first_exit(overhang)[0])
+    assert np.isinf(centre.first_exit(overhang)[0])
+    # a steep crossing at 10 m/s and 1 s samples (the line lies between two samples)
+    coarse = from_positions(np.arange(0.0, 3.01, 1.0), np.array([[[0, 0], [10, 1.0], [20, 2.0], [30, 3.0]]], float))
+    assert centre.first_exit(coarse)[0] == pytest.approx(2.0)
+    assert centre.room(np.array([[0.0, 0.5]]))[0] == pytest.approx(1.0, abs=0.01)
+    assert footprint.room(np.array([[0.0, 0.5]]))[0] == pytest.approx(0.0, abs=0.01)
+    with pytest.raises(ValueError, match="road_check"):
+        RoadCheck.of(line, "wheels", VEHICLE.length, VEHICLE.width)
+    with pytest.raises(ValueError, match="road_check"):
+        SafetyConfig(road_check="wheels").validate()
+
+
+def test_the_road_is_judged_over_the_planned_horizon_not_the_straight_extrapolation_past_it():
+    # a line across the road at x = 75 m: 3 s at 20 m/s end at 60 m, the 5 s hand-off reaches 100 m
+    # only by running straight on
+    across = np.stack([np.full(30, 75.0), np.linspace(-15, 15, 30)], -1)[None]
+    layer = SafetyLayer(VEHICLE, SafetyConfig(time_budget_s=0.0, road_check="centre"))
+    traj = layer.plan(_one(straight_candidates([20.0])[0]), EgoState(speed=20.0), None, RoadBoundaries(across))
+    assert traj.status == PlanStatus.REFINED_NOMINAL, traj.reasons
+    # the same line inside the horizon (x = 45 m) is refused
+    across[..., 0] = 45.0
+    layer.reset()
+    traj = layer.plan(_one(straight_candidates([20.0])[0]), EgoState(speed=20.0), None, RoadBoundaries(across))
+    assert traj.status == PlanStatus.FALLBACK and traj.verdicts[0].verdict == "off_road"
+
+
+def test_smoothing_keeps_a_candidate_that_skirts_a_boundary_on_the_road():
+    # a lane change whose end runs 0.35 m inside a boundary (centre rule): the 1 m corridor would let
+    # the smoother cut across it; kept to the road's room it does not
+    wp = straight_candidates([15.0])[0].copy()
+    wp[:, 1] = [0.3, 1.1, 2.0, 2.9, 3.4, 3.65]
+    candidates = _one(wp)
+    road = RoadBoundaries(_line(4.0)[None])
+    layer = SafetyLayer(VEHICLE, SafetyConfig(time_budget_s=0.0, road_check="centre", use_mpc=False))
+    traj = layer.plan(candidates, EgoState(speed=15.0), None, road)
+    assert traj.status == PlanStatus.REFINED_NOMINAL, (traj.reasons, [v.verdict for v in traj.verdicts])
+    assert traj.y[traj.t <= 3.0].max() < 4.0
+
+
+def _lane_quads(y_centre: float, direction: float, width: float = 4.0, x0=-50.0, x1=50.0) -> np.ndarray:
+    """Quads of a straight lane along x (direction +1 or -1), side 0 first as the extractor writes them."""
+    xs = np.arange(x0, x1 + 1e-9, 1.0)[::int(direction)]
+    side0 = np.stack([xs, np.full_like(xs, y_centre - direction * width / 2)], -1)
+    side1 = np.stack([xs, np.full_like(xs, y_centre + direction * width / 2)], -1)
+    return np.stack([side0[:-1], side0[1:], side1[1:], side1[:-1]], 1)
+
+
+def test_drivable_edges_cut_a_painted_line_with_traffic_the_same_way_on_both_sides():
+    between = _line(0.0, -40, 40, 81)
+    outer = _line(4.0, -40, 40, 81)
+    for direction, kept in ((+1, False), (-1, True)):
+        quads = np.concatenate([_lane_quads(-2.0, +1), _lane_quads(2.0, direction)])
+        road_map = RoadMap((between, outer), np.array([MapClass.BOUNDARY, MapClass.BOUNDARY], np.int8), quads,
+                           np.zeros((0, 2, 2)))
+        cut_between, cut_outer = drivable_edges(road_map)
+        # a line between lanes flowing the same way is no edge; between opposing lanes it stays one
+        assert np.isfinite(cut_between).all(-1).mean() == (1.0 if kept else 0.0)
+        assert np.isfinite(cut_outer).all()  # nothing beyond the outer line
+
+
+def test_the_expert_keeps_its_centre_on_the_simulators_roundabout_roads():
+    pytest.importorskip("highway_env")
+    from cogad.sim.raster import BevSpec
+    from cogad.sim.simulator import HighwayEnvSimulator
+
+    # the ring's outer line is painted across every entry: before the cut, the expert's own plan
+    # crossed it on entering
+    sim = HighwayEnvSimulator("roundabout", 2000100, 1.0, spec=BevSpec(), expert_drives=True)
+    exits = []
+    for _ in range(60):
+        obs = sim.observe()
+        road = RoadCheck.of(obs.boundaries, "centre", VEHICLE.length, VEHICLE.width)
+        plan = np.vstack([[0.0, 0.0], obs.expert_plan()])
+        exits.append(road.first_exit(from_positions(np.arange(7) * 0.5, plan[None]))[0])
+        sim.step(0.0, 0.0)
+    sim.close()
+    assert np.isinf(exits).all(), exits
