@@ -58,15 +58,25 @@ def box_separation(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_
     nearest features face each other, as for boxes side by side). For two rectangles the
     projections reduce to the cosine and sine of the relative yaw, so the test is written out rather
     than projected corner by corner."""
-    la, wa = 0.5 * np.asarray(length_a), 0.5 * np.asarray(width_a)
-    lb, wb = 0.5 * np.asarray(length_b), 0.5 * np.asarray(width_b)
     xy_a, xy_b = np.asarray(xy_a), np.asarray(xy_b)
-    dx, dy = xy_b[..., 0] - xy_a[..., 0], xy_b[..., 1] - xy_a[..., 1]
-    ca, sa, cb, sb = np.cos(yaw_a), np.sin(yaw_a), np.cos(yaw_b), np.sin(yaw_b)
+    return separation_of_offset(xy_b[..., 0] - xy_a[..., 0], xy_b[..., 1] - xy_a[..., 1], np.cos(yaw_a), np.sin(yaw_a),
+                                0.5 * np.asarray(length_a), 0.5 * np.asarray(width_a), np.cos(yaw_b), np.sin(yaw_b),
+                                0.5 * np.asarray(length_b), 0.5 * np.asarray(width_b))
+
+
+def separation_of_offset(dx, dy, ca, sa, half_length_a, half_width_a, cb, sb, half_length_b, half_width_b,
+                         lateral_only: bool = False):
+    """box_separation from B's offset (dx, dy) to A, the boxes' headings as cosine and sine (a
+    caller screening many pairs computes them once per pose, not once per pair) and their half
+    sizes. lateral_only: the gap along A's lateral axis alone, one of the four and so a cheaper
+    lower bound of the separation (what tells a car in the next lane apart)."""
+    la, wa, lb, wb = half_length_a, half_width_a, half_length_b, half_width_b
     c = np.abs(ca * cb + sa * sb)  # |cos(b - a)|
     s = np.abs(sa * cb - ca * sb)  # |sin(b - a)|
-    return np.maximum.reduce([np.abs(dx * ca + dy * sa) - (la + lb * c + wb * s),
-                              np.abs(-dx * sa + dy * ca) - (wa + lb * s + wb * c),
+    lateral = np.abs(-dx * sa + dy * ca) - (wa + lb * s + wb * c)
+    if lateral_only:
+        return lateral
+    return np.maximum.reduce([np.abs(dx * ca + dy * sa) - (la + lb * c + wb * s), lateral,
                               np.abs(dx * cb + dy * sb) - (lb + la * c + wa * s),
                               np.abs(-dx * sb + dy * cb) - (wb + la * s + wa * c)])
 

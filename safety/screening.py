@@ -33,7 +33,7 @@ import fcl
 import numpy as np
 
 from cogad.safety.densify import DenseTrajectories
-from cogad.safety.geometry import box_corners, box_separation, boxes_may_touch
+from cogad.safety.geometry import separation_of_offset, box_corners, box_separation, boxes_may_touch
 from cogad.safety.types import BoxColumn, PredictedAgents
 
 BOX_HEIGHT = 1.0
@@ -210,54 +210,96 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
         reps = counts[gi]
         ti = np.repeat(starts[gi], reps) + (np.arange(reps.sum()) - np.repeat(np.cumsum(reps) - reps, reps))
         ci, ki = np.repeat(ci, reps), np.repeat(ki, reps)
-        # 2. the circles' closest approach along the relative motion over the interval
-        p0 = tracks.xy[ti, ki] - ego.xy[ci, ki]
-        d = (tracks.xy[ti, ki + 1] - ego.xy[ci, ki + 1]) - p0
-        tau = np.clip(-(p0 * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-12), 0.0, 1.0)
-        swept_gap = np.linalg.norm(p0 + tau[:, None] * d, axis=-1) - ego_r - agent_r[ti]
+        # 2. the circles' closest approach along the relative motion over the interval (x and y as
+        # flat columns: this runs on every surviving triple, and (P, 2) gathers cost twice as much)
+        flat = _FlatPoses(ego, tracks, ego_length, ego_width)
+        ego_at, track_at = flat.rows(ci, ti, ki)
+        ex, ey, tx, ty = flat.ex, flat.ey, flat.tx, flat.ty
+        p0x, p0y = tx[track_at] - ex[ego_at], ty[track_at] - ey[ego_at]
+        p1x, p1y = tx[track_at + 1] - ex[ego_at + 1], ty[track_at + 1] - ey[ego_at + 1]
+        dx, dy = p1x - p0x, p1y - p0y
+        tau = np.clip(-(p0x * dx + p0y * dy) / np.maximum(dx * dx + dy * dy, 1e-12), 0.0, 1.0)
+        radii = ego_r + agent_r[ti]
+        swept_gap = np.hypot(p0x + tau * dx, p0y + tau * dy) - radii
         touch = np.flatnonzero(swept_gap <= SAT_SLACK_M)
-        touch = touch[_interval_gap(ego, tracks, ci[touch], ti[touch], ki[touch], ego_length, ego_width) <= SAT_SLACK_M]
+        touch = touch[_interval_gap(flat, ci[touch], ti[touch], ki[touch]) <= SAT_SLACK_M]
         # 3-4. the separating-axis test over the interval, then FCL confirms
-        _collisions(world, ego, tracks, ci[touch], ti[touch], ki[touch], ego_length, ego_width, collides, first,
+        _collisions(world, flat, ego, tracks, ci[touch], ti[touch], ki[touch], ego_length, ego_width, collides, first,
                     hit_agent, hit_mode, risk)
         # clearance of the collision-free candidates at each interval's end sample, branch and bound
         # on lower bounds only: the circumscribed circles' gap, then the separating-axis gap; the
         # exact distance of each candidate's pair with the least bound is an upper bound of its
         # clearance, and only the pairs whose bound is below it can be nearer
-        lower = np.linalg.norm(p0 + d, axis=-1) - ego_r - agent_r[ti]
+        lower = np.hypot(p1x, p1y) - radii
         near = np.flatnonzero((lower < reach) & ~collides[ci])
         if len(near):
             c, t_, k = ci[near], ti[near], ki[near] + 1
-            poses = (ego.xy[c, k], ego.yaw[c, k], ego_length, ego_width, tracks.xy[t_, k], tracks.yaw[t_, k],
-                     tracks.length[t_], tracks.width[t_])
-            bound = np.maximum(box_separation(*poses), 0.0)
-            order = np.lexsort((bound, c))
-            best = order[np.r_[True, c[order][1:] != c[order][:-1]]]  # each candidate's least bound
+            def exact(rows):
+                cr, tr, kr = c[rows], t_[rows], k[rows]
+                return box_distance(ego.xy[cr, kr], ego.yaw[cr, kr], ego_length, ego_width, tracks.xy[tr, kr],
+                                    tracks.yaw[tr, kr], tracks.length[tr], tracks.width[tr])
+
+            bound = np.maximum(flat.separation(*flat.rows(c, t_, k), t_), 0.0)
+            # c is sorted (the pairs come candidate by candidate): each candidate's least bound is
+            # the first pair of its run that holds the run's minimum
+            run = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
+            least = np.repeat(np.minimum.reduceat(bound, run), np.diff(np.r_[run, len(c)]))
+            at_least = np.flatnonzero(bound == least)
+            best = at_least[np.r_[True, c[at_least][1:] != c[at_least][:-1]]]
             upper = np.full(n, np.inf)
-            upper[c[best]] = box_distance(*(v[best] if np.ndim(v) else v for v in poses))
+            upper[c[best]] = exact(best)
             rest = np.flatnonzero(bound < upper[c])
             rest = rest[~np.isin(rest, best)]
-            np.minimum.at(upper, c[rest], box_distance(*(v[rest] if np.ndim(v) else v for v in poses)))
+            np.minimum.at(upper, c[rest], exact(rest))
             clearance = np.minimum(clearance, upper)
     clearance[collides] = 0.0
     return ScreeningResult(collides, first, hit_agent, hit_mode, risk, clearance, first.copy(), world.calls,
                            time.perf_counter() - started)
 
 
-def _interval_gap(ego: DenseTrajectories, tracks: AgentTracks, ci, ti, ki, ego_length: float,
-                  ego_width: float) -> np.ndarray:
+class _FlatPoses:
+    """The candidates' and the tracks' poses as flat columns, with each pose's cosine and sine
+    computed once: the pair tests below run on hundreds of thousands of (candidate, track, sample)
+    triples, and per-triple (P, 2) gathers and trigonometry cost more than the tests themselves.
+    Sample k of candidate c is row c * S1 + k, of track t row t * S1 + k."""
+
+    def __init__(self, ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_width: float):
+        self.s1 = ego.xy.shape[1]
+        self.ex, self.ey, self.eyaw = ego.xy[..., 0].ravel(), ego.xy[..., 1].ravel(), ego.yaw.ravel()
+        self.tx, self.ty, self.tyaw = tracks.xy[..., 0].ravel(), tracks.xy[..., 1].ravel(), tracks.yaw.ravel()
+        self.ec, self.es = np.cos(self.eyaw), np.sin(self.eyaw)
+        self.tc, self.ts = np.cos(self.tyaw), np.sin(self.tyaw)
+        self.half_ego = (0.5 * ego_length, 0.5 * ego_width)
+        self.half_length, self.half_width = 0.5 * tracks.length, 0.5 * tracks.width
+
+    def rows(self, ci, ti, k) -> tuple[np.ndarray, np.ndarray]:
+        return ci * self.s1 + k, ti * self.s1 + k
+
+    def separation(self, e, t, ti, lateral_only: bool = False) -> np.ndarray:
+        """box_separation of the ego rows e and the track rows t (of tracks ti)."""
+        return separation_of_offset(self.tx[t] - self.ex[e], self.ty[t] - self.ey[e], self.ec[e], self.es[e],
+                                    *self.half_ego, self.tc[t], self.ts[t], self.half_length[ti],
+                                    self.half_width[ti], lateral_only)
+
+
+def _interval_gap(flat: _FlatPoses, ci, ti, ki) -> np.ndarray:
     """A lower bound (P,) [m] of the boxes' distance over each interval: the separating-axis gap at
     either end, less the relative displacement of the centres over the interval and the most a
     corner moves by turning (R |dyaw| for each box). Between the ends every relative pose lies
     within those distances of both end poses. The gap is exact for boxes side by side, so a car in
-    the next lane is told apart from one in the way."""
-    def separation(k):
-        return box_separation(ego.xy[ci, k], ego.yaw[ci, k], ego_length, ego_width, tracks.xy[ti, k], tracks.yaw[ti, k],
-                              tracks.length[ti], tracks.width[ti])
-    moved = np.linalg.norm((tracks.xy[ti, ki + 1] - tracks.xy[ti, ki]) - (ego.xy[ci, ki + 1] - ego.xy[ci, ki]), axis=-1)
-    turned = (0.5 * np.hypot(ego_length, ego_width) * np.abs(ego.yaw[ci, ki + 1] - ego.yaw[ci, ki])
-              + 0.5 * np.hypot(tracks.length[ti], tracks.width[ti]) * np.abs(tracks.yaw[ti, ki + 1] - tracks.yaw[ti, ki]))
-    return np.maximum(separation(ki), separation(ki + 1)) - moved - turned
+    the next lane is told apart from one in the way. The ego's lateral axis alone is tried first: a
+    lower bound too, it already separates most such pairs, and the four axes run on the rest."""
+    e0, t0 = flat.rows(ci, ti, ki)
+    moved = np.hypot((flat.tx[t0 + 1] - flat.tx[t0]) - (flat.ex[e0 + 1] - flat.ex[e0]),
+                     (flat.ty[t0 + 1] - flat.ty[t0]) - (flat.ey[e0 + 1] - flat.ey[e0]))
+    turned = (np.hypot(*flat.half_ego) * np.abs(flat.eyaw[e0 + 1] - flat.eyaw[e0])
+              + np.hypot(flat.half_length[ti], flat.half_width[ti]) * np.abs(flat.tyaw[t0 + 1] - flat.tyaw[t0]))
+    loss = moved + turned
+    gap = np.maximum(flat.separation(e0, t0, ti, True), flat.separation(e0 + 1, t0 + 1, ti, True)) - loss
+    rest = np.flatnonzero(gap <= SAT_SLACK_M)
+    e, t, tr = e0[rest], t0[rest], ti[rest]
+    gap[rest] = np.maximum(flat.separation(e, t, tr), flat.separation(e + 1, t + 1, tr)) - loss[rest]
+    return gap
 
 
 def _parts(ci, ti, ki, ego: DenseTrajectories, tracks: AgentTracks, ego_r: float, agent_r: np.ndarray):
@@ -315,8 +357,8 @@ def swept_overlap(a0, a1, yaw_a0, yaw_a1, length_a, width_a, b0, b1, yaw_b0, yaw
     return first <= last, first, last
 
 
-def _collisions(world: "_FclWorld", ego: DenseTrajectories, tracks: AgentTracks, ci, ti, ki, ego_length: float,
-                ego_width: float, collides, first, hit_agent, hit_mode, risk) -> None:
+def _collisions(world: "_FclWorld", flat: _FlatPoses, ego: DenseTrajectories, tracks: AgentTracks, ci, ti, ki,
+                ego_length: float, ego_width: float, collides, first, hit_agent, hit_mode, risk) -> None:
     """Stages 3 and 4 on the (candidate, track, interval) triples whose circles touch.
 
     A (candidate, track) that overlaps at a sample collides there already; only the intervals up to
@@ -327,8 +369,7 @@ def _collisions(world: "_FclWorld", ego: DenseTrajectories, tracks: AgentTracks,
     if len(ci) == 0:
         return
     m = tracks.count
-    at_end = boxes_may_touch(ego.xy[ci, ki + 1], ego.yaw[ci, ki + 1], ego_length, ego_width, tracks.xy[ti, ki + 1],
-                             tracks.yaw[ti, ki + 1], tracks.length[ti], tracks.width[ti], slack=SAT_SLACK_M)
+    at_end = flat.separation(*flat.rows(ci, ti, ki + 1), ti) <= SAT_SLACK_M
     pair_id = ci * m + ti
     first_end = np.full(len(collides) * m, np.iinfo(np.int64).max)
     np.minimum.at(first_end, pair_id[at_end], ki[at_end] + 1)
