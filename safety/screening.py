@@ -33,7 +33,7 @@ import fcl
 import numpy as np
 
 from cogad.safety.densify import DenseTrajectories
-from cogad.safety.geometry import separation_of_offset, box_corners, box_separation, boxes_may_touch
+from cogad.safety.geometry import separation_of_offset, box_corners, boxes_may_touch
 from cogad.safety.types import BoxColumn, PredictedAgents
 
 BOX_HEIGHT = 1.0
