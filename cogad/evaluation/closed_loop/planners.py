@@ -2,7 +2,7 @@
 call per tick from an Observation to a PlannerStep.
 
   expert             highway-env's IDM/MOBIL vehicle, the data's teacher (it drives itself)
-  constant-velocity  lane keeping on the route's lane centre at the current speed
+  constant-velocity  lane keeping on the route's lane centre at the speed it was handed the car at
   cogad-raw          the network's trajectory under the inference mode, only densified for tracking
   cogad-safe         the network followed by the safety layer (screening the network's own predicted
                      agents, or the simulator's ground truth with truth_agents=True, for diagnosis)
@@ -86,11 +86,38 @@ class ExpertPlanner:
         return PlannerStep(None, status="expert")
 
 
-def lane_keeping_path(obs: Observation, t: np.ndarray) -> np.ndarray:
-    """(len(t), 2) [m]: along the route's lane centre at the current speed, at times t."""
+# how a constant-velocity planner below its set speed (after a stop the safety layer made) gets back
+# to it: the comfortable acceleration of the comfort bounds
+RESUME_ACCEL = 1.5
+
+
+class _SetSpeed:
+    """A constant-velocity planner's set speed: the speed it was handed the car at, kept. Raw, it
+    drives at that speed throughout; behind the safety layer, which may slow it or stop it, it
+    plans from the measured speed back up to the set speed at RESUME_ACCEL (a planner that took the
+    measured speed as its constant would stay stopped after the first stop)."""
+
+    def __init__(self):
+        self.speed: float | None = None
+
+    def speeds(self, obs: Observation, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(distance (len(t),) [m], speed (len(t),) [m/s]) at times t from now."""
+        if self.speed is None:
+            self.speed = float(obs.ego.speed)
+        v0 = float(obs.ego.speed)
+        cruise = max(self.speed, v0)  # above the set speed it keeps what it has
+        ramp = (cruise - v0) / RESUME_ACCEL  # seconds to the set speed
+        v = np.where(t < ramp, v0 + RESUME_ACCEL * t, cruise)
+        s = np.where(t < ramp, v0 * t + 0.5 * RESUME_ACCEL * t ** 2,
+                     v0 * ramp + 0.5 * RESUME_ACCEL * ramp ** 2 + cruise * (t - ramp))
+        return s, v
+
+
+def lane_keeping_path(obs: Observation, s: np.ndarray) -> np.ndarray:
+    """(len(s), 2) [m]: the points at distances s along the route's lane centre."""
     line = obs.centreline
     arc = arc_length(line)
-    s = np.minimum(obs.ego.speed * t, arc[-1])
+    s = np.minimum(s, arc[-1])
     return np.stack([np.interp(s, arc, line[:, 0]), np.interp(s, arc, line[:, 1])], -1)
 
 
@@ -99,11 +126,15 @@ class ConstantVelocityPlanner:
     bev_spec = BevSpec()  # it reads no raster; the default one is rendered
     drives_itself = False
 
+    def __init__(self):
+        self.set_speed = _SetSpeed()
+
     def plan(self, obs: Observation) -> PlannerStep:
         start = time.perf_counter()
         t = np.arange(0.0, HANDOFF_S + 1e-9, HANDOFF_DT)
-        xy = lane_keeping_path(obs, t)
-        path = TrackedPath(t, xy[:, 0], xy[:, 1], np.full_like(t, obs.ego.speed), np.zeros_like(t))
+        s, v = self.set_speed.speeds(obs, t)
+        xy = lane_keeping_path(obs, s)
+        path = TrackedPath(t, xy[:, 0], xy[:, 1], v, np.gradient(v, t))
         return PlannerStep(path, status="lane_keeping", timings_s={"planner": time.perf_counter() - start})
 
 
@@ -163,8 +194,12 @@ class ConstantVelocitySafePlanner(SafetyFilteredPlanner):
 
     name = "constant-velocity-safe"
 
+    def __init__(self, safety: SafetyLayer):
+        super().__init__(safety)
+        self.set_speed = _SetSpeed()
+
     def waypoints(self, obs: Observation) -> np.ndarray:
-        return lane_keeping_path(obs, np.arange(1, 7) * PLAN_DT_S)
+        return lane_keeping_path(obs, self.set_speed.speeds(obs, np.arange(1, 7) * PLAN_DT_S)[0])
 
 
 class ExpertSafePlanner(SafetyFilteredPlanner):

@@ -115,6 +115,21 @@ def test_an_episode_is_reproducible_whatever_ran_before_it():
     assert first["collision"] == again["collision"] and first["comfort"] == again["comfort"]
 
 
+def test_constant_velocity_keeps_its_set_speed_and_resumes_it_after_a_stop():
+    from types import SimpleNamespace
+
+    from cogad.evaluation.closed_loop.planners import RESUME_ACCEL, _SetSpeed
+
+    t = np.arange(0.0, 5.01, 0.5)
+    set_speed = _SetSpeed()
+    s, v = set_speed.speeds(SimpleNamespace(ego=EgoState(speed=20.0)), t)  # handed the car at 20 m/s
+    assert np.allclose(v, 20.0) and np.allclose(s, 20.0 * t)
+    # stopped by the safety layer: it plans back up to 20 m/s at the resume acceleration, not 0 m/s
+    s, v = set_speed.speeds(SimpleNamespace(ego=EgoState(speed=0.0)), t)
+    assert np.allclose(v, np.minimum(RESUME_ACCEL * t, 20.0)) and s[-1] == pytest.approx(0.5 * RESUME_ACCEL * 25.0)
+    assert np.all(np.diff(s) >= 0)
+
+
 def test_training_seeds_are_refused_for_evaluation(capsys):
     assert main(["eval", "closed-loop", "--seeds", "0-3", "--out", "/tmp/never"]) == EXIT_USAGE
     assert "training seeds" in capsys.readouterr().err
