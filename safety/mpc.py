@@ -4,7 +4,7 @@ car can drive and comes with its controls (acceleration, steering angle).
     state (x, y, yaw, v), control (a, delta), Euler steps of dt:
       x' = v cos yaw, y' = v sin yaw, yaw' = v tan(delta) / wheelbase, v' = a
     minimise  sum w_pos |p - r|^2 + w_v (v - v_r)^2 + w_a a^2 + w_d delta^2 + w_da da^2 + w_dd ddelta^2
-    subject to a in [-brake, accel], |delta| <= max_steer, |ddelta| <= steer_rate dt, |da| <= jerk dt,
+    subject to a in [-brake, accel] (or on the way back there at the jerk limit), |delta| <= max_steer, |ddelta| <= steer_rate dt, |da| <= jerk dt,
                0 <= v <= max_speed, |v^2 tan(delta) / wheelbase| <= max_lateral_accel
 The problem is built once per horizon as a casadi Function (SQP with the qrqp QP solver on an
 expanded graph, ~3 ms warm). Every solve starts from its own reference, never from an earlier tick's
@@ -32,6 +32,9 @@ class MpcWeights:
     steer_rate: float = 20.0
 
 
+BOUND_SHARE = 0.97
+
+
 class BicycleMpc:
     def __init__(self, steps: int, dt: float, vehicle: VehicleParams, weights: MpcWeights = MpcWeights(),
                  max_iterations: int = 5, qp_solver: str = "qrqp", qp_options: dict | None = None):
@@ -57,7 +60,14 @@ class BicycleMpc:
                      + w.accel * uk[0] ** 2 + w.steer * uk[1] ** 2 + w.accel_rate * du[0] ** 2 + w.steer_rate * du[1] ** 2)
             opti.subject_to(opti.bounded(-vehicle.max_jerk * dt, du[0], vehicle.max_jerk * dt))
             opti.subject_to(opti.bounded(-vehicle.max_steer_rate * dt, du[1], vehicle.max_steer_rate * dt))
-        opti.subject_to(opti.bounded(-vehicle.max_brake, U[0, :], vehicle.max_accel))
+        # the acceleration bounds, widened where the car starts outside them (braking out of a
+        # fallback's stop) to the envelope it can return along at the jerk limit; planned at
+        # BOUND_SHARE of the limits, because the capped SQP's last iterate may overstep its bounds a
+        # little and verification holds the plan to the limits themselves
+        brake, accel = BOUND_SHARE * vehicle.max_brake, BOUND_SHARE * vehicle.max_accel
+        for k in range(steps):
+            back = vehicle.max_jerk * dt * (k + 1)
+            opti.subject_to(opti.bounded(ca.fmin(-brake, u_prev[0] + back), U[0, k], ca.fmax(accel, u_prev[0] - back)))
         opti.subject_to(opti.bounded(-vehicle.max_steer, U[1, :], vehicle.max_steer))
         opti.subject_to(opti.bounded(0.0, X[3, :], vehicle.max_speed))
         lateral = X[3, 1:] ** 2 * ca.tan(U[1, :]) / L

@@ -82,7 +82,11 @@ class Refiner:
         if road is not None:
             room = road.room(one.xy[0, 1:steps + 1])
             corridor = np.clip(np.minimum(corridor, room - CLEARANCE_TOLERANCE_M), 0.0, None)
-        problem = self.smoother.build(one.xy[0, 1:], corridor, ego.speed, ego.accel, ego.curvature, one.speed[0, 1:],
+        # the smoother shapes the path within the comfort bounds: a measured acceleration outside
+        # them (braking out of a fallback's stop) enters it at the nearest bound; the speed profile
+        # and the MPC start from the measured one and return to the bounds at the jerk limit
+        accel0 = float(np.clip(ego.accel, -self.vehicle.max_brake, self.vehicle.max_accel))
+        problem = self.smoother.build(one.xy[0, 1:], corridor, ego.speed, accel0, ego.curvature, one.speed[0, 1:],
                                       one.yaw[0, 1:])
         smooth = self.smoother.solve(problem)
         mark = ctx.stage("refine_osqp", mark)

@@ -61,10 +61,14 @@ def limit_violation(plan: RefinedPlan, vehicle: VehicleParams, dt: float) -> str
     """'limit:<name>' of the first kinematic limit the plan breaks (beyond LIMIT_TOLERANCE), else None."""
     veh, tol = vehicle, LIMIT_TOLERANCE
     v, a, steer = plan.states[:, 3], plan.controls[:, 0], plan.controls[:, 1]
+    t = plan.t - plan.t[0]
     curvature = np.tan(steer) / veh.wheelbase
     checks = {
         "speed": (v.min() >= -1e-3) and (v.max() <= veh.max_speed * tol),
-        "accel": (a.max() <= veh.max_accel * tol) and (a.min() >= -veh.max_brake * tol),
+        # outside the comfort bounds only on the way back from a measured acceleration beyond them
+        # (the refinement starts there, at most one jerk step from the first control), at the jerk limit
+        "accel": bool(np.all(a <= np.maximum(veh.max_accel, a[0] + veh.max_jerk * (dt - t)) * tol)
+                      and np.all(a >= np.minimum(-veh.max_brake, a[0] - veh.max_jerk * (dt - t)) * tol)),
         "jerk": np.abs(np.diff(a)).max(initial=0.0) / dt <= veh.max_jerk * tol,
         "steering": np.abs(steer).max() <= veh.max_steer * tol,
         "steering_rate": np.abs(np.diff(steer)).max(initial=0.0) / dt <= veh.max_steer_rate * tol,

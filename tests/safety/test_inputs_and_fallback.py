@@ -245,3 +245,16 @@ def test_apollo_marks_a_reused_plan_and_keeps_dkappa_while_standing():
     dkappa = np.array([p["path_point"]["dkappa"] for p in stop.to_apollo()["trajectory_point"]])
     standing = stop.speed == 0.0
     assert standing.any() and np.all(dkappa[standing] == dkappa[np.flatnonzero(~standing)[-1] + 1])
+
+
+@pytest.mark.parametrize("accel", [-4.6, -5.0])
+def test_a_plan_follows_on_from_a_hard_stop_instead_of_braking_on(accel):
+    # the car brakes harder than the comfort bound (a fallback's stop): a clear road must give a
+    # refined plan that eases the braking off at the jerk limit, not another fallback
+    vehicle = LAYER.vehicle
+    LAYER.reset()
+    traj = LAYER.plan(_straight(15.0), EgoState(speed=15.0, accel=accel), None)
+    assert traj.status == PlanStatus.REFINED_NOMINAL, (traj.reasons, [v.verdict for v in traj.verdicts])
+    a = traj.accel[traj.t <= 1.0]
+    assert a[0] == pytest.approx(accel, abs=vehicle.max_jerk * 0.1 + 1e-6)
+    assert np.abs(np.diff(traj.accel)).max() <= vehicle.max_jerk * 0.1 * 1.02 + 1e-9
