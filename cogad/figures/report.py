@@ -72,9 +72,9 @@ def write_report(out_dir: str | Path, open_loop: str | None = None, closed_loop:
                   f"{len(h['t'])} points over {h['t'][-1]:.2f} s.", ""]
     if closed_loop:
         data = json.loads(Path(closed_loop).read_text())
-        lines += ["## Closed loop", "", f"Source: `{closed_loop}`. DS: Bench2Drive driving score (route completion x "
-                  "penalties, vehicle 0.6, leaving the road 0.65) against the distance the expert covers in the same "
-                  "scene and seed; comfort: share of 20-frame windows within the nuPlan bounds.", "",
+        lines += ["## Closed loop", "", f"Source: `{closed_loop}`. DS: CARLA / Bench2Drive driving score (route "
+                  "completion x 0.6 for a vehicle collision; leaving the road ends the episode and is counted as "
+                  "off-road), completion against the distance the expert covers in the same scene and seed; comfort: share of 20-frame windows within the nuPlan bounds.", "",
                   format_summary(data["summary"]), ""]
     path = out / "report.md"
     tmp = path.with_suffix(".md.tmp")

@@ -9,7 +9,6 @@ import numpy as np
 from cogad.safety.comfort import within_comfort_bounds
 
 VEHICLE_PENALTY = 0.6  # Bench2Drive, collision with a vehicle
-OFF_ROAD_PENALTY = 0.65  # Bench2Drive's static-object penalty, our stand-in for leaving the road
 COMFORT_WINDOW = 20
 TTC_THRESHOLD_S = 1.5
 DT = 0.1
@@ -53,7 +52,9 @@ def episode_scores(trace: EpisodeTrace, collided: bool, off_road: bool, referenc
     # without a reference (the expert, which defines the route length) the episode is its own reference
     reference = reference_distance_m if reference_distance_m else max(travelled, 1e-6)
     completion = min(1.0, travelled / reference)
-    penalty = (VEHICLE_PENALTY if collided else 1.0) * (OFF_ROAD_PENALTY if off_road else 1.0)
+    # CARLA's and Bench2Drive's: leaving the road is no infraction there, it ends the route (as a route
+    # deviation does) and so costs completion; it is reported on its own as off_road
+    penalty = VEHICLE_PENALTY if collided else 1.0
     speed = np.asarray(trace.speed)
     traffic = np.asarray([v for v in trace.traffic_speed if np.isfinite(v)])
     ttc = np.asarray(trace.ttc_s)

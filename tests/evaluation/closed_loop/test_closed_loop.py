@@ -66,6 +66,10 @@ def test_comfort_and_driving_score_golden():
     scores = episode_scores(trace, collided=True, off_road=False, reference_distance_m=78.0)
     assert scores["route_completion"] == pytest.approx(1.0) and scores["driving_score"] == pytest.approx(60.0)
     assert scores["efficiency"] == pytest.approx(80.0) and not scores["success"]
+    # leaving the road is no multiplicative infraction (CARLA, Bench2Drive): it ends the route
+    half = EpisodeTrace(list(t[:20] * 20.0), [0.0] * 20, [0.0] * 20, [20.0] * 20, [25.0] * 20, [np.inf] * 20)
+    off = episode_scores(half, collided=False, off_road=True, reference_distance_m=76.0)
+    assert off["driving_score"] == pytest.approx(50.0) and off["off_road"] and not off["success"]
 
 
 def test_simulator_command_follows_the_route():
