@@ -25,7 +25,8 @@ from cogad.sim.road_map import MapClass
 from cogad.evaluation.open_loop.intent import IntentAccuracy
 from cogad.evaluation.open_loop.metrics import OpenLoopInputs, open_loop_metrics
 from cogad.evaluation.open_loop.raster_speed import estimate_speeds
-from cogad.evaluation.open_loop.perception_scores import DET_THRESHOLDS_M, MAP_THRESHOLDS_M, ApAccumulator, chamfer
+from cogad.evaluation.open_loop.perception_scores import (DET_THRESHOLDS_M, MAP_THRESHOLDS_M, ApAccumulator, chamfer,
+                                                          nuscenes_average_precision)
 from cogad.model.network import CogAD
 from cogad.stack.inputs import PLAN_DT_S, densify_plan
 from cogad.stack.planner import safe_handoff
@@ -106,7 +107,7 @@ def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str
     plans, truth = [], {k: [] for k in ("ego_future", "ego_future_mask", "agents", "agent_future", "agent_future_mask", "speed")}
     raster_speeds, raster_speed_found = [], []
     intent = IntentAccuracy()
-    det_ap = ApAccumulator(DET_THRESHOLDS_M)
+    det_ap = ApAccumulator(DET_THRESHOLDS_M, nuscenes_average_precision)
     map_ap = {c: ApAccumulator(MAP_THRESHOLDS_M) for c in MapClass}
     refined = _RefinedRecorder(safety, dataset.reader.bev_spec, sensor_occupancy) if safety is not None else None
     network_ms = []

@@ -5,7 +5,8 @@ import pytest
 from cogad.evaluation.open_loop.metrics import (
     OpenLoopInputs, at_horizons, collision_per_step, open_loop_metrics, path_headings,
 )
-from cogad.evaluation.open_loop.perception_scores import average_precision, chamfer, greedy_match
+from cogad.evaluation.open_loop.perception_scores import (average_precision, chamfer, greedy_match,
+                                                          nuscenes_average_precision)
 from cogad.evaluation.open_loop.evaluator import constant_velocity_plan
 
 
@@ -71,6 +72,18 @@ def test_average_precision_golden():
     ap = average_precision(np.array([0.9, 0.8, 0.7, 0.6]), np.array([True, False, True, True]), 3)
     assert ap == pytest.approx(1 / 3 * 1.0 + 1 / 3 * 0.75 + 1 / 3 * 0.75)
     assert np.isnan(average_precision(np.zeros(0), np.zeros(0, bool), 0))
+
+
+def test_nuscenes_average_precision_clips_low_recall_and_precision():
+    # perfect detections: 1 at every recall point
+    assert nuscenes_average_precision(np.array([0.9, 0.8]), np.array([True, True]), 2) == pytest.approx(1.0)
+    # precision 0.1 everywhere is no better than the floor: 0
+    flags = np.zeros(100, bool)
+    flags[::10] = True
+    assert nuscenes_average_precision(np.linspace(1, 0, 100), flags, 10) == pytest.approx(0.0, abs=0.02)
+    # recall only up to 0.1 is clipped away entirely, where all-point AP still counts it
+    one = (np.array([0.9]), np.array([True]), 10)
+    assert nuscenes_average_precision(*one) == 0.0 and average_precision(*one) == pytest.approx(0.1)
 
 
 def test_greedy_matching_and_chamfer():
