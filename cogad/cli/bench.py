@@ -1,7 +1,7 @@
 """`cogad bench`: speed and memory measurements (cogad.benchmarks), each beside its reference."""
 from __future__ import annotations
 
-from cogad.cli.common import (DEFAULT_CHECKPOINT, EXIT_OK, add_command, non_negative_float, positive_int,
+from cogad.cli.common import (DEFAULT_CHECKPOINT, UsageError, EXIT_OK, add_command, non_negative_float, positive_int,
                               scene_list)
 
 
@@ -28,6 +28,11 @@ def run_model(args) -> int:
 
 def run_stack(args) -> int:
     from cogad.benchmarks.bench_stack import run
+    from cogad.dataset.generate import SPLIT_SEED_BASE
+
+    if args.seed < SPLIT_SEED_BASE["test"]:
+        raise UsageError(f"--seed {args.seed} is not a test seed: benchmark on seeds from {SPLIT_SEED_BASE['test']}, "
+                         "which no checkpoint was trained or validated on")
 
     run(args.checkpoint, args.scenes, args.seed, args.max_ticks, args.time_budget, markdown=args.markdown)
     return EXIT_OK

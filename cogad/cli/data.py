@@ -69,6 +69,8 @@ def dataset_stats(dataset: str | Path, split: str | None = None, verify: bool = 
         reader = ShardReader(Path(dataset), name, verify=verify)
         report[name] = split_stats(reader)
         print(format_stats(name, report[name]))
+        if verify:  # a damaged file raises on reading: reaching here means every checksum matched
+            print(f"{name}: every shard's checksum verified ({len(reader)} samples)")
     if json_out:
         Path(json_out).write_text(json.dumps(report, indent=2) + "\n")
     return report
@@ -95,12 +97,18 @@ def run_generate(args) -> int:
 
 
 def run_stats(args) -> int:
-    dataset_stats(args.dataset, args.split, args.verify, args.json)
+    dataset_stats(_dataset_argument(args, "stats"), args.split, args.verify, args.json)
     return EXIT_OK
 
 
+def _dataset_argument(args, command: str) -> str:
+    if (args.dataset is None) == (args.data is None):
+        raise UsageError(f"name the dataset once: `cogad data {command} --data DATASET`")
+    return args.data or args.dataset
+
+
 def run_show(args) -> int:
-    show_sample(args.dataset, args.split, args.index, args.out)
+    show_sample(_dataset_argument(args, "show"), args.split, args.index, args.out)
     return EXIT_OK
 
 
@@ -131,15 +139,17 @@ def add_arguments(subparsers) -> None:
     gen.set_defaults(func=run_generate)
 
     stats = add_command(sub, "stats", "counts per scene and command, speed and curvature distributions")
-    stats.add_argument("dataset", help="dataset folder")
+    stats.add_argument("dataset", nargs="?", default=None, help="dataset folder (or --data, as the other commands)")
+    stats.add_argument("--data", default=None, help="dataset folder")
     stats.add_argument("--split", default=None, help="one split (default: every split)")
     stats.add_argument("--verify", action="store_true", help="also check every file's checksum")
     stats.add_argument("--json", default=None, help="also write the figures to this JSON file")
     stats.set_defaults(func=run_stats)
 
     show = add_command(sub, "show", "render one sample to a PNG")
-    show.add_argument("dataset", help="dataset folder")
-    show.add_argument("--split", default="train", help="split to read")
+    show.add_argument("dataset", nargs="?", default=None, help="dataset folder (or --data, as the other commands)")
+    show.add_argument("--data", default=None, help="dataset folder")
+    show.add_argument("--split", default="test", help="split to read (test, as everywhere else)")
     show.add_argument("--index", type=int, default=0, help="sample index in the split")
     show.add_argument("--out", default="sample.png", help="PNG file to write")
     show.set_defaults(func=run_show)

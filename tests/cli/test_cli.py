@@ -31,13 +31,16 @@ def test_generate_stats_show_end_to_end(tmp_path, capsys):
     assert main(["data", "generate", "--out", str(out), "--scenes", "merge", "--train", "1", "--val", "0", "--test", "1",
                  "--workers", "1", "--quiet"]) == EXIT_OK
     assert "train: 21 samples from 1 episodes" in capsys.readouterr().out
-    assert main(["data", "stats", str(out), "--json", str(tmp_path / "s.json")]) == EXIT_OK
+    assert main(["data", "stats", "--data", str(out), "--verify", "--json", str(tmp_path / "s.json")]) == EXIT_OK
+    assert "every shard's checksum verified" in capsys.readouterr().out
+    assert main(["data", "stats", str(out), "--data", str(out)]) == EXIT_USAGE  # named twice
+    assert main(["bench", "stack", "--seed", "5"]) == EXIT_USAGE  # a training seed
     stats = json.loads((tmp_path / "s.json").read_text())
     assert stats["train"]["samples"] == 21 and sum(stats["train"]["scene_by_command"]["merge"].values()) == 21
     png = tmp_path / "s.png"
-    assert main(["data", "show", str(out), "--index", "3", "--out", str(png)]) == EXIT_OK
+    assert main(["data", "show", "--data", str(out), "--split", "train", "--index", "3", "--out", str(png)]) == EXIT_OK
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
-    assert main(["data", "show", str(out), "--index", "999"]) == EXIT_USAGE
+    assert main(["data", "show", str(out), "--split", "train", "--index", "999"]) == EXIT_USAGE
     assert "out of range" in capsys.readouterr().err
 
 
