@@ -3,12 +3,14 @@ resuming; each written to a temporary folder and swapped in, so a crash never le
 
 Layout of a checkpoint folder:
     model.safetensors   every parameter and buffer of the CogAD network
-    config.json         {"format": 1, "model": ModelConfig fields, "meta": {...}}
+    config.json         {"format": 1, "model": ModelConfig fields, "weights_sha256": hex digest of
+                        model.safetensors (checked on every load), "meta": {...}}
     trainer_state.pt    optimiser, schedule, step and RNG state (plain tensors and numbers, loaded
                         with weights_only=True); absent in exported checkpoints
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 from pathlib import Path
@@ -29,6 +31,10 @@ class CheckpointError(ValueError):
     """A checkpoint is missing, damaged, or does not fit the model; the message says which and why."""
 
 
+def weights_digest(path: str | Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def save_checkpoint(folder: str | Path, model: CogAD, meta: dict | None = None, trainer_state: dict | None = None) -> Path:
     folder = Path(folder)
     folder.parent.mkdir(parents=True, exist_ok=True)
@@ -37,7 +43,8 @@ def save_checkpoint(folder: str | Path, model: CogAD, meta: dict | None = None, 
     tmp.mkdir()
     state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
     save_file(state, str(tmp / WEIGHTS))
-    (tmp / CONFIG).write_text(json.dumps({"format": FORMAT, "model": model.config.to_json(), "meta": meta or {}},
+    (tmp / CONFIG).write_text(json.dumps({"format": FORMAT, "model": model.config.to_json(),
+                                          "weights_sha256": weights_digest(tmp / WEIGHTS), "meta": meta or {}},
                                          indent=1))
     if trainer_state is not None:
         torch.save(trainer_state, tmp / TRAINER_STATE)
@@ -80,6 +87,10 @@ def load_weights(folder: str | Path, model: CogAD) -> None:
     weights = folder / WEIGHTS
     if not weights.exists():
         raise CheckpointError(f"{folder}: {WEIGHTS} is missing")
+    expected = json.loads((folder / CONFIG).read_text()).get("weights_sha256")
+    if expected is not None and weights_digest(weights) != expected:
+        raise CheckpointError(f"{weights} does not match the sha256 its {CONFIG} records: the file is damaged or was "
+                              f"replaced; copy the checkpoint folder again")
     try:
         state = load_file(str(weights))
     except Exception as exc:  # safetensors raises its own error types for damaged files

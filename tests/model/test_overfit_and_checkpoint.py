@@ -59,7 +59,17 @@ def test_damaged_checkpoints_are_refused_clearly(tmp_path):
     with pytest.raises(CheckpointError, match="config.json is missing"):
         load_model(tmp_path)
     save_checkpoint(tmp_path / "ck", CogAD(tiny_config()))
-    (tmp_path / "ck" / "model.safetensors").write_bytes(b"not a tensor file")
+    weights = tmp_path / "ck" / "model.safetensors"
+    data = bytearray(weights.read_bytes())
+    data[-3] ^= 0x01  # one flipped bit inside a tensor: still a readable safetensors file
+    weights.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match="does not match the sha256"):
+        load_model(tmp_path / "ck")
+    config = json.loads((tmp_path / "ck" / "config.json").read_text())
+    del config["weights_sha256"]  # a checkpoint from before the digest: read as it is
+    (tmp_path / "ck" / "config.json").write_text(json.dumps(config))
+    load_model(tmp_path / "ck")
+    weights.write_bytes(b"not a tensor file")
     with pytest.raises(CheckpointError, match="cannot be read"):
         load_model(tmp_path / "ck")
     (tmp_path / "ck" / "config.json").write_text(json.dumps({"format": 1, "model": {"dimension": 3}}))
