@@ -26,7 +26,7 @@ from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory, hando
 from cogad.safety.refine import Refiner
 from cogad.safety.road import RoadCheck
 from cogad.safety.scoring import score_candidates
-from cogad.safety.screening import AgentTracks, agent_tracks, screen
+from cogad.safety.screening import step_clearance, AgentTracks, agent_tracks, screen
 from cogad.safety.stitching import extended, previous_problem
 from cogad.safety.types import Candidates, EgoState, PredictedAgents, RoadBoundaries, VehicleParams
 from cogad.safety.validate import validate_agents, validate_inputs
@@ -169,7 +169,10 @@ class SafetyLayer:
                 break
             attempt_start = time.perf_counter()
             clearance = float(screening.min_clearance_m[local])
-            refinement = self.refiner.refine(dense.take(np.array([local])), ego, clearance, ctx, road)
+            one = dense.take(np.array([local]))
+            # the corridor is narrowed by the agents nearer than this; farther ones cannot bind it
+            near = step_clearance(one, tracks, *self._screen_box, within=cfg.comfortable_clearance_m + cfg.corridor_m)
+            refinement = self.refiner.refine(one, ego, clearance, ctx, road, near)
             why = refinement.failure
             if refinement.ok:
                 why = self.verifier.problem(refinement.plan, world.tracks, road, clearance, ctx)

@@ -68,14 +68,20 @@ class Refiner:
             self.mpc.reset()
 
     def refine(self, one: DenseTrajectories, ego: EgoState, clearance_m: float, ctx: TickContext,
-               road: RoadCheck | None = None) -> Refinement:
-        """One densified candidate (a batch of one) with its minimum clearance [m] to the agents. The
-        corridor is also kept inside the road: no wider at a step than the room between the
-        candidate and the nearest road boundary point (road.room), so that smoothing a path that
-        stays on the road through a narrow junction does not cut it off the road."""
+               road: RoadCheck | None = None, step_clearance_m: np.ndarray | None = None) -> Refinement:
+        """One densified candidate (a batch of one) with its minimum clearance [m] to the agents.
+        step_clearance_m (S,): its distance to the nearest agent at each step 1..S, when known: the
+        corridor then narrows where agents are near, so that the smoothed path is as clear as the
+        candidate where verification asks it to be (at least min(clearance, comfortable_clearance_m)),
+        and stays free elsewhere. The corridor is also kept inside the road: no wider at a step than
+        the room between the candidate and the nearest road boundary point (road.room), so that
+        smoothing a path that stays on the road through a narrow junction does not cut it off."""
         cfg = self.config
         mark = time.perf_counter()
         corridor = np.full(cfg.steps, max(0.0, min(cfg.corridor_m, clearance_m - CLEARANCE_TOLERANCE_M)))
+        if step_clearance_m is not None and len(step_clearance_m) == cfg.steps:
+            needed = min(clearance_m, cfg.comfortable_clearance_m)
+            corridor = np.clip(np.minimum(cfg.corridor_m, np.asarray(step_clearance_m) - needed), 0.0, None)
         steps = min(cfg.steps, one.xy.shape[1] - 1)
         if steps != cfg.steps:
             return Refinement(None, "candidate_shorter_than_horizon")

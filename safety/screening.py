@@ -421,6 +421,27 @@ def _collisions(world: "_FclWorld", flat: _FlatPoses, ego: DenseTrajectories, tr
             risk[cand] = 1.0 - np.prod([1.0 - min(w, 1.0) for w in per_agent.values()])
 
 
+def step_clearance(one: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_width: float,
+                   within: float = 5.0) -> np.ndarray:
+    """(S,) the exact distance [m] from one trajectory's box at each sample 1..S to the nearest track,
+    where one is nearer than `within` (inf elsewhere and without tracks): where along the candidate
+    the agents are near."""
+    steps = one.xy.shape[1] - 1
+    if tracks.count == 0 or steps < 1:
+        return np.full(max(steps, 0), np.inf)
+    k = np.arange(1, steps + 1)
+    # the exact distance only for the tracks whose circles come within `within` of the trajectory's
+    centre_gap = (np.linalg.norm(tracks.xy[:, k] - one.xy[0, k][None], axis=-1)
+                  - 0.5 * np.hypot(ego_length, ego_width) - 0.5 * np.hypot(tracks.length, tracks.width)[:, None])
+    near = np.flatnonzero(centre_gap.min(axis=1) < within)
+    if len(near) == 0:
+        return np.full(steps, np.inf)
+    distance = box_distance(one.xy[0, k][:, None], one.yaw[0, k][:, None], ego_length, ego_width,
+                            tracks.xy[near][:, k].transpose(1, 0, 2), tracks.yaw[near][:, k].T, tracks.length[near][None],
+                            tracks.width[near][None])
+    return np.where(centre_gap[near].min(axis=0) < within, distance.min(axis=1), np.inf)
+
+
 def box_distance(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b) -> np.ndarray:
     """Exact distance (P,) [m] between oriented boxes (0 where they overlap): for two separate convex
     polygons the nearest points are a vertex of one and the other's boundary, so it is the least
