@@ -259,7 +259,7 @@ def run(scenes, seeds, planners, checkpoint: str, out_dir: str | Path, workers: 
 
 
 METRICS = ("driving_score", "success", "route_completion", "collision", "off_road", "efficiency", "comfort",
-           "ttc_violation_share", "mean_speed")
+           "nuplan_comfortable", "ttc_violation_share", "mean_speed")
 
 
 def summarise(results: list[dict], planners) -> dict:
@@ -282,11 +282,13 @@ def summarise(results: list[dict], planners) -> dict:
 
 
 def format_summary(summary: dict) -> str:
-    lines = ["| planner | scene | episodes | DS | success % | completion | collision % | off-road % | efficiency | comfort % | TTC<1.5s % |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| planner | scene | episodes | DS | success % | completion | collision % | off-road % | efficiency | "
+             "comfortable windows % | nuPlan comfortable % | TTC<1.5s % |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for planner, scenes in summary.items():
         for scene, e in scenes.items():
             lines.append(f"| {planner} | {scene} | {e['episodes']} | {e['driving_score']:.1f} | {100 * e['success']:.0f} | "
                          f"{e['route_completion']:.2f} | {100 * e['collision']:.0f} | {100 * e['off_road']:.0f} | "
-                         f"{e['efficiency']:.0f} | {100 * e['comfort']:.0f} | {100 * e['ttc_violation_share']:.1f} |")
+                         f"{e['efficiency']:.0f} | {100 * e['comfort']:.0f} | {100 * e['nuplan_comfortable']:.0f} | "
+                         f"{100 * e['ttc_violation_share']:.1f} |")
     return "\n".join(lines)

@@ -66,6 +66,11 @@ def test_comfort_and_driving_score_golden():
     scores = episode_scores(trace, collided=True, off_road=False, reference_distance_m=78.0)
     assert scores["route_completion"] == pytest.approx(1.0) and scores["driving_score"] == pytest.approx(60.0)
     assert scores["efficiency"] == pytest.approx(80.0) and not scores["success"]
+    assert scores["nuplan_comfortable"]  # constant speed, straight
+    # nuPlan judges the whole episode: one hard brake anywhere makes it uncomfortable
+    braking = [20.0] * 15 + [20.0 - 6.0 * 0.1 * k for k in range(1, 11)] + [14.0] * 15
+    assert not episode_scores(EpisodeTrace(list(t * 20.0), [0.0] * 40, [0.0] * 40, braking, [25.0] * 40, [np.inf] * 40),
+                              False, False, 78.0)["nuplan_comfortable"]
     # leaving the road is no multiplicative infraction (CARLA, Bench2Drive): it ends the route
     half = EpisodeTrace(list(t[:20] * 20.0), [0.0] * 20, [0.0] * 20, [20.0] * 20, [25.0] * 20, [np.inf] * 20)
     off = episode_scores(half, collided=False, off_road=True, reference_distance_m=76.0)
