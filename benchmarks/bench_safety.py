@@ -38,6 +38,7 @@ def _transform(x: float, y: float, yaw: float) -> fcl.Transform:
     return fcl.Transform(np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]), np.array([x, y, 0.0]))
 
 
+PIPELINE_SEEDS = range(20)  # the pipeline's scenes: the standard scene at 20 seeds of its traffic
 NAIVE_SUBSTEPS = 5  # the plain loop looks every 0.02 s between the 0.1 s samples
 
 
@@ -97,7 +98,7 @@ def run(repeats: int = 200, memory_cycles: int = 10_000, naive: bool = True, mar
 
     # whole pipeline over different seeded scenes (a fresh scene each tick, as traffic moves)
     layer = SafetyLayer(vehicle, config)
-    scenes = [highway_scene(seed) for seed in range(20)]
+    scenes = [highway_scene(seed) for seed in PIPELINE_SEEDS]
     warm_c, warm_a, warm_e = scenes[0]
     layer.plan(warm_c, warm_e, warm_a)
     ticks, statuses = [], {}
@@ -112,6 +113,15 @@ def run(repeats: int = 200, memory_cycles: int = 10_000, naive: bool = True, mar
             stage_times.setdefault(name, []).append(value)
     figures["pipeline"] = _stats(ticks)
     figures["pipeline_statuses"] = statuses
+    # the standalone screening of the same scenes, so that the pipeline's screen stage is compared
+    # with the screening it does, scene for scene
+    alone = []
+    for k in range(repeats):
+        c, a, e = scenes[k % len(scenes)]
+        d = densify(c.waypoints, c.dt, e.speed, config.dt, config.horizon_s)
+        alone.append(screen(d, agent_tracks(a, d.t, config.min_confidence, config.min_mode_prob), length, width,
+                            config.near_distance_m).timing_s)
+    figures["screening_pipeline_scenes"] = _stats(alone)
     figures["pipeline_stages_median_ms"] = {k: float(np.median(v) * 1e3) for k, v in stage_times.items()}
 
     # OSQP: warm update + solve against a cold setup + solve of the same problem
@@ -127,9 +137,9 @@ def run(repeats: int = 200, memory_cycles: int = 10_000, naive: bool = True, mar
         cold.append(fresh.solve_osqp(problem).time_s)
     figures["osqp_warm"] = _stats(warm)
     figures["osqp_cold_setup_and_solve"] = _stats(cold)
-    # the second solver on the same problem (what a solve costs when OSQP runs out of iterations)
-    figures["second_solver_" + str(smoother.second_solver)] = _stats(
-        [solve_with_qpsolvers(problem, config.steps, smoother.second_solver).time_s for _ in range(min(repeats, 50))])
+    # the active-set solver on the same problem (the smoother's first choice)
+    figures["active_set_solver_" + str(smoother.active_set_solver)] = _stats(
+        [solve_with_qpsolvers(problem, config.steps, smoother.active_set_solver).time_s for _ in range(min(repeats, 50))])
 
     mpc = BicycleMpc(int(round(config.handoff_horizon_s / config.dt)), config.dt, vehicle)
     ref_xy = np.stack([np.arange(1, 51) * 0.1 * ego.speed, np.zeros(50)], -1)
@@ -157,6 +167,7 @@ def run(repeats: int = 200, memory_cycles: int = 10_000, naive: bool = True, mar
 
 def format_report(f: dict, cycles: int) -> str:
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    daqp = next(k for k in f if k.startswith("active_set_solver_"))
     lines = [f"machine: {machine}", "",
              "| measurement | median | p99 | target | reference in the same run |", "|---|---|---|---|---|",
              f"| screening, {f['candidates']} candidates x {f['tracks']} agent modes x 30 steps | "
@@ -164,10 +175,15 @@ def format_report(f: dict, cycles: int) -> str:
              + (f"plain fcl.collide loop {f['naive_screening_ms']:.0f} ms ({f['naive_fcl_calls']} calls): "
                 f"{f['naive_speedup']:.0f}x faster, verdicts identical: {f['verdicts_identical']} "
                 f"({f['verdicts_differing']} differ) |" if "naive_speedup" in f else "not run |"),
+             f"| screening of the pipeline's {len(PIPELINE_SEEDS)} scenes | {f['screening_pipeline_scenes']['median_ms']:.2f} ms | "
+             f"{f['screening_pipeline_scenes']['p99_ms']:.2f} ms | | the pipeline's screen stage: "
+             f"{f['pipeline_stages_median_ms'].get('screen', float('nan')):.2f} ms (target: at most 3 ms more) |",
              f"| whole pipeline per tick | {f['pipeline']['median_ms']:.2f} ms | {f['pipeline']['p99_ms']:.2f} ms | "
              f"median < 25 ms, p99 < 50 ms | statuses {f['pipeline_statuses']} |",
              f"| OSQP solve, set up once | {f['osqp_warm']['median_ms']:.3f} ms | {f['osqp_warm']['p99_ms']:.3f} ms | < 1 ms | "
              f"cold setup + solve {f['osqp_cold_setup_and_solve']['median_ms']:.3f} ms |",
+             f"| DAQP solve through qpsolvers (the smoother's first choice) | {f[daqp]['median_ms']:.3f} ms | "
+             f"{f[daqp]['p99_ms']:.3f} ms | | the same problem as OSQP's |",
              f"| casadi bicycle MPC (50 steps) solve | {f['mpc_warm']['median_ms']:.2f} ms | {f['mpc_warm']['p99_ms']:.2f} ms | < 10 ms | |",
              "", "pipeline stages (median ms): " + ", ".join(f"{k} {v:.2f}" for k, v in f["pipeline_stages_median_ms"].items()),
              f"FCL calls in screening: {f['screen_fcl_calls']}; colliding candidates: {f['colliding_candidates']} of {f['candidates']}",

@@ -87,16 +87,19 @@ MAX_ITERATE_RESIDUAL = 1e-3  # [m], on the corridor rows; accelerations and jerk
 # OSQP (ADMM) converges in a few hundred iterations when the limits are slack, but stalls on
 # problems whose acceleration and jerk limits are active over many steps (a car braking hard whose
 # plan wants it faster: measured in closed loop, most such solves ran to 4000 iterations, 25 ms).
-# It therefore gets a short budget, and what it does not solve goes to DAQP, an exact active-set
-# solver that takes ~2.5 ms on these 90-variable problems whatever their active set.
+# On the benchmark's scenes it reached its 400-iteration budget in every one of 62 solves (4 ms
+# each) before DAQP solved them. DAQP, an exact active-set solver that takes 1-2.5 ms on these
+# 90-variable problems whatever their active set, therefore goes first (through qpsolvers), and
+# OSQP, set up once, takes what DAQP does not return (or all of it where DAQP is not installed).
 OSQP_MAX_ITERATIONS = 400
 OSQP_INITIAL_RHO = 0.1  # OSQP's default step size, restored before every solve
-SECOND_SOLVER = "daqp"
+ACTIVE_SET_SOLVER = "daqp"
 
 
 class TrajectorySmoother:
-    """One OSQP solver per horizon length, set up once; each solve starts from zero iterates, so that
-an earlier tick's answer never moves this one.
+    """The smoothing QP of one horizon length: solved by the active-set solver (DAQP, a fresh exact
+solve each time), and by OSQP, set up once, where that returns nothing; each OSQP solve starts from
+zero iterates, so that an earlier tick's answer never moves this one.
 
     The longitudinal corridor is soft: a slack per step, penalised by slack_weight, lets the timing
     move as far as the acceleration and jerk limits require (a planner that misjudges the current
@@ -106,9 +109,9 @@ an earlier tick's answer never moves this one.
 
     def __init__(self, steps: int, dt: float, limits: SmoothingLimits, weights: SmoothingWeights = SmoothingWeights(),
                  slack_weight: float = 100.0, osqp_max_iterations: int = OSQP_MAX_ITERATIONS,
-                 second_solver: str | None = SECOND_SOLVER):
+                 active_set_solver: str | None = ACTIVE_SET_SOLVER):
         self.steps, self.dt, self.limits, self.weights = steps, dt, limits, weights
-        self.osqp_max_iterations, self.second_solver = osqp_max_iterations, second_solver
+        self.osqp_max_iterations, self.active_set_solver = osqp_max_iterations, active_set_solver
         d2, d3 = _difference_maps(steps, dt)
         self._d2_free, self._d3_free = d2[:, 2:], d3[:, 2:]  # columns of p_1..p_S
         self._d2_fixed, self._d3_fixed = d2[:, :2], d3[:, :2]  # columns of p_-1, p_0
@@ -200,16 +203,18 @@ an earlier tick's answer never moves this one.
         self._solver = None
 
     def solve(self, problem: QPProblem) -> SolverResult:
-        """OSQP; when it does not reach a solution within its iteration budget, the
-        second solver (through qpsolvers) solves the same problem. The result names the solver that
-        gave it, and its reason says what OSQP reported."""
-        first = self.solve_osqp(problem)
-        if first.status == SolverStatus.SOLVED or self.second_solver is None or first.status == SolverStatus.INFEASIBLE:
+        """The active-set solver (`active_set_solver`, through qpsolvers) first; when it returns no
+        solution other than for infeasibility, OSQP solves the same problem. The result names the
+        solver that gave it, and its reason says what the first one reported."""
+        if self.active_set_solver is None:
+            return self.solve_osqp(problem)
+        first = solve_with_qpsolvers(problem, self.steps, self.active_set_solver)
+        if first.status in (SolverStatus.SOLVED, SolverStatus.INFEASIBLE):
             return first
-        second = solve_with_qpsolvers(problem, self.steps, self.second_solver)
-        reason = f"osqp: {first.reason}; {second.reason}".rstrip("; ")
+        second = self.solve_osqp(problem)
+        reason = f"{first.solver}: {first.reason}; {second.reason}".rstrip("; ")
         return SolverResult(second.solver, second.status, second.solution, reason, first.time_s + second.time_s,
-                            first.iterations)
+                            second.iterations)
 
     def solve_osqp(self, problem: QPProblem) -> SolverResult:
         """OSQP alone, set up once and then updated (its iterates reset)."""
