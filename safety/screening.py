@@ -413,12 +413,14 @@ def _collisions(world: "_FclWorld", flat: _FlatPoses, ego: DenseTrajectories, tr
                 first[cand], hit_agent[cand], hit_mode[cand] = float(when[j]), int(tracks.agent[track]), int(tracks.mode[track])
                 collides[cand] = True
                 break
-        if collides[cand]:
-            per_agent: dict[int, float] = {}
-            for r in rows[a:b].tolist():
-                agent = int(tracks.agent[t_[r]])
-                per_agent[agent] = per_agent.get(agent, 0.0) + float(tracks.weight[t_[r]])
-            risk[cand] = 1.0 - np.prod([1.0 - min(w, 1.0) for w in per_agent.values()])
+    # the risk of each colliding candidate: 1 - prod over agents (1 - the summed weight of its hit modes)
+    hit_rows = rows[collides[c[rows]]]
+    if len(hit_rows):
+        agents = int(tracks.agent.max()) + 1
+        per_agent = np.zeros((len(collides), agents))
+        np.add.at(per_agent, (c[hit_rows], tracks.agent[t_[hit_rows]]), tracks.weight[t_[hit_rows]])
+        colliding = np.flatnonzero(collides)
+        risk[colliding] = 1.0 - np.prod(1.0 - np.minimum(per_agent[colliding], 1.0), axis=1)
 
 
 def step_clearance(one: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_width: float,
