@@ -95,7 +95,7 @@ class Refiner:
         problem = self.smoother.build(one.xy[0, 1:], corridor, ego.speed, accel0, ego.curvature, one.speed[0, 1:],
                                       one.yaw[0, 1:])
         smooth = self.smoother.solve(problem)
-        mark = ctx.stage("refine_osqp", mark)
+        mark = ctx.stage("refine_qp", mark)
         if not smooth.ok:
             return Refinement(None, f"smoothing_{smooth.status.value}")
         path = np.vstack([np.zeros((1, 2)), smooth.solution.xy])
