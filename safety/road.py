@@ -106,26 +106,62 @@ def first_boundary_crossing(ego: DenseTrajectories, points: np.ndarray, length: 
 
 
 
+CENTRE_PIECE_M = 0.5  # the centre path is cut into pieces this long, so that each looks only nearby
+NEAREST_SEGMENTS = 16
+
+
 def first_centre_crossing(ego: DenseTrajectories, segments: np.ndarray, tree: cKDTree | None = None) -> np.ndarray:
     """(N,) time [s] of the first step whose centre path (from the previous sample) meets a boundary
     segment (M, 2, 2), touching included (inf if none). tree: a k-d tree of the segments' midpoints,
-    when one is at hand."""
+    when one is at hand.
+
+    Each step is cut into pieces of at most CENTRE_PIECE_M, so that a piece meets only segments whose
+    midpoints lie within half a piece and half a segment of its own: the nearest NEAREST_SEGMENTS
+    of them, looked up at once for every piece (a ball query of its own for the rare piece that has
+    more that near). A wild candidate with steps of tens of metres costs pieces, not a search of
+    half the map per step."""
     n, s1 = ego.xy.shape[:2]
     first = np.full(n, np.inf)
     if len(segments) == 0 or n == 0 or s1 < 2:
         return first
-    a, b = ego.xy[:, :-1].reshape(-1, 2), ego.xy[:, 1:].reshape(-1, 2)
+    start, end = ego.xy[:, :-1].reshape(-1, 2), ego.xy[:, 1:].reshape(-1, 2)
     c, d = segments[:, 0], segments[:, 1]
-    step_half = 0.5 * np.linalg.norm(b - a, axis=-1)
-    seg_half = 0.5 * np.linalg.norm(d - c, axis=-1)
-    reach = float(step_half.max() + seg_half.max()) + 1e-6
     tree = cKDTree(0.5 * (c + d)) if tree is None else tree
-    near = tree.query_ball_point(0.5 * (a + b), reach)
-    counts = np.fromiter((len(k) for k in near), int, len(near))
-    if counts.sum() == 0:
+    # a step can meet only segments whose midpoints lie within half the step and half a segment of
+    # its own midpoint: the steps with none that near (most) are done
+    length = np.linalg.norm(end - start, axis=-1)
+    seg_half = 0.5 * float(np.linalg.norm(d - c, axis=-1).max())
+    nearest, _ = tree.query(0.5 * (start + end), k=1)
+    live = np.flatnonzero(nearest <= 0.5 * length + seg_half + 1e-6)
+    if len(live) == 0:
         return first
-    i = np.repeat(np.arange(len(near)), counts)
-    j = np.fromiter((k for ks in near for k in ks), int, int(counts.sum()))
+    counts = np.maximum(np.ceil(length[live] / CENTRE_PIECE_M).astype(int), 1)
+    step = np.repeat(live, counts)
+    start, end = start[live], end[live]
+    local = np.repeat(np.arange(len(live)), counts)
+    part = np.arange(len(step)) - np.repeat(np.cumsum(counts) - counts, counts)
+    a = start[local] + (end - start)[local] * (part / counts[local])[:, None]
+    b = start[local] + (end - start)[local] * ((part + 1) / counts[local])[:, None]
+    reach = 0.5 * float(np.linalg.norm(b - a, axis=-1).max()) + seg_half + 1e-6
+    # most pieces have no segment that near: one nearest-neighbour pass finds the others
+    middle = 0.5 * (a + b)
+    nearest, _ = tree.query(middle, k=1, distance_upper_bound=reach)
+    close = np.flatnonzero(np.isfinite(nearest))
+    if len(close) == 0:
+        return first
+    k = min(NEAREST_SEGMENTS, len(segments))
+    distance, index = tree.query(middle[close], k=k, distance_upper_bound=reach)
+    distance, index = distance.reshape(len(close), k), index.reshape(len(close), k)
+    found = np.isfinite(distance)
+    rows, cols = np.nonzero(found)
+    i, j = close[rows], index[rows, cols]
+    crowded = close[found[:, -1]] if k == NEAREST_SEGMENTS else np.zeros(0, int)
+    if len(crowded):  # more segments that near than the k looked up: every one of them
+        more = tree.query_ball_point(0.5 * (a[crowded] + b[crowded]), reach)
+        extra = np.repeat(crowded, [len(m) for m in more])
+        i, j = np.r_[i, extra], np.r_[j, np.fromiter((x for m in more for x in m), int, len(extra))]
+    if len(i) == 0:
+        return first
 
     def cross(u, v):
         return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
@@ -133,8 +169,8 @@ def first_centre_crossing(ego: DenseTrajectories, segments: np.ndarray, tree: cK
     ai, bi, cj, dj = a[i], b[i], c[j], d[j]
     meets = ((cross(dj - cj, ai - cj) * cross(dj - cj, bi - cj) <= 0)
              & (cross(bi - ai, cj - ai) * cross(bi - ai, dj - ai) <= 0))
-    hit = np.zeros(len(a), bool)
-    hit[i[meets]] = True
+    hit = np.zeros(n * (s1 - 1), bool)
+    hit[step[i[meets]]] = True
     hit = hit.reshape(n, s1 - 1)
     dt = float(ego.t[1] - ego.t[0])
     rows = hit.any(1)
