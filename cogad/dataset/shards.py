@@ -15,6 +15,7 @@ import json
 import os
 import shutil
 import uuid
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -108,6 +109,10 @@ def remove_partial_shards(root: Path) -> int:
     return count
 
 
+class IncompleteDatasetWarning(UserWarning):
+    """A dataset whose manifest says its generation did not finish."""
+
+
 def load_manifest(root: Path) -> dict:
     root = Path(root)
     path = root / MANIFEST_NAME
@@ -143,6 +148,11 @@ class ShardReader:
         self.split = split
         self.verify = verify
         self.manifest = load_manifest(self.root)
+        if self.manifest.get("complete") is False:
+            # an interrupted generation: what is there reads fine, but it is not the dataset asked for
+            warnings.warn(f"{self.root}: the dataset is incomplete (its generation stopped before every shard was "
+                          f"written); rerun the same `cogad data generate --out {self.root}` command to finish it",
+                          IncompleteDatasetWarning, stacklevel=2)
         splits = self.manifest["splits"]
         if split not in splits:
             raise DatasetError(f"{self.root}: no split {split!r}; it has {', '.join(splits) or 'none'}")

@@ -11,7 +11,8 @@ from cogad.dataset.keyframes import episode_samples
 from cogad.sim.raster import BevSpec
 from cogad.dataset.sample import SAMPLE_FIELDS, SampleLayout
 from cogad.sim.scenes import UnknownSceneError, make_scene, scene_spec
-from cogad.dataset.shards import SCHEMA_VERSION, DatasetError, ShardReader, stack_samples, write_shard
+from cogad.dataset.shards import (SCHEMA_VERSION, DatasetError, IncompleteDatasetWarning, ShardReader, stack_samples,
+                                  write_shard)
 from tests.dataset.synthetic import constant_velocity_log
 
 SMALL = GeneratorConfig(scenes=("merge", "intersection"), seeds=default_seed_ranges({"train": 3, "val": 1, "test": 1}), episodes_per_shard=2)
@@ -69,6 +70,8 @@ def test_generate_then_resume_after_interruption(tmp_path, monkeypatch):
         generate(interrupted, SMALL, workers=1, progress=False)
     partial = json.loads((interrupted / "manifest.json").read_text())
     assert not partial["complete"] and len(partial["shards"]) == 2
+    with pytest.warns(IncompleteDatasetWarning, match="incomplete.*cogad data generate --out"):
+        ShardReader(interrupted, "train")  # readable, but it says it is not the whole dataset
     (interrupted / "shards/train/merge/.tmp-shard-00001-deadbeef").mkdir()  # a half-written shard
     monkeypatch.setattr(generate_module, "run_job", real_run_job)
     manifest = generate(interrupted, SMALL, workers=1, progress=False)
