@@ -175,7 +175,7 @@ class SafetyLayer:
             refinement = self.refiner.refine(one, ego, clearance, ctx, road, near)
             why = refinement.failure
             if refinement.ok:
-                why = self.verifier.problem(refinement.plan, world.tracks, road, clearance, ctx)
+                why = self.verifier.problem(refinement.plan, world.tracks, road, clearance, ctx, ego.accel)
             self._attempt_s.append(time.perf_counter() - attempt_start)
             expected = max(expected, self._attempt_s[-1])
             if why is None:

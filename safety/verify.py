@@ -24,9 +24,10 @@ class Verifier:
         self.vehicle, self.config, self.screen_box = vehicle, config, screen_box
 
     def problem(self, plan: RefinedPlan, tracks: AgentTracks, road: RoadCheck, candidate_clearance: float,
-                ctx: TickContext) -> str | None:
+                ctx: TickContext, measured_accel: float = 0.0) -> str | None:
         """None when the refined plan is safe and within every limit, else the first reason it is not.
-        tracks: the agents at the plan's times (the whole hand-off)."""
+        tracks: the agents at the plan's times (the whole hand-off); measured_accel: the acceleration
+        the car has now [m/s^2], which the plan starts from."""
         mark = time.perf_counter()
         cfg, veh = self.config, self.vehicle
         try:
@@ -52,13 +53,15 @@ class Verifier:
             planned = dense.take_samples(k)
             if np.isfinite(road.first_exit(planned)[0]):
                 return "refined_leaves_road"
-            return limit_violation(plan, veh, cfg.dt)
+            return limit_violation(plan, veh, cfg.dt, measured_accel)
         finally:
             ctx.stage("verify", mark)
 
 
-def limit_violation(plan: RefinedPlan, vehicle: VehicleParams, dt: float) -> str | None:
-    """'limit:<name>' of the first kinematic limit the plan breaks (beyond LIMIT_TOLERANCE), else None."""
+def limit_violation(plan: RefinedPlan, vehicle: VehicleParams, dt: float, measured_accel: float = 0.0) -> str | None:
+    """'limit:<name>' of the first kinematic limit the plan breaks (beyond LIMIT_TOLERANCE), else None.
+    measured_accel: the acceleration the plan starts from; only beyond the comfort bounds does it
+    widen them, along the way back at the jerk limit."""
     veh, tol = vehicle, LIMIT_TOLERANCE
     v, a, steer = plan.states[:, 3], plan.controls[:, 0], plan.controls[:, 1]
     t = plan.t - plan.t[0]
@@ -66,9 +69,9 @@ def limit_violation(plan: RefinedPlan, vehicle: VehicleParams, dt: float) -> str
     checks = {
         "speed": (v.min() >= -1e-3) and (v.max() <= veh.max_speed * tol),
         # outside the comfort bounds only on the way back from a measured acceleration beyond them
-        # (the refinement starts there, at most one jerk step from the first control), at the jerk limit
-        "accel": bool(np.all(a <= np.maximum(veh.max_accel, a[0] + veh.max_jerk * (dt - t)) * tol)
-                      and np.all(a >= np.minimum(-veh.max_brake, a[0] - veh.max_jerk * (dt - t)) * tol)),
+        # (the refinement starts there: its first control is one step of the jerk limit from it)
+        "accel": bool(np.all(a <= np.maximum(veh.max_accel, measured_accel - veh.max_jerk * (t + dt)) * tol)
+                      and np.all(a >= np.minimum(-veh.max_brake, measured_accel + veh.max_jerk * (t + dt)) * tol)),
         "jerk": np.abs(np.diff(a)).max(initial=0.0) / dt <= veh.max_jerk * tol,
         "steering": np.abs(steer).max() <= veh.max_steer * tol,
         "steering_rate": np.abs(np.diff(steer)).max(initial=0.0) / dt <= veh.max_steer_rate * tol,
