@@ -3,6 +3,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
+ROAD_RULES = ("footprint", "centre")  # SafetyConfig.road_check; road.py implements each
+
+
 @dataclass(frozen=True)
 class ScoreWeights:
     """Soft-score weights (PDM-Closed's 5 progress : 5 TTC : 2 comfort, plus the planner's own belief).
@@ -68,8 +71,8 @@ class SafetyConfig:
             raise ValueError("SafetyConfig.dt, handoff_dt and horizon_s must be > 0")
         if self.handoff_horizon_s < self.horizon_s:
             raise ValueError("SafetyConfig.handoff_horizon_s must be >= horizon_s")
-        if self.road_check not in ("footprint", "centre"):
-            raise ValueError(f"SafetyConfig.road_check must be 'footprint' or 'centre', got {self.road_check!r}")
+        if self.road_check not in ROAD_RULES:
+            raise ValueError(f"SafetyConfig.road_check must be one of {ROAD_RULES}, got {self.road_check!r}")
         if self.max_plan_reuse_s > self.handoff_horizon_s - self.horizon_s:
             raise ValueError("SafetyConfig.max_plan_reuse_s must leave a whole horizon_s of the reused plan: "
                              "keep it <= handoff_horizon_s - horizon_s")

@@ -51,6 +51,15 @@ def box_corners(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.n
     return np.stack([xy[..., :1] + c * local_x - s * local_y, xy[..., 1:2] + s * local_x + c * local_y], axis=-1)
 
 
+def even_parts(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Spans cut into counts[i] equal parts each: (owner (P,), start (P,), end (P,)), the span each
+    part belongs to and where the part starts and ends, as fractions of its span."""
+    counts = np.asarray(counts, int)
+    owner = np.repeat(np.arange(len(counts)), counts)
+    index = np.arange(len(owner)) - np.repeat(np.cumsum(counts) - counts, counts)
+    return owner, index / counts[owner], (index + 1) / counts[owner]
+
+
 def box_separation(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b) -> np.ndarray:
     """The separating-axis gap [m] of pairs of oriented boxes (broadcast over leading dimensions):
     the largest, over the four box axes, of the gap between the boxes' projections. Positive only

@@ -4,7 +4,8 @@ car can drive and comes with its controls (acceleration, steering angle).
     state (x, y, yaw, v), control (a, delta), Euler steps of dt:
       x' = v cos yaw, y' = v sin yaw, yaw' = v tan(delta) / wheelbase, v' = a
     minimise  sum w_pos |p - r|^2 + w_v (v - v_r)^2 + w_a a^2 + w_d delta^2 + w_da da^2 + w_dd ddelta^2
-    subject to a in [-brake, accel] (or on the way back there at the jerk limit), |delta| <= max_steer, |ddelta| <= steer_rate dt, |da| <= jerk dt,
+    subject to a in [-brake, accel] (or on the way back there at the jerk limit), |delta| <= max_steer,
+               |ddelta| <= steer_rate dt, |da| <= jerk dt,
                0 <= v <= max_speed, |v^2 tan(delta) / wheelbase| <= max_lateral_accel
 The problem is built once per horizon as a casadi Function (SQP with the qrqp QP solver on an
 expanded graph, ~3 ms warm). Every solve starts from its own reference, never from an earlier tick's

@@ -17,10 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from cogad.safety.config import ROAD_RULES
 from cogad.safety.densify import DenseTrajectories
+from cogad.safety.geometry import even_parts
 from cogad.safety.types import RoadBoundaries
 
-ROAD_RULES = ("footprint", "centre")
 SPACING_M = 0.25
 NEIGHBOURS = 16
 
@@ -66,9 +67,8 @@ def _resampled(boundaries: RoadBoundaries | None) -> tuple[np.ndarray, np.ndarra
     if len(start) == 0:
         return np.zeros((0, 2)), np.zeros(0, int)
     counts = np.maximum(np.ceil(np.linalg.norm(vector, axis=-1) / SPACING_M).astype(int), 1)
-    segment = np.repeat(np.arange(len(counts)), counts)
-    offset = np.arange(len(segment)) - np.repeat(np.cumsum(counts) - counts, counts)
-    points = start[segment] + vector[segment] * (offset / counts[segment])[:, None]
+    segment, fraction, _ = even_parts(counts)
+    points = start[segment] + vector[segment] * fraction[:, None]
     # every run's tail goes right after the run's last piece, so that each point that is not a
     # tail starts a segment to the next point
     ends_run = (np.cumsum(counts) - 1)[run_end]
@@ -78,13 +78,15 @@ def _resampled(boundaries: RoadBoundaries | None) -> tuple[np.ndarray, np.ndarra
     return everything, np.flatnonzero(~is_tail)
 
 
-def first_boundary_crossing(ego: DenseTrajectories, points: np.ndarray, length: float, width: float) -> np.ndarray:
-    """(N,) time [s] of the first step whose ego box holds a boundary point (inf if none)."""
+def first_boundary_crossing(ego: DenseTrajectories, points: np.ndarray, length: float, width: float,
+                            tree: cKDTree | None = None) -> np.ndarray:
+    """(N,) time [s] of the first step whose ego box holds a boundary point (inf if none). tree: a
+    k-d tree of the points, when one is at hand."""
     n, s1 = ego.xy.shape[:2]
     first = np.full(n, np.inf)
     if len(points) == 0 or n == 0:
         return first
-    tree = cKDTree(points)
+    tree = cKDTree(points) if tree is None else tree
     centres = ego.xy[:, 1:].reshape(-1, 2)
     yaw = ego.yaw[:, 1:].reshape(-1)
     k = min(NEIGHBOURS, len(points))
@@ -103,7 +105,6 @@ def first_boundary_crossing(ego: DenseTrajectories, points: np.ndarray, length: 
     rows = hit.any(1)
     first[rows] = (hit[rows].argmax(1) + 1) * dt
     return first
-
 
 
 CENTRE_PIECE_M = 0.5  # the centre path is cut into pieces this long, so that each looks only nearby
@@ -135,13 +136,10 @@ def first_centre_crossing(ego: DenseTrajectories, segments: np.ndarray, tree: cK
     live = np.flatnonzero(nearest <= 0.5 * length + seg_half + 1e-6)
     if len(live) == 0:
         return first
-    counts = np.maximum(np.ceil(length[live] / CENTRE_PIECE_M).astype(int), 1)
-    step = np.repeat(live, counts)
-    start, end = start[live], end[live]
-    local = np.repeat(np.arange(len(live)), counts)
-    part = np.arange(len(step)) - np.repeat(np.cumsum(counts) - counts, counts)
-    a = start[local] + (end - start)[local] * (part / counts[local])[:, None]
-    b = start[local] + (end - start)[local] * ((part + 1) / counts[local])[:, None]
+    local, lo, hi = even_parts(np.maximum(np.ceil(length[live] / CENTRE_PIECE_M).astype(int), 1))
+    step = live[local]
+    start, vector = start[step], (end - start)[step]
+    a, b = start + vector * lo[:, None], start + vector * hi[:, None]
     reach = 0.5 * float(np.linalg.norm(b - a, axis=-1).max()) + seg_half + 1e-6
     # most pieces have no segment that near: one nearest-neighbour pass finds the others
     middle = 0.5 * (a + b)
@@ -157,11 +155,9 @@ def first_centre_crossing(ego: DenseTrajectories, segments: np.ndarray, tree: cK
     i, j = close[rows], index[rows, cols]
     crowded = close[found[:, -1]] if k == NEAREST_SEGMENTS else np.zeros(0, int)
     if len(crowded):  # more segments that near than the k looked up: every one of them
-        more = tree.query_ball_point(0.5 * (a[crowded] + b[crowded]), reach)
+        more = tree.query_ball_point(middle[crowded], reach)
         extra = np.repeat(crowded, [len(m) for m in more])
         i, j = np.r_[i, extra], np.r_[j, np.fromiter((x for m in more for x in m), int, len(extra))]
-    if len(i) == 0:
-        return first
 
     def cross(u, v):
         return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
@@ -205,7 +201,7 @@ class RoadCheck:
         """(N,) time [s] of the first step at which each trajectory leaves the road (inf if none)."""
         if self.rule == "centre":
             return first_centre_crossing(ego, self.segments, self.segment_tree)
-        return first_boundary_crossing(ego, self.points, self.length, self.width)
+        return first_boundary_crossing(ego, self.points, self.length, self.width, self.point_tree)
 
     def room(self, xy: np.ndarray) -> np.ndarray:
         """(S,) how far [m] each position xy (S, 2) may move sideways before the rule's checked

@@ -33,7 +33,7 @@ import fcl
 import numpy as np
 
 from cogad.safety.densify import DenseTrajectories
-from cogad.safety.geometry import separation_of_offset, box_corners, boxes_may_touch
+from cogad.safety.geometry import box_corners, boxes_may_touch, even_parts, separation_of_offset
 from cogad.safety.types import BoxColumn, PredictedAgents
 
 BOX_HEIGHT = 1.0
@@ -307,10 +307,7 @@ def _parts(ci, ti, ki, ego: DenseTrajectories, tracks: AgentTracks, ego_r: float
     (pair index, part start and end as fractions of the interval)."""
     turn = np.maximum(ego_r * np.abs(ego.yaw[ci, ki + 1] - ego.yaw[ci, ki]),
                       agent_r[ti] * np.abs(tracks.yaw[ti, ki + 1] - tracks.yaw[ti, ki])) / 2
-    count = np.maximum(np.ceil(turn / ROTATION_TOLERANCE_M), 1).astype(int)
-    pair = np.repeat(np.arange(len(ci)), count)
-    index = np.arange(len(pair)) - np.repeat(np.cumsum(count) - count, count)
-    return pair, index / count[pair], (index + 1) / count[pair]
+    return even_parts(np.maximum(np.ceil(turn / ROTATION_TOLERANCE_M), 1).astype(int))
 
 
 def _turn_growth(length, width, yaw0, yaw1):
@@ -432,7 +429,8 @@ def step_clearance(one: DenseTrajectories, tracks: AgentTracks, ego_length: floa
     if tracks.count == 0 or steps < 1:
         return np.full(max(steps, 0), np.inf)
     k = np.arange(1, steps + 1)
-    # the exact distance only for the tracks whose circles come within `within` of the trajectory's
+    # the exact distance only for the tracks whose circumscribed circles come within `within` of the
+    # trajectory's at some sample
     centre_gap = (np.linalg.norm(tracks.xy[:, k] - one.xy[0, k][None], axis=-1)
                   - 0.5 * np.hypot(ego_length, ego_width) - 0.5 * np.hypot(tracks.length, tracks.width)[:, None])
     near = np.flatnonzero(centre_gap.min(axis=1) < within)

@@ -59,6 +59,12 @@ def save_checkpoint(folder: str | Path, model: CogAD, meta: dict | None = None, 
 
 def read_config(folder: str | Path) -> tuple[ModelConfig, dict]:
     """(ModelConfig, meta) of a checkpoint folder."""
+    config, values = _read_config_file(folder)
+    return config, values.get("meta", {})
+
+
+def _read_config_file(folder: str | Path) -> tuple[ModelConfig, dict]:
+    """(ModelConfig, every field of config.json), each problem named."""
     path = Path(folder) / CONFIG
     if not path.exists():
         raise CheckpointError(f"{folder} is not a checkpoint: {CONFIG} is missing (expected {WEIGHTS} and {CONFIG})")
@@ -69,7 +75,7 @@ def read_config(folder: str | Path) -> tuple[ModelConfig, dict]:
     if values.get("format") != FORMAT:
         raise CheckpointError(f"{path} has format {values.get('format')!r}, this code reads format {FORMAT}")
     try:
-        return ModelConfig.from_json(values["model"]), values.get("meta", {})
+        return ModelConfig.from_json(values["model"]), values
     except (ConfigError, KeyError, TypeError) as exc:
         raise CheckpointError(f"{path}: bad model config ({exc})") from None
 
@@ -83,11 +89,11 @@ def load_weights(folder: str | Path, model: CogAD) -> None:
     """Load a checkpoint's weights into model, strictly; a mismatch names the config fields and the
     tensors that differ."""
     folder = Path(folder)
-    saved_config, _ = read_config(folder)
+    saved_config, values = _read_config_file(folder)
     weights = folder / WEIGHTS
     if not weights.exists():
         raise CheckpointError(f"{folder}: {WEIGHTS} is missing")
-    expected = json.loads((folder / CONFIG).read_text()).get("weights_sha256")
+    expected = values.get("weights_sha256")
     if expected is not None and weights_digest(weights) != expected:
         raise CheckpointError(f"{weights} does not match the sha256 its {CONFIG} records: the file is damaged or was "
                               f"replaced; copy the checkpoint folder again")

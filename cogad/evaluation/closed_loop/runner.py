@@ -7,7 +7,6 @@ other planners' route completion is measured against.
 from __future__ import annotations
 
 import functools
-import hashlib
 import json
 import multiprocessing as mp
 import os
@@ -25,6 +24,7 @@ from cogad.safety.types import BoxColumn
 from cogad.stack.planner import STACK_VEHICLE
 from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE, HighwayEnvSimulator, Observation
 from cogad.dataset.shards import write_json_atomic
+from cogad.model.checkpoint import WEIGHTS, weights_digest
 
 SCHEMA = "cogad.closed_loop/1"
 
@@ -184,8 +184,8 @@ def episode_settings(spec: "EpisodeSpec") -> dict:
     episode is reused only when these are the request's."""
     from cogad import __version__
 
-    weights = Path(spec.checkpoint) / "model.safetensors"
-    digest = hashlib.sha256(weights.read_bytes()).hexdigest() if _uses_network(spec.planner) and weights.is_file() else ""
+    weights = Path(spec.checkpoint) / WEIGHTS
+    digest = weights_digest(weights) if _uses_network(spec.planner) and weights.is_file() else ""
     return {"episode": _comparable_episode(asdict(spec)), "checkpoint_sha256": digest, "vehicle": asdict(STACK_VEHICLE),
             "code_version": f"{__version__}/{SCHEMA}/{_code_digest()}"}
 
