@@ -1,11 +1,14 @@
 """Network speed on this machine: forward latency at batch 1 (median, p99) of the `small` and `paper`
 presets, their parameter counts, and training throughput (samples per second of forward, losses,
-backward and optimiser step) on random well-formed batches."""
+backward and optimiser step) on random well-formed batches. The two variants the stack ships are
+also exported to ONNX and timed in onnxruntime in the same run, beside torch."""
 from __future__ import annotations
 
 import os
 import platform
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -14,7 +17,9 @@ from cogad.model.config import preset
 from cogad.sim.raster import bev_preset
 from cogad.dataset.loader import DrivingBatch
 from cogad.model.losses import compute_losses
-from cogad.model.network import CogAD
+from cogad.model.backends import Network, network_device, resolve_device
+from cogad.model.network import CogAD, ego_motion_of
+from cogad.model.onnx import OnnxNetwork, export_model
 from cogad.training.trainer import TrainConfig, _param_groups
 
 
@@ -39,24 +44,34 @@ def _batch(config, batch: int, seed: int = 0) -> DrivingBatch:
         scene=torch.zeros(batch, dtype=torch.long), seed=torch.zeros(batch, dtype=torch.long), time_s=torch.zeros(batch))
 
 
-def _latency(model: CogAD, repeats: int) -> dict:
-    batch = _batch(model.config, 1)
-    model.eval()
+def _latency(network: Network, repeats: int) -> dict:
+    """Forward at batch 1, on the network's device, with the output back on the CPU (where the
+    safety layer reads it), as the stack calls it."""
+    device = network_device(network)
+    batch = _batch(network.config, 1).to(device)
+    inputs = (batch.raster, batch.command, ego_motion_of(network.config, batch))
     with torch.inference_mode():
         for _ in range(3):
-            model.run(batch)
+            network(*inputs).to("cpu")
         times = []
         for _ in range(repeats):
             start = time.perf_counter()
-            model.run(batch)
+            network(*inputs).to("cpu")
             times.append(time.perf_counter() - start)
     a = np.asarray(times) * 1e3
     return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)), "n": repeats}
 
 
+def _onnx_latency(model: CogAD, repeats: int, device: torch.device) -> dict:
+    """The same network exported (cogad.model.onnx) and run by onnxruntime."""
+    with tempfile.TemporaryDirectory() as folder:
+        path = export_model(model, Path(folder) / "network.onnx")
+        return _latency(OnnxNetwork(path, device=device.type, threads=torch.get_num_threads()), repeats)
+
+
 def _train_rate(model: CogAD, batch_size: int, steps: int) -> float:
     model.train()
-    batch = _batch(model.config, batch_size)
+    batch = _batch(model.config, batch_size).to(next(model.parameters()).device)
     opt = torch.optim.AdamW(_param_groups(model, TrainConfig()))
     for k in range(steps + 1):
         if k == 1:
@@ -69,29 +84,45 @@ def _train_rate(model: CogAD, batch_size: int, steps: int) -> float:
 
 
 def _variants(repeats: int):
-    """(name, config, latency repeats, training batch): the presets on the default BEV, the ego-motion
-    option, and the small preset on the paper's BEV (what the larger raster costs)."""
+    """(name, config, latency repeats, training batch, also through onnxruntime): the presets on the
+    default BEV, the ego-motion option, and the small preset on the paper's BEV (what the larger
+    raster costs). The two networks the stack ships are also timed as ONNX exports."""
     paper_bev = bev_preset("paper")
-    return (("small", preset("small"), repeats, 32),
-            ("small + ego motion", preset("small", ego_motion_input=True), repeats, 32),
-            ("small, paper BEV", preset("small").for_bev(paper_bev), repeats, 32),
-            ("paper", preset("paper"), max(repeats // 10, 5), 2))
+    return (("small", preset("small"), repeats, 32, True),
+            ("small + ego motion", preset("small", ego_motion_input=True), repeats, 32, True),
+            ("small, paper BEV", preset("small").for_bev(paper_bev), repeats, 32, False),
+            ("paper", preset("paper"), max(repeats // 10, 5), 2, False))
 
 
-def run(repeats: int = 100, train_steps: int = 5, markdown: str | None = None) -> dict:
+def run(repeats: int = 100, train_steps: int = 5, markdown: str | None = None, device: str = "auto") -> dict:
+    """Every variant's forward latency in torch (and, for the shipped presets, in onnxruntime, in the
+    same run) and its training throughput, on `device`."""
+    import onnxruntime
+
     torch.manual_seed(0)
+    dev = resolve_device(device)
     figures = {}
-    for name, config, latency_repeats, train_batch in _variants(repeats):
-        model = CogAD(config)
-        figures[name] = {"parameters": model.num_parameters(), "latency": _latency(model, latency_repeats),
-                         "train_batch": train_batch, "train_samples_per_s": _train_rate(model, train_batch, train_steps)}
-    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} " \
-              f"({torch.get_num_threads()} threads), Python {platform.python_version()}"
-    lines = [f"machine: {machine}", "", "| preset | parameters | forward batch 1 median | p99 | training samples/s (batch) |",
-             "|---|---|---|---|---|"]
+    for name, config, latency_repeats, train_batch, onnx in _variants(repeats):
+        model = CogAD(config).eval()
+        figures[name] = {"parameters": model.num_parameters()}
+        if onnx:  # exported from the CPU copy, before the module moves to the device
+            figures[name]["onnxruntime_latency"] = _onnx_latency(model, latency_repeats, dev)
+        model.to(dev)
+        figures[name].update(latency=_latency(model, latency_repeats), train_batch=train_batch,
+                             train_samples_per_s=_train_rate(model, train_batch, train_steps))
+    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, device {dev}, torch " \
+              f"{torch.__version__} ({torch.get_num_threads()} threads), onnxruntime {onnxruntime.__version__}, " \
+              f"Python {platform.python_version()}"
+    lines = [f"machine: {machine}", "",
+             "| preset | parameters | torch forward batch 1 median | p99 | onnxruntime median | p99 | "
+             "onnxruntime / torch (median) | training samples/s (batch) |",
+             "|---|---|---|---|---|---|---|---|"]
     for name, f in figures.items():
-        lines.append(f"| {name} | {f['parameters']:,} | {f['latency']['median_ms']:.1f} ms | {f['latency']['p99_ms']:.1f} ms | "
-                     f"{f['train_samples_per_s']:.1f} ({f['train_batch']}) |")
+        torch_ms, ort = f["latency"], f.get("onnxruntime_latency")
+        ort_cells = (f"{ort['median_ms']:.1f} ms | {ort['p99_ms']:.1f} ms | {ort['median_ms'] / torch_ms['median_ms']:.2f}x"
+                     if ort else "- | - | -")
+        lines.append(f"| {name} | {f['parameters']:,} | {torch_ms['median_ms']:.1f} ms | {torch_ms['p99_ms']:.1f} ms | "
+                     f"{ort_cells} | {f['train_samples_per_s']:.1f} ({f['train_batch']}) |")
     lines.append(f"\ntarget: small forward < 30 ms -> {'met' if figures['small']['latency']['median_ms'] < 30 else 'missed'}")
     text = "\n".join(lines)
     print(text)

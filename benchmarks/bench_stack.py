@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from cogad.evaluation.closed_loop.runner import EpisodeSpec, run_episode
+from cogad.model.backends import is_onnx, resolve_device
 
 TARGET_P99_MS = 100.0
 PLANNERS = ("cogad-safe", "cogad-raw", "constant-velocity")
@@ -31,14 +32,16 @@ def _stats(values) -> dict:
 
 
 def run(checkpoint: str, scenes=("highway", "merge", "intersection"), seed: int = 2_000_000, max_ticks: int = 150,
-        time_budget_s: float = 0.07, markdown: str | None = None) -> dict:
+        time_budget_s: float = 0.07, markdown: str | None = None, device: str = "auto") -> dict:
+    """checkpoint: a checkpoint folder or an .onnx export (its network then runs in onnxruntime)."""
     figures: dict = {}
+    dev = str(resolve_device(device))
     for name in PLANNERS:
         timings: dict[str, list[float]] = {}
         statuses: dict[str, int] = {}
         for scene in scenes:
             # the closed-loop evaluation's own episode loop, planner and controller, cut at max_ticks
-            spec = EpisodeSpec(name, scene, seed, str(checkpoint), time_budget_s=time_budget_s)
+            spec = EpisodeSpec(name, scene, seed, str(checkpoint), time_budget_s=time_budget_s, device=dev)
             for status, count in run_episode(spec, max_ticks=max_ticks, tick_timings=timings)["statuses"].items():
                 statuses[status] = statuses.get(status, 0) + count
         simulator = {SIMULATOR_PARTS[k]: timings.pop(k) for k in SIMULATOR_PARTS}
@@ -50,7 +53,8 @@ def run(checkpoint: str, scenes=("highway", "merge", "intersection"), seed: int 
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} " \
               f"({torch.get_num_threads()} threads), Python {platform.python_version()}"
     safe = figures["cogad-safe"]
-    lines = [f"machine: {machine}", f"scenes {', '.join(scenes)}, seed {seed}, up to {max_ticks} ticks each; "
+    lines = [f"machine: {machine}", f"network {checkpoint} on {dev}" + (" (onnxruntime)" if is_onnx(checkpoint) else ""),
+             f"scenes {', '.join(scenes)}, seed {seed}, up to {max_ticks} ticks each; "
              f"safety budget {1e3 * time_budget_s:.0f} ms", "",
              "| stage | cogad-safe median ms | p99 ms | ticks that ran it | cogad-raw median | p99 | constant velocity median | p99 |",
              "|---|---|---|---|---|---|---|---|"]

@@ -17,6 +17,23 @@ import torch
 from torch import nn
 
 
+def anchor_distances(anchors: torch.Tensor, futures: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean squared distance (B, K) [m^2] of futures (B, T, 2) to every anchor of anchors (K, T, 2),
+    over the valid steps of mask (B, T)."""
+    sq = (futures[:, None] - anchors[None]).pow(2).sum(-1)  # (B, K, T)
+    if mask is None:
+        return sq.mean(-1)
+    m = mask[:, None].to(sq.dtype)
+    return (sq * m).sum(-1) / m.sum(-1).clamp(min=1.0)
+
+
+def nearest_anchor(anchors: torch.Tensor, futures: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    """Index (B,) of the anchor nearest each future: the intent label. Takes the anchors as a tensor,
+    so that it serves an exported network's output (PlanOutput.anchors) as well as the module."""
+    with torch.no_grad():
+        return anchor_distances(anchors, futures, mask).argmin(dim=1)
+
+
 class OnlineKMeansAnchors(nn.Module):
     """num_anchors anchors of shape (steps, 2) [m], ego frame.
 
@@ -43,17 +60,11 @@ class OnlineKMeansAnchors(nn.Module):
 
     def distances(self, futures: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Mean squared distance (B, K) [m^2] of futures (B, T, 2) to every anchor, over valid steps."""
-        diff = futures[:, None] - self.anchors[None]  # (B, K, T, 2)
-        sq = diff.pow(2).sum(-1)
-        if mask is None:
-            return sq.mean(-1)
-        m = mask[:, None].to(sq.dtype)
-        return (sq * m).sum(-1) / m.sum(-1).clamp(min=1.0)
+        return anchor_distances(self.anchors, futures, mask)
 
     def assign(self, futures: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Index (B,) of the nearest anchor: the intent label."""
-        with torch.no_grad():
-            return self.distances(futures, mask).argmin(dim=1)
+        return nearest_anchor(self.anchors, futures, mask)
 
     def kmeans_loss(self, futures: torch.Tensor, mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """(L_k-means, labels). Also updates the usage EMA when training."""

@@ -29,6 +29,7 @@ class EgoMotionEncoder(nn.Module):
         if motion.ndim != 2 or motion.shape[1] != len(EGO_MOTION_SIGNALS):
             raise ValueError(f"ego motion must be (B, {len(EGO_MOTION_SIGNALS)}) {EGO_MOTION_SIGNALS}, "
                              f"got {tuple(motion.shape)}")
-        if not torch.isfinite(motion).all():
+        # a value-dependent check has no place in a traced graph (ONNX export); eager calls keep it
+        if not torch.compiler.is_compiling() and not torch.isfinite(motion).all():
             raise ValueError("ego motion holds non-finite values")
         return bev + self.mlp(motion.to(bev.dtype) / self.scale)[:, :, None, None]

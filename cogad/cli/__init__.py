@@ -9,13 +9,13 @@ import sys
 import traceback
 
 from cogad import __version__
-from cogad.cli import bench, data, demo, evaluate, plan, report, train
+from cogad.cli import bench, data, demo, evaluate, export, plan, report, train
 from cogad.cli.common import DEFAULT_CHECKPOINT, EXIT_DATA, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, HELP_FORMAT, UsageError
 
 __all__ = ["DEFAULT_CHECKPOINT", "EXIT_DATA", "EXIT_INTERNAL", "EXIT_OK", "EXIT_USAGE", "UsageError", "build_parser",
            "main"]
 
-COMMAND_GROUPS = (data, bench, train, evaluate, plan, report, demo)
+COMMAND_GROUPS = (data, bench, train, evaluate, plan, export, report, demo)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,28 +1,28 @@
 """`cogad bench`: speed and memory measurements (cogad.benchmarks), each beside its reference."""
 from __future__ import annotations
 
-from cogad.cli.common import (DEFAULT_CHECKPOINT, UsageError, EXIT_OK, add_command, non_negative_float, positive_int,
-                              scene_list)
+from cogad.cli.common import (DEVICE_HELP, EXIT_OK, UsageError, add_command, add_network_arguments, non_negative_float,
+                              output_file, positive_int, scene_list)
 
 
 def run_data(args) -> int:
     from cogad.benchmarks.bench_data import run
 
-    run(episodes=args.episodes, workers=args.workers, markdown=args.markdown)
+    run(episodes=args.episodes, workers=args.workers, markdown=args.out)
     return EXIT_OK
 
 
 def run_safety(args) -> int:
     from cogad.benchmarks.bench_safety import run
 
-    run(repeats=args.repeats, memory_cycles=args.memory_cycles, naive=not args.no_naive, markdown=args.markdown)
+    run(repeats=args.repeats, memory_cycles=args.memory_cycles, naive=not args.no_naive, markdown=args.out)
     return EXIT_OK
 
 
 def run_model(args) -> int:
     from cogad.benchmarks.bench_model import run
 
-    run(repeats=args.repeats, markdown=args.markdown)
+    run(repeats=args.repeats, markdown=args.out, device=args.device)
     return EXIT_OK
 
 
@@ -34,33 +34,38 @@ def run_stack(args) -> int:
         raise UsageError(f"--seed {args.seed} is not a test seed: benchmark on seeds from {SPLIT_SEED_BASE['test']}, "
                          "which no checkpoint was trained or validated on")
 
-    run(args.checkpoint, args.scenes, args.seed, args.max_ticks, args.time_budget, markdown=args.markdown)
+    run(args.checkpoint, args.scenes, args.seed, args.max_ticks, args.time_budget, markdown=args.out, device=args.device)
     return EXIT_OK
 
 
 def add_arguments(subparsers) -> None:
     bench = add_command(subparsers, "bench", "benchmarks").add_subparsers(dest="bench_command", required=True)
     markdown = "also write the table to this Markdown file"
+
+    def add_out(parser):
+        parser.add_argument("--out", type=output_file, default=None, help=markdown)
     bdata = add_command(bench, "data", "data generation speed per worker")
     bdata.add_argument("--episodes", type=positive_int, default=3, help="episodes per scene measured")
     bdata.add_argument("--workers", type=positive_int, default=2, help="workers assumed for the 20k-sample estimate")
-    bdata.add_argument("--markdown", default=None, help=markdown)
+    add_out(bdata)
     bdata.set_defaults(func=run_data)
 
     bsafe = add_command(bench, "safety", "safety layer: screening vs a plain FCL loop, pipeline, OSQP, MPC, memory")
     bsafe.add_argument("--repeats", type=positive_int, default=200, help="timed repetitions of each measurement")
     bsafe.add_argument("--memory-cycles", type=positive_int, default=10_000, help="pipeline calls of the memory check")
     bsafe.add_argument("--no-naive", action="store_true", help="skip the plain FCL loop reference (about 2 min: every pair at 0.02 s)")
-    bsafe.add_argument("--markdown", default=None, help=markdown)
+    add_out(bsafe)
     bsafe.set_defaults(func=run_safety)
 
-    bmodel = add_command(bench, "model", "network forward latency, parameters and training throughput")
+    bmodel = add_command(bench, "model", "network forward latency (torch and onnxruntime), parameters and training "
+                                         "throughput")
     bmodel.add_argument("--repeats", type=positive_int, default=100, help="timed forward passes")
-    bmodel.add_argument("--markdown", default=None, help=markdown)
+    bmodel.add_argument("--device", default="auto", help=DEVICE_HELP)
+    add_out(bmodel)
     bmodel.set_defaults(func=run_model)
 
     bstack = add_command(bench, "stack", "closed-loop tick latency: network, each safety stage, controller (median, p99)")
-    bstack.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT), help="checkpoint folder")
+    add_network_arguments(bstack)
     bstack.add_argument("--scenes", type=scene_list, default="highway,merge,intersection",
                         help="comma-separated scene names")
     bstack.add_argument("--seed", type=int, default=2_000_000, help="a test seed (>= 2000000)")
@@ -68,5 +73,5 @@ def add_arguments(subparsers) -> None:
     bstack.add_argument("--time-budget", type=non_negative_float, default=0.07,
                         help="safety layer budget per tick [s]: the 100 ms tick less the network's ~20 ms p99 and a "
                              "margin")
-    bstack.add_argument("--markdown", default=None, help=markdown)
+    add_out(bstack)
     bstack.set_defaults(func=run_stack)

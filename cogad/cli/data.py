@@ -2,11 +2,10 @@
 from __future__ import annotations
 
 import argparse
-
-import json
 from pathlib import Path
 
-from cogad.cli.common import EXIT_OK, UsageError, add_command, all_scenes, non_negative_int, positive_int, scene_list
+from cogad.cli.common import (ALLOW_INCOMPLETE_HELP, EXIT_OK, UsageError, add_command, all_scenes, non_negative_int,
+                              output_file, output_folder, positive_int, scene_list)
 from cogad.sim.raster import BEV_PRESETS
 
 
@@ -57,12 +56,12 @@ def split_seed_ranges(args) -> dict[str, tuple[int, int]]:
 
 
 def dataset_stats(dataset: str | Path, split: str | None = None, verify: bool = False,
-                  json_out: str | Path | None = None) -> dict:
-    """Prints the statistics of each split (or one); also writes them to json_out when given."""
-    from cogad.dataset.shards import ShardReader, load_manifest
+                  out: str | Path | None = None, allow_incomplete: bool = False) -> dict:
+    """Prints the statistics of each split (or one); also writes them to the JSON file `out` when given."""
+    from cogad.dataset.shards import ShardReader, check_readable, write_json_atomic
     from cogad.dataset.stats import format_stats, split_stats
 
-    manifest = load_manifest(Path(dataset))
+    manifest = check_readable(Path(dataset), (split,) if split else None, allow_incomplete)
     splits = [split] if split else list(manifest["splits"])
     report = {}
     for name in splits:
@@ -70,19 +69,18 @@ def dataset_stats(dataset: str | Path, split: str | None = None, verify: bool = 
         report[name] = split_stats(reader)
         print(format_stats(name, report[name]))
         if verify:  # a damaged file raises on reading: reaching here means every checksum matched
-            print(f"{name}: every shard's checksum verified ({len(reader)} samples)")
-    if json_out:
-        Path(json_out).write_text(json.dumps(report, indent=2) + "\n")
+            print(f"{name}: {reader.verified_files} files checked, every sha256 matches ({len(reader)} samples)")
+    if out:
+        write_json_atomic(out, report)
     return report
 
 
-def show_sample(dataset: str | Path, split: str, index: int, out: str | Path) -> Path:
-    from cogad.dataset.shards import ShardReader
+def show_sample(dataset: str | Path, split: str, index: int, out: str | Path, allow_incomplete: bool = False) -> Path:
+    from cogad.dataset.shards import ShardReader, check_readable
     from cogad.figures.sample import render_sample_png
 
+    check_readable(Path(dataset), (split,), allow_incomplete)
     reader = ShardReader(Path(dataset), split)
-    if not len(reader):
-        raise UsageError(f"split {split!r} of {dataset} holds no samples")
     if not 0 <= index < len(reader):
         raise UsageError(f"--index {index} out of range: split {split!r} has {len(reader)} samples (0..{len(reader) - 1})")
     path = render_sample_png(reader[index], reader.bev_spec, Path(out))
@@ -97,7 +95,7 @@ def run_generate(args) -> int:
 
 
 def run_stats(args) -> int:
-    dataset_stats(_dataset_argument(args, "stats"), args.split, args.verify, args.json)
+    dataset_stats(_dataset_argument(args, "stats"), args.split, args.verify, args.out, args.allow_incomplete)
     return EXIT_OK
 
 
@@ -108,7 +106,7 @@ def _dataset_argument(args, command: str) -> str:
 
 
 def run_show(args) -> int:
-    show_sample(_dataset_argument(args, "show"), args.split, args.index, args.out)
+    show_sample(_dataset_argument(args, "show"), args.split, args.index, args.out, args.allow_incomplete)
     return EXIT_OK
 
 
@@ -117,7 +115,7 @@ def add_arguments(subparsers) -> None:
     sub = data.add_subparsers(dest="data_command", required=True)
 
     gen = add_command(sub, "generate", "record expert driving from highway-env into shards (parallel, resumable)")
-    gen.add_argument("--out", required=True, help="dataset folder (created; an existing one is resumed)")
+    gen.add_argument("--out", type=output_folder, required=True, help="dataset folder (created; an existing one is resumed)")
     gen.add_argument("--scenes", type=scene_list, default=",".join(all_scenes()), help="comma-separated scene names")
     gen.add_argument("--train", type=non_negative_int, default=40, help="training episodes per scene (seeds 0..)")
     gen.add_argument("--val", type=non_negative_int, default=4, help="validation episodes per scene (seeds 1000000..)")
@@ -143,7 +141,8 @@ def add_arguments(subparsers) -> None:
     stats.add_argument("--data", default=None, help="dataset folder")
     stats.add_argument("--split", default=None, help="one split (default: every split)")
     stats.add_argument("--verify", action="store_true", help="also check every file's checksum")
-    stats.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    stats.add_argument("--out", type=output_file, default=None, help="also write the figures to this JSON file")
+    stats.add_argument("--allow-incomplete", action="store_true", help=ALLOW_INCOMPLETE_HELP)
     stats.set_defaults(func=run_stats)
 
     show = add_command(sub, "show", "render one sample to a PNG")
@@ -151,5 +150,6 @@ def add_arguments(subparsers) -> None:
     show.add_argument("--data", default=None, help="dataset folder")
     show.add_argument("--split", default="test", help="split to read (test, as everywhere else)")
     show.add_argument("--index", type=int, default=0, help="sample index in the split")
-    show.add_argument("--out", default="sample.png", help="PNG file to write")
+    show.add_argument("--out", type=output_file, default="sample.png", help="PNG file to write")
+    show.add_argument("--allow-incomplete", action="store_true", help=ALLOW_INCOMPLETE_HELP)
     show.set_defaults(func=run_show)

@@ -5,26 +5,30 @@ import argparse
 from dataclasses import asdict
 from pathlib import Path
 
-from cogad.cli.common import (DEFAULT_CHECKPOINT, EXIT_OK, NO_OCCUPANCY_HELP, UsageError, add_command, all_scenes,
-                              inference_modes, non_negative_float, non_negative_int, positive_int, scene_list,
-                              seed_range)
+from cogad.cli.common import (ALLOW_INCOMPLETE_HELP, DEFAULT_CHECKPOINT, EXIT_OK, NO_OCCUPANCY_HELP, UsageError,
+                              add_command, add_inference_mode_argument, add_network_arguments, all_scenes,
+                              non_negative_float, non_negative_int, output_file, output_folder, positive_int,
+                              scene_list, seed_range)
 
 
 def eval_open_loop(data: str | Path, checkpoint: str | Path = DEFAULT_CHECKPOINT, split: str = "test",
-                   mode: str = "deterministic", batch_size: int = 32, max_samples: int = 0, seed: int = 0,
+                   inference_mode: str = "deterministic", batch_size: int = 32, max_samples: int = 0, seed: int = 0,
                    out: str | Path | None = None, refine: bool = True, time_budget: float = 1.0,
-                   sensor_occupancy: bool = True, quiet: bool = False) -> dict:
-    """The open-loop result (also written to `out` when given), its table printed."""
-    from cogad.dataset.shards import write_json_atomic
+                   sensor_occupancy: bool = True, quiet: bool = False, device: str = "auto",
+                   allow_incomplete: bool = False) -> dict:
+    """The open-loop result (also written to `out` when given), its table printed. checkpoint: a
+    checkpoint folder or an .onnx export."""
+    from cogad.dataset.shards import check_readable, write_json_atomic
     from cogad.evaluation.open_loop.evaluator import evaluate, format_table
-    from cogad.model.checkpoint import load_model
+    from cogad.model.backends import load_network
     from cogad.stack.planner import stack_safety_layer
 
-    model, _ = load_model(checkpoint)
+    model = load_network(checkpoint, device)
+    check_readable(Path(data), (split,), allow_incomplete)
     # offline, the budget is generous so that machine load cannot turn refinements into fallbacks;
     # the latencies are reported beside the figures
     safety = stack_safety_layer(time_budget) if refine else None
-    result = evaluate(model, data, split, mode, batch_size, max_samples, seed, progress=not quiet, safety=safety,
+    result = evaluate(model, data, split, inference_mode, batch_size, max_samples, seed, progress=not quiet, safety=safety,
                       sensor_occupancy=sensor_occupancy)
     result["checkpoint"] = str(checkpoint)
     if safety is not None:
@@ -47,9 +51,10 @@ def planner_list(text: str) -> tuple[str, ...]:
 
 def eval_closed_loop(seeds: tuple[int, ...], out: str | Path, scenes: tuple[str, ...] | None = None,
                      planners: tuple[str, ...] | None = None, checkpoint: str | Path = DEFAULT_CHECKPOINT,
-                     mode: str = "deterministic", truth_agents: bool = False, sensor_occupancy: bool = True,
+                     inference_mode: str = "deterministic", truth_agents: bool = False, sensor_occupancy: bool = True,
                      workers: int = 2, record: int = 0, allow_training_seeds: bool = False, time_budget: float = 0.0,
-                     quiet: bool = False, force: bool = False) -> dict:
+                     quiet: bool = False, force: bool = False, device: str = "auto",
+                     log_mcap: str | Path | None = None) -> dict:
     """Every planner on every (scene, seed); the summary (also in out/summary.json), its table printed."""
     from cogad.dataset.generate import SPLIT_SEED_BASE
     from cogad.evaluation.closed_loop.planners import PLANNERS
@@ -59,23 +64,25 @@ def eval_closed_loop(seeds: tuple[int, ...], out: str | Path, scenes: tuple[str,
     if any(SPLIT_SEED_BASE["train"] <= s < train_hi for s in seeds) and not allow_training_seeds:
         raise UsageError(f"seeds below {train_hi} are the data engine's training seeds; evaluate on seeds from "
                          f"{SPLIT_SEED_BASE['test']} (test) or pass --allow-training-seeds to override")
-    summary = run(scenes or all_scenes(), seeds, planners or PLANNERS, checkpoint, out, workers, mode, truth_agents,
-                  record, progress=not quiet, time_budget_s=time_budget, sensor_occupancy=sensor_occupancy, force=force)
+    summary = run(scenes or all_scenes(), seeds, planners or PLANNERS, checkpoint, out, workers, inference_mode,
+                  truth_agents, record, progress=not quiet, time_budget_s=time_budget, sensor_occupancy=sensor_occupancy,
+                  force=force, device=device, log_mcap=log_mcap)
     print(format_summary(summary))
     print(f"wrote {Path(out) / 'summary.json'} and one JSON per episode in {Path(out) / 'episodes'}")
     return summary
 
 
 def run_open_loop(args) -> int:
-    eval_open_loop(args.data, args.checkpoint, args.split, args.mode, args.batch_size, args.max_samples, args.seed,
-                   args.out, not args.no_refine, args.time_budget, not args.no_sensor_occupancy, args.quiet)
+    eval_open_loop(args.data, args.checkpoint, args.split, args.inference_mode, args.batch_size, args.max_samples,
+                   args.seed, args.out, not args.no_refine, args.time_budget, not args.no_sensor_occupancy, args.quiet,
+                   args.device, args.allow_incomplete)
     return EXIT_OK
 
 
 def run_closed_loop(args) -> int:
-    eval_closed_loop(args.seeds, args.out, args.scenes, args.planners, args.checkpoint, args.mode, args.truth_agents,
-                     not args.no_sensor_occupancy, args.workers, args.record, args.allow_training_seeds,
-                     args.time_budget, args.quiet, args.force)
+    eval_closed_loop(args.seeds, args.out, args.scenes, args.planners, args.checkpoint, args.inference_mode,
+                     args.truth_agents, not args.no_sensor_occupancy, args.workers, args.record,
+                     args.allow_training_seeds, args.time_budget, args.quiet, args.force, args.device, args.log_mcap)
     return EXIT_OK
 
 
@@ -84,17 +91,18 @@ def add_arguments(subparsers) -> None:
 
     ev = add_command(subparsers, "eval", "evaluation").add_subparsers(dest="eval_command", required=True)
     ol = add_command(ev, "open-loop", "L2 and collisions (ST-P3 and UniAD protocols), intent accuracy, perception AP")
-    ol.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT), help="checkpoint folder (default: the shipped one)")
+    add_network_arguments(ol)
     ol.add_argument("--data", required=True, help="dataset folder")
     ol.add_argument("--split", default="test", help="split to evaluate")
-    ol.add_argument("--mode", default="deterministic", choices=inference_modes(), help="inference mode")
+    add_inference_mode_argument(ol)
     ol.add_argument("--batch-size", type=positive_int, default=32, help="network batch size")
     ol.add_argument("--max-samples", type=non_negative_int, default=0, help="cap on samples (0: all)")
     ol.add_argument("--seed", type=int, default=0, help="seed of the sampling modes")
-    ol.add_argument("--out", default=None, help="JSON file for the figures")
+    ol.add_argument("--out", type=output_file, default=None, help="JSON file for the figures")
     ol.add_argument("--no-refine", action="store_true", help="skip the safety layer (raw network and baseline only)")
     ol.add_argument("--time-budget", type=non_negative_float, default=1.0, help="safety layer budget per sample [s]")
     ol.add_argument("--no-sensor-occupancy", action="store_true", help=NO_OCCUPANCY_HELP)
+    ol.add_argument("--allow-incomplete", action="store_true", help=ALLOW_INCOMPLETE_HELP)
     ol.add_argument("--quiet", action="store_true", help="no progress bar")
     ol.set_defaults(func=run_open_loop)
 
@@ -102,13 +110,16 @@ def add_arguments(subparsers) -> None:
     cl.add_argument("--scenes", type=scene_list, default=",".join(all_scenes()), help="comma-separated scene names")
     cl.add_argument("--seeds", type=seed_range, default="2000000-2000001", help="e.g. 2000000-2000009 (test range)")
     cl.add_argument("--planners", type=planner_list, default=",".join(PLANNERS), help="comma-separated planner names")
-    cl.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT), help="checkpoint folder of the network planners")
-    cl.add_argument("--mode", default="deterministic", choices=inference_modes(), help="inference mode")
+    add_network_arguments(cl)
+    add_inference_mode_argument(cl)
     cl.add_argument("--truth-agents", action="store_true", help="cogad-safe screens the simulator's agents (diagnosis)")
     cl.add_argument("--no-sensor-occupancy", action="store_true", help=NO_OCCUPANCY_HELP)
     cl.add_argument("--workers", type=positive_int, default=2, help="episode processes")
     cl.add_argument("--record", type=non_negative_int, default=0, help="GIFs of the first N (scene, seed) pairs per planner")
-    cl.add_argument("--out", default="out/closed_loop", help="output folder")
+    cl.add_argument("--out", type=output_folder, default="out/closed_loop", help="output folder")
+    cl.add_argument("--log-mcap", type=output_folder, default=None, metavar="FOLDER",
+                    help="also write each episode's ticks as ROS 2 messages into FOLDER/<planner>_<scene>_<seed>.mcap: "
+                         "the hand-off as autoware_planning_msgs/Trajectory and Foxglove SceneUpdates (map frame)")
     cl.add_argument("--allow-training-seeds", action="store_true", help="allow seeds of the training range")
     cl.add_argument("--time-budget", type=non_negative_float, default=0.0,
                     help="safety layer wall-clock budget per tick [s]; 0: none, so that episodes are "

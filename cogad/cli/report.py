@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cogad.cli.common import EXIT_OK, UsageError, add_command
+from cogad.cli.common import EXIT_OK, UsageError, add_command, output_folder
 
 
 def make_report(out: str | Path, open_loop: str | Path | None = None, closed_loop: str | Path | None = None,
@@ -30,5 +30,5 @@ def add_arguments(subparsers) -> None:
     rp.add_argument("--open-loop", default=None, help="JSON from cogad eval open-loop --out")
     rp.add_argument("--closed-loop", default=None, help="summary.json from cogad eval closed-loop")
     rp.add_argument("--plan", action="append", default=[], help="JSON from cogad plan (its --figure PNG beside it)")
-    rp.add_argument("--out", default="out/report", help="report folder")
+    rp.add_argument("--out", type=output_folder, default="out/report", help="report folder")
     rp.set_defaults(func=run)

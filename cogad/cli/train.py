@@ -4,7 +4,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from cogad.cli.common import EXIT_OK, add_command, non_negative_int, positive_int
+from cogad.cli.common import (ALLOW_INCOMPLETE_HELP, DEVICE_HELP, EXIT_OK, add_command, non_negative_int, output_folder,
+                              positive_int)
 
 ABLATIONS = ("bev_interaction", "instance_interaction", "intent_uncertainty", "trajectory_uncertainty", "bev_adapter",
              "mode_sharing", "bidirectional")
@@ -34,6 +35,7 @@ def model_config(preset: str = "small", model_config_file: str | None = None, ab
 
 
 def run(args) -> int:
+    from cogad.dataset.shards import check_readable
     from cogad.model.config import ConfigError
     from cogad.training.trainer import TrainConfig, train
 
@@ -51,6 +53,7 @@ def run(args) -> int:
                               "--ego-motion and the ablation switches")
     else:
         network_config = model_config(args.preset, args.model_config, ablations, args.ego_motion, args.data)
+    check_readable(Path(args.data), ("train", "val"), args.allow_incomplete)
     metrics = train(Path(args.data), Path(args.out), network_config, config, resume=not args.restart,
                     device=args.device, progress=not args.quiet, init_from=args.init_from)
     if metrics:
@@ -62,7 +65,7 @@ def run(args) -> int:
 def add_arguments(subparsers) -> None:
     tr = add_command(subparsers, "train", "train the CogAD network (resumable; DDP under torchrun)")
     tr.add_argument("--data", required=True, help="dataset folder from `cogad data generate`")
-    tr.add_argument("--out", required=True, help="run folder: last/ (resumable), final/, tensorboard/")
+    tr.add_argument("--out", type=output_folder, required=True, help="run folder: last/ (resumable), final/, tensorboard/")
     tr.add_argument("--preset", choices=PRESETS, default="small", help="model size preset")
     tr.add_argument("--model-config", default=None, help="JSON file of ModelConfig fields (instead of --preset)")
     for name in ABLATIONS:
@@ -84,7 +87,8 @@ def add_arguments(subparsers) -> None:
     tr.add_argument("--save-every", type=positive_int, default=200, help="steps between resumable checkpoints")
     tr.add_argument("--validate-every", type=non_negative_int, default=0,
                     help="also validate every N steps inside an epoch, for a finer learning curve (0: per epoch only)")
-    tr.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
+    tr.add_argument("--device", default="auto", help=DEVICE_HELP)
+    tr.add_argument("--allow-incomplete", action="store_true", help=ALLOW_INCOMPLETE_HELP)
     tr.add_argument("--restart", action="store_true", help="ignore out/last and start afresh")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=run)

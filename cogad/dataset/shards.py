@@ -130,6 +130,27 @@ def load_manifest(root: Path) -> dict:
     return manifest
 
 
+def check_readable(root: Path, splits: tuple[str, ...] | None = None, allow_incomplete: bool = False) -> dict:
+    """The manifest of a dataset a command may read: complete (unless allow_incomplete) and holding
+    samples in each of `splits` (default: in at least one split). Raises DatasetError naming the fix."""
+    root = Path(root)
+    manifest = load_manifest(root)
+    if manifest.get("complete") is False and not allow_incomplete:
+        raise DatasetError(f"{root}: the dataset is incomplete (its generation stopped before every shard was "
+                           f"written); rerun the same `cogad data generate --out {root}` command to finish it, or pass "
+                           f"--allow-incomplete to read what is there")
+    counts = {name: entry["samples"] for name, entry in manifest["splits"].items()}
+    for split in splits or ():
+        if split not in counts:
+            raise DatasetError(f"{root}: no split {split!r}; it has {', '.join(counts) or 'none'}")
+        if counts[split] == 0:
+            raise DatasetError(f"{root}: split {split!r} holds no samples (every episode was kept out, or none was "
+                               f"asked for); generate more episodes for it")
+    if not splits and not any(counts.values()):
+        raise DatasetError(f"{root} holds no samples; generate it with episodes in at least one split")
+    return manifest
+
+
 @dataclass
 class _OpenShard:
     directory: Path
@@ -162,6 +183,7 @@ class ShardReader:
 
     def _open(self) -> None:
         self._shards: list[_OpenShard] = []
+        self.verified_files = 0  # files whose sha256 was checked (with verify)
         for entry in self.manifest["shards"]:
             if entry["split"] != self.split or entry["samples"] == 0:
                 continue
@@ -185,8 +207,10 @@ class ShardReader:
                 raise DatasetError(f"{path}: cannot be read ({exc}); {fix}") from None
             if list(array.shape) != info["shape"] or str(array.dtype) != info["dtype"]:
                 raise DatasetError(f"{path}: shape {array.shape} {array.dtype}, meta says {info['shape']} {info['dtype']}; {fix}")
-            if self.verify and _sha256(path) != info["sha256"]:
-                raise DatasetError(f"{path}: checksum mismatch (corrupted); {fix}")
+            if self.verify:
+                if _sha256(path) != info["sha256"]:
+                    raise DatasetError(f"{path}: checksum mismatch (corrupted); {fix}")
+                self.verified_files += 1
             columns[name] = array
         missing = (set(SAMPLE_FIELDS) - {"raster"} | {RASTER_FILE}) - set(columns)
         if missing:

@@ -10,7 +10,7 @@ trajectory-level planning (paper, Method).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import torch
 from torch import nn
@@ -59,6 +59,14 @@ class PlanOutput:
     def forecast_probs(self) -> torch.Tensor:
         return self.forecast_logits.softmax(-1)
 
+    def to(self, device: torch.device | str) -> "PlanOutput":
+        """Every tensor moved to device (the CPU, where the safety layer reads the output)."""
+        def moved(value):
+            if isinstance(value, torch.Tensor):
+                return value.to(device)
+            return replace(value, **{f.name: getattr(value, f.name).to(device) for f in fields(value)})
+        return replace(self, **{f.name: moved(getattr(self, f.name)) for f in fields(self)})
+
     def select(self, mode: InferenceMode | str = InferenceMode.DETERMINISTIC, temperature: float = 1.0,
                generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(intent (B,), mode (B,), trajectory (B, T, 2)) under one of the four inference modes."""
@@ -76,6 +84,11 @@ class PlanOutput:
         for name in ("trajectories", "intent_logits", "mode_logits", "forecasts", "forecast_logits"):
             if not torch.isfinite(getattr(self, name)).all():
                 raise ValueError(f"PlanOutput.{name} holds non-finite values")
+
+
+def ego_motion_of(config: ModelConfig, batch) -> torch.Tensor | None:
+    """A DrivingBatch's CAN-bus signals (B, 3) when a network of this config reads them, else None."""
+    return batch.ego_state[:, :3] if config.ego_motion_input else None
 
 
 class CogAD(nn.Module):
@@ -132,8 +145,7 @@ class CogAD(nn.Module):
                           forecast_logits, map_elements)
 
     def ego_motion_of(self, batch) -> torch.Tensor | None:
-        """The batch's CAN-bus signals (B, 3) when this network reads them, else None."""
-        return batch.ego_state[:, :3] if self.config.ego_motion_input else None
+        return ego_motion_of(self.config, batch)
 
     def run(self, batch) -> PlanOutput:
         """Forward on a DrivingBatch, passing the ego motion only where the config asks for it."""

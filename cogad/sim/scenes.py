@@ -133,6 +133,12 @@ SCENES: dict[str, SceneSpec] = {
 }
 
 
+def scene_name(index: int) -> str:
+    """The name of a scene as a sample records it (its index in SCENES)."""
+    names = tuple(SCENES)
+    return names[index] if 0 <= index < len(names) else f"scene {index}"
+
+
 def scene_spec(name: str) -> SceneSpec:
     """Look a scene up by name; an unknown name gets an error listing the valid ones."""
     try:

@@ -16,8 +16,8 @@ import numpy as np
 import torch
 
 from cogad.intent_planner.sampling import InferenceMode
-from cogad.model.checkpoint import load_model
-from cogad.model.network import CogAD, PlanOutput
+from cogad.model.backends import Network, load_network, network_device
+from cogad.model.network import PlanOutput
 from cogad.safety.handoff import Trajectory
 from cogad.safety.config import SafetyConfig
 from cogad.safety.pipeline import SafetyLayer
@@ -115,13 +115,15 @@ def ego_motion(ego: EgoState) -> tuple[float, float, float]:
 class NetworkPlanner:
     """The network plus the safety layer, set up once, called once per tick."""
 
-    def __init__(self, model: CogAD, safety: SafetyLayer | None = None, inference_mode: str = "deterministic",
+    def __init__(self, model: Network, safety: SafetyLayer | None = None, inference_mode: str = "deterministic",
                  temperature: float = 1.0, seed: int = 0, sensor_occupancy: bool = True,
                  bev_spec: BevSpec | None = None):
-        """bev_spec: the geometry of the rasters it will be given (default: the one the network reads)."""
+        """model: the CogAD module (on any device) or its ONNX export (cogad.model.backends);
+        bev_spec: the geometry of the rasters it will be given (default: the one the network reads)."""
         bev_spec = model.config.bev_spec() if bev_spec is None else bev_spec
         model.config.check_against(bev_spec)
-        self.model = model.eval()
+        self.model = model.eval() if isinstance(model, torch.nn.Module) else model
+        self.device = network_device(model)
         self.sensor_occupancy, self.bev_spec = sensor_occupancy, bev_spec
         self.safety = safety or stack_safety_layer()
         self.mode = InferenceMode(inference_mode)
@@ -139,18 +141,21 @@ class NetworkPlanner:
         self.safety.reset()
 
     @classmethod
-    def from_checkpoint(cls, folder: str | Path, **kwargs) -> "NetworkPlanner":
-        model, _ = load_model(folder)
-        return cls(model, **kwargs)
+    def from_checkpoint(cls, source: str | Path, device: str = "auto", **kwargs) -> "NetworkPlanner":
+        """source: a checkpoint folder, or an .onnx export to run through onnxruntime; device:
+        cogad.model.backends.resolve_device's names."""
+        return cls(load_network(source, device), **kwargs)
 
     @torch.no_grad()
     def network(self, raster: np.ndarray, command: int, ego: EgoState) -> PlanOutput:
         """raster (C, H, W) bool or float -> PlanOutput of a batch of one. The ego's motion reaches
         the network only when it was trained with the ego-motion option."""
-        x = torch.as_tensor(np.asarray(raster, dtype=np.float32))[None]
-        cmd = torch.tensor([int(command)])
-        motion = torch.tensor([ego_motion(ego)], dtype=torch.float32) if self.model.config.ego_motion_input else None
-        return self.model(x, cmd, motion)
+        x = torch.as_tensor(np.asarray(raster, dtype=np.float32))[None].to(self.device)
+        cmd = torch.tensor([int(command)], device=self.device)
+        motion = (torch.tensor([ego_motion(ego)], dtype=torch.float32, device=self.device)
+                  if self.model.config.ego_motion_input else None)
+        out = self.model(x, cmd, motion)
+        return out if self.device.type == "cpu" else out.to("cpu")
 
     def propose(self, raster: np.ndarray, command: int, ego: EgoState) -> Proposal:
         """The network alone: its output and its plan under the inference mode."""

@@ -20,6 +20,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Subset
 from tqdm import tqdm
 
+from cogad.model.backends import resolve_device
 from cogad.model.checkpoint import load_trainer_state, load_weights, read_config, save_checkpoint
 from cogad.model.config import ConfigError, ModelConfig
 from cogad.dataset.loader import DrivingDataset, collate_samples
@@ -170,7 +171,7 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
     info = init_distributed()
     if config.threads:
         torch.set_num_threads(config.threads)
-    dev = torch.device(("cuda" if torch.cuda.is_available() else "cpu") if device == "auto" else device)
+    dev = resolve_device(device)
     if dev.type == "cuda" and info.world_size > 1:
         dev = torch.device("cuda", info.local_rank)
     out_dir = Path(out_dir)

@@ -31,8 +31,8 @@ def test_generate_stats_show_end_to_end(tmp_path, capsys):
     assert main(["data", "generate", "--out", str(out), "--scenes", "merge", "--train", "1", "--val", "0", "--test", "1",
                  "--workers", "1", "--quiet"]) == EXIT_OK
     assert "train: 21 samples from 1 episodes" in capsys.readouterr().out
-    assert main(["data", "stats", "--data", str(out), "--verify", "--json", str(tmp_path / "s.json")]) == EXIT_OK
-    assert "every shard's checksum verified" in capsys.readouterr().out
+    assert main(["data", "stats", "--data", str(out), "--verify", "--out", str(tmp_path / "s.json")]) == EXIT_OK
+    assert "train: 16 files checked, every sha256 matches (21 samples)" in capsys.readouterr().out
     assert main(["data", "stats", str(out), "--data", str(out)]) == EXIT_USAGE  # named twice
     assert main(["bench", "stack", "--seed", "5"]) == EXIT_USAGE  # a training seed
     stats = json.loads((tmp_path / "s.json").read_text())
@@ -85,3 +85,79 @@ def test_an_internal_error_is_not_reported_as_a_usage_error(monkeypatch, capsys)
     assert main(["data", "stats", "anything"]) == EXIT_INTERNAL
     err = capsys.readouterr().err
     assert "internal error" in err and "bug" in err
+
+
+def _every_option(parser, path=()):
+    """(command path, action) of every option of every sub-command."""
+    import argparse
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _every_option(sub, path + (name,))
+        elif not isinstance(action, (argparse._HelpAction, argparse._VersionAction)):
+            yield path, action
+
+
+def test_every_option_of_every_command_has_help_and_one_name_per_concept():
+    from cogad.cli import build_parser
+
+    options = list(_every_option(build_parser()))
+    assert len(options) > 80
+    missing = [(" ".join(path), action.dest) for path, action in options if not (action.help or "").strip()]
+    assert not missing
+    names = {flag for _, action in options for flag in action.option_strings}
+    # one name per concept: outputs are --out, the inference mode is --inference-mode
+    assert not names & {"--json", "--markdown", "--mode"}
+    networked = [path for path, action in options if action.dest == "checkpoint"]
+    assert {("plan",), ("eval", "open-loop"), ("eval", "closed-loop"), ("bench", "stack"), ("demo",)} <= set(networked)
+    with_device = {path for path, action in options if action.dest == "device"}
+    assert set(networked) - {("export", "onnx")} <= with_device and ("bench", "model") in with_device
+
+
+def _run_exit(argv) -> int:
+    """main()'s exit code, whether argparse exits or main returns."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+def test_output_paths_are_checked_before_any_work(tmp_path, capsys):
+    a_file = tmp_path / "file.txt"
+    a_file.write_text("x")
+    for argv in (["data", "generate", "--out", str(a_file), "--train", "1"],
+                 ["eval", "closed-loop", "--out", str(a_file / "under")],
+                 ["plan", "--data", str(tmp_path), "--out", str(tmp_path)],
+                 ["eval", "open-loop", "--data", str(tmp_path), "--out", str(tmp_path)],
+                 ["bench", "model", "--out", str(tmp_path)],
+                 ["train", "--data", str(tmp_path), "--out", str(a_file)]):
+        assert _run_exit(argv) == EXIT_USAGE, argv
+        err = capsys.readouterr().err
+        assert "is a folder" in err or "is a file" in err, argv
+
+
+def test_partial_and_empty_datasets_are_refused_by_name(tmp_path, capsys):
+    out = tmp_path / "ds"
+    assert main(["data", "generate", "--out", str(out), "--scenes", "merge", "--train", "1", "--val", "0", "--test", "0",
+                 "--workers", "1", "--quiet"]) == EXIT_OK
+    assert main(["data", "show", "--data", str(out), "--split", "test", "--out", str(tmp_path / "s.png")]) == EXIT_DATA
+    assert "no split 'test'; it has train" in capsys.readouterr().err
+    manifest = json.loads((out / "manifest.json").read_text())
+    (out / "manifest.json").write_text(json.dumps({**manifest, "complete": False}))
+    assert main(["data", "stats", "--data", str(out)]) == EXIT_DATA
+    assert "--allow-incomplete" in capsys.readouterr().err
+    with pytest.warns(UserWarning, match="incomplete"):
+        assert main(["data", "stats", "--data", str(out), "--allow-incomplete"]) == EXIT_OK
+    # every episode kept out: the split is there, with nothing in it
+    manifest["splits"]["train"]["samples"] = 0
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    assert main(["data", "stats", "--data", str(out)]) == EXIT_DATA
+    assert "holds no samples" in capsys.readouterr().err
+    assert main(["train", "--data", str(out), "--out", str(tmp_path / "run")]) == EXIT_DATA
+    assert "split 'train' holds no samples" in capsys.readouterr().err
+
+
+def test_a_device_this_machine_cannot_name_is_a_usage_error(tmp_path, capsys):
+    assert _run_exit(["eval", "open-loop", "--data", str(tmp_path), "--device", "tpu"]) == EXIT_USAGE
+    assert "auto, cpu, cuda or cuda:N" in capsys.readouterr().err

@@ -29,3 +29,11 @@ def test_the_network_through_the_safety_layer_gives_a_five_second_hand_off():
 def test_raw_against_refined_draws_its_figure(tmp_path):
     out = _main("compare_raw_and_refined.py")(str(tmp_path / "raw_vs_refined.png"))
     assert Path(out).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and Path(out).stat().st_size > 20_000
+
+
+def test_a_controller_fed_tick_by_tick_slows_behind_the_slower_car():
+    result = _main("feed_a_controller.py")()
+    assert len(result["statuses"]) == 40 and "fallback" not in result["statuses"]
+    assert min(result["gaps"]) - 4.5 > 5.0  # bumper to bumper, never closer than 5 m
+    assert result["speeds"][-1] < 16.0 < result["speeds"][0]  # from 20 m/s toward the lead's 12
+    assert result["autoware"]["header"]["frame_id"] == "map" and len(result["autoware"]["points"]) == 101

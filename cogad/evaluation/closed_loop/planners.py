@@ -29,6 +29,7 @@ from cogad.sim.raster import BevSpec
 from cogad.sim.simulator import Observation
 from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.types import Candidates
+from cogad.model.network import PlanOutput
 from cogad.stack.inputs import PLAN_DT_S, densify_plan
 from cogad.stack.occupancy import occupancy_agents
 from cogad.stack.planner import NetworkPlanner, stack_safety_layer
@@ -40,13 +41,17 @@ HANDOFF_S = 5.0
 @dataclass(frozen=True)
 class PlannerStep:
     """path: what the controller tracks (None when the planner drives the simulator itself); raw: the
-    network's own plan (T, 2) where there is one; status and reasons of the safety layer; timings_s."""
+    network's own plan (T, 2) where there is one; status and reasons of the safety layer; timings_s;
+    handoff: the safety layer's Trajectory, for the planners behind it; output: the network's
+    PlanOutput, for the network planners (the hand-off log draws its detected agents)."""
 
     path: TrackedPath | None
     raw: np.ndarray | None = None
     status: str = ""
     reasons: tuple[str, ...] = ()
     timings_s: dict = field(default_factory=dict)
+    handoff: Trajectory | None = None
+    output: PlanOutput | None = None
 
 
 class Planner(Protocol):
@@ -154,10 +159,11 @@ class _HandoffMemory:
         c, s = np.cos(then.pose.yaw), np.sin(then.pose.yaw)
         return handoff.moved(c * dx + s * dy, -s * dx + c * dy, obs.pose.yaw - then.pose.yaw, obs.time_s - then.time_s)
 
-    def step(self, handoff: Trajectory, obs: Observation, raw: np.ndarray | None = None) -> PlannerStep:
+    def step(self, handoff: Trajectory, obs: Observation, raw: np.ndarray | None = None,
+             output: PlanOutput | None = None) -> PlannerStep:
         self._last = (handoff, obs)
         path = TrackedPath(handoff.t, handoff.x, handoff.y, handoff.speed, handoff.accel)
-        return PlannerStep(path, raw, handoff.status.value, handoff.reasons, dict(handoff.timings_s))
+        return PlannerStep(path, raw, handoff.status.value, handoff.reasons, dict(handoff.timings_s), handoff, output)
 
 
 class SafetyFilteredPlanner:
@@ -233,7 +239,8 @@ class CogadRawPlanner:
         dense = densify_plan(proposal.raw, obs.ego.speed, HANDOFF_DT)
         path = _extend(dense.t, dense.xy[0, :, 0], dense.xy[0, :, 1], np.maximum(dense.speed[0], 0.0))
         return PlannerStep(path, proposal.raw, "raw",
-                           timings_s={"network": proposal.network_s, "planner": time.perf_counter() - start})
+                           timings_s={"network": proposal.network_s, "planner": time.perf_counter() - start},
+                           output=proposal.output)
 
 
 class CogadSafePlanner:
@@ -255,21 +262,21 @@ class CogadSafePlanner:
         result = self.network.plan(obs.raster, obs.command, obs.ego, obs.boundaries if self.use_boundaries else None,
                                    obs.truth_agents if self.truth_agents else None, self.memory.previous(obs),
                                    obs.centreline)
-        return self.memory.step(result.handoff, obs, result.raw)
+        return self.memory.step(result.handoff, obs, result.raw, result.output)
 
 
 _NETWORK_CACHE: dict = {}
 
 
 def network_planner(checkpoint: str, mode: str = "deterministic", time_budget_s: float = 0.0,
-                    sensor_occupancy: bool = True) -> NetworkPlanner:
+                    sensor_occupancy: bool = True, device: str = "cpu") -> NetworkPlanner:
     """The network and the safety layer for highway-env's car, one per process, built on first use
     and reset at each call, i.e. for each episode (so that an episode's result does not depend on
     which ran before it in the process)."""
-    key = (checkpoint, mode, time_budget_s, sensor_occupancy)
+    key = (checkpoint, mode, time_budget_s, sensor_occupancy, device)
     if key not in _NETWORK_CACHE:
         _NETWORK_CACHE[key] = NetworkPlanner.from_checkpoint(
-            checkpoint, inference_mode=mode, sensor_occupancy=sensor_occupancy,
+            checkpoint, device, inference_mode=mode, sensor_occupancy=sensor_occupancy,
             safety=stack_safety_layer(time_budget_s))
     _NETWORK_CACHE[key].reset()
     return _NETWORK_CACHE[key]
@@ -280,7 +287,8 @@ def _network_builder(build: Callable[[NetworkPlanner, "object"], Planner], scree
     screens: the planner runs the safety layer, so the episode's sensor-occupancy setting applies."""
     def from_spec(spec) -> Planner:
         sensor_occupancy = spec.sensor_occupancy if screens else True
-        return build(network_planner(spec.checkpoint, spec.inference_mode, spec.time_budget_s, sensor_occupancy), spec)
+        return build(network_planner(spec.checkpoint, spec.inference_mode, spec.time_budget_s, sensor_occupancy,
+                                     spec.device), spec)
     return from_spec
 
 

@@ -21,10 +21,14 @@ from cogad.evaluation.closed_loop.controller import PurePursuit
 from cogad.evaluation.closed_loop.metrics import EpisodeTrace, episode_scores
 from cogad.evaluation.closed_loop.planners import PLANNER_BUILDERS, PLANNERS, Planner
 from cogad.safety.types import BoxColumn
+from cogad.stack.inputs import to_safety_inputs
+from cogad.stack.mcap_log import HandoffLog
 from cogad.stack.planner import STACK_VEHICLE
+from cogad.sim.scenes import SIM_DT_S
 from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE, HighwayEnvSimulator, Observation
 from cogad.dataset.shards import write_json_atomic
-from cogad.model.checkpoint import WEIGHTS, weights_digest
+from cogad.evaluation.tables import NOT_MEASURED, cell, has_unmeasured
+from cogad.model.backends import network_digest, resolve_device
 
 SCHEMA = "cogad.closed_loop/1"
 
@@ -39,8 +43,10 @@ class EpisodeSpec:
     truth_agents: bool = False
     density: float = 1.0
     record: str = ""  # GIF path, or "" for none
+    log_mcap: str = ""  # MCAP path of the hand-off stream and the Foxglove scene, or "" for none
     time_budget_s: float = 0.0  # 0: no wall-clock budget, so that an episode is reproducible under any load
     sensor_occupancy: bool = True  # cogad-safe also screens the raster's own occupancy
+    device: str = "cpu"  # where the network runs (torch's device name; an .onnx checkpoint runs in onnxruntime)
 
     @property
     def name(self) -> str:
@@ -83,6 +89,7 @@ def run_episode(spec: EpisodeSpec, reference_distance_m: float | None = None, ma
     simulator: dict[str, list[float]] = {"simulator_observe": [], "simulator_step": []}
     statuses: dict[str, int] = {}
     frames = []
+    log = HandoffLog(spec.log_mcap) if spec.log_mcap else None
     while not (sim.done or sim.crashed or sim.off_road) and (max_ticks is None or len(trace.x) < max_ticks):
         start = time.perf_counter()
         obs = sim.observe()
@@ -109,12 +116,18 @@ def run_episode(spec: EpisodeSpec, reference_distance_m: float | None = None, ma
         for name, value in tick_s.items():
             timings.setdefault(name, []).append(float(value))
         if spec.record:
-            frames.append(_frame_image(obs, step, planner.bev_spec))
+            frames.append(_frame_image(obs, step, planner.bev_spec, obs.time_s - sim.start_time_s))
+        if log is not None:
+            predicted = to_safety_inputs(step.output)[1] if step.output is not None else None
+            log.write(obs.time_s, step.handoff, (pose.x, pose.y, pose.yaw), step.raw, obs.truth_agents, predicted,
+                      obs.boundaries, (HIGHWAY_ENV_VEHICLE.length, HIGHWAY_ENV_VEHICLE.width))
         start = time.perf_counter()
         sim.step(accel, steering)
         simulator["simulator_step"].append(time.perf_counter() - start)
     collided, off_road = sim.crashed, sim.off_road and not sim.crashed
     sim.close()
+    if log is not None:
+        log.close()
     if tick_timings is not None:
         for name, values in (timings | simulator).items():
             tick_timings.setdefault(name, []).extend(values)
@@ -124,40 +137,53 @@ def run_episode(spec: EpisodeSpec, reference_distance_m: float | None = None, ma
                              for k, v in timings.items()},
               **episode_scores(trace, collided, off_road, reference_distance_m)}
     if spec.record and frames:
-        frames[0].save(spec.record, save_all=True, append_images=frames[1:], duration=100, loop=0)
+        # one frame per 0.1 s tick, shown for 0.1 s: the GIF plays in real time
+        frames[0].save(spec.record, save_all=True, append_images=frames[1:], duration=round(1e3 * SIM_DT_S), loop=0)
     return result
 
 
 GIF_PIXELS_PER_M = 3.0
+GIF_LEGEND = (("ego", "ego"), ("handoff", "tracked path (hand-off)"), ("network_plan", "network plan (raw)"),
+              ("agent_truth", "agents (sensor)"))
 
 
-def _frame_image(obs: Observation, step, spec):
+def _frame_image(obs: Observation, step, spec, elapsed_s: float):
     """One GIF frame at GIF_PIXELS_PER_M in both directions (so that distances and headings look as
-    they are): the BEV raster (drivable grey, lines white, agents orange), the ego's box (green),
-    the tracked path (red) and the network's own plan (blue), forward up."""
+    they are), forward up and left on the left: the BEV raster (drivable, lines, dashes, agents now),
+    the ego's box, the tracked path and the network's own plan, in the figures' colours
+    (cogad.figures.colours), a legend and the time since the planner took over."""
     from PIL import Image, ImageDraw
 
-    r = obs.raster
-    h, w = r.shape[1:]
-    img = np.zeros((h, w, 3), np.uint8)
-    img[r[0]] = (60, 60, 60)
-    img[r[1] | r[2]] = (200, 200, 200)
-    img[r[-1]] = (255, 140, 0)
+    from cogad.figures.colours import rgb
+
+    r, names = obs.raster, spec.channel_names
+    img = np.full((*r.shape[1:], 3), 255, np.uint8)
+    for layer, kind in (("drivable", "drivable"), ("centreline", "centreline"), ("dashes_t-0.0", "divider"),
+                        ("boundary", "boundary"), ("agents_t-0.0", "agent_truth")):
+        img[r[names.index(layer)].astype(bool)] = rgb(kind)
     size = (int(round((spec.y_range[1] - spec.y_range[0]) * GIF_PIXELS_PER_M)),
             int(round((spec.x_range[1] - spec.x_range[0]) * GIF_PIXELS_PER_M)))
-    image = Image.fromarray(img).resize(size, Image.NEAREST)
+    legend_h = 14 * (len(GIF_LEGEND) + 2) + 6
+    image = Image.new("RGB", (size[0], size[1] + legend_h), (255, 255, 255))
+    image.paste(Image.fromarray(img).resize(size, Image.NEAREST), (0, 0))
     draw = ImageDraw.Draw(image)
 
     def pixel(x, y):
         return ((spec.y_range[1] - y) * GIF_PIXELS_PER_M, (spec.x_range[1] - x) * GIF_PIXELS_PER_M)
 
     half_l, half_w = 0.5 * HIGHWAY_ENV_VEHICLE.length, 0.5 * HIGHWAY_ENV_VEHICLE.width
-    draw.rectangle([pixel(half_l, half_w), pixel(-half_l, -half_w)], outline=(0, 200, 0))
+    draw.rectangle([pixel(half_l, half_w), pixel(-half_l, -half_w)], outline=rgb("ego"), width=2)
     if step.path is not None:
-        draw.line([pixel(x, y) for x, y in zip(step.path.x[::4], step.path.y[::4])], fill=(255, 0, 0), width=2)
+        draw.line([pixel(x, y) for x, y in zip(step.path.x[::4], step.path.y[::4])], fill=rgb("handoff"), width=2)
     if step.raw is not None:
-        draw.line([pixel(0.0, 0.0)] + [pixel(x, y) for x, y in step.raw], fill=(80, 120, 255), width=1)
-    draw.text((4, 4), f"{step.status} t={obs.time_s:.1f}s", fill=(255, 255, 255))
+        draw.line([pixel(0.0, 0.0)] + [pixel(x, y) for x, y in step.raw], fill=rgb("network_plan"), width=2)
+    top = size[1] + 4
+    draw.text((4, top), f"t = {elapsed_s:.1f} s after hand-over", fill=(0, 0, 0))
+    draw.text((4, top + 14), str(step.status), fill=(0, 0, 0))
+    for k, (kind, label) in enumerate(GIF_LEGEND):
+        y = top + 14 * (k + 2)
+        draw.rectangle([4, y + 2, 16, y + 10], fill=rgb(kind))
+        draw.text((22, y), label, fill=(0, 0, 0))
     return image
 
 
@@ -184,8 +210,7 @@ def episode_settings(spec: "EpisodeSpec") -> dict:
     episode is reused only when these are the request's."""
     from cogad import __version__
 
-    weights = Path(spec.checkpoint) / WEIGHTS
-    digest = weights_digest(weights) if _uses_network(spec.planner) and weights.is_file() else ""
+    digest = network_digest(spec.checkpoint) if _uses_network(spec.planner) else ""
     return {"episode": _comparable_episode(asdict(spec)), "checkpoint_sha256": digest, "vehicle": asdict(STACK_VEHICLE),
             "code_version": f"{__version__}/{SCHEMA}/{_code_digest()}"}
 
@@ -202,8 +227,8 @@ def _uses_network(planner) -> bool:
 
 def _comparable_episode(episode: dict) -> dict:
     """An episode spec as a dict, without what its result does not depend on: where its GIF goes,
-    and the checkpoint of a planner that uses no network."""
-    dropped = {"record"} | (set() if _uses_network(episode.get("planner")) else {"checkpoint"})
+    and the checkpoint and device of a planner that uses no network."""
+    dropped = {"record", "log_mcap"} | (set() if _uses_network(episode.get("planner")) else {"checkpoint", "device"})
     return {k: v for k, v in episode.items() if k not in dropped}
 
 
@@ -211,7 +236,9 @@ def _worker(args):
     spec, reference, out_dir, force = args
     path = Path(out_dir) / "episodes" / f"{spec.name}.json"
     wanted = episode_settings(spec)
-    if path.exists() and not force:
+    # an episode whose GIF or log is asked for and missing is run again to write them
+    outputs_present = all(Path(f).is_file() for f in (spec.record, spec.log_mcap) if f)
+    if path.exists() and not force and outputs_present:
         try:
             recorded = json.loads(path.read_text())
         except ValueError:
@@ -228,19 +255,25 @@ def _worker(args):
 
 def run(scenes, seeds, planners, checkpoint: str, out_dir: str | Path, workers: int = 2, inference_mode: str = "deterministic",
         truth_agents: bool = False, record: int = 0, progress: bool = True, time_budget_s: float = 0.0,
-        sensor_occupancy: bool = True, force: bool = False) -> dict:
+        sensor_occupancy: bool = True, force: bool = False, device: str = "auto",
+        log_mcap: str | Path | None = None) -> dict:
     """Run every planner on every (scene, seed); returns the summary (also written to out_dir/summary.json).
+    checkpoint: a checkpoint folder or an .onnx export (run through onnxruntime); device: where the
+    network runs (cogad.model.backends.resolve_device); log_mcap: a folder to write each episode's
+    hand-off stream and scene into, as <planner>_<scene>_<seed>.mcap (cogad.stack.mcap_log).
     record: how many (scene, seed) pairs to save as GIFs per planner. An episode already in
     out_dir/episodes is reused only when it was recorded with the same settings (episode_settings);
     force: run every episode again."""
     out_dir = Path(out_dir)
     (out_dir / "episodes").mkdir(parents=True, exist_ok=True)
+    device = str(resolve_device(device))
     pairs = [(scene, seed) for scene in scenes for seed in seeds]
 
     def spec(planner, scene, seed, k):
         gif = str(out_dir / f"{planner}_{scene}_{seed}.gif") if k < record else ""
+        log = str(Path(log_mcap) / f"{planner}_{scene}_{seed}.mcap") if log_mcap else ""
         return EpisodeSpec(planner, scene, int(seed), str(checkpoint), inference_mode, truth_agents, record=gif,
-                           time_budget_s=time_budget_s, sensor_occupancy=sensor_occupancy)
+                           time_budget_s=time_budget_s, sensor_occupancy=sensor_occupancy, device=device, log_mcap=log)
 
     ctx = mp.get_context("spawn")
     results: list[dict] = []
@@ -262,6 +295,13 @@ METRICS = ("driving_score", "success", "route_completion", "collision", "off_roa
            "nuplan_comfortable", "ttc_violation_share", "mean_speed")
 
 
+def _mean_of_measured(values) -> float:
+    """The mean over the episodes that measured a value; nan where none did (the tables say n/a)."""
+    a = np.asarray(values, float)
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if len(a) else float("nan")
+
+
 def summarise(results: list[dict], planners) -> dict:
     table: dict = {}
     for r in results:
@@ -269,26 +309,31 @@ def summarise(results: list[dict], planners) -> dict:
         table.setdefault(key, []).append(r)
     summary = {}
     for (planner, scene), rows in sorted(table.items()):
-        entry = {m: float(np.nanmean([float(x[m]) for x in rows])) for m in METRICS}
+        entry = {m: _mean_of_measured([x[m] for x in rows]) for m in METRICS}
         entry["episodes"] = len(rows)
         ticks = [x["latency_ms"]["tick"]["p99"] for x in rows if "tick" in x["latency_ms"]]
         entry["tick_p99_ms"] = float(np.max(ticks)) if ticks else float("nan")
         summary.setdefault(planner, {})[scene] = entry
     for planner, scenes in summary.items():
         rows = [x for x in results if x["episode"]["planner"] == planner]
-        summary[planner]["all"] = {m: float(np.nanmean([float(x[m]) for x in rows])) for m in METRICS}
+        summary[planner]["all"] = {m: _mean_of_measured([x[m] for x in rows]) for m in METRICS}
         summary[planner]["all"]["episodes"] = len(rows)
     return summary
 
 
 def format_summary(summary: dict) -> str:
-    lines = ["| planner | scene | episodes | DS | success % | completion | collision % | off-road % | efficiency | "
+    """The summary as a Markdown table (a blank line above it, so that it renders after a paragraph)."""
+    lines = ["", "| planner | scene | episodes | DS | success % | completion | collision % | off-road % | efficiency | "
              "comfortable windows % | nuPlan comfortable % | TTC<1.5s % |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for planner, scenes in summary.items():
         for scene, e in scenes.items():
-            lines.append(f"| {planner} | {scene} | {e['episodes']} | {e['driving_score']:.1f} | {100 * e['success']:.0f} | "
-                         f"{e['route_completion']:.2f} | {100 * e['collision']:.0f} | {100 * e['off_road']:.0f} | "
-                         f"{e['efficiency']:.0f} | {100 * e['comfort']:.0f} | {100 * e['nuplan_comfortable']:.0f} | "
-                         f"{100 * e['ttc_violation_share']:.1f} |")
+            lines.append(f"| {planner} | {scene} | {e['episodes']} | {cell(e['driving_score'], '.1f')} | "
+                         f"{cell(e['success'], '.0f', 100)} | {cell(e['route_completion'])} | "
+                         f"{cell(e['collision'], '.0f', 100)} | {cell(e['off_road'], '.0f', 100)} | "
+                         f"{cell(e['efficiency'], '.0f')} | {cell(e['comfort'], '.0f', 100)} | "
+                         f"{cell(e['nuplan_comfortable'], '.0f', 100)} | {cell(e['ttc_violation_share'], '.1f', 100)} |")
+    if has_unmeasured(lines):
+        lines += ["", f"{NOT_MEASURED}: not measured in these episodes (efficiency needs traffic within 60 m moving "
+                      "faster than 0.1 m/s; the comfort figures need 2 s of driving)."]
     return "\n".join(lines)

@@ -27,7 +27,10 @@ from cogad.evaluation.open_loop.metrics import OpenLoopInputs, open_loop_metrics
 from cogad.evaluation.open_loop.raster_speed import estimate_speeds
 from cogad.evaluation.open_loop.perception_scores import (DET_THRESHOLDS_M, MAP_THRESHOLDS_M, ApAccumulator, chamfer,
                                                           nuscenes_average_precision)
-from cogad.model.network import CogAD
+from cogad.evaluation.tables import NOT_MEASURED, cell, has_unmeasured
+from cogad.intent_planner.anchors import nearest_anchor
+from cogad.model.backends import Network, network_device
+from cogad.model.network import ego_motion_of
 from cogad.stack.inputs import PLAN_DT_S, densify_plan
 from cogad.stack.planner import safe_handoff
 from cogad.safety.densify import DenseTrajectories
@@ -93,12 +96,15 @@ class _RefinedRecorder:
 
 
 @torch.no_grad()
-def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str = "deterministic",
+def evaluate(model: Network, data_root: str | Path, split: str = "test", mode: str = "deterministic",
              batch_size: int = 32, max_samples: int = 0, seed: int = 0, progress: bool = True,
              safety: SafetyLayer | None = None, sensor_occupancy: bool = True) -> dict:
     """With a SafetyLayer, every sample is also refined and the refined plans are scored beside the raw
-    ones; the layer screens the predicted agents and, with sensor_occupancy, the raster's own."""
-    model.eval()
+    ones; the layer screens the predicted agents and, with sensor_occupancy, the raster's own.
+    model: the CogAD module on any device, or its ONNX export (cogad.model.backends)."""
+    if isinstance(model, torch.nn.Module):
+        model.eval()
+    device = network_device(model)
     dataset = DrivingDataset(data_root, split)
     model.config.check_against(dataset.reader.bev_spec)
     indices = list(range(len(dataset) if not max_samples else min(max_samples, len(dataset))))
@@ -114,7 +120,9 @@ def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str
     started = time.perf_counter()
     for batch in tqdm(loader, desc=f"open-loop {split}", disable=not progress):
         t0 = time.perf_counter()
-        out = model.run(batch)
+        motion = ego_motion_of(model.config, batch)
+        out = model(batch.raster.to(device), batch.command.to(device),
+                    None if motion is None else motion.to(device)).to("cpu")
         network_ms.append(1e3 * (time.perf_counter() - t0) / batch.batch_size)
         _, _, plan = out.select(mode, generator=generator)
         plans.append(plan.numpy())
@@ -126,7 +134,7 @@ def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str
         raster_speed_found.append(found)
         for key in truth:
             truth[key].append((batch.ego_state[:, EgoStateColumn.SPEED] if key == "speed" else getattr(batch, key)).numpy())
-        intent.add(out.intent_logits, model.anchors.assign(batch.ego_future[..., :2], batch.ego_future_mask),
+        intent.add(out.intent_logits, nearest_anchor(out.anchors, batch.ego_future[..., :2], batch.ego_future_mask),
                    batch.ego_future_mask.any(-1))
         det_scores, boxes = out.detections.scores.numpy(), out.detections.boxes.numpy()
         map_probs = out.map.logits.softmax(-1).numpy()
@@ -168,6 +176,8 @@ def evaluate(model: CogAD, data_root: str | Path, split: str = "test", mode: str
 
 
 def format_table(result: dict) -> str:
+    """The result as Markdown: a table per protocol, the refinement table and a list of the rest, each
+    block set apart by blank lines so that every table renders."""
     lines = [f"open-loop, split {result['split']}, {result['samples']} samples, inference {result['inference_mode']}", ""]
     for protocol, title in (("stp3", "ST-P3/VAD protocol (mean over the first k s)"), ("uniad", "UniAD protocol (value at k s)")):
         lines += [title, "", "| planner | L2 1s | L2 2s | L2 3s | L2 avg | coll 1s % | coll 2s % | coll 3s % | coll avg % |",
@@ -175,35 +185,36 @@ def format_table(result: dict) -> str:
         for name, metrics in result["planners"].items():
             m = metrics[protocol]
             l2, col = m["l2_m"], m["collision_pct"]
-            lines.append(f"| {name} | " + " | ".join(f"{l2[k]:.3f}" for k in ("1s", "2s", "3s", "avg")) + " | "
-                         + " | ".join(f"{col[k]:.2f}" for k in ("1s", "2s", "3s", "avg")) + " |")
+            lines.append(f"| {name} | " + " | ".join(cell(l2[k], ".3f") for k in ("1s", "2s", "3s", "avg")) + " | "
+                         + " | ".join(cell(col[k]) for k in ("1s", "2s", "3s", "avg")) + " |")
         lines.append("")
     if "refinement" in result:
         r = result["refinement"]
         screened = "the network's predicted agents" + (" and the sensor occupancy" if r.get("sensor_occupancy") else "")
         lines.append("raw vs refined: feasibility (mean over samples of the peaks over 3 s) and collisions with what the "
                      f"safety layer screens ({screened})")
-        lines += ["", "| plan | max accel | max jerk | max lat accel | max yaw rate | max curvature | within nuPlan bounds | "
+        lines += ["", "| plan | max accel | max jerk | max lat accel | max yaw rate | max curvature | within nuPlan bounds % | "
                   "collides with screened agents % |", "|---|---|---|---|---|---|---|---|"]
         for name, f in r["feasibility"].items():
-            lines.append(f"| {name} | {f['max_accel']:.2f} | {f['max_jerk']:.2f} | {f['max_lateral_accel']:.2f} | "
-                         f"{f['max_yaw_rate']:.3f} | {f['max_curvature']:.4f} | {100 * f['within_bounds']:.1f} % | "
-                         f"{r['screened_agent_collision_pct'][name]:.2f} |")
-        lines.append("")
-        lines.append("safety statuses: " + ", ".join(f"{k} {v}" for k, v in r["statuses"].items()) + ".")
-        lines.append("")
-        lines.append("safety latency (median / p99 ms): " + ", ".join(
-            f"{k} {v['median']:.1f}/{v['p99']:.1f}" for k, v in r["safety_latency_ms"].items()) + ".")
-        lines.append("")
+            lines.append(f"| {name} | {cell(f['max_accel'])} | {cell(f['max_jerk'])} | {cell(f['max_lateral_accel'])} | "
+                         f"{cell(f['max_yaw_rate'], '.3f')} | {cell(f['max_curvature'], '.4f')} | "
+                         f"{cell(f['within_bounds'], '.1f', 100)} | "
+                         f"{cell(r['screened_agent_collision_pct'].get(name))} |")
+        if has_unmeasured(lines):
+            lines += ["", f"{NOT_MEASURED}: no sample gave a value (for example no screened agent)."]
+        lines += ["", "- safety statuses: " + ", ".join(f"{k} {v}" for k, v in r["statuses"].items()),
+                  "- safety latency (median / p99 ms): " + ", ".join(
+                      f"{k} {v['median']:.1f} / {v['p99']:.1f}" for k, v in r["safety_latency_ms"].items())]
+    lines.append("")
     if "raster_speed" in result:
         rs = result["raster_speed"]
-        lines.append(f"constant_velocity_raster_speed: the speed read from the dash shift, mean error "
-                     f"{rs['mean_abs_error_mps']:.2f} m/s ({rs['samples_without_dashes']} samples without dashes "
+        lines.append(f"- constant_velocity_raster_speed: the speed read from the dash shift, mean error "
+                     f"{cell(rs['mean_abs_error_mps'])} m/s ({rs['samples_without_dashes']} samples without dashes "
                      f"take the split's median)")
     i = result["intent"]
-    lines.append(f"intent accuracy (nearest-anchor label): top-1 {i['top1']:.3f}, top-3 {i['top3']:.3f}")
+    lines.append(f"- intent accuracy (nearest-anchor label): top-1 {cell(i['top1'], '.3f')}, top-3 {cell(i['top3'], '.3f')}")
     d = result["detection"]
-    lines.append("detection AP (centre distance): " + ", ".join(f"{k} {v:.3f}" for k, v in d.items()))
-    lines.append(f"map mAP (Chamfer, 0.5/1.0/1.5 m): {result['map']['mAP']:.3f} ("
-                 + ", ".join(f"{k} {v['mAP']:.3f}" for k, v in result["map"]["per_class"].items()) + ")")
+    lines.append("- detection AP (centre distance): " + ", ".join(f"{k} {cell(v, '.3f')}" for k, v in d.items()))
+    lines.append(f"- map mAP (Chamfer, 0.5/1.0/1.5 m): {cell(result['map']['mAP'], '.3f')} ("
+                 + ", ".join(f"{k} {cell(v['mAP'], '.3f')}" for k, v in result["map"]["per_class"].items()) + ")")
     return "\n".join(lines)

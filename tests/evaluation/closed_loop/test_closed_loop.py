@@ -4,12 +4,14 @@ import json
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from cogad import shipped_checkpoint
 from cogad.cli import EXIT_USAGE, main
 from cogad.evaluation.closed_loop.controller import PurePursuit, TrackedPath
 from cogad.evaluation.closed_loop.metrics import EpisodeTrace, comfort_share, episode_scores
 from cogad.evaluation.closed_loop.runner import EpisodeSpec, run_episode
+from cogad.sim.raster import bev_preset
 from cogad.sim.simulator import HighwayEnvSimulator
 from cogad.sim.commands import Command
 from cogad.safety.types import EgoState
@@ -105,6 +107,11 @@ def test_a_whole_episode_through_the_handoff(planner, tmp_path):
     assert result["duration_s"] > 5.0
     assert 0.0 <= result["route_completion"] <= 1.0 and 0.0 <= result["driving_score"] <= 100.0
     assert result["latency_ms"]["tick"]["median"] > 0 and gif.read_bytes()[:3] == b"GIF"
+    with Image.open(gif) as frames:  # real time, one frame a tick; square pixels above a legend
+        spec = bev_preset("highway")
+        assert frames.info["duration"] == 100 and frames.n_frames == sum(result["statuses"].values())
+        assert frames.width == round(3 * (spec.y_range[1] - spec.y_range[0]))
+        assert frames.height > round(3 * (spec.x_range[1] - spec.x_range[0]))
     json.dumps(result)  # the episode record is JSON as it is
     if planner == "cogad-safe":
         assert "network" in result["latency_ms"] and sum(result["statuses"].values()) > 40

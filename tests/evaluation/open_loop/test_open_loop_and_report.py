@@ -32,10 +32,48 @@ def test_open_loop_with_refinement_and_the_report(tiny_dataset, tmp_path, capsys
                  "--out", str(tmp_path / "plan.json"), "--figure", str(tmp_path / "plan.png")]) == EXIT_OK
     plan = json.loads((tmp_path / "plan.json").read_text())
     assert len(plan["raw"]["xy"]) == 6 and plan["handoff"]["t"][-1] >= 5.0
+    closed = _closed_loop_run(tmp_path / "closed")
     assert main(["report", "--open-loop", str(tmp_path / "ol.json"), "--plan", str(tmp_path / "plan.json"),
-                 "--out", str(tmp_path / "report")]) == EXIT_OK
+                 "--closed-loop", str(closed), "--out", str(tmp_path / "report")]) == EXIT_OK
     text = (tmp_path / "report" / "report.md").read_text()
     assert "## Open loop" in text and "figures/plan_1.png" in text and "figures/profiles_1.png" in text
     assert (tmp_path / "report" / "figures" / "profiles_1.png").stat().st_size > 10_000
+    _assert_renders(text, tmp_path / "report")
     assert main(["report", "--out", str(tmp_path / "r2")]) == 2
     capsys.readouterr()
+
+
+def _closed_loop_run(folder):
+    """A closed-loop summary.json as `cogad eval closed-loop` writes it (two short episodes, one
+    without traffic to measure efficiency against), with a GIF beside it."""
+    from PIL import Image
+
+    from cogad.dataset.shards import write_json_atomic
+    from cogad.evaluation.closed_loop.runner import METRICS, summarise
+
+    def episode(planner, efficiency):
+        values = {m: 0.5 for m in METRICS} | {"efficiency": efficiency, "driving_score": 80.0}
+        return {"episode": {"planner": planner, "scene": "merge", "seed": 2000000},
+                "latency_ms": {"tick": {"median": 30.0, "p99": 60.0}}, **values}
+
+    results = [episode("expert", 95.0), episode("cogad-safe", float("nan"))]
+    folder.mkdir(parents=True)
+    Image.new("RGB", (8, 8)).save(folder / "cogad-safe_merge_2000000.gif")
+    return write_json_atomic(folder / "summary.json", {"summary": summarise(results, ["expert", "cogad-safe"]),
+                                                       "episodes": results})
+
+
+def _assert_renders(text, folder):
+    """Every table of the Markdown renders as a table, every image it names exists, and no Python
+    repr or bare nan is left in it."""
+    import re
+
+    import markdown
+
+    html = markdown.markdown(text, extensions=["tables"])
+    assert html.count("<table>") == text.count("\n|---") >= 4  # both protocols, refinement, closed loop
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert images and all((folder / image).is_file() for image in images)
+    assert any(image.endswith(".gif") for image in images) and html.count("<img") == len(images)
+    assert not re.search(r"\bnan\b|\{'|\[\]|<[A-Za-z]+ object", text)
+    assert "| n/a |" in text and "n/a: not measured" in text  # the missing efficiency, explained
