@@ -9,7 +9,7 @@ from pathlib import Path
 
 from cogad.dataset.keyframes import episode_samples
 from cogad.sim.raster import BevSpec
-from cogad.sim.recorder import AGENT_CLASS_NAMES, record_episode
+from cogad.sim.recorder import AGENT_CLASS_NAMES, SteeringNoise, record_episode
 from cogad.sim.road_map import MAP_CLASS_NAMES
 from cogad.dataset.sample import SAMPLE_FIELDS, SampleLayout
 from cogad.sim.commands import COMMAND_NAMES
@@ -60,6 +60,9 @@ class GeneratorConfig:
     The ranges of different splits must not overlap, so that no test episode is ever trained on.
     balance_scenes: scenes whose episodes are shorter get proportionally more seeds (counted on from
     the range's first seed) so that every scene contributes about as many samples as the longest one.
+    steering_noise: perturbs the expert's steering in the training split only (recovery data,
+    SteeringNoise); validation and test record the expert as it drives, so that their figures stay
+    comparable with any other dataset's.
     """
 
     scenes: tuple[str, ...] = tuple(SCENES)
@@ -69,6 +72,7 @@ class GeneratorConfig:
     bev: BevSpec = BevSpec()
     layout: SampleLayout = SampleLayout()
     balance_scenes: bool = False
+    steering_noise: SteeringNoise = SteeringNoise()
 
     def validate(self) -> None:
         if not self.scenes:
@@ -97,6 +101,7 @@ class GeneratorConfig:
             raise ValueError(f"density must be in [0.05, 5.0], got {self.density}")
         self.bev.validate()
         self.layout.validate()
+        self.steering_noise.validate()
 
     def scene_seeds(self, split: str, scene: str) -> tuple[int, int]:
         """The inclusive seed range of one scene in one split (widened for balance when asked)."""
@@ -109,8 +114,11 @@ class GeneratorConfig:
 
     def content_key(self) -> dict:
         """What must match for a folder to be resumed (seed ranges may grow)."""
-        return {"density": self.density, "episodes_per_shard": self.episodes_per_shard,
-                "bev": asdict(self.bev), "layout": asdict(self.layout), "balance_scenes": self.balance_scenes}
+        key = {"density": self.density, "episodes_per_shard": self.episodes_per_shard,
+               "bev": asdict(self.bev), "layout": asdict(self.layout), "balance_scenes": self.balance_scenes}
+        if self.steering_noise.active:  # absent when off, so that datasets written before it still resume
+            key["steering_noise"] = asdict(self.steering_noise)
+        return key
 
     def to_json(self) -> dict:
         return {**self.content_key(), "scenes": list(self.scenes),
@@ -167,7 +175,8 @@ def run_job(job: ShardJob) -> dict:
     """Record every episode of one shard and write the shard. Returns its meta."""
     samples, rejected, episodes = [], {}, []
     for seed in job.seeds:
-        log = record_episode(job.scene, seed, job.config.density)
+        noise = job.config.steering_noise if job.split == "train" else SteeringNoise()
+        log = record_episode(job.scene, seed, job.config.density, noise=noise)
         if log.outcome != "ok":
             rejected[log.outcome] = rejected.get(log.outcome, 0) + 1
             continue

@@ -26,10 +26,15 @@ def _steps(seconds: float) -> int:
 
 
 def keyframe_steps(log: EpisodeLog, layout: SampleLayout, spec: BevSpec) -> list[int]:
-    """Simulation steps of the keyframes that have their whole history and future in the log."""
+    """Simulation steps of the keyframes that have their whole history and future in the log, and
+    whose future the expert drove unperturbed (a perturbed past is what recovery data is for)."""
     first = max(_steps(FIRST_KEYFRAME_S), _steps(spec.history_s[0]))
-    last = log.num_steps - 1 - layout.future_steps * _steps(layout.future_dt_s)
-    return list(range(first, last + 1, _steps(KEYFRAME_PERIOD_S)))
+    horizon = layout.future_steps * _steps(layout.future_dt_s)
+    last = log.num_steps - 1 - horizon
+    steps = range(first, last + 1, _steps(KEYFRAME_PERIOD_S))
+    if log.perturbed is None or not log.perturbed.any():
+        return list(steps)
+    return [s for s in steps if not log.perturbed[s + 1:s + horizon + 1].any()]
 
 
 def sensor_frame(log: EpisodeLog, step: int) -> SensorFrame:

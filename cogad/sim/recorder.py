@@ -31,12 +31,54 @@ class StateColumn(IntEnum):
 
 
 @dataclass(frozen=True)
+class SteeringNoise:
+    """Perturbations of the expert's steering, so that the data shows it recovering from the states a
+    learned planner drifts into (heading off the lane, the car off its centre), which the expert
+    alone never visits. Windows of duration_s [s] (drawn in [0.5, 1.5] x duration_s) start on
+    average every every_s [s]; in each, the steering is held at a constant +-[0.4, 1] x peak_rad
+    [rad] in place of what the expert commands (added to it instead, the expert's stiff lane
+    controller cancels it within centimetres). The recorder marks the perturbed steps, and no keyframe whose
+    future includes one is kept: every recorded future is the expert's own, unperturbed driving.
+    peak_rad 0 (the default) records the expert as it drives."""
+
+    peak_rad: float = 0.0
+    every_s: float = 8.0
+    duration_s: float = 0.8
+
+    @property
+    def active(self) -> bool:
+        return self.peak_rad > 0.0
+
+    def validate(self) -> None:
+        if not 0.0 <= self.peak_rad <= 0.2:
+            raise ValueError(f"steering noise peak must be in [0, 0.2] rad, got {self.peak_rad}")
+        if self.active and not (self.every_s > 1.5 * self.duration_s > 0.0):
+            raise ValueError(f"steering noise windows of {self.duration_s} s every {self.every_s} s would overlap")
+
+    def offsets(self, seed: int, steps: int) -> np.ndarray:
+        """(steps + 1,) the steering [rad] held during the step into each state (0: the expert's own)."""
+        out = np.zeros(steps + 1)
+        if not self.active:
+            return out
+        rng = np.random.default_rng([int(seed), 0x5EED])
+        t = rng.uniform(0.5, 1.0) * self.every_s
+        while t < steps * SIM_DT_S:
+            length = rng.uniform(0.5, 1.5) * self.duration_s
+            value = rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 1.0) * self.peak_rad
+            first, last = int(round(t / SIM_DT_S)) + 1, int(round((t + length) / SIM_DT_S))
+            out[first:last + 1] = value
+            t += length + rng.uniform(0.5, 1.5) * self.every_s
+        return out
+
+
+@dataclass(frozen=True)
 class EpisodeLog:
     """One simulated episode, right-handed world frame.
 
     states: (T, N, 6) float64: x [m], y [m], yaw [rad], speed [m/s], length [m], width [m]; track 0 is
     the expert ego. present: (T, N) bool. classes: (N,) int8 AgentClass. outcome: "ok", "crash" or
     "off_road"; an episode that reaches the end of the road network is cut there and stays "ok".
+    perturbed: (T,) bool, the states reached by a step whose steering was perturbed (SteeringNoise).
     """
 
     scene: str
@@ -47,6 +89,7 @@ class EpisodeLog:
     classes: np.ndarray
     road_map: RoadMap
     outcome: str
+    perturbed: np.ndarray | None = None
 
     @property
     def num_steps(self) -> int:
@@ -76,18 +119,24 @@ def _snapshot(road, expert, tracks: dict[int, tuple[int, object]], classes: list
     return snap
 
 
-def record_episode(scene: str, seed: int, density: float = 1.0, duration_s: float | None = None) -> EpisodeLog:
-    """Run the expert for duration_s (default: the scene's) and return the log."""
+def record_episode(scene: str, seed: int, density: float = 1.0, duration_s: float | None = None,
+                   noise: SteeringNoise = SteeringNoise()) -> EpisodeLog:
+    """Run the expert for duration_s (default: the scene's) and return the log; noise perturbs its
+    steering in windows (SteeringNoise), the default not at all."""
     spec = scene_spec(scene)
     duration_s = spec.duration_s if duration_s is None else duration_s
+    steps = int(round(duration_s / SIM_DT_S))
+    offsets = noise.offsets(seed, steps)
     env, expert = make_scene(scene, seed, density)
     road = env.road
     tracks: dict[int, tuple[int, object]] = {}
     classes: list[int] = []
     snaps = [_snapshot(road, expert, tracks, classes)]
     outcome = "ok"
-    for step in range(1, int(round(duration_s / SIM_DT_S)) + 1):
+    for step in range(1, steps + 1):
         road.act()
+        if offsets[step] and not expert.crashed:  # in place of what the expert commands this step
+            expert.action["steering"] = float(offsets[step])
         road.step(SIM_DT_S)
         if spec.on_step is not None:
             spec.on_step(env, step)
@@ -112,4 +161,5 @@ def record_episode(scene: str, seed: int, density: float = 1.0, duration_s: floa
     region = (ego_xy[:, 0].min() - margin, -ego_xy[:, 1].max() - margin, ego_xy[:, 0].max() + margin, -ego_xy[:, 1].min() + margin)
     road_map = extract_road_map(road, region)
     env.close()
-    return EpisodeLog(scene, int(seed), float(density), states, present, np.asarray(classes, dtype=np.int8), road_map, outcome)
+    return EpisodeLog(scene, int(seed), float(density), states, present, np.asarray(classes, dtype=np.int8), road_map,
+                      outcome, offsets[:len(snaps)] != 0.0)
