@@ -52,3 +52,23 @@ def test_agents_outside_the_bev_are_kept_for_the_collision_check():
     sample = episode_samples(log, spec, SampleLayout())[0]
     assert sample.agents_nearby_mask.sum() == 1 and sample.agents_mask.sum() == 0
     assert np.all(sample.agent_future_mask[0])
+
+
+def test_steering_noise_reaches_the_training_split_only_and_keys_the_dataset(tmp_path, monkeypatch):
+    import cogad.dataset.generate as generate_module
+    from cogad.dataset.generate import generate
+    from cogad.sim.recorder import SteeringNoise
+
+    real, seen = generate_module.record_episode, []
+
+    def recording(scene, seed, density, **kwargs):
+        seen.append((seed, kwargs["noise"].peak_rad))
+        return real(scene, seed, density, **kwargs)
+
+    monkeypatch.setattr(generate_module, "record_episode", recording)
+    noisy = GeneratorConfig(scenes=("merge",), seeds=default_seed_ranges({"train": 1, "val": 1}),
+                            steering_noise=SteeringNoise(peak_rad=0.05))
+    generate(tmp_path, noisy, workers=1, progress=False)
+    assert sorted(seen) == [(0, 0.05), (1_000_000, 0.0)]
+    assert noisy.content_key()["steering_noise"]["peak_rad"] == 0.05
+    assert "steering_noise" not in GeneratorConfig().content_key()  # datasets written before it still resume

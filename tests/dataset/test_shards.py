@@ -89,8 +89,8 @@ def test_parallel_generation_matches_serial(tmp_path):
 def test_rejected_episodes_are_kept_out_and_counted(tmp_path, monkeypatch):
     real = generate_module.record_episode
 
-    def crash_odd_seeds(scene, seed, density):
-        log = real(scene, seed, density)
+    def crash_odd_seeds(scene, seed, density, **kwargs):
+        log = real(scene, seed, density, **kwargs)
         if seed % 2:
             return type(log)(**{**log.__dict__, "outcome": "crash"})
         return log
