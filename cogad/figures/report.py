@@ -98,7 +98,7 @@ def write_report(out_dir: str | Path, open_loop: str | None = None, closed_loop:
         if gifs:
             (out / "figures" / "episodes").mkdir(exist_ok=True)
             lines += ["### Recorded episodes", "",
-                      "Each GIF plays in real time (one frame per 0.1 s tick), forward up, one pixel square.", ""]
+                      "Each GIF plays in real time (one frame per 0.1 s tick), forward up, with square pixels (3 px a metre).", ""]
             for gif in gifs:
                 shutil.copy(gif, out / "figures" / "episodes" / gif.name)
                 lines += [f"![{gif.stem}](figures/episodes/{gif.name})", "", f"`{gif.stem}`", ""]
