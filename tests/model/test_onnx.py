@@ -82,3 +82,14 @@ def test_files_that_are_not_our_exports_are_refused(tmp_path):
         load_network(tmp_path / "missing.onnx", "cpu")
     with pytest.raises(CheckpointError, match="is a file"):
         load_network(shipped_checkpoint() / "config.json", "cpu")
+
+
+def test_open_loop_evaluation_reads_the_same_figures_through_the_export(exported, tiny_dataset):
+    from cogad.evaluation.open_loop.evaluator import evaluate
+
+    folder, path = exported
+    results = [evaluate(network, tiny_dataset, "test", max_samples=8, progress=False)
+               for network in (load_network(folder, "cpu"), load_network(path, "cpu"))]
+    for a, b in zip(*(r["planners"]["cogad"]["stp3"]["l2_m"].values() for r in results)):
+        assert a == pytest.approx(b, abs=1e-3)
+    assert results[0]["intent"] == results[1]["intent"]
