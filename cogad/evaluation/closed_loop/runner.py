@@ -6,6 +6,7 @@ other planners' route completion is measured against.
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import multiprocessing as mp
@@ -89,45 +90,44 @@ def run_episode(spec: EpisodeSpec, reference_distance_m: float | None = None, ma
     simulator: dict[str, list[float]] = {"simulator_observe": [], "simulator_step": []}
     statuses: dict[str, int] = {}
     frames = []
-    log = HandoffLog(spec.log_mcap) if spec.log_mcap else None
-    while not (sim.done or sim.crashed or sim.off_road) and (max_ticks is None or len(trace.x) < max_ticks):
-        start = time.perf_counter()
-        obs = sim.observe()
-        simulator["simulator_observe"].append(time.perf_counter() - start)
-        pose = sim.pose()
-        trace.x.append(pose.x)
-        trace.y.append(pose.y)
-        trace.yaw.append(pose.yaw)
-        trace.speed.append(pose.speed)
-        others = [float(v.speed) for v in sim.others() if hasattr(v, "speed") and np.hypot(*(np.asarray(v.position) - sim.ego.position)) < 60]
-        trace.traffic_speed.append(float(np.mean(others)) if others else float("nan"))
-        trace.ttc_s.append(_ttc(obs))
-        start = time.perf_counter()
-        step = planner.plan(obs)
-        statuses[step.status] = statuses.get(step.status, 0) + 1
-        tick_s = dict(step.timings_s)  # the step is frozen: its timings are copied, not written into
-        if step.path is not None:
-            c_start = time.perf_counter()
-            accel, steering = controller.control(step.path, obs.ego)
-            tick_s["controller"] = time.perf_counter() - c_start
-        else:
-            accel, steering = 0.0, 0.0
-        tick_s["tick"] = time.perf_counter() - start
-        for name, value in tick_s.items():
-            timings.setdefault(name, []).append(float(value))
-        if spec.record:
-            frames.append(_frame_image(obs, step, planner.bev_spec, obs.time_s - sim.start_time_s))
-        if log is not None:
-            predicted = to_safety_inputs(step.output)[1] if step.output is not None else None
-            log.write(obs.time_s, step.handoff, (pose.x, pose.y, pose.yaw), step.raw, obs.truth_agents, predicted,
-                      obs.boundaries, (HIGHWAY_ENV_VEHICLE.length, HIGHWAY_ENV_VEHICLE.width))
-        start = time.perf_counter()
-        sim.step(accel, steering)
-        simulator["simulator_step"].append(time.perf_counter() - start)
-    collided, off_road = sim.crashed, sim.off_road and not sim.crashed
-    sim.close()
-    if log is not None:
-        log.close()
+    with contextlib.ExitStack() as outputs:  # the log is finished on success, dropped on an error
+        log = outputs.enter_context(HandoffLog(spec.log_mcap)) if spec.log_mcap else None
+        while not (sim.done or sim.crashed or sim.off_road) and (max_ticks is None or len(trace.x) < max_ticks):
+            start = time.perf_counter()
+            obs = sim.observe()
+            simulator["simulator_observe"].append(time.perf_counter() - start)
+            pose = sim.pose()
+            trace.x.append(pose.x)
+            trace.y.append(pose.y)
+            trace.yaw.append(pose.yaw)
+            trace.speed.append(pose.speed)
+            others = [float(v.speed) for v in sim.others() if hasattr(v, "speed") and np.hypot(*(np.asarray(v.position) - sim.ego.position)) < 60]
+            trace.traffic_speed.append(float(np.mean(others)) if others else float("nan"))
+            trace.ttc_s.append(_ttc(obs))
+            start = time.perf_counter()
+            step = planner.plan(obs)
+            statuses[step.status] = statuses.get(step.status, 0) + 1
+            tick_s = dict(step.timings_s)  # the step is frozen: its timings are copied, not written into
+            if step.path is not None:
+                c_start = time.perf_counter()
+                accel, steering = controller.control(step.path, obs.ego)
+                tick_s["controller"] = time.perf_counter() - c_start
+            else:
+                accel, steering = 0.0, 0.0
+            tick_s["tick"] = time.perf_counter() - start
+            for name, value in tick_s.items():
+                timings.setdefault(name, []).append(float(value))
+            if spec.record:
+                frames.append(_frame_image(obs, step, planner.bev_spec, obs.time_s - sim.start_time_s))
+            if log is not None:
+                predicted = to_safety_inputs(step.output)[1] if step.output is not None else None
+                log.write(obs.time_s, step.handoff, (pose.x, pose.y, pose.yaw), step.raw, obs.truth_agents, predicted,
+                          obs.boundaries, (HIGHWAY_ENV_VEHICLE.length, HIGHWAY_ENV_VEHICLE.width))
+            start = time.perf_counter()
+            sim.step(accel, steering)
+            simulator["simulator_step"].append(time.perf_counter() - start)
+        collided, off_road = sim.crashed, sim.off_road and not sim.crashed
+        sim.close()
     if tick_timings is not None:
         for name, values in (timings | simulator).items():
             tick_timings.setdefault(name, []).extend(values)
