@@ -71,7 +71,7 @@ def _onnx_latency(model: CogAD, repeats: int, device: torch.device) -> dict:
 
 def _train_rate(model: CogAD, batch_size: int, steps: int) -> float:
     model.train()
-    batch = _batch(model.config, batch_size).to(next(model.parameters()).device)
+    batch = _batch(model.config, batch_size).to(network_device(model))
     opt = torch.optim.AdamW(_param_groups(model, TrainConfig()))
     for k in range(steps + 1):
         if k == 1:

@@ -141,7 +141,7 @@ class Trajectory:
         for k in range(len(self.t)):
             half = 0.5 * float(self.yaw[k])
             points.append({
-                "time_from_start": _duration(float(self.t[k])),
+                "time_from_start": ros_time(float(self.t[k])),
                 "pose": {"position": {"x": float(self.x[k]), "y": float(self.y[k]), "z": 0.0},
                          "orientation": {"x": 0.0, "y": 0.0, "z": float(np.sin(half)), "w": float(np.cos(half))}},
                 "longitudinal_velocity_mps": float(self.speed[k]),
@@ -151,7 +151,7 @@ class Trajectory:
                 "front_wheel_angle_rad": float(self.steering[k]),
                 "rear_wheel_angle_rad": 0.0,
             })
-        return {"header": {"stamp": _duration(stamp_s), "frame_id": frame_id}, "points": points}
+        return {"header": {"stamp": ros_time(stamp_s), "frame_id": frame_id}, "points": points}
 
     def to_apollo(self, stamp_s: float = 0.0, sequence_num: int = 0) -> dict:
         """apollo.planning.ADCTrajectory as a dict: header, total_path_length and total_path_time,
@@ -186,8 +186,9 @@ class Trajectory:
         return json.dumps(body)
 
 
-def _duration(seconds: float) -> dict:
-    """builtin_interfaces/Duration (and Time): whole seconds and nanoseconds."""
+def ros_time(seconds: float) -> dict:
+    """builtin_interfaces/Duration (and Time): whole seconds and nanoseconds, as a dict of the
+    message's fields."""
     sec = int(np.floor(seconds))
     return {"sec": sec, "nanosec": int(round((seconds - sec) * 1e9)) % 1_000_000_000}
 

@@ -5,8 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cogad.figures.colours import KIND_COLOURS, KIND_LABELS
-from cogad.figures.colours import rgb as rgb_of
+from cogad.figures.colours import KIND_COLOURS, KIND_LABELS, rgb
 from cogad.perception.columns import AgentColumn
 from cogad.safety.geometry import box_corners
 from cogad.safety.types import VehicleParams
@@ -32,12 +31,12 @@ def render_sample_png(sample: DrivingSample, spec: BevSpec, path: Path, title: s
     fig, axes = plt.subplots(1, 2, figsize=(11, 9), gridspec_kw={"width_ratios": [1, 1]})
     # Left: the network input, each layer in its kind's colour; agents and dashes over time, older fainter.
     raster = sample.raster
-    rgb = np.ones((*raster.shape[1:], 3))
+    image = np.ones((*raster.shape[1:], 3))
 
     def paint(layer, kind: str, weight: float = 1.0):
-        colour = np.asarray(rgb_of(kind), float) / 255.0
+        colour = np.asarray(rgb(kind), float) / 255.0
         mask = raster[names.index(layer)].astype(bool)
-        rgb[mask] = (1 - weight) * rgb[mask] + weight * colour
+        image[mask] = (1 - weight) * image[mask] + weight * colour
 
     paint("drivable", "drivable")
     paint("centreline", "centreline")
@@ -47,7 +46,7 @@ def render_sample_png(sample: DrivingSample, spec: BevSpec, path: Path, title: s
         paint(f"agents_t-{h:.1f}", "agent_truth", weight)
     paint("boundary", "boundary")
     extent = (spec.y_range[1], spec.y_range[0], spec.x_range[0], spec.x_range[1])
-    axes[0].imshow(rgb, extent=extent, interpolation="nearest")
+    axes[0].imshow(image, extent=extent, interpolation="nearest")
     axes[0].set_title("network input (raster)\nagents and dashes: older fainter")
     axes[0].set_xlabel("y [m]  (left +, right -)")
     axes[0].set_ylabel("x [m]  (forward)")

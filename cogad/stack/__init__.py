@@ -5,6 +5,6 @@ that happens), `occupancy` reads agents off the raster's own occupancy and check
 against it, `planner` composes network and safety layer into one planner called once per tick, and
 `mcap_log` writes the ticks' hand-offs and scenes as ROS 2 messages into MCAP files.
 
-May import: torch, mcap, cogad.model, cogad.sim (the BEV spec), cogad.safety, cogad.intent_planner,
+May import: torch, mcap, cogad.model, cogad.sim (the BEV spec, frames, road-map lines), cogad.safety, cogad.intent_planner,
 cogad.figures.colours (the palette its logs share with the figures).
 """

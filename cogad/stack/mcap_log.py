@@ -19,9 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from cogad.figures.colours import KIND_COLOURS
-from cogad.safety.handoff import Trajectory
+from cogad.figures.colours import rgb
+from cogad.safety.handoff import Trajectory, ros_time
 from cogad.safety.types import BoxColumn, PredictedAgents, RoadBoundaries
+from cogad.sim.frames import ego_to_world
+from cogad.sim.road_map import clip_polyline_runs
 
 TRAJECTORY_TOPIC = "/planning/trajectory"
 SCENE_TOPIC = "/cogad/scene"
@@ -83,14 +85,8 @@ SCENE_MSGDEF = _msgdef("foxglove_msgs/SceneEntityDeletion[] deletions\nfoxglove_
                        {**_FOXGLOVE, **_COMMON})
 
 
-def _stamp(seconds: float) -> dict:
-    sec = int(np.floor(seconds))
-    return {"sec": sec, "nanosec": int(round((seconds - sec) * 1e9)) % 1_000_000_000}
-
-
 def _colour(kind: str, alpha: float = 1.0) -> dict:
-    value = KIND_COLOURS[kind].lstrip("#")
-    r, g, b = (int(value[k:k + 2], 16) / 255.0 for k in (0, 2, 4))
+    r, g, b = (channel / 255.0 for channel in rgb(kind))
     return {"r": r, "g": g, "b": b, "a": alpha}
 
 
@@ -104,30 +100,14 @@ def _line(points: np.ndarray, kind: str, thickness: float) -> dict:
             "points": [{"x": float(x), "y": float(y), "z": 0.05} for x, y in points], "color": _colour(kind)}
 
 
-def _finite_runs(line: np.ndarray) -> list[np.ndarray]:
-    """The stretches of a polyline between its NaN cuts (a cut edge leaves NaN points)."""
-    ok = np.isfinite(line).all(-1)
-    runs, start = [], None
-    for k, good in enumerate(np.r_[ok, False]):
-        if good and start is None:
-            start = k
-        elif not good and start is not None:
-            if k - start >= 2:
-                runs.append(line[start:k])
-            start = None
-    return runs
-
-
 class _Frame:
     """Ego-frame points into the log's frame: the map frame given the ego's pose, else unchanged."""
 
     def __init__(self, pose: tuple[float, float, float] | None):
         self.x, self.y, self.yaw = pose if pose is not None else (0.0, 0.0, 0.0)
-        self.c, self.s = np.cos(self.yaw), np.sin(self.yaw)
 
     def points(self, xy: np.ndarray) -> np.ndarray:
-        xy = np.asarray(xy, float).reshape(-1, 2)
-        return np.stack([self.x + self.c * xy[:, 0] - self.s * xy[:, 1], self.y + self.s * xy[:, 0] + self.c * xy[:, 1]], -1)
+        return ego_to_world(np.asarray(xy, float).reshape(-1, 2), (self.x, self.y), self.yaw)
 
 
 class HandoffLog:
@@ -173,8 +153,9 @@ class HandoffLog:
             if group is not None:
                 entities.append(self._agents(kind, group, frame, frame_id, stamp_s))
         if boundaries is not None:
+            # an edge cut where lanes join holds NaN points: each stretch between cuts is a line
             lines = [_line(frame.points(run), "boundary", 0.15) for line in boundaries.valid_points()
-                     for run in _finite_runs(np.asarray(line, float))]
+                     for run in clip_polyline_runs(line, np.isfinite(line).all(-1))]
             entities.append(self._entity("road_edges", frame_id, stamp_s, lines=lines))
         self._writer.write_message(SCENE_TOPIC, self._scene, {"deletions": [], "entities": entities}, log_time=ns,
                                    publish_time=ns, sequence=self.ticks)
@@ -182,7 +163,7 @@ class HandoffLog:
 
     @staticmethod
     def _entity(name: str, frame_id: str, stamp_s: float, metadata: dict | None = None, **primitives) -> dict:
-        return {"timestamp": _stamp(stamp_s), "frame_id": frame_id, "id": name, "lifetime": _stamp(0.0),
+        return {"timestamp": ros_time(stamp_s), "frame_id": frame_id, "id": name, "lifetime": ros_time(0.0),
                 "frame_locked": False, "metadata": [{"key": k, "value": str(v)} for k, v in (metadata or {}).items()],
                 **primitives}
 
