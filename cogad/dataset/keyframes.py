@@ -5,7 +5,6 @@ import numpy as np
 
 from cogad.dataset.sample import DrivingSample, PoseColumn, SampleLayout
 from cogad.perception.columns import AgentColumn
-from cogad.sim.commands import driving_command
 from cogad.safety.geometry import wrap_angle
 from cogad.sim.frames import world_to_ego
 from cogad.sim.raster import SAMPLE_MARGIN_M, BevRenderer, BevSpec, SensorFrame
@@ -72,6 +71,9 @@ def map_elements(renderer: BevRenderer, ego_xy: np.ndarray, ego_yaw: float, layo
 
 
 def make_sample(log: EpisodeLog, step: int, renderer: BevRenderer, layout: SampleLayout) -> DrivingSample:
+    if log.commands is None:
+        raise ValueError(f"episode {log.scene}/{log.seed} has no route commands: record it with "
+                         "cogad.sim.recorder.record_episode, or give EpisodeLog.commands")
     spec = renderer.spec
     st = log.states
     ego_xy, ego_yaw = st[step, 0, :2], float(st[step, 0, StateColumn.YAW])
@@ -122,7 +124,8 @@ def make_sample(log: EpisodeLog, step: int, renderer: BevRenderer, layout: Sampl
     map_points, map_classes, map_mask = map_elements(renderer, ego_xy, ego_yaw, layout)
     sample = DrivingSample(
         raster=raster,
-        command=np.asarray(driving_command(ego_future[:, :2], ego_future_mask), np.int8),
+        # the route's command, as the closed loop gives it (cogad.sim.commands), not one read off the future
+        command=np.asarray(log.commands[step], np.int8),
         ego_future=ego_future,
         ego_future_mask=ego_future_mask,
         ego_state=np.array([speed[step], acceleration, yaw_rate], np.float32),

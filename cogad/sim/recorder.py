@@ -6,6 +6,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from cogad.sim.commands import route_command
 from cogad.sim.frames import from_highway_env
 from cogad.sim.road_map import RoadMap, extract_road_map
 from cogad.sim.scenes import SIM_DT_S, make_scene, scene_spec
@@ -79,6 +80,9 @@ class EpisodeLog:
     the expert ego. present: (T, N) bool. classes: (N,) int8 AgentClass. outcome: "ok", "crash" or
     "off_road"; an episode that reaches the end of the road network is cut there and stays "ok".
     perturbed: (T,) bool, the states reached by a step whose steering was perturbed (SteeringNoise).
+    commands: (T,) int8 cogad.sim.commands.Command, the route command at each state, as the closed
+    loop hands it to a planner (route_command); None for a log built without a road, which keyframes
+    then refuse.
     """
 
     scene: str
@@ -90,6 +94,7 @@ class EpisodeLog:
     road_map: RoadMap
     outcome: str
     perturbed: np.ndarray | None = None
+    commands: np.ndarray | None = None
 
     @property
     def num_steps(self) -> int:
@@ -129,9 +134,11 @@ def record_episode(scene: str, seed: int, density: float = 1.0, duration_s: floa
     offsets = noise.offsets(seed, steps)
     env, expert = make_scene(scene, seed, density)
     road = env.road
+    route = list(expert.route) if getattr(expert, "route", None) else []  # as the simulator keeps it
     tracks: dict[int, tuple[int, object]] = {}
     classes: list[int] = []
     snaps = [_snapshot(road, expert, tracks, classes)]
+    commands = [int(route_command(expert, route))]
     outcome = "ok"
     for step in range(1, steps + 1):
         road.act()
@@ -148,6 +155,7 @@ def record_episode(scene: str, seed: int, density: float = 1.0, duration_s: floa
                 outcome = "off_road"
             break
         snaps.append(_snapshot(road, expert, tracks, classes))
+        commands.append(int(route_command(expert, route)))
     num_tracks = len(tracks)
     states = np.zeros((len(snaps), num_tracks, len(StateColumn)))
     present = np.zeros((len(snaps), num_tracks), dtype=bool)
@@ -162,4 +170,4 @@ def record_episode(scene: str, seed: int, density: float = 1.0, duration_s: floa
     road_map = extract_road_map(road, region)
     env.close()
     return EpisodeLog(scene, int(seed), float(density), states, present, np.asarray(classes, dtype=np.int8), road_map,
-                      outcome, offsets[:len(snaps)] != 0.0)
+                      outcome, offsets[:len(snaps)] != 0.0, np.asarray(commands, np.int8))

@@ -20,11 +20,10 @@ from cogad.safety.geometry import wrap_angle
 from cogad.sim.frames import from_highway_env, world_to_ego
 from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
 from cogad.sim.road_map import clip_polyline_runs, drivable_edges, extract_road_map
-from cogad.sim.commands import Command, driving_command
+from cogad.sim.commands import Command, route_command, route_point
 from cogad.sim.scenes import FIRST_KEYFRAME_S, SIM_DT_S, make_scene, scene_spec
 from cogad.safety.types import EgoState, PredictedAgents, RoadBoundaries, VehicleParams
 
-COMMAND_HORIZON_S = 3.0
 MAX_STEERING = np.pi / 4  # highway-env's continuous-action range
 # the hand-over to the planner waits, from FIRST_KEYFRAME_S, until the expert's steering is at most
 # HANDOVER_MAX_STEERING [rad] and moved at most HANDOVER_MAX_STEERING_STEP in its last step, but no
@@ -206,43 +205,12 @@ class HighwayEnvSimulator:
     def centreline(self, length: float = 80.0, spacing: float = 2.0) -> np.ndarray:
         """(K, 2) points of the route's lane centre from the ego onward, ego frame."""
         pose = self.pose()
-        pts = np.array([self._route_point(d) for d in np.arange(0.0, length + 1e-9, spacing)])
+        pts = np.array([route_point(self.ego, self.route, d) for d in np.arange(0.0, length + 1e-9, spacing)])
         return world_to_ego(from_highway_env(pts), np.array([pose.x, pose.y]), pose.yaw)
 
     def command(self) -> Command:
-        """Right/left/straight from the route: where the route's lane centre lies COMMAND_HORIZON_S ahead,
-        seen from the lane (not from the ego, whose heading in a lane change would read as a turn)."""
-        target = self._route_point(max(self.ego.speed * COMMAND_HORIZON_S, 5.0))
-        lane = self.road.network.get_lane(self.ego.lane_index)
-        s, _ = lane.local_coordinates(self.ego.position)
-        origin, heading = from_highway_env(np.asarray(lane.position(s, 0.0), float), float(lane.heading_at(s)))
-        local = world_to_ego(from_highway_env(target[None]), origin, heading)[0]
-        return driving_command(local[None], np.array([True]))
-
-    def _route_point(self, distance: float) -> np.ndarray:
-        network = self.road.network
-        index = self.ego.lane_index
-        lane = network.get_lane(index)
-        s, _ = lane.local_coordinates(self.ego.position)
-        remaining = distance
-        for _ in range(20):
-            if s + remaining <= lane.length:
-                return np.asarray(lane.position(s + remaining, 0.0), float)
-            remaining -= max(lane.length - s, 0.0)
-            try:
-                index = network.next_lane(index, route=self._route_from(index), position=self.ego.position)
-            except (KeyError, IndexError, ValueError):
-                break
-            lane, s = network.get_lane(index), 0.0
-        return np.asarray(lane.position(lane.length, 0.0), float)
-
-    def _route_from(self, index) -> list:
-        """The route's lanes from the one at `index` on (highway-env's next_lane expects the route to
-        start at the current road; a route already passed would only make it log complaints)."""
-        for k, lane in enumerate(self.route):
-            if tuple(lane[:2]) == tuple(index[:2]):
-                return list(self.route[k:])
-        return []
+        """The route command (cogad.sim.commands.route_command), as the data engine records it."""
+        return route_command(self.ego, self.route)
 
     def truth_agents(self, steps: int = 6, dt: float = 0.5) -> PredictedAgents:
         """The other road users in the ego frame, with constant-velocity futures (one mode)."""

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from cogad.sim.commands import Command
 from cogad.sim.recorder import EpisodeLog
 from cogad.sim.road_map import DASH_LENGTH_M, DASH_PERIOD_M, MapClass, RoadMap
 
@@ -44,4 +45,5 @@ def constant_velocity_log(speed: float = 10.0, seconds: float = 8.0, agent_offse
     states[:, :, 4] = 5.0
     states[:, :, 5] = 2.0
     present = np.ones((len(t), 2), bool)
-    return EpisodeLog("highway", 7, 1.0, states, present, np.zeros(2, np.int8), straight_road(), "ok")
+    commands = np.full(len(t), Command.STRAIGHT, np.int8)  # one straight road, no turn on its route
+    return EpisodeLog("highway", 7, 1.0, states, present, np.zeros(2, np.int8), straight_road(), "ok", commands=commands)

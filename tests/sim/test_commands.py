@@ -1,0 +1,55 @@
+"""The route command: the data engine records the one the closed loop hands a planner, so that a
+network never learns a command it will not be given (one read off the recorded future says where the
+expert went)."""
+import numpy as np
+import pytest
+
+from cogad.dataset.keyframes import episode_samples, keyframe_steps
+from cogad.dataset.sample import SampleLayout
+from cogad.sim.commands import Command
+from cogad.sim.raster import BevSpec
+from cogad.sim.recorder import record_episode
+from cogad.sim.scenes import SIM_DT_S
+from cogad.sim.simulator import HighwayEnvSimulator
+from tests.dataset.synthetic import constant_velocity_log
+
+
+@pytest.mark.parametrize("scene, seed", [("highway", 2000040), ("intersection", 2000042)])
+def test_recorded_commands_are_the_closed_loops(scene, seed):
+    log = record_episode(scene, seed)
+    steps = keyframe_steps(log, SampleLayout(), BevSpec())
+    sim = HighwayEnvSimulator(scene, seed, expert_drives=True)  # the expert drives on, as when recorded
+    seen = {}
+    while not sim.done and sim.step_index <= steps[-1]:
+        if sim.step_index in steps:
+            seen[sim.step_index] = int(sim.command())
+        sim.step(0.0, 0.0)
+    sim.close()
+    assert len(seen) >= min(4, len(steps))
+    assert {step: int(log.commands[step]) for step in seen} == seen
+
+
+def test_a_lane_change_on_a_straight_road_is_commanded_straight():
+    """The expert's lane changes on the highway move it 3-4 m sideways within 3 s; the route goes
+    straight on, and so does the command (the future-read rule called them left or right)."""
+    log = record_episode("highway", 2000040)
+    samples = episode_samples(log, BevSpec(), SampleLayout())
+    changes = [s for s in samples if abs(float(s.ego_future[-1, 1])) >= 3.0]
+    assert changes
+    assert all(int(s.command) == Command.STRAIGHT for s in changes)
+
+
+def test_an_intersection_turn_is_commanded_before_the_car_turns():
+    log = record_episode("intersection", 2000042)  # a right turn
+    assert (log.commands == Command.RIGHT).any(), "the route turns right at the junction: the command says so"
+    first_turn = int(np.flatnonzero(log.commands == Command.RIGHT)[0])
+    heading = log.states[:, 0, 2]
+    turned = np.flatnonzero(np.abs(np.angle(np.exp(1j * (heading - heading[0])))) > 0.3)
+    assert len(turned) and first_turn < turned[0], (first_turn * SIM_DT_S, turned[0] * SIM_DT_S)
+
+
+def test_a_log_without_commands_is_refused_by_name():
+    log = constant_velocity_log()
+    from dataclasses import replace
+    with pytest.raises(ValueError, match="no route commands"):
+        episode_samples(replace(log, commands=None), BevSpec(), SampleLayout())
