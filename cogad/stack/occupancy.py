@@ -25,6 +25,8 @@ SPEED_UNCERTAINTY = 1.5  # [m/s] the spread of the slower and faster modes
 OCCUPANCY_CLASS = 2  # the class label the occupancy agents carry (the detector's are 0 and 1)
 MIN_PIXELS = 3  # smaller blobs are the raster's edge cutting a car, or noise
 SUPPORT_MARGIN_M = 1.0  # a detection's box grown by this must hold an occupied pixel to count as seen
+ANCHOR_RADIUS_M = 3.0  # a detection and a blob whose centres are this close, each the other's nearest, are one car
+ANCHOR_MAX_EXTRA_LENGTH_M = 2.0  # a blob longer than its detection by more than this is two cars merged
 
 
 def _blobs(channel: np.ndarray, centres: np.ndarray) -> list[tuple[np.ndarray, bool]]:
@@ -121,6 +123,40 @@ def supported(agents: PredictedAgents, raster: np.ndarray, spec: BevSpec, margin
     half_length, half_width = agents.boxes[:, BoxColumn.LENGTH, None] / 2, agents.boxes[:, BoxColumn.WIDTH, None] / 2
     inside = (along <= half_length + margin_m) & (across <= half_width + margin_m)
     return unseen | inside.any(1)
+
+
+def anchored(detections: PredictedAgents, occupancy: PredictedAgents, spec: BevSpec,
+             radius_m: float = ANCHOR_RADIUS_M) -> PredictedAgents:
+    """The detections moved onto the sensor's own measurement of them. A detection and an occupancy
+    box whose centres lie within radius_m, each the other's nearest, are one car; where that box is
+    one car's blob (no longer than the detection by more than ANCHOR_MAX_EXTRA_LENGTH_M) and lies
+    whole inside the raster (a blob cut by the edge has a biased centre), the detection's box and
+    every one of its forecasts are translated by the offset between the two centres. The network's
+    heading, size and forecast shapes are kept: only its regression's position error goes, which the
+    raster resolves to a fraction of a pixel and the learned detector does not (a car in the
+    opposing lane detected 1.3 m into the ego's lane, and forecast there, stopped the ego at a
+    junction for good). Detections without such a blob are left as they are."""
+    if detections.count == 0 or occupancy.count == 0:
+        return detections
+    det, occ = detections.boxes, occupancy.boxes
+    gaps = np.linalg.norm(det[:, None, :2] - occ[None, :, :2], axis=-1)  # (D, O)
+    nearest_occ, nearest_det = gaps.argmin(1), gaps.argmin(0)
+    i = np.arange(detections.count)
+    j = nearest_occ
+    half_diagonal = 0.5 * np.hypot(occ[j, BoxColumn.LENGTH], occ[j, BoxColumn.WIDTH])
+    inside = ((occ[j, BoxColumn.X] - half_diagonal > spec.x_range[0]) & (occ[j, BoxColumn.X] + half_diagonal < spec.x_range[1])
+              & (occ[j, BoxColumn.Y] - half_diagonal > spec.y_range[0]) & (occ[j, BoxColumn.Y] + half_diagonal < spec.y_range[1]))
+    one_car = occ[j, BoxColumn.LENGTH] <= det[:, BoxColumn.LENGTH] + ANCHOR_MAX_EXTRA_LENGTH_M
+    match = (gaps[i, j] <= radius_m) & (nearest_det[j] == i) & inside & one_car
+    if not match.any():
+        return detections
+    shift = np.where(match[:, None], occ[j, :2] - det[:, :2], 0.0)  # (D, 2)
+    boxes = det.copy()
+    boxes[:, :2] += shift
+    futures = np.array(detections.futures, float, copy=True)
+    futures[..., :2] += shift[:, None, None, :]
+    return PredictedAgents(boxes, detections.confidence, detections.classes, futures, detections.mode_probs,
+                           detections.dt)
 
 
 def merged(first: PredictedAgents, second: PredictedAgents) -> PredictedAgents:

@@ -25,18 +25,20 @@ from cogad.safety.types import EgoState, PredictedAgents, RoadBoundaries
 from cogad.sim.raster import BevSpec
 from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE
 from cogad.stack.inputs import to_safety_inputs
-from cogad.stack.occupancy import merged, occupancy_agents, supported
+from cogad.stack.occupancy import anchored, merged, occupancy_agents, supported
 
 def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpec, ego_speed: float,
                     sensor_occupancy: bool = True) -> PredictedAgents:
     """What the safety layer screens. With sensor_occupancy (the default): the network's predicted
-    agents that the raster's own occupancy supports (a detection over empty road is dropped), and the
-    agents read straight off that occupancy (cogad.stack.occupancy), which the learned detector may have
-    missed. Without it: the network's predicted agents as they are."""
+    agents that the raster's own occupancy supports (a detection over empty road is dropped), each
+    moved onto the occupancy's measurement of its car (cogad.stack.occupancy.anchored), and the
+    agents read straight off that occupancy, which the learned detector may have missed. Without
+    it: the network's predicted agents as they are."""
     if not sensor_occupancy:
         return predicted
-    confirmed = predicted.take(supported(predicted, raster, spec))
-    return merged(confirmed, occupancy_agents(raster, spec, ego_speed, predicted.futures.shape[2], predicted.dt))
+    occupancy = occupancy_agents(raster, spec, ego_speed, predicted.futures.shape[2], predicted.dt)
+    confirmed = anchored(predicted.take(supported(predicted, raster, spec)), occupancy, spec)
+    return merged(confirmed, occupancy)
 
 
 @dataclass(frozen=True)

@@ -62,3 +62,42 @@ def test_detections_over_empty_road_are_not_supported():
     agents = PredictedAgents(boxes, np.ones(n), np.zeros(n, int), np.repeat(boxes[:, None, None, :3], 6, 2), np.ones((n, 1)))
     keep = supported(agents, obs.raster, BevSpec())
     assert keep[: len(real)].all() and not keep[len(real)] and keep[-1]
+
+
+def test_detections_are_anchored_on_the_sensors_measurement():
+    """A detection off its car by a regression error (here 0.4 m along, 1.2 m across: the size the
+    learned detector makes) is moved onto the blob the sensor sees, forecasts included; a detection
+    with no blob near it, and the second of two detections on one blob, stay where they are."""
+    from cogad.stack.occupancy import anchored
+
+    sim = HighwayEnvSimulator("exit", 2_000_001)
+    for _ in range(20):
+        sim.step(0.0, 0.0)
+    obs = sim.observe()
+    spec = BevSpec()
+    occ = occupancy_agents(obs.raster, spec, obs.ego.speed)
+    truth = obs.truth_agents
+    inside = (truth.boxes[:, 0] > spec.x_range[0] + 5) & (truth.boxes[:, 0] < spec.x_range[1] - 5) \
+        & (np.abs(truth.boxes[:, 1]) < spec.y_range[1] - 5)
+    real = truth.boxes[inside]
+    assert len(real) >= 2
+    error = np.array([0.4, 1.2])
+    shifted = real.copy()
+    shifted[:, :2] += error
+    twin = shifted[:1].copy()
+    twin[0, :2] += 0.8  # a second, worse detection of the first car
+    ghost = np.array([[60.0, -20.0, 0.0, 5.0, 2.0]])  # nothing near it
+    boxes = np.vstack([shifted, twin, ghost])
+    n = len(boxes)
+    futures = np.repeat(boxes[:, None, None, :3], 6, 2) + np.arange(1, 7)[None, None, :, None] * np.array([5.0, 0.0, 0.0])
+    detections = PredictedAgents(boxes, np.ones(n), np.zeros(n, int), futures, np.ones((n, 1)))
+    moved = anchored(detections, occ, spec)
+    k = len(real)
+    # within the blob's own quantisation (pixels of 0.8 x 0.5 m: the occupancy test allows 1 m)
+    assert np.linalg.norm(moved.boxes[:k, :2] - real[:, :2], axis=1).max() < 0.75 < np.hypot(*error)
+    # the forecasts move with their box, shapes kept; heading and size are the network's
+    np.testing.assert_allclose(moved.futures[:k, ..., :2] - moved.boxes[:k, None, None, :2],
+                               futures[:k, ..., :2] - boxes[:k, None, None, :2], atol=1e-9)
+    np.testing.assert_array_equal(moved.boxes[:, 2:], boxes[:, 2:])
+    np.testing.assert_array_equal(moved.boxes[k:], boxes[k:])
+    np.testing.assert_array_equal(moved.futures[k:], futures[k:])
