@@ -1,7 +1,8 @@
 """The safety layer as one numbered pipeline (PDM-Closed habit): each step lives in its own module and
 can be tested alone; this module only runs them in order, keeps time, and never raises.
 
-    1 validate (validate)   2 densify (densify)   3 screen (screening: FCL; road: boundaries)
+    1 validate (validate)   2 densify (densify)   3 screen (screening: FCL; road: boundaries, timed as
+       its own stage "road")
     4 score and select (scoring)   5 refine (refine: smoothing, profiles, mpc)   6 verify (verify)
     6b when nothing new passes: the last verified plan, stitched into this tick and verified again
        (stitching)
@@ -150,8 +151,9 @@ class SafetyLayer:
         world = self._world(val.agents, val.agent_index, road)
         tracks = world.tracks.first(len(dense.t))
         screening = screen(dense, tracks, *self._screen_box, cfg.near_distance_m)
-        crossing = road.first_exit(dense)
         mark = ctx.stage("screen", mark)
+        crossing = road.first_exit(dense)  # the road's own stage: the standalone screening has no road
+        mark = ctx.stage("road", mark)
         # 4 score and select
         scores = score_candidates(dense, val.candidates.probabilities, screening, crossing, cfg.weights,
                                   cfg.comfortable_clearance_m)

@@ -51,7 +51,7 @@ def test_highway_scene_is_refined_verified_and_handed_off():
                               *(np.zeros((1, n)) for _ in range(4)))
     tracks = agent_tracks(agents, dense.t, LAYER.config.min_confidence, LAYER.config.min_mode_prob)
     assert not screen(dense, tracks, VEHICLE.length, VEHICLE.width).collides[0]
-    for key in ("validate", "densify", "screen", "score", "refine_qp", "refine_mpc", "verify", "total"):
+    for key in ("validate", "densify", "screen", "road", "score", "refine_qp", "refine_mpc", "verify", "total"):
         assert traj.timings_s[key] >= 0
 
 
