@@ -12,6 +12,7 @@ the car stands, and a car that stands already stays where it is.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 from typing import Callable
@@ -19,7 +20,6 @@ from typing import Callable
 import numpy as np
 
 from cogad.safety.config import SafetyConfig
-from cogad.safety.geometry import wrap_angle
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory
 from cogad.safety.profiles import ProfileLimits, speed_profile
 from cogad.safety.stop_path import arc_path, lane_path
@@ -116,21 +116,26 @@ class Fallback:
         k_lateral, k_heading = 1.0 / preview ** 2, 2.0 / preview
         rate = veh.max_steer_rate * dt
         n = len(s)
-        x, y, yaw, steer = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
-        steer[0] = float(np.clip(ego.steering_angle(veh.wheelbase), -veh.max_steer, veh.max_steer))
+        # a step-by-step integration: Python floats and the math module, since numpy's per-call cost
+        # on scalars is ten times the arithmetic (the same operations, the same results)
+        wheelbase, max_steer = float(veh.wheelbase), float(veh.max_steer)
+        s_, rx, ry = [float(v) for v in s], [float(v) for v in ref_x], [float(v) for v in ref_y]
+        ryaw, rkappa = [float(v) for v in ref_yaw], [float(v) for v in ref_kappa]
+        x, y, yaw, steer = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+        steer[0] = min(max(float(ego.steering_angle(veh.wheelbase)), -max_steer), max_steer)
         for k in range(1, n):
-            ds = s[k] - s[k - 1]
-            kappa = np.tan(steer[k - 1]) / veh.wheelbase
+            ds = s_[k] - s_[k - 1]
+            kappa = math.tan(steer[k - 1]) / wheelbase
             heading = yaw[k - 1] + 0.5 * kappa * ds
-            x[k] = x[k - 1] + np.cos(heading) * ds
-            y[k] = y[k - 1] + np.sin(heading) * ds
+            x[k] = x[k - 1] + math.cos(heading) * ds
+            y[k] = y[k - 1] + math.sin(heading) * ds
             yaw[k] = yaw[k - 1] + kappa * ds
-            normal = np.array([-np.sin(ref_yaw[k]), np.cos(ref_yaw[k])])
-            lateral = float(normal @ np.array([ref_x[k] - x[k], ref_y[k] - y[k]]))
-            wanted = ref_kappa[k] + k_lateral * lateral + k_heading * wrap_angle(ref_yaw[k] - yaw[k])
-            wanted = np.clip(np.arctan(veh.wheelbase * wanted), -veh.max_steer, veh.max_steer)
-            steer[k] = np.clip(wanted, steer[k - 1] - rate, steer[k - 1] + rate)
-        return x, y, yaw, steer
+            lateral = -math.sin(ryaw[k]) * (rx[k] - x[k]) + math.cos(ryaw[k]) * (ry[k] - y[k])
+            heading_error = (ryaw[k] - yaw[k] + math.pi) % (2.0 * math.pi) - math.pi  # wrap_angle
+            wanted = rkappa[k] + k_lateral * lateral + k_heading * heading_error
+            wanted = min(max(math.atan(wheelbase * wanted), -max_steer), max_steer)
+            steer[k] = min(max(wanted, steer[k - 1] - rate), steer[k - 1] + rate)
+        return np.array(x), np.array(y), np.array(yaw), np.array(steer)
 
     def safe_stop(self, ego: EgoState, reasons: tuple[str, ...], verdicts: tuple[CandidateVerdict, ...],
                   timings: dict, lane: np.ndarray | None, check: Callable[[Trajectory], StopCheck] | None) -> Trajectory:

@@ -49,14 +49,18 @@ class ValidatedInputs:
     problems: list[str]
 
 
-def _candidate_reason(way: np.ndarray, prob: float) -> str | None:
-    if not np.isfinite(way).all():
-        return "non_finite_waypoints"
-    if np.abs(way).max(initial=0.0) > MAX_ABS_COORD_M:
-        return "waypoints_out_of_range"
-    if not np.isfinite(prob) or prob < 0:
-        return "bad_probability"
-    return None
+CANDIDATE_REASONS = ("non_finite_waypoints", "waypoints_out_of_range", "bad_probability")
+
+
+def _candidate_reasons(way: np.ndarray, prob: np.ndarray) -> np.ndarray:
+    """(N,) for each candidate the index of the first of CANDIDATE_REASONS that drops it, or -1 (one
+    pass over all candidates: a tick has hundreds)."""
+    finite = np.isfinite(way).all(axis=(1, 2))
+    with np.errstate(invalid="ignore"):
+        in_range = np.where(finite, np.abs(np.where(np.isfinite(way), way, 0.0)).max(axis=(1, 2), initial=0.0)
+                            <= MAX_ABS_COORD_M, False)
+        good_prob = np.isfinite(prob) & (prob >= 0)
+    return np.select([~finite, ~in_range, ~good_prob], [0, 1, 2], -1)
 
 
 def _usable_dt(dt) -> float | None:
@@ -92,14 +96,9 @@ def validate_candidates(candidates: Candidates) -> tuple[Candidates, np.ndarray,
     if intent.shape != (n,) or mode.shape != (n,):
         problems.append("candidate_ids_bad_shape")
         intent, mode = np.arange(n), np.zeros(n, int)
-    dropped, keep = {}, []
-    for i in range(n):
-        reason = _candidate_reason(way[i], prob[i])
-        if reason:
-            dropped[i] = reason
-        else:
-            keep.append(i)
-    keep = np.asarray(keep, dtype=int)
+    reasons = _candidate_reasons(way, prob)
+    dropped = {int(i): CANDIDATE_REASONS[reasons[i]] for i in np.flatnonzero(reasons >= 0)}
+    keep = np.flatnonzero(reasons < 0).astype(int)
     kept = Candidates(way[keep], prob[keep], intent[keep].astype(int), mode[keep].astype(int), dt or 0.5)
     return kept, keep, dropped, problems
 
@@ -140,7 +139,7 @@ def validate_agents(agents) -> tuple[PredictedAgents, np.ndarray, dict[int, tupl
         return PredictedAgents.empty(fut.shape[1] or 6, fut.shape[2] or 6, dt or 0.5), np.zeros(0, int), {}, "", []
     if dt is None:
         return PredictedAgents.empty(), np.zeros(0, int), {}, f"agents_dt_unusable:{agents.dt!r}", []
-    boxes, fut, mprob = boxes.copy(), fut.copy(), mprob.copy()
+    boxes, fut, mprob, conf = boxes.copy(), fut.copy(), mprob.copy(), conf.copy()  # the caller's arrays stay as given
     try:
         classes = raw_classes.astype(float) if raw_classes.shape == (a,) else np.zeros(a)
     except (TypeError, ValueError):
@@ -148,7 +147,15 @@ def validate_agents(agents) -> tuple[PredictedAgents, np.ndarray, dict[int, tupl
     classes = np.where(np.isfinite(classes), classes, -1.0)  # an unreadable label: no class the table knows
     repairs: dict[int, tuple[str, ...]] = {}
     unusable = []
-    for j in range(a):
+    # the agents that need nothing, found in one pass; only the others go through the repairs below
+    with np.errstate(invalid="ignore"):
+        sizes = boxes[:, [BoxColumn.LENGTH, BoxColumn.WIDTH]]
+        fine = (np.isfinite(boxes).all(1) & (np.abs(boxes[:, :2]).max(1) <= MAX_ABS_COORD_M)
+                & ((sizes > 0) & (sizes <= MAX_AGENT_SIZE_M)).all(1)
+                & np.isfinite(fut).all(axis=(1, 2, 3)) & (np.abs(fut[..., :2]).max(axis=(1, 2, 3), initial=0.0) <= MAX_ABS_COORD_M)
+                & np.isfinite(conf) & (conf >= 0.0) & (conf <= 1.0)
+                & (np.isfinite(mprob) & (mprob >= 0.0) & (mprob <= 1.0)).all(1))
+    for j in np.flatnonzero(~fine).tolist():
         done: list[str] = []
         if not (np.isfinite(boxes[j, :2]).all() and np.abs(boxes[j, :2]).max() <= MAX_ABS_COORD_M):
             unusable.append(j)

@@ -61,6 +61,20 @@ def test_a_nan_probability_keeps_the_agent(field, value, reason):
     assert plan.status != PlanStatus.REFINED_NOMINAL or _ends_before(plan, 27.75)
 
 
+def test_repairs_leave_the_callers_arrays_as_they_were():
+    """A repaired confidence, size or forecast is the layer's own copy: the caller's message (which
+    it may log or hand to another consumer) keeps what it said."""
+    agents = _with(_car(30.0), confidence=np.array([np.nan]), mode_probs=np.array([[2.0]]))
+    agents.boxes[0, 3] = -4.5
+    agents.futures[0, 0, 3:] = np.nan
+    before = {name: np.array(getattr(agents, name), copy=True) for name in ("boxes", "confidence", "futures", "mode_probs")}
+    plan = LAYER.plan(_straight(15.0), EgoState(15.0), agents)
+    assert {"agent_0_confidence_unusable_taken_as_1", "agent_0_size_unusable_largest_of_class",
+            "agent_0_forecast_unusable_held"} <= set(plan.reasons)
+    for name, value in before.items():
+        np.testing.assert_array_equal(getattr(agents, name), value, err_msg=name)
+
+
 def test_a_broken_forecast_holds_the_agent_where_it_was_last_seen():
     agents = _car(30.0)
     agents.futures[0, 0, 2:] = 1e12  # from 1.5 s on the forecast is garbage
