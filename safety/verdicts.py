@@ -19,6 +19,17 @@ def candidate_verdicts(candidates: Candidates, val: ValidatedInputs, screening: 
     for index, reason in sorted(val.dropped_candidates.items()):
         out.append(CandidateVerdict(int(index), -1, -1, 0.0, f"dropped:{reason}"))
     c = val.candidates
+    # plain Python values once (a verdict per candidate, hundreds a tick: numpy's per-element access
+    # would cost more than the verdicts)
+    index, intent, mode = val.candidate_index.tolist(), c.intent_ids.tolist(), c.mode_ids.tolist()
+    probability = np.asarray(c.probabilities, float).tolist()
+    if screening is not None and scores is not None:
+        collides, score = screening.collides.tolist(), np.asarray(scores.score, float).tolist()
+        first, risk = screening.first_collision_s.tolist(), screening.risk.tolist()
+        clearance = screening.min_clearance_m.tolist()
+        agent_of = val.agent_index.tolist()
+        hit = [agent_of[h] if h >= 0 else -1 for h in screening.hit_agent.tolist()]
+        off_road = np.isfinite(crossing).tolist() if crossing is not None else [False] * c.count
     for local in range(c.count):
         if screening is None or scores is None:
             verdict, extra = "not_screened", {}
@@ -27,16 +38,14 @@ def candidate_verdicts(candidates: Candidates, val: ValidatedInputs, screening: 
                 verdict = "selected"
             elif local in failures:
                 verdict = f"refine_failed:{failures[local]}"
-            elif screening.collides[local]:
+            elif collides[local]:
                 verdict = "collision"
-            elif crossing is not None and np.isfinite(crossing[local]):
+            elif off_road[local]:
                 verdict = "off_road"
             else:
                 verdict = "passed"
-            extra = dict(score=float(scores.score[local]), first_collision_s=float(screening.first_collision_s[local]),
-                         hit_agent=int(val.agent_index[screening.hit_agent[local]]) if screening.hit_agent[local] >= 0 else -1,
-                         risk=float(screening.risk[local]),
-                         min_clearance_m=float(screening.min_clearance_m[local]))
-        out.append(CandidateVerdict(int(val.candidate_index[local]), int(c.intent_ids[local]), int(c.mode_ids[local]),
-                                    float(c.probabilities[local]), verdict, **extra))
+            extra = dict(score=float(score[local]), first_collision_s=float(first[local]), hit_agent=int(hit[local]),
+                         risk=float(risk[local]), min_clearance_m=float(clearance[local]))
+        out.append(CandidateVerdict(int(index[local]), int(intent[local]), int(mode[local]), float(probability[local]),
+                                    verdict, **extra))
     return tuple(sorted(out, key=lambda v: v.index))
