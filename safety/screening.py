@@ -26,6 +26,7 @@ so it is never over-estimated; the tests check it against shapely and FCL.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -145,26 +146,25 @@ class _FclWorld:
         self.calls = 0
 
     @staticmethod
-    def _place(obj: fcl.CollisionObject, xy: np.ndarray, yaw: float) -> None:
-        obj.setTranslation(np.array([xy[0], xy[1], 0.0]))
-        obj.setQuatRotation(np.array([np.cos(0.5 * yaw), 0.0, 0.0, np.sin(0.5 * yaw)]))
+    def _place(obj: fcl.CollisionObject, x: float, y: float, yaw: float) -> None:
+        obj.setTranslation(np.array([x, y, 0.0]))
+        obj.setQuatRotation(np.array([math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)]))
 
     def collide_moving(self, pose: dict, r: int, fraction: float, ego_length: float, ego_width: float,
                        agent_length: float, agent_width: float) -> bool:
         """fcl.collide of part r's two boxes at `fraction` of the part, each at its middle heading
-        grown by its turn as in swept_overlap."""
+        grown by its turn as in swept_overlap (Python floats: this runs once per colliding
+        candidate, and numpy's per-call cost on scalars would be most of it)."""
         self.calls += 1
-        boxes = []
-        for side, (length, width) in (("a", (ego_length, ego_width)), ("b", (agent_length, agent_width))):
+        objects = []
+        for slot, side, length, width in ((0, "a", ego_length, ego_width), (1, "b", agent_length, agent_width)):
             y0, y1 = float(pose[f"y{side}0"][r]), float(pose[f"y{side}1"][r])
-            grow = float(_turn_growth(length, width, y0, y1))
-            xy = pose[f"{side}0"][r] + (pose[f"{side}1"][r] - pose[f"{side}0"][r]) * fraction
-            boxes.append((length + 2 * grow, width + 2 * grow, xy, 0.5 * (y0 + y1)))
-        ego = _POOL.get(0, boxes[0][0], boxes[0][1])
-        agent = _POOL.get(1, boxes[1][0], boxes[1][1])
-        self._place(ego, boxes[0][2], boxes[0][3])
-        self._place(agent, boxes[1][2], boxes[1][3])
-        return fcl.collide(ego, agent, self.request, fcl.CollisionResult()) > 0
+            grow = 0.25 * math.hypot(length, width) * abs(y1 - y0)  # _turn_growth
+            (x0, v0), (x1, v1) = pose[f"{side}0"][r].tolist(), pose[f"{side}1"][r].tolist()
+            obj = _POOL.get(slot, length + 2 * grow, width + 2 * grow)
+            self._place(obj, x0 + (x1 - x0) * fraction, v0 + (v1 - v0) * fraction, 0.5 * (y0 + y1))
+            objects.append(obj)
+        return fcl.collide(objects[0], objects[1], self.request, fcl.CollisionResult()) > 0
 
 
 def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_width: float,
