@@ -133,9 +133,9 @@ def anchored(detections: PredictedAgents, occupancy: PredictedAgents, spec: BevS
     whole inside the raster (a blob cut by the edge has a biased centre), the detection's box and
     every one of its forecasts are translated by the offset between the two centres. The network's
     heading, size and forecast shapes are kept: only its regression's position error goes, which the
-    raster resolves to a fraction of a pixel and the learned detector does not (a car in the
-    opposing lane detected 1.3 m into the ego's lane, and forecast there, stopped the ego at a
-    junction for good). Detections without such a blob are left as they are."""
+    raster resolves to about a pixel (0.8 x 0.5 m) and the learned detector does not (measured at a
+    junction: a car in the opposing lane detected 1.3 m into the ego's lane, and forecast there).
+    Detections without such a blob are left as they are."""
     if detections.count == 0 or occupancy.count == 0:
         return detections
     det, occ = detections.boxes, occupancy.boxes
