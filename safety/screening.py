@@ -159,7 +159,7 @@ class _FclWorld:
         objects = []
         for slot, side, length, width in ((0, "a", ego_length, ego_width), (1, "b", agent_length, agent_width)):
             y0, y1 = float(pose[f"y{side}0"][r]), float(pose[f"y{side}1"][r])
-            grow = 0.25 * math.hypot(length, width) * abs(y1 - y0)  # _turn_growth
+            grow = float(_turn_growth(length, width, y0, y1))  # as swept_overlap grew it
             (x0, v0), (x1, v1) = pose[f"{side}0"][r].tolist(), pose[f"{side}1"][r].tolist()
             obj = _POOL.get(slot, length + 2 * grow, width + 2 * grow)
             self._place(obj, x0 + (x1 - x0) * fraction, v0 + (v1 - v0) * fraction, 0.5 * (y0 + y1))

@@ -103,9 +103,15 @@ def validate_candidates(candidates: Candidates) -> tuple[Candidates, np.ndarray,
     return kept, keep, dropped, problems
 
 
+def _usable_poses(future: np.ndarray) -> np.ndarray:
+    """(..., K, T) whether each forecast pose is finite and within range."""
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(future).all(-1) & (np.abs(future[..., :2]).max(-1) <= MAX_ABS_COORD_M)
+
+
 def _repair_forecast(box: np.ndarray, future: np.ndarray) -> tuple[np.ndarray, bool]:
     """Each mode's unusable poses replaced by its last usable one (or the pose now)."""
-    usable = np.isfinite(future).all(-1) & (np.abs(future[..., :2]).max(-1) <= MAX_ABS_COORD_M)
+    usable = _usable_poses(future)
     if usable.all():
         return future, False
     fixed = future.copy()
@@ -147,27 +153,27 @@ def validate_agents(agents) -> tuple[PredictedAgents, np.ndarray, dict[int, tupl
     classes = np.where(np.isfinite(classes), classes, -1.0)  # an unreadable label: no class the table knows
     repairs: dict[int, tuple[str, ...]] = {}
     unusable = []
-    # the agents that need nothing, found in one pass; only the others go through the repairs below
+    # every check in one pass over all agents; only the agents that fail one go through the repairs
     with np.errstate(invalid="ignore"):
+        position_ok = np.isfinite(boxes[:, :2]).all(1) & (np.abs(boxes[:, :2]).max(1) <= MAX_ABS_COORD_M)
         sizes = boxes[:, [BoxColumn.LENGTH, BoxColumn.WIDTH]]
-        fine = (np.isfinite(boxes).all(1) & (np.abs(boxes[:, :2]).max(1) <= MAX_ABS_COORD_M)
-                & ((sizes > 0) & (sizes <= MAX_AGENT_SIZE_M)).all(1)
-                & np.isfinite(fut).all(axis=(1, 2, 3)) & (np.abs(fut[..., :2]).max(axis=(1, 2, 3), initial=0.0) <= MAX_ABS_COORD_M)
-                & np.isfinite(conf) & (conf >= 0.0) & (conf <= 1.0)
-                & (np.isfinite(mprob) & (mprob >= 0.0) & (mprob <= 1.0)).all(1))
+        size_ok = (np.isfinite(sizes) & (sizes > 0) & (sizes <= MAX_AGENT_SIZE_M)).all(1)
+        heading_ok = np.isfinite(boxes[:, BoxColumn.YAW])
+        confidence_ok = np.isfinite(conf) & (conf >= 0.0) & (conf <= 1.0)
+        mode_ok = np.isfinite(mprob) & (mprob >= 0.0) & (mprob <= 1.0)  # (A, K)
+    fine = position_ok & size_ok & heading_ok & _usable_poses(fut).all(axis=(1, 2)) & confidence_ok & mode_ok.all(1)
     for j in np.flatnonzero(~fine).tolist():
         done: list[str] = []
-        if not (np.isfinite(boxes[j, :2]).all() and np.abs(boxes[j, :2]).max() <= MAX_ABS_COORD_M):
+        if not position_ok[j]:
             unusable.append(j)
             continue
-        length, width = boxes[j, BoxColumn.LENGTH], boxes[j, BoxColumn.WIDTH]
-        if not all(np.isfinite(v) and 0 < v <= MAX_AGENT_SIZE_M for v in (length, width)):
+        if not size_ok[j]:
             # a class the table does not know (the caller's own labels) takes the largest of all
             known = int(classes[j]) in MAX_CLASS_SIZE_M
             size = MAX_CLASS_SIZE_M[int(classes[j])] if known else max(MAX_CLASS_SIZE_M.values())
             boxes[j, BoxColumn.LENGTH], boxes[j, BoxColumn.WIDTH] = size
             done.append("size_unusable_largest_of_class")
-        if not np.isfinite(boxes[j, BoxColumn.YAW]):
+        if not heading_ok[j]:
             side = float(np.hypot(boxes[j, BoxColumn.LENGTH], boxes[j, BoxColumn.WIDTH]))
             boxes[j, BoxColumn.YAW], boxes[j, BoxColumn.LENGTH], boxes[j, BoxColumn.WIDTH] = 0.0, side, side
             fut[j, ..., PoseColumn.YAW] = np.where(np.isfinite(fut[j, ..., PoseColumn.YAW]), fut[j, ..., PoseColumn.YAW], 0.0)
@@ -175,10 +181,10 @@ def validate_agents(agents) -> tuple[PredictedAgents, np.ndarray, dict[int, tupl
         fut[j], repaired = _repair_forecast(boxes[j], fut[j])
         if repaired:
             done.append("forecast_unusable_held")
-        if not (np.isfinite(conf[j]) and 0.0 <= conf[j] <= 1.0):
+        if not confidence_ok[j]:
             conf[j] = 1.0
             done.append("confidence_unusable_taken_as_1")
-        bad_modes = ~(np.isfinite(mprob[j]) & (mprob[j] >= 0.0) & (mprob[j] <= 1.0))
+        bad_modes = ~mode_ok[j]
         if bad_modes.any():
             mprob[j, bad_modes] = 1.0
             done.append("mode_probability_unusable_taken_as_1")

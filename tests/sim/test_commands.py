@@ -1,6 +1,8 @@
 """The route command: the data engine records the one the closed loop hands a planner, so that a
 network never learns a command it will not be given (one read off the recorded future says where the
 expert went)."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -50,6 +52,5 @@ def test_an_intersection_turn_is_commanded_before_the_car_turns():
 
 def test_a_log_without_commands_is_refused_by_name():
     log = constant_velocity_log()
-    from dataclasses import replace
     with pytest.raises(ValueError, match="no route commands"):
         episode_samples(replace(log, commands=None), BevSpec(), SampleLayout())

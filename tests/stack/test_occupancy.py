@@ -4,7 +4,7 @@ import pytest
 
 from cogad.sim.simulator import HighwayEnvSimulator
 from cogad.sim.raster import BevSpec
-from cogad.stack.occupancy import merged, occupancy_agents, supported
+from cogad.stack.occupancy import anchored, merged, occupancy_agents, supported
 from cogad.safety.types import PredictedAgents
 
 
@@ -68,8 +68,6 @@ def test_detections_are_anchored_on_the_sensors_measurement():
     """A detection off its car by a regression error (here 0.4 m along, 1.2 m across: the size the
     learned detector makes) is moved onto the blob the sensor sees, forecasts included; a detection
     with no blob near it, and the second of two detections on one blob, stay where they are."""
-    from cogad.stack.occupancy import anchored
-
     sim = HighwayEnvSimulator("exit", 2_000_001)
     for _ in range(20):
         sim.step(0.0, 0.0)
