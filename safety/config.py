@@ -28,6 +28,9 @@ class SafetyConfig:
     margins inflate the ego box; agent modes below min_mode_prob and agents below min_confidence are
     not screened. near_distance_m: pairs closer than this get an exact FCL distance for the clearance.
     max_refine_attempts: how many candidates refinement may try before the fallback.
+    escape_attempts: how many more of the candidates that passed screening refinement may try when
+    every stop would collide too (a stop is no refuge from a car that drives into it: a verified
+    collision-free candidate is then the safer hand-off).
     time_budget_s: the whole tick's budget; when spent, the best verified result so far is returned; 0
     sets no wall-clock budget (max_refine_attempts still bounds the work), which makes a run
     reproducible whatever the machine's load.
@@ -50,6 +53,7 @@ class SafetyConfig:
     comfortable_clearance_m: float = 2.0
     corridor_m: float = 1.0
     max_refine_attempts: int = 3
+    escape_attempts: int = 6
     time_budget_s: float = 0.08
     use_mpc: bool = True
     max_plan_reuse_s: float = 1.5

@@ -27,6 +27,12 @@ from cogad.safety.stop_path import arc_path, lane_path
 from cogad.safety.types import EgoState, VehicleParams
 
 STOPPED_MPS = 0.05  # at or below this the car stands: braking holds it, nothing moves
+STOP_COLLIDES = "emergency_stop_collides"  # the reason of an emergency stop that still collides
+
+
+def stop_collides(stop: Trajectory) -> bool:
+    """Whether a stop from safe_stop was found to collide even under the emergency limits."""
+    return any(reason.startswith(STOP_COLLIDES) for reason in stop.reasons)
 
 
 @dataclass(frozen=True)
@@ -152,6 +158,6 @@ class Fallback:
         stop = self.stop(ego, reasons + ("comfortable_stop_collides",), verdicts, timings, urgent=True, lane=lane)
         hit = check(stop)
         if hit.collides:
-            stop = replace(stop, reasons=stop.reasons + (f"emergency_stop_collides:t={hit.time_s:.2f}s:agent={hit.agent}",))
+            stop = replace(stop, reasons=stop.reasons + (f"{STOP_COLLIDES}:t={hit.time_s:.2f}s:agent={hit.agent}",))
         return stop
 

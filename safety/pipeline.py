@@ -7,6 +7,8 @@ can be tested alone; this module only runs them in order, keeps time, and never 
     6b when nothing new passes: the last verified plan, stitched into this tick and verified again
        (stitching)
     7 fall back: a stop in the lane, or along the current path (fallback, stop_path)
+    7b when every stop collides too: the candidates that passed screening but were not tried, refined
+       and verified in turn (a verified one is handed off instead of the stop)
     8 hand off (handoff), with one verdict per candidate (verdicts)
 
 One TickContext (context) carries the tick's timings and reasons through the steps.
@@ -15,14 +17,14 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from cogad.safety.config import SafetyConfig
 from cogad.safety.context import TickContext
 from cogad.safety.densify import DenseTrajectories, densify
-from cogad.safety.fallback import Fallback, StopCheck
+from cogad.safety.fallback import STOP_COLLIDES, Fallback, StopCheck, stop_collides
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory, handoff_from_plan
 from cogad.safety.refine import Refiner
 from cogad.safety.road import RoadCheck
@@ -45,6 +47,49 @@ class ScreenedWorld:
     tracks: AgentTracks
     road: RoadCheck
     agent_index: np.ndarray  # the caller's index of each validated agent
+
+
+class _Attempts:
+    """Refinement and verification of one tick's candidates, one at a time, within the time budget.
+    An attempt starts only if one as long as the recent long ones (the 90th percentile of the last
+    attempts, or the longest of this tick) still fits the budget, so that a tick ends near its budget
+    rather than one attempt past it. tried: the candidates attempted, in order; failures: why each
+    failed."""
+
+    def __init__(self, layer: "SafetyLayer", ctx: TickContext, dense: DenseTrajectories, tracks: AgentTracks,
+                 world: ScreenedWorld, road: RoadCheck, screening, ego: EgoState):
+        self.layer, self.ctx, self.dense, self.tracks, self.world, self.road = layer, ctx, dense, tracks, world, road
+        self.screening, self.ego = screening, ego
+        self.tried: list[int] = []
+        self.failures: dict[int, str] = {}
+        self.expected = float(np.percentile(layer._attempt_s, 90)) if layer._attempt_s else 0.0
+
+    def fits_budget(self) -> bool:
+        if self.ctx.elapsed() + self.expected > self.layer._budget_s:
+            if "time_budget_exceeded" not in self.ctx.reasons:
+                self.ctx.reasons.append("time_budget_exceeded")
+            return False
+        return True
+
+    def refine_and_verify(self, local: int):
+        """The verified plan of candidate `local`, or None (its failure recorded)."""
+        layer, cfg = self.layer, self.layer.config
+        start = time.perf_counter()
+        self.tried.append(local)
+        clearance = float(self.screening.min_clearance_m[local])
+        one = self.dense.take(np.array([local]))
+        # the corridor is narrowed by the agents nearer than this; farther ones cannot bind it
+        near = step_clearance(one, self.tracks, *layer._screen_box, within=cfg.comfortable_clearance_m + cfg.corridor_m)
+        refinement = layer.refiner.refine(one, self.ego, clearance, self.ctx, self.road, near)
+        why = refinement.failure
+        if refinement.ok:
+            why = layer.verifier.problem(refinement.plan, self.world.tracks, self.road, clearance, self.ctx, self.ego.accel)
+        layer._attempt_s.append(time.perf_counter() - start)
+        self.expected = max(self.expected, layer._attempt_s[-1])
+        if why is None:
+            return refinement.plan
+        self.failures[local] = why
+        return None
 
 
 class SafetyLayer:
@@ -159,42 +204,48 @@ class SafetyLayer:
                                   cfg.comfortable_clearance_m)
         ctx.stage("score", mark)
         # 5 refine and 6 verify, best first, a bounded number of attempts
-        failures: dict[int, str] = {}
         gated = [int(i) for i in scores.ranking if scores.score[i] > 0]
-        # an attempt starts only if one as long as the recent long ones (the 90th percentile of the
-        # last attempts, or the longest of this tick) still fits the budget, so that a tick ends near
-        # its budget rather than one attempt past it
-        expected = float(np.percentile(self._attempt_s, 90)) if self._attempt_s else 0.0
-        for attempt, local in enumerate(gated[:cfg.max_refine_attempts]):
-            if ctx.elapsed() + expected > self._budget_s:
-                ctx.reasons.append("time_budget_exceeded")
+        attempts = _Attempts(self, ctx, dense, tracks, world, road, screening, ego)
+        for local in gated[:cfg.max_refine_attempts]:
+            if not attempts.fits_budget():
                 break
-            attempt_start = time.perf_counter()
-            clearance = float(screening.min_clearance_m[local])
-            one = dense.take(np.array([local]))
-            # the corridor is narrowed by the agents nearer than this; farther ones cannot bind it
-            near = step_clearance(one, tracks, *self._screen_box, within=cfg.comfortable_clearance_m + cfg.corridor_m)
-            refinement = self.refiner.refine(one, ego, clearance, ctx, road, near)
-            why = refinement.failure
-            if refinement.ok:
-                why = self.verifier.problem(refinement.plan, world.tracks, road, clearance, ctx, ego.accel)
-            self._attempt_s.append(time.perf_counter() - attempt_start)
-            expected = max(expected, self._attempt_s[-1])
-            if why is None:
-                status = PlanStatus.REFINED_NOMINAL if attempt == 0 else PlanStatus.OTHER_CANDIDATE
-                if attempt:
-                    ctx.reasons.append(f"nominal_rejected:{failures[gated[0]]}")
-                verdicts = candidate_verdicts(candidates, val, screening, scores, crossing, failures, selected=local)
-                return handoff_from_plan(refinement.plan, status, tuple(ctx.reasons), int(val.candidate_index[local]),
-                                         verdicts, ctx.finish(), cfg.dt, cfg.handoff_dt, cfg.handoff_horizon_s,
-                                         veh.wheelbase)
-            failures[local] = why
+            plan = attempts.refine_and_verify(local)
+            if plan is not None:
+                return self._handoff(plan, local, attempts, candidates, val, screening, scores, crossing)
         if not gated:
             ctx.reasons.append("every_candidate_collides" if screening.collides.all() else "no_candidate_passes_the_gates")
         elif "time_budget_exceeded" not in ctx.reasons:
             ctx.reasons.append("refinement_failed_for_all_attempts")
-        verdicts = candidate_verdicts(candidates, val, screening, scores, crossing, failures)
-        return self._last_resort(ctx, ego, world, verdicts, previous, lane)
+        verdicts = candidate_verdicts(candidates, val, screening, scores, crossing, attempts.failures)
+        stop = self._last_resort(ctx, ego, world, verdicts, previous, lane)
+        escapes = [local for local in gated if local not in attempts.tried][:cfg.escape_attempts]
+        if stop.status is not PlanStatus.FALLBACK or not stop_collides(stop) or not escapes:
+            return stop
+        # 7b every stop collides: a candidate that passed screening but was not tried may still be
+        # verified collision-free, and driving on along it is safer than braking into the collision
+        hit = next(reason for reason in stop.reasons if reason.startswith(STOP_COLLIDES))
+        for local in escapes:
+            if not attempts.fits_budget():
+                break
+            plan = attempts.refine_and_verify(local)
+            if plan is not None:
+                ctx.reasons.append(f"escape:stop_would_collide{hit[len(STOP_COLLIDES):]}")
+                return self._handoff(plan, local, attempts, candidates, val, screening, scores, crossing)
+        return replace(stop, reasons=stop.reasons + ("escape_failed",),
+                       verdicts=candidate_verdicts(candidates, val, screening, scores, crossing, attempts.failures),
+                       timings_s={**ctx.timings, "fallback": stop.timings_s.get("fallback", 0.0)})
+
+    def _handoff(self, plan, local: int, attempts: "_Attempts", candidates, val, screening, scores, crossing) -> Trajectory:
+        """The hand-off of a verified plan: the nominal when it was the best-ranked candidate, else
+        another candidate, with why the better-ranked ones were not taken."""
+        cfg, ctx = self.config, attempts.ctx
+        first = attempts.tried[0]
+        status = PlanStatus.REFINED_NOMINAL if local == first else PlanStatus.OTHER_CANDIDATE
+        if local != first:
+            ctx.reasons.append(f"nominal_rejected:{attempts.failures[first]}")
+        verdicts = candidate_verdicts(candidates, val, screening, scores, crossing, attempts.failures, selected=local)
+        return handoff_from_plan(plan, status, tuple(ctx.reasons), int(val.candidate_index[local]), verdicts, ctx.finish(),
+                                 cfg.dt, cfg.handoff_dt, cfg.handoff_horizon_s, self.vehicle.wheelbase)
 
     # ---- 6b the previous plan, then 7 ---------------------------------------------------------
     def _world(self, agents: PredictedAgents, agent_index: np.ndarray, road: RoadCheck) -> ScreenedWorld:

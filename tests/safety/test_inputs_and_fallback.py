@@ -272,3 +272,62 @@ def test_a_plan_follows_on_from_a_hard_stop_instead_of_braking_on(accel):
     a = traj.accel[traj.t <= 1.0]
     assert a[0] == pytest.approx(accel, abs=vehicle.max_jerk * 0.1 + 1e-6)
     assert np.abs(np.diff(traj.accel)).max() <= vehicle.max_jerk * 0.1 * 1.02 + 1e-9
+
+
+def _crossing_car(x: float, speed: float, reaches_ego_lane_s: float) -> PredictedAgents:
+    """A car driving across the ego's road (towards -y) at x, reaching y = 0 at reaches_ego_lane_s."""
+    t = np.arange(1, 7) * 0.5
+    y0 = speed * reaches_ego_lane_s
+    future = np.stack([np.full(6, x), y0 - speed * t, np.full(6, -np.pi / 2)], -1)[None, None]
+    return PredictedAgents(np.array([[x, y0, -np.pi / 2, 4.5, 2.0]]), np.ones(1), np.zeros(1, int), future,
+                           np.ones((1, 1)))
+
+
+def _failing_first_verifications(layer: SafetyLayer, monkeypatch, failures: int) -> list:
+    """The layer's verifier rejects its first `failures` plans (as a refinement that came out less
+    clear would be); returns the list of verification calls made."""
+    calls = []
+    verify = layer.verifier.problem
+
+    def problem(*args, **kwargs):
+        calls.append(1)
+        return "test_rejection" if len(calls) <= failures else verify(*args, **kwargs)
+
+    monkeypatch.setattr(layer.verifier, "problem", problem)
+    return calls
+
+
+def test_when_every_stop_collides_a_verified_candidate_is_handed_off_instead(monkeypatch):
+    # the ego at 7 m/s; a car crosses 4 m ahead at 1.6 s: driving on clears it, braking stops in its way
+    layer = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
+    calls = _failing_first_verifications(layer, monkeypatch, layer.config.max_refine_attempts)
+    car = _crossing_car(4.0, 10.0, 1.6)
+    plan = layer.plan(_straight(7.0, 6), EgoState(7.0), car)
+    assert len(calls) == layer.config.max_refine_attempts + 1
+    assert plan.status == PlanStatus.OTHER_CANDIDATE and not plan.emergency
+    assert any(r.startswith("escape:stop_would_collide:t=") and r.endswith("agent=0") for r in plan.reasons)
+    assert plan.speed[int(round(2.0 / (plan.t[1] - plan.t[0])))] > 5.0  # it drives on past the crossing
+    # without escape attempts the same tick brakes into the car, and says so
+    layer = SafetyLayer(config=SafetyConfig(time_budget_s=0.0, escape_attempts=0))
+    _failing_first_verifications(layer, monkeypatch, layer.config.max_refine_attempts)
+    stop = layer.plan(_straight(7.0, 6), EgoState(7.0), car)
+    assert stop.status == PlanStatus.FALLBACK and stop.emergency
+    assert any(r.startswith("emergency_stop_collides") for r in stop.reasons)
+
+
+def test_a_stop_that_is_clear_is_not_traded_for_an_escape(monkeypatch):
+    layer = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
+    calls = _failing_first_verifications(layer, monkeypatch, layer.config.max_refine_attempts)
+    plan = layer.plan(_straight(7.0, 6), EgoState(7.0), _crossing_car(40.0, 10.0, 1.6))  # far beyond the stop
+    assert len(calls) == layer.config.max_refine_attempts
+    assert plan.status == PlanStatus.FALLBACK and not any(r.startswith("escape") for r in plan.reasons)
+
+
+def test_an_escape_that_fails_too_leaves_the_flagged_emergency_stop(monkeypatch):
+    layer = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
+    calls = _failing_first_verifications(layer, monkeypatch, 100)
+    plan = layer.plan(_straight(7.0, 6), EgoState(7.0), _crossing_car(4.0, 10.0, 1.6))
+    assert len(calls) == 6  # every candidate: 3 attempts, then the 3 left as escapes (of escape_attempts 6)
+    assert plan.status == PlanStatus.FALLBACK and plan.emergency and "escape_failed" in plan.reasons
+    assert any(r.startswith("emergency_stop_collides") for r in plan.reasons)
+    assert sum(v.verdict == "refine_failed:test_rejection" for v in plan.verdicts) == len(calls)
