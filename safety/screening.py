@@ -138,33 +138,31 @@ _POOL = _ObjectPool()
 
 class _FclWorld:
     """The FCL objects of one screening call: pool slots 0 (the ego) and 1 (an agent), resized for
-    each confirmation, since a turning box is confirmed grown as the swept test grew it."""
+    each confirmation (a turning box is confirmed grown as the swept test grew it), and only when its
+    size changes."""
 
     def __init__(self, tracks: AgentTracks):
         self.tracks = tracks
         self.request = fcl.CollisionRequest()
         self.calls = 0
+        self._sides: list[tuple[float, float] | None] = [None, None]
 
-    @staticmethod
-    def _place(obj: fcl.CollisionObject, x: float, y: float, yaw: float) -> None:
+    def _placed(self, slot: int, x: float, y: float, yaw: float, length: float, width: float) -> fcl.CollisionObject:
+        if self._sides[slot] != (length, width):
+            obj = _POOL.get(slot, length, width)
+            self._sides[slot] = (length, width)
+        else:
+            obj = _POOL.objects[slot][1]
         obj.setTranslation(np.array([x, y, 0.0]))
         obj.setQuatRotation(np.array([math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)]))
+        return obj
 
-    def collide_moving(self, pose: dict, r: int, fraction: float, ego_length: float, ego_width: float,
-                       agent_length: float, agent_width: float) -> bool:
-        """fcl.collide of part r's two boxes at `fraction` of the part, each at its middle heading
-        grown by its turn as in swept_overlap (Python floats: this runs once per colliding
-        candidate, and numpy's per-call cost on scalars would be most of it)."""
+    def collide(self, ego_pose: tuple[float, ...], agent_pose: tuple[float, ...]) -> bool:
+        """fcl.collide of two boxes, each (x, y, yaw, length, width) in Python floats (this runs once
+        per colliding candidate, and numpy's per-call cost on scalars would be most of it)."""
         self.calls += 1
-        objects = []
-        for slot, side, length, width in ((0, "a", ego_length, ego_width), (1, "b", agent_length, agent_width)):
-            y0, y1 = float(pose[f"y{side}0"][r]), float(pose[f"y{side}1"][r])
-            grow = float(_turn_growth(length, width, y0, y1))  # as swept_overlap grew it
-            (x0, v0), (x1, v1) = pose[f"{side}0"][r].tolist(), pose[f"{side}1"][r].tolist()
-            obj = _POOL.get(slot, length + 2 * grow, width + 2 * grow)
-            self._place(obj, x0 + (x1 - x0) * fraction, v0 + (v1 - v0) * fraction, 0.5 * (y0 + y1))
-            objects.append(obj)
-        return fcl.collide(objects[0], objects[1], self.request, fcl.CollisionResult()) > 0
+        return fcl.collide(self._placed(0, *ego_pose), self._placed(1, *agent_pose), self.request,
+                           fcl.CollisionResult()) > 0
 
 
 def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_width: float,
@@ -399,14 +397,21 @@ def _collisions(world: "_FclWorld", flat: _FlatPoses, ego: DenseTrajectories, tr
     rows, when = rows[order], when[order]
     starts = np.flatnonzero(np.r_[True, c[rows][1:] != c[rows][:-1]])
     ends = np.r_[starts[1:], len(rows)]
+    # both boxes of every hit at the middle of its overlap (where it is deepest in time), each at its
+    # middle heading grown by its turn as in swept_overlap, for FCL to confirm
+    middle = 0.5 * (np.maximum(enter[rows], 0.0) + np.minimum(leave[rows], 1.0))
+    boxes = []
+    for side, length, width in (("a", ego_length, ego_width), ("b", tracks.length[t_[rows]], tracks.width[t_[rows]])):
+        y0, y1 = pose[f"y{side}0"][rows], pose[f"y{side}1"][rows]
+        grow = _turn_growth(length, width, y0, y1)
+        centre = pose[f"{side}0"][rows] + (pose[f"{side}1"][rows] - pose[f"{side}0"][rows]) * middle[:, None]
+        boxes.append(list(zip(*(np.broadcast_to(v, len(rows)).tolist() for v in
+                                (centre[:, 0], centre[:, 1], 0.5 * (y0 + y1), length + 2 * grow, width + 2 * grow)))))
+    ego_boxes, agent_boxes = boxes
     for a, b in zip(starts.tolist(), ends.tolist()):
-        cand = int(c[rows[a]])
         for j in range(a, b):
-            r = int(rows[j])
-            middle = 0.5 * (max(enter[r], 0.0) + min(leave[r], 1.0))  # where the overlap is deepest in time
-            if world.collide_moving(pose, r, middle, ego_length, ego_width, float(tracks.length[t_[r]]),
-                                    float(tracks.width[t_[r]])):
-                track = int(t_[r])
+            if world.collide(ego_boxes[j], agent_boxes[j]):
+                cand, track = int(c[rows[j]]), int(t_[rows[j]])
                 first[cand], hit_agent[cand], hit_mode[cand] = float(when[j]), int(tracks.agent[track]), int(tracks.mode[track])
                 collides[cand] = True
                 break
