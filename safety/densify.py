@@ -56,16 +56,25 @@ class DenseTrajectories:
 
 
 def headings_from_velocity(vx: np.ndarray, vy: np.ndarray, speed: np.ndarray, initial: float | np.ndarray = 0.0) -> np.ndarray:
-    """Heading (N, S) of velocities, holding the last heading while the speed is below a crawl."""
+    """Heading (N, S) of velocities, holding the last heading while the speed is below a crawl. A
+    car that reverses keeps its heading: where the velocity turns by more than a right angle from
+    one sample to the next, the heading is the velocity's opposite (as from the start, where the
+    velocity points away from the initial heading), so that a candidate crawling back and forth
+    does not spin its box by half a turn in a step."""
     yaw = np.arctan2(vy, vx)
+    previous = np.broadcast_to(np.asarray(initial, float), yaw.shape[:1]).copy()
     slow = speed < CRAWL_SPEED
     if slow.any():
         yaw = yaw.copy()
-        previous = np.broadcast_to(np.asarray(initial, float), yaw.shape[:1]).copy()
         for k in range(yaw.shape[1]):
             yaw[:, k] = np.where(slow[:, k], previous, yaw[:, k])
             previous = yaw[:, k]
-    return np.unwrap(yaw, axis=1)
+        previous = np.broadcast_to(np.asarray(initial, float), yaw.shape[:1])
+    if yaw.shape[1] == 0:
+        return yaw
+    yaw = np.unwrap(yaw, axis=1, period=np.pi)  # continuous up to half turns, which a box does not see
+    start = np.round((previous - yaw[:, 0]) / np.pi)  # the half turns that bring the start nearest the initial heading
+    return yaw + np.pi * start[:, None]
 
 
 def curvature_of(vel: np.ndarray, acc: np.ndarray, speed: np.ndarray) -> np.ndarray:

@@ -84,7 +84,9 @@ def agent_tracks(agents: PredictedAgents, t: np.ndarray, min_confidence: float, 
     knots_t = np.arange(steps + 1) * agents.dt
     now = np.broadcast_to(agents.boxes[ai, None, :BoxColumn.LENGTH], (len(ai), 1, 3))  # x, y, yaw
     path = np.concatenate([now, agents.futures[ai, mi]], axis=1)  # (M, steps+1, 3)
-    yaw_path = np.unwrap(path[..., 2], axis=1)
+    # a box is the same at yaw and yaw + pi: between forecast steps it turns the lesser way (a forecast
+    # heading read off a near-zero displacement can flip by half a turn)
+    yaw_path = np.unwrap(path[..., 2], axis=1, period=np.pi)
     tt = np.maximum(t, 0.0)
     idx = np.clip(np.searchsorted(knots_t, tt, side="right") - 1, 0, steps - 1)
     frac = ((tt - knots_t[idx]) / agents.dt)[None, :]  # > 1 past the forecast: extrapolated

@@ -8,6 +8,7 @@ import numpy as np
 from cogad.model.network import PlanOutput
 from cogad.perception.columns import DetectionBoxColumn
 from cogad.safety.densify import DenseTrajectories, densify
+from cogad.safety.geometry import wrap_angle
 from cogad.safety.types import Candidates, PredictedAgents
 
 DETECTION_SCORE = 0.3  # detections below this are not handed to the safety layer
@@ -19,6 +20,33 @@ def densify_plan(xy: np.ndarray, speed: float, dt: float) -> DenseTrajectories:
     """One network plan (T, 2) [m] at PLAN_DT_S, densified from the current speed to dt over the
     plan's horizon (the safety layer's step 2, as a batch of one)."""
     return densify(np.asarray(xy)[None], PLAN_DT_S, speed, dt, PLAN_HORIZON_S)
+
+
+# a forecast step shorter than this (2 m/s over 0.5 s) says little about where a car points: a slow
+# car keeps its heading, and the direction of a short regressed displacement is mostly its noise
+# (measured at a junction: forecast headings of waiting cars swinging 0.3 rad a step)
+HEADING_MIN_STEP_M = 1.0
+
+
+def forecast_headings(centre: np.ndarray, yaw: np.ndarray, future_xy: np.ndarray) -> np.ndarray:
+    """(A, M, T) headings of forecast positions future_xy (A, M, T, 2) of agents at centre (A, 2)
+    with heading yaw (A,): the direction of each step of at least HEADING_MIN_STEP_M, else the
+    heading before it (the box's for the first step); a step against the heading (a forecast that
+    backs up) is read as the car keeping its heading, since a box turned by half a turn is the same box."""
+    a, m, t = future_xy.shape[:3]
+    start = np.broadcast_to(np.asarray(centre, float)[:, None, None], (a, m, 1, 2))
+    step = np.diff(np.concatenate([start, future_xy], 2), axis=2)
+    moving = np.linalg.norm(step, axis=-1) >= HEADING_MIN_STEP_M
+    direction = np.arctan2(step[..., 1], step[..., 0])
+    headings = np.empty((a, m, t))
+    previous = np.broadcast_to(np.asarray(yaw, float)[:, None], (a, m))
+    for k in range(t):
+        turn = wrap_angle(direction[..., k] - previous)
+        flipped = np.abs(turn) > np.pi / 2
+        forward = np.where(flipped, wrap_angle(direction[..., k] + np.pi), direction[..., k])
+        headings[..., k] = np.where(moving[..., k], forward, previous)
+        previous = headings[..., k]
+    return headings
 
 
 def to_safety_inputs(out: PlanOutput, index: int = 0, dt: float = PLAN_DT_S,
@@ -34,11 +62,7 @@ def to_safety_inputs(out: PlanOutput, index: int = 0, dt: float = PLAN_DT_S,
     yaw = det.yaw[index].detach().cpu().numpy()[keep]
     classes = det.logits[index, :, :-1].argmax(-1).detach().cpu().numpy()[keep]
     fut_xy = out.forecasts[index].detach().cpu().numpy()[keep].astype(float)  # (A, M, T, 2)
-    # forecast headings from the displacement between steps (the motion head predicts positions)
-    start = boxes[:, None, None, :2]
-    prev = np.concatenate([np.broadcast_to(start, fut_xy[:, :, :1].shape), fut_xy[:, :, :-1]], 2)
-    step = fut_xy - prev
-    fut_yaw = np.where(np.linalg.norm(step, axis=-1) > 0.2, np.arctan2(step[..., 1], step[..., 0]), yaw[:, None, None])
+    fut_yaw = forecast_headings(boxes[:, :2], yaw, fut_xy)
     futures = np.concatenate([fut_xy, fut_yaw[..., None]], -1)
     d = DetectionBoxColumn
     agents = PredictedAgents(np.c_[boxes[:, [d.X, d.Y]], yaw, boxes[:, [d.LENGTH, d.WIDTH]]].astype(float),  # BoxColumn order

@@ -3,7 +3,7 @@ import numpy as np
 import torch
 
 from cogad.model.network import CogAD
-from cogad.stack.inputs import to_safety_inputs
+from cogad.stack.inputs import forecast_headings, to_safety_inputs
 from cogad.stack.planner import NetworkPlanner
 from cogad.safety.handoff import PlanStatus
 from cogad.safety.types import EgoState
@@ -45,3 +45,16 @@ def test_one_tick_returns_the_raw_plan_beside_the_handoff():
     assert np.allclose(result.raw, expected[0].numpy(), atol=1e-5)
     assert result.handoff.is_finite() and result.handoff.duration >= 5.0 - 1e-9
     assert result.handoff.status in tuple(PlanStatus) and result.handoff.timings_s["network"] > 0
+
+
+def test_forecast_headings_follow_real_motion_and_ignore_short_or_backward_steps():
+    centre, yaw = np.zeros((1, 2)), np.array([0.1])
+    t = np.arange(1, 7)[None, None, :, None]
+    turning = np.concatenate([np.stack([5.0 * t[..., 0], 0.0 * t[..., 0]], -1)[:, :, :3],
+                              np.array([[[[15.0, 5.0], [15.0, 10.0], [15.0, 15.0]]]])], 2)  # east, then north
+    crawling = np.stack([0.3 * t[..., 0], 0.2 * (-1.0) ** t[..., 0]], -1)  # 0.3 m steps zig-zagging
+    backing = np.stack([-2.0 * t[..., 0], 0.0 * t[..., 0]], -1)  # 2 m steps against the heading
+    headings = forecast_headings(np.repeat(centre, 3, 0), np.repeat(yaw, 3), np.concatenate([turning, crawling, backing]))
+    assert np.allclose(headings[0, 0, :3], 0.0) and np.allclose(headings[0, 0, 3:], np.pi / 2)
+    assert np.allclose(headings[1], 0.1)  # too short to say: the box's heading is kept
+    assert np.allclose(headings[2], 0.0)  # a box backing up keeps pointing along its axis
