@@ -132,8 +132,10 @@ def first_centre_crossing(ego: DenseTrajectories, segments: np.ndarray, tree: cK
     # its own midpoint: the steps with none that near (most) are done
     length = np.linalg.norm(end - start, axis=-1)
     seg_half = 0.5 * float(np.linalg.norm(d - c, axis=-1).max())
-    nearest, _ = tree.query(0.5 * (start + end), k=1)
-    live = np.flatnonzero(nearest <= 0.5 * length + seg_half + 1e-6)
+    bound = 0.5 * length + seg_half + 1e-6
+    # bounded, the search gives up on far steps early (unbounded it cost 4.5 ms per 5 400 steps)
+    nearest, _ = tree.query(0.5 * (start + end), k=1, distance_upper_bound=float(bound.max()))
+    live = np.flatnonzero(nearest <= bound)
     if len(live) == 0:
         return first
     local, lo, hi = even_parts(np.maximum(np.ceil(length[live] / CENTRE_PIECE_M).astype(int), 1))
