@@ -17,6 +17,7 @@ import torch
 
 from cogad.evaluation.closed_loop.runner import EpisodeSpec, run_episode
 from cogad.model.backends import is_onnx, resolve_device
+from cogad.safety.config import REAL_TIME_BUDGET_S
 
 TARGET_P99_MS = 100.0
 PLANNERS = ("cogad-safe", "cogad-raw", "constant-velocity")
@@ -32,7 +33,7 @@ def _stats(values) -> dict:
 
 
 def run(checkpoint: str, scenes=("highway", "merge", "intersection"), seed: int = 2_000_000, max_ticks: int = 150,
-        time_budget_s: float = 0.07, markdown: str | None = None, device: str = "auto") -> dict:
+        time_budget_s: float = REAL_TIME_BUDGET_S, markdown: str | None = None, device: str = "auto") -> dict:
     """checkpoint: a checkpoint folder or an .onnx export (its network then runs in onnxruntime)."""
     figures: dict = {}
     dev = str(resolve_device(device))

@@ -4,6 +4,12 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 ROAD_RULES = ("footprint", "centre")  # SafetyConfig.road_check; road.py implements each
+# The layer's budget behind a learned planner in a 10 Hz loop: the 100 ms tick less the network's p99
+# (20-30 ms on 2 cores), the conversion of its output into the layer's inputs (~5 ms) and what one
+# refinement attempt can run past its estimate (~10 ms: the budget stops attempts from starting, not
+# one under way). Measured by `cogad bench stack`: at 70 ms the slowest ticks, each one that ran out
+# of budget, took 100-108 ms.
+REAL_TIME_BUDGET_S = 0.06
 
 
 @dataclass(frozen=True)

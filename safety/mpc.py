@@ -34,6 +34,7 @@ class MpcWeights:
 
 
 BOUND_SHARE = 0.97
+FULL_SOLVE_S = 0.04  # the full solve's p99 and a little: a tick with less left takes the quick one
 
 
 class BicycleMpc:
@@ -79,15 +80,25 @@ class BicycleMpc:
         # (a failed solve is judged by its residual and the next candidate or the fallback takes over)
         qp_options = {"print_iter": False, "print_header": False, "error_on_fail": False, "max_iter": 20} \
             if qp_options is None else qp_options
-        opti.solver("sqpmethod", {"expand": True, "qpsol": qp_solver, "max_iter": max_iterations, "print_header": False,
-                                  "print_iteration": False, "print_time": False, "print_status": False, "error_on_fail": False,
-                                  "qpsol_options": qp_options})
-        self._function = opti.to_function("bicycle_mpc", [x0, u_prev, ref, X, U], [X, U])
+
+        def compiled(name: str, qp_iterations: int):
+            opti.solver("sqpmethod", {"expand": True, "qpsol": qp_solver, "max_iter": max_iterations,
+                                      "print_header": False, "print_iteration": False, "print_time": False,
+                                      "print_status": False, "error_on_fail": False,
+                                      "qpsol_options": {**qp_options, "max_iter": qp_iterations}})
+            return opti.to_function(name, [x0, u_prev, ref, X, U], [X, U])
+
+        self._function = compiled("bicycle_mpc", qp_options["max_iter"])
+        # for a tick short of time: half the QP iterations, a p99 of 21 ms instead of 38 ms on the 404
+        # solves of four closed-loop episodes (9 failed instead of 7; some hard references, such as
+        # easing off a hard stop at the jerk limit, need the full solve)
+        self._quick = compiled("bicycle_mpc_quick", max(qp_options["max_iter"] // 2, 1))
 
     def solve(self, speed0: float, accel0: float, steer0: float, reference_xy: np.ndarray,
-              reference_speed: np.ndarray) -> SolverResult:
+              reference_speed: np.ndarray, quick: bool = False) -> SolverResult:
         """reference_xy (N, 2), reference_speed (N,) at dt..N dt; the ego starts at the origin, yaw 0.
-        Returns states (N+1, 4) [x, y, yaw, v] and controls (N, 2) [a, delta]."""
+        Returns states (N+1, 4) [x, y, yaw, v] and controls (N, 2) [a, delta]. quick: the solve with
+        half the QP iterations, for a tick that has less than FULL_SOLVE_S left."""
         started = time.perf_counter()
         x0 = np.array([0.0, 0.0, 0.0, max(speed0, 0.0)])
         ref = np.vstack([reference_xy.T, reference_speed[None]])
@@ -98,7 +109,7 @@ class BicycleMpc:
         x_init[2, 1:] = np.arctan2(np.diff(np.c_[np.zeros(2), reference_xy.T][1]), np.diff(np.c_[np.zeros(2), reference_xy.T][0]))
         u_init = np.zeros((2, self.steps))
         try:
-            X, U = self._function(x0, np.array([accel0, steer0]), ref, x_init, u_init)
+            X, U = (self._quick if quick else self._function)(x0, np.array([accel0, steer0]), ref, x_init, u_init)
         except Exception as exc:
             return SolverResult("casadi", SolverStatus.FAILED, reason=f"{type(exc).__name__}: {exc}",
                                 time_s=time.perf_counter() - started)

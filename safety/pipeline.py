@@ -80,7 +80,7 @@ class _Attempts:
         one = self.dense.take(np.array([local]))
         # the corridor is narrowed by the agents nearer than this; farther ones cannot bind it
         near = step_clearance(one, self.tracks, *layer._screen_box, within=cfg.comfortable_clearance_m + cfg.corridor_m)
-        refinement = layer.refiner.refine(one, self.ego, clearance, self.ctx, self.road, near)
+        refinement = layer.refiner.refine(one, self.ego, clearance, self.ctx, self.road, near, layer._budget_s)
         why = refinement.failure
         if refinement.ok:
             why = layer.verifier.problem(refinement.plan, self.world.tracks, self.road, clearance, self.ctx, self.ego.accel)

@@ -18,7 +18,7 @@ from cogad.safety.config import SafetyConfig
 from cogad.safety.context import TickContext
 from cogad.safety.densify import DenseTrajectories, from_positions
 from cogad.safety.geometry import along_polyline
-from cogad.safety.mpc import BicycleMpc
+from cogad.safety.mpc import FULL_SOLVE_S, BicycleMpc
 from cogad.safety.road import RoadCheck
 from cogad.safety.profiles import ProfileLimits, speed_profile
 from cogad.safety.smoothing import SmoothingLimits, TrajectorySmoother
@@ -68,14 +68,17 @@ class Refiner:
             self.mpc.reset()
 
     def refine(self, one: DenseTrajectories, ego: EgoState, clearance_m: float, ctx: TickContext,
-               road: RoadCheck | None = None, step_clearance_m: np.ndarray | None = None) -> Refinement:
+               road: RoadCheck | None = None, step_clearance_m: np.ndarray | None = None,
+               budget_s: float = float("inf")) -> Refinement:
         """One densified candidate (a batch of one) with its minimum clearance [m] to the agents.
         step_clearance_m (S,): its distance to the nearest agent at each step 1..S, when known: the
         corridor then narrows where agents are near, so that the smoothed path is as clear as the
         candidate where verification asks it to be (at least min(clearance, comfortable_clearance_m)),
         and stays free elsewhere. The corridor is also kept inside the road: no wider at a step than
         the room between the candidate and the nearest road boundary point (road.room), so that
-        smoothing a path that stays on the road through a narrow junction does not cut it off."""
+        smoothing a path that stays on the road through a narrow junction does not cut it off.
+        budget_s: the tick's wall-clock budget; where less than the MPC's full solve is left of it, the
+        MPC solves quickly (BicycleMpc.solve), so that one attempt does not run far past it."""
         cfg = self.config
         mark = time.perf_counter()
         corridor = np.full(cfg.steps, max(0.0, min(cfg.corridor_m, clearance_m - CLEARANCE_TOLERANCE_M)))
@@ -112,7 +115,9 @@ class Refiner:
             states = np.stack([ref_xy[:, 0], ref_xy[:, 1], dense.yaw[0], speed.v], -1)
             controls = np.stack([speed.a, steer], -1)
             return Refinement(RefinedPlan(speed.t, states, controls))
-        result = self.mpc.solve(ego.speed, ego.accel, ego.steering_angle(self.vehicle.wheelbase), ref_xy[1:], speed.v[1:])
+        quick = budget_s - ctx.elapsed() < FULL_SOLVE_S
+        result = self.mpc.solve(ego.speed, ego.accel, ego.steering_angle(self.vehicle.wheelbase), ref_xy[1:], speed.v[1:],
+                                quick)
         ctx.stage("refine_mpc", mark)
         if not result.ok:
             return Refinement(None, f"mpc_{result.status.value}")

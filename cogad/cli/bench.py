@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from cogad.cli.common import (DEVICE_HELP, EXIT_OK, UsageError, add_command, add_network_arguments, non_negative_float,
                               output_file, positive_int, scene_list)
+from cogad.safety.config import REAL_TIME_BUDGET_S
 
 
 def run_data(args) -> int:
@@ -70,8 +71,8 @@ def add_arguments(subparsers) -> None:
                         help="comma-separated scene names")
     bstack.add_argument("--seed", type=int, default=2_000_000, help="a test seed (>= 2000000)")
     bstack.add_argument("--max-ticks", type=positive_int, default=150, help="ticks per scene at most")
-    bstack.add_argument("--time-budget", type=non_negative_float, default=0.07,
-                        help="safety layer budget per tick [s]: the 100 ms tick less the network's ~20 ms p99 and a "
-                             "margin")
+    bstack.add_argument("--time-budget", type=non_negative_float, default=REAL_TIME_BUDGET_S,
+                        help="safety layer budget per tick [s]: the 100 ms tick less the network's p99, the input "
+                             "conversion and a margin for the refinement attempt under way")
     add_out(bstack)
     bstack.set_defaults(func=run_stack)

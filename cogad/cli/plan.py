@@ -91,7 +91,7 @@ def add_arguments(subparsers) -> None:
                          "autoware_planning_msgs/Trajectory and a Foxglove SceneUpdate (ego frame)")
     pl.add_argument("--time-budget", type=non_negative_float, default=1.0,
                     help="safety layer budget [s]; offline the default is generous (a real-time 10 Hz loop leaves it "
-                         "about 0.07, see `cogad bench stack`)")
+                         "about 0.06, see `cogad bench stack`)")
     pl.add_argument("--no-sensor-occupancy", action="store_true", help=NO_OCCUPANCY_HELP)
     pl.add_argument("--allow-incomplete", action="store_true", help=ALLOW_INCOMPLETE_HELP)
     pl.set_defaults(func=run)

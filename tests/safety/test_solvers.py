@@ -106,3 +106,27 @@ def test_stop_profile_stops_within_the_physical_bound(v0, a0):
     assert stop_distance <= stopping_distance_bound(v0, a0, 6.0, 10.0) + 1e-6
     # and not shorter than braking flat out from the first instant allows
     assert stop_distance >= v0 ** 2 / (2 * 6.0) - 1e-6
+
+
+def test_a_tick_short_of_time_gets_the_quick_mpc_solve_and_one_with_time_the_full_one(monkeypatch):
+    from cogad.safety.config import SafetyConfig
+    from cogad.safety.context import TickContext
+    from cogad.safety.mpc import FULL_SOLVE_S
+    from cogad.safety.refine import Refiner
+    from cogad.safety.types import EgoState
+
+    vehicle, config = VehicleParams(), SafetyConfig()
+    refiner = Refiner(vehicle, config)
+    asked = []
+    solve = refiner.mpc.solve
+    monkeypatch.setattr(refiner.mpc, "solve", lambda *args: asked.append(args[-1]) or solve(*args))
+    one = densify(np.stack([20.0 * np.arange(1, 7) * 0.5, np.zeros(6)], -1)[None], 0.5, 20.0, config.dt, config.horizon_s)
+    for budget in (float("inf"), FULL_SOLVE_S / 2):
+        assert refiner.refine(one, EgoState(20.0), float("inf"), TickContext(), budget_s=budget).ok
+    assert asked == [False, True]
+    # the quick solve is the same problem: on an easy reference it lands where the full one does
+    mpc = BicycleMpc(S, DT, vehicle)
+    d = _lane_change()
+    full, quick = (mpc.solve(20.0, 0.0, 0.0, d.xy[0, 1:], d.speed[0, 1:], q) for q in (False, True))
+    assert full.ok and quick.ok
+    assert np.abs(full.solution.states - quick.solution.states).max() < 0.05
