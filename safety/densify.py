@@ -62,18 +62,18 @@ def headings_from_velocity(vx: np.ndarray, vy: np.ndarray, speed: np.ndarray, in
     velocity points away from the initial heading), so that a candidate crawling back and forth
     does not spin its box by half a turn in a step."""
     yaw = np.arctan2(vy, vx)
-    previous = np.broadcast_to(np.asarray(initial, float), yaw.shape[:1]).copy()
+    initial = np.broadcast_to(np.asarray(initial, float), yaw.shape[:1])
     slow = speed < CRAWL_SPEED
     if slow.any():
         yaw = yaw.copy()
+        held = initial.copy()
         for k in range(yaw.shape[1]):
-            yaw[:, k] = np.where(slow[:, k], previous, yaw[:, k])
-            previous = yaw[:, k]
-        previous = np.broadcast_to(np.asarray(initial, float), yaw.shape[:1])
+            yaw[:, k] = np.where(slow[:, k], held, yaw[:, k])
+            held = yaw[:, k]
     if yaw.shape[1] == 0:
         return yaw
     yaw = np.unwrap(yaw, axis=1, period=np.pi)  # continuous up to half turns, which a box does not see
-    start = np.round((previous - yaw[:, 0]) / np.pi)  # the half turns that bring the start nearest the initial heading
+    start = np.round((initial - yaw[:, 0]) / np.pi)  # the half turns that bring the start nearest the initial heading
     return yaw + np.pi * start[:, None]
 
 

@@ -121,8 +121,11 @@ class SafetyLayer:
         line = np.stack([np.linspace(-10, 60, 30), np.full(30, -5.0)], -1)[None]
         self.plan(Candidates(way, np.array([0.6, 0.4]), np.arange(2), np.zeros(2, int)), EgoState(10.0), agents,
                   RoadBoundaries(line))
-        if self.refiner.mpc is not None:
-            self.refiner.mpc.reset()
+        mpc = self.refiner.mpc
+        if mpc is not None:  # the quick solve too, which a tick short of time takes
+            t = np.arange(1, mpc.steps + 1) * mpc.dt
+            mpc.solve(10.0, 0.0, 0.0, np.stack([10.0 * t, np.zeros_like(t)], -1), np.full(len(t), 10.0), quick=True)
+            mpc.reset()
 
     def reset(self) -> None:
         """Forget the recent refinement times that the time budget's estimate uses (a new episode, a new
@@ -224,6 +227,7 @@ class SafetyLayer:
         # 7b every stop collides: a candidate that passed screening but was not tried may still be
         # verified collision-free, and driving on along it is safer than braking into the collision
         hit = next(reason for reason in stop.reasons if reason.startswith(STOP_COLLIDES))
+        tried = len(attempts.tried)
         for local in escapes:
             if not attempts.fits_budget():
                 break
@@ -231,6 +235,8 @@ class SafetyLayer:
             if plan is not None:
                 ctx.reasons.append(f"escape:stop_would_collide{hit[len(STOP_COLLIDES):]}")
                 return self._handoff(plan, local, attempts, candidates, val, screening, scores, crossing)
+        if len(attempts.tried) == tried:  # the budget left no time to try one
+            return stop
         return replace(stop, reasons=stop.reasons + ("escape_failed",),
                        verdicts=candidate_verdicts(candidates, val, screening, scores, crossing, attempts.failures),
                        timings_s={**ctx.timings, "fallback": stop.timings_s.get("fallback", 0.0)})

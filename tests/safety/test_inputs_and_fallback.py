@@ -331,3 +331,11 @@ def test_an_escape_that_fails_too_leaves_the_flagged_emergency_stop(monkeypatch)
     assert plan.status == PlanStatus.FALLBACK and plan.emergency and "escape_failed" in plan.reasons
     assert any(r.startswith("emergency_stop_collides") for r in plan.reasons)
     assert sum(v.verdict == "refine_failed:test_rejection" for v in plan.verdicts) == len(calls)
+
+
+def test_a_tick_out_of_time_keeps_its_flagged_stop_without_claiming_an_escape():
+    layer = SafetyLayer(config=SafetyConfig(time_budget_s=1e-9))
+    plan = layer.plan(_straight(7.0, 6), EgoState(7.0), _crossing_car(4.0, 10.0, 1.6))
+    assert plan.status == PlanStatus.FALLBACK and "time_budget_exceeded" in plan.reasons
+    assert any(r.startswith("emergency_stop_collides") for r in plan.reasons)
+    assert not any(r.startswith("escape") for r in plan.reasons)
