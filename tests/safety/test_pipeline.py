@@ -184,3 +184,20 @@ def test_containers_validate_their_shapes():
     Trajectory(t, z, z, z, z, z, z, z, z, PlanStatus.FALLBACK).validate()
     with pytest.raises(ValueError, match="Trajectory.x"):
         Trajectory(t, np.zeros(4), z, z, z, z, z, z, z, PlanStatus.FALLBACK).validate()
+
+
+def test_a_box_that_backs_up_or_whose_forecast_heading_flips_does_not_spin():
+    from cogad.safety.densify import densify
+
+    # a candidate crawling forward, then back: its heading stays along its axis, not half a turn round
+    way = np.array([[[0.6, 0.0], [0.9, 0.02], [0.7, 0.0], [0.4, -0.02], [0.6, 0.0], [0.9, 0.0]]])
+    dense = densify(way, 0.5, 0.5, 0.1, 3.0)
+    assert np.abs(np.diff(dense.yaw, axis=1)).max() < np.pi / 2 and np.abs(dense.yaw).max() < 0.3
+    # an agent whose box points one way and whose forecast headings the other: the same box, so its
+    # track turns the lesser way between forecast steps
+    t = np.arange(1, 7) * 0.5
+    future = np.stack([20.0 + 5.0 * t, np.zeros(6), np.zeros(6)], -1)[None, None]
+    agent = PredictedAgents(np.array([[20.0, 0.0, np.pi - 0.05, 4.5, 2.0]]), np.ones(1), np.zeros(1, int), future,
+                            np.ones((1, 1)))
+    tracks = agent_tracks(agent, np.arange(31) * 0.1, 0.3, 0.15)
+    assert np.abs(np.diff(tracks.yaw, axis=1)).max() < 0.02
