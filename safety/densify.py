@@ -55,15 +55,16 @@ class DenseTrajectories:
         return np.linalg.norm(np.diff(self.xy, axis=1), axis=-1).sum(-1)
 
 
-def headings_from_velocity(vx: np.ndarray, vy: np.ndarray, speed: np.ndarray, initial: float | np.ndarray = 0.0) -> np.ndarray:
-    """Heading (N, S) of velocities, holding the last heading while the speed is below a crawl. A
-    car that reverses keeps its heading: where the velocity turns by more than a right angle from
-    one sample to the next, the heading is the velocity's opposite (as from the start, where the
-    velocity points away from the initial heading), so that a candidate crawling back and forth
-    does not spin its box by half a turn in a step."""
+def headings_from_velocity(vx: np.ndarray, vy: np.ndarray, speed: np.ndarray, initial: float | np.ndarray = 0.0,
+                           hold_below: float = CRAWL_SPEED) -> np.ndarray:
+    """Heading (N, S) of velocities, holding the last heading (the initial one at first) while the
+    speed is below hold_below (a crawl). A car that reverses keeps its heading: where the velocity
+    turns by more than a right angle from one sample to the next, the heading is the velocity's
+    opposite (as from the start, where the velocity points away from the initial heading), so that a
+    candidate crawling back and forth does not spin its box by half a turn in a step."""
     yaw = np.arctan2(vy, vx)
     initial = np.broadcast_to(np.asarray(initial, float), yaw.shape[:1])
-    slow = speed < CRAWL_SPEED
+    slow = speed < hold_below
     if slow.any():
         yaw = yaw.copy()
         held = initial.copy()

@@ -7,8 +7,7 @@ import numpy as np
 
 from cogad.model.network import PlanOutput
 from cogad.perception.columns import DetectionBoxColumn
-from cogad.safety.densify import DenseTrajectories, densify
-from cogad.safety.geometry import wrap_angle
+from cogad.safety.densify import DenseTrajectories, densify, headings_from_velocity
 from cogad.safety.types import Candidates, PredictedAgents
 
 DETECTION_SCORE = 0.3  # detections below this are not handed to the safety layer
@@ -32,21 +31,14 @@ def forecast_headings(centre: np.ndarray, yaw: np.ndarray, future_xy: np.ndarray
     """(A, M, T) headings of forecast positions future_xy (A, M, T, 2) of agents at centre (A, 2)
     with heading yaw (A,): the direction of each step of at least HEADING_MIN_STEP_M, else the
     heading before it (the box's for the first step); a step against the heading (a forecast that
-    backs up) is read as the car keeping its heading, since a box turned by half a turn is the same box."""
+    backs up) is read as the car keeping its heading, since a box turned by half a turn is the same
+    box (the densified candidates' rule, cogad.safety.densify.headings_from_velocity, per step)."""
     a, m, t = future_xy.shape[:3]
     start = np.broadcast_to(np.asarray(centre, float)[:, None, None], (a, m, 1, 2))
-    step = np.diff(np.concatenate([start, future_xy], 2), axis=2)
-    moving = np.linalg.norm(step, axis=-1) >= HEADING_MIN_STEP_M
-    direction = np.arctan2(step[..., 1], step[..., 0])
-    headings = np.empty((a, m, t))
-    previous = np.broadcast_to(np.asarray(yaw, float)[:, None], (a, m))
-    for k in range(t):
-        turn = wrap_angle(direction[..., k] - previous)
-        flipped = np.abs(turn) > np.pi / 2
-        forward = np.where(flipped, wrap_angle(direction[..., k] + np.pi), direction[..., k])
-        headings[..., k] = np.where(moving[..., k], forward, previous)
-        previous = headings[..., k]
-    return headings
+    step = np.diff(np.concatenate([start, future_xy], 2), axis=2).reshape(a * m, t, 2)
+    headings = headings_from_velocity(step[..., 0], step[..., 1], np.linalg.norm(step, axis=-1),
+                                      np.repeat(np.asarray(yaw, float), m), hold_below=HEADING_MIN_STEP_M)
+    return headings.reshape(a, m, t)
 
 
 def to_safety_inputs(out: PlanOutput, index: int = 0, dt: float = PLAN_DT_S,
