@@ -143,8 +143,7 @@ class _FclWorld:
     each confirmation (a turning box is confirmed grown as the swept test grew it), and only when its
     size changes."""
 
-    def __init__(self, tracks: AgentTracks):
-        self.tracks = tracks
+    def __init__(self):
         self.request = fcl.CollisionRequest()
         self.calls = 0
         self._sides: list[tuple[float, float] | None] = [None, None]
@@ -204,7 +203,7 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
     live_k, live_g = np.nonzero(((ego_lo.min(0)[None] <= hi) & (lo <= ego_hi.max(0)[None])).all(-1).T)
     overlap = ((ego_lo[:, live_k] <= hi[live_g, live_k][None]) & (lo[live_g, live_k][None] <= ego_hi[:, live_k])).all(-1)
     ci, li = np.nonzero(overlap)  # (candidate, live pair)
-    world = _FclWorld(tracks)
+    world = _FclWorld()
     if len(ci):
         ki, gi = live_k[li], live_g[li]
         reps = counts[gi]
