@@ -4,7 +4,9 @@ acceleration and curvature.
 A cubic spline in time per axis runs through the ego now (origin, velocity (v0, 0): the ego frame's
 x axis is the heading) and through every waypoint; the far end is natural. Heading, speed and
 curvature come from its derivatives; below a crawl speed the heading is held, since the direction of
-a near-zero velocity is noise.
+a near-zero velocity is noise. within_speed_limits then retimes, along its own path, every candidate
+that the car could not drive from its speed and acceleration now, so that what is screened is where
+the car can be.
 """
 from __future__ import annotations
 
@@ -12,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+
+from cogad.safety.geometry import interp_rows
 
 CRAWL_SPEED = 0.2  # [m/s]
 
@@ -121,3 +125,53 @@ def densify(waypoints: np.ndarray, waypoint_dt: float, speed0: float, dt: float,
     along = np.where(speed > CRAWL_SPEED, (vel * acc).sum(-1) / np.maximum(speed, CRAWL_SPEED), np.linalg.norm(acc, axis=-1))
     jerk = np.gradient(along, dt, axis=1)
     return DenseTrajectories(t, xy, yaw, speed, along, jerk, curvature)
+
+
+def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: float, max_brake: float, max_jerk: float,
+                        tolerance_m: float = 0.3) -> DenseTrajectories:
+    """The candidates retimed along their own paths to the speeds the car can reach from its speed
+    and acceleration now, within max_accel, max_brake [m/s^2] and max_jerk [m/s^3]: each candidate's
+    speed is tracked by a jerk-limited follower, and a candidate that the follower falls more than
+    tolerance_m behind or ahead of follows its path at the follower's speed (and runs on straight
+    along its last heading past the path's end, where braking could not stop it in time). The others
+    are returned as they are.
+
+    A learned planner's candidate need not be one the car can drive: a network without ego state
+    plans at the speed a scene usually has, 80 m in 3 s from a crawl. Screened as planned, such a
+    candidate passes where the car will never be, and its refinement, which keeps the limits, then
+    collides elsewhere; screened as the car can drive it, the verdict is the one refinement meets."""
+    n, s1 = dense.xy.shape[:2]
+    if n == 0 or s1 < 2:
+        return dense
+    dt = float(dense.t[1] - dense.t[0])
+    wanted = dense.speed
+    speed, accel = np.empty_like(wanted), np.empty_like(wanted)
+    speed[:, 0] = wanted[:, 0]
+    accel[:, 0] = np.clip(accel0, -max_brake, max_accel)
+    for k in range(1, s1):
+        gap = wanted[:, k] - speed[:, k - 1]
+        # the acceleration that closes the gap in one step, no larger than one that can still ramp
+        # to zero at the jerk limit before the speed overshoots
+        desired = np.clip(gap / dt, -np.sqrt(2 * max_jerk * np.abs(gap)), np.sqrt(2 * max_jerk * np.abs(gap)))
+        step = np.clip(desired, accel[:, k - 1] - max_jerk * dt, accel[:, k - 1] + max_jerk * dt)
+        accel[:, k] = np.clip(step, -max_brake, max_accel)
+        speed[:, k] = np.maximum(speed[:, k - 1] + 0.5 * (accel[:, k - 1] + accel[:, k]) * dt, 0.0)
+    travelled = np.concatenate([np.zeros((n, 1)), np.cumsum(0.5 * (speed[:, 1:] + speed[:, :-1]) * dt, axis=1)], 1)
+    arc = np.concatenate([np.zeros((n, 1)), np.cumsum(np.linalg.norm(np.diff(dense.xy, axis=1), axis=-1), axis=1)], 1)
+    retime = np.flatnonzero(np.abs(travelled - arc).max(axis=1) > tolerance_m)
+    if len(retime) == 0:
+        return dense
+    r = retime
+    inside = np.minimum(travelled[r], arc[r, -1:])
+    beyond = travelled[r] - inside  # past the path's end: straight on along its last heading
+    x, y, heading, bend = interp_rows(inside, arc[r], dense.xy[r, :, 0], dense.xy[r, :, 1], dense.yaw[r],
+                                      dense.curvature[r])
+    end = dense.yaw[r, -1:]
+    xy, yaw, curvature = dense.xy.copy(), dense.yaw.copy(), dense.curvature.copy()
+    v, along, jerk = dense.speed.copy(), dense.accel.copy(), dense.jerk.copy()
+    xy[r] = np.stack([x + beyond * np.cos(end), y + beyond * np.sin(end)], -1)
+    yaw[r] = np.where(beyond > 0, end, heading)
+    curvature[r] = np.where(beyond > 0, 0.0, bend)
+    v[r], along[r] = speed[r], accel[r]
+    jerk[r] = np.gradient(accel[r], dt, axis=1)
+    return DenseTrajectories(dense.t, xy, yaw, v, along, jerk, curvature)

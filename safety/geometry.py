@@ -40,6 +40,26 @@ def along_polyline(path: np.ndarray, s: np.ndarray) -> np.ndarray:
     return straight_on(xy, end_direction(path), np.maximum(s - arc[-1], 0.0))
 
 
+def interp_rows(x_new: np.ndarray, x: np.ndarray, *ys: np.ndarray) -> list[np.ndarray]:
+    """np.interp row by row, in one pass: for each row r, every y[r] (a function sampled at the
+    non-decreasing x[r], (R, P)) at x_new[r] (R, Q), held at the row's ends outside them."""
+    rows, p = x.shape
+    # the rows laid end to end on one axis, each shifted past the one before, for one searchsorted
+    span = np.maximum(x[:, -1] - x[:, 0], 0.0) + 1.0
+    offset = np.r_[0.0, np.cumsum(span[:-1] + 1.0)][:, None] - x[:, :1]
+    flat = (x + offset).ravel()
+    query = np.clip(x_new, x[:, :1], x[:, -1:]) + offset
+    base = (np.arange(rows) * p)[:, None]
+    hi = np.clip(np.searchsorted(flat, query.ravel(), side="right").reshape(query.shape), base + 1, base + p - 1)
+    lo = hi - 1
+    x_lo, x_hi = flat[lo], flat[hi]
+    width = np.where(x_hi > x_lo, x_hi - x_lo, 1.0)
+    w = np.where(x_hi > x_lo, (query - x_lo) / width, 0.0)
+    below, above = x_new <= x[:, :1], x_new >= x[:, -1:]
+    return [np.where(below, y[:, :1], np.where(above, y[:, -1:], y.ravel()[lo] * (1 - w) + y.ravel()[hi] * w))
+            for y in ys]
+
+
 def box_corners(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
     """Corners (..., 4, 2) of oriented boxes with centres (..., 2) [m], yaw (...) [rad] and sizes (...) [m]:
     front-left, rear-left, rear-right, front-right (counter-clockwise)."""

@@ -1,9 +1,11 @@
 """The safety layer as one numbered pipeline (PDM-Closed habit): each step lives in its own module and
 can be tested alone; this module only runs them in order, keeps time, and never raises.
 
-    1 validate (validate)   2 densify (densify)   3 screen (screening: FCL; road: boundaries, timed as
-       its own stage "road")
-    4 score and select (scoring)   5 refine (refine: smoothing, profiles, mpc)   6 verify (verify)
+    1 validate (validate)   2 densify (densify: splined, then retimed to what the car can drive)
+    3 screen (screening: FCL; road: boundaries, timed as its own stage "road")
+    4 score and select (scoring)   5 refine (refine: smoothing, profiles, mpc)   6 verify (verify);
+       where the hand-off collides only past the candidate's horizon, refined and verified again with
+       the continuation that brakes to a stop there
     6b when nothing new passes: the last verified plan, stitched into this tick and verified again
        (stitching)
     7 fall back: a stop in the lane, or along the current path (fallback, stop_path)
@@ -23,7 +25,7 @@ import numpy as np
 
 from cogad.safety.config import SafetyConfig
 from cogad.safety.context import TickContext
-from cogad.safety.densify import DenseTrajectories, densify
+from cogad.safety.densify import DenseTrajectories, densify, within_speed_limits
 from cogad.safety.fallback import STOP_COLLIDES, Fallback, StopCheck, stop_collides
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory, handoff_from_plan
 from cogad.safety.refine import Refiner
@@ -34,8 +36,11 @@ from cogad.safety.stitching import extended, previous_problem
 from cogad.safety.types import Candidates, EgoState, PredictedAgents, RoadBoundaries, VehicleParams
 from cogad.safety.validate import validate_agents, validate_inputs
 from cogad.safety.verdicts import candidate_verdicts
-from cogad.safety.verify import Verifier
+from cogad.safety.verify import COLLIDES_PAST_HORIZON, Verifier
 
+# the reason a hand-off carries when past its candidate's horizon it brakes to a stop (holding the
+# candidate's end speed there would have run into an agent)
+STOP_PAST_HORIZON = "stop_past_horizon"
 ATTEMPT_HISTORY = 50  # refinement attempts remembered for the budget's estimate of the next one
 
 
@@ -62,6 +67,7 @@ class _Attempts:
         self.screening, self.ego = screening, ego
         self.tried: list[int] = []
         self.failures: dict[int, str] = {}
+        self.stopping_past_horizon: set[int] = set()  # the candidates verified with the continuation that stops
         self.expected = float(np.percentile(layer._attempt_s, 90)) if layer._attempt_s else 0.0
 
     def fits_budget(self) -> bool:
@@ -80,13 +86,23 @@ class _Attempts:
         one = self.dense.take(np.array([local]))
         # the corridor is narrowed by the agents nearer than this; farther ones cannot bind it
         near = step_clearance(one, self.tracks, *layer._screen_box, within=cfg.comfortable_clearance_m + cfg.corridor_m)
-        refinement = layer.refiner.refine(one, self.ego, clearance, self.ctx, self.road, near, layer._budget_s)
-        why = refinement.failure
-        if refinement.ok:
-            why = layer.verifier.problem(refinement.plan, self.world.tracks, self.road, clearance, self.ctx, self.ego.accel)
+        why = None
+        for stop_past_horizon in (False, True):
+            refinement = layer.refiner.refine(one, self.ego, clearance, self.ctx, self.road, near, layer._budget_s,
+                                              stop_past_horizon)
+            why = refinement.failure
+            if refinement.ok:
+                why = layer.verifier.problem(refinement.plan, self.world.tracks, self.road, clearance, self.ctx,
+                                             self.ego.accel)
+            # past the candidate's horizon the hand-off is the layer's own continuation: where holding
+            # the end speed runs into an agent there, the continuation that brakes to a stop may not
+            if why != COLLIDES_PAST_HORIZON:
+                break
         layer._attempt_s.append(time.perf_counter() - start)
         self.expected = max(self.expected, layer._attempt_s[-1])
         if why is None:
+            if stop_past_horizon:
+                self.stopping_past_horizon.add(local)
             return refinement.plan
         self.failures[local] = why
         return None
@@ -189,6 +205,8 @@ class SafetyLayer:
         # 2 densify
         dense = densify(val.candidates.waypoints, val.candidates.dt, ego.speed, cfg.dt, cfg.horizon_s) \
             if val.candidates.count else None
+        if dense is not None:
+            dense = within_speed_limits(dense, ego.accel, veh.max_accel, veh.max_brake, veh.max_jerk)
         mark = ctx.stage("densify", mark)
         road = RoadCheck.of(boundaries, cfg.road_check, veh.length, veh.width)
         if dense is None or dense.count == 0:
@@ -249,6 +267,8 @@ class SafetyLayer:
         status = PlanStatus.REFINED_NOMINAL if local == first else PlanStatus.OTHER_CANDIDATE
         if local != first:
             ctx.reasons.append(f"nominal_rejected:{attempts.failures[first]}")
+        if local in attempts.stopping_past_horizon:
+            ctx.reasons.append(STOP_PAST_HORIZON)
         verdicts = candidate_verdicts(candidates, val, screening, scores, crossing, attempts.failures, selected=local)
         return handoff_from_plan(plan, status, tuple(ctx.reasons), int(val.candidate_index[local]), verdicts, ctx.finish(),
                                  cfg.dt, cfg.handoff_dt, cfg.handoff_horizon_s, self.vehicle.wheelbase)

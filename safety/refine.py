@@ -1,11 +1,16 @@
 """Step 5: refinement of one candidate into a trajectory the car can follow.
 
-The QP smooths its positions inside a corridor no wider than its clearance to the agents; ruckig
-times the smoothed path from the current speed and acceleration to the plan's final speed (the
-community edition plans one degree of freedom: the arc length); the MPC tracks that reference with a
-kinematic bicycle over the whole hand-off horizon, which gives the controls and a trajectory the car
-can follow. Beyond the plan's horizon the path continues straight along its last heading at the
-profile's speed.
+The QP smooths its positions inside a corridor no wider than its clearance to the agents. Over the
+candidate's horizon the smoothed path is driven at the candidate's own speeds: the candidates come
+retimed to what the car can drive (densify.within_speed_limits), and they were screened where they
+are at each time, so the refined plan keeps those times. (Timing the path afresh, from the current
+speed to the end speed as fast as the limits allow, put the plan metres ahead of or behind the
+screened candidate, and verification then met collisions that screening had not.) Past the
+horizon, ruckig times the continuation from the candidate's end speed and acceleration (the
+community edition plans one degree of freedom, the arc length): it holds the end speed, or brakes
+to a stop where holding it would run into an agent (stop_past_horizon), straight along the path's
+last heading. The MPC tracks that reference with a kinematic bicycle over the whole hand-off
+horizon, which gives the controls and a trajectory the car can follow.
 """
 from __future__ import annotations
 
@@ -69,7 +74,7 @@ class Refiner:
 
     def refine(self, one: DenseTrajectories, ego: EgoState, clearance_m: float, ctx: TickContext,
                road: RoadCheck | None = None, step_clearance_m: np.ndarray | None = None,
-               budget_s: float = float("inf")) -> Refinement:
+               budget_s: float = float("inf"), stop_past_horizon: bool = False) -> Refinement:
         """One densified candidate (a batch of one) with its minimum clearance [m] to the agents.
         step_clearance_m (S,): its distance to the nearest agent at each step 1..S, when known: the
         corridor then narrows where agents are near, so that the smoothed path is as clear as the
@@ -78,7 +83,9 @@ class Refiner:
         the room between the candidate and the nearest road boundary point (road.room), so that
         smoothing a path that stays on the road through a narrow junction does not cut it off.
         budget_s: the tick's wall-clock budget; where less than the MPC's full solve is left of it, the
-        MPC solves quickly (BicycleMpc.solve), so that one attempt does not run far past it."""
+        MPC solves quickly (BicycleMpc.solve), so that one attempt does not run far past it.
+        stop_past_horizon: past the candidate's horizon the hand-off brakes to a stop at the
+        comfortable limits instead of holding the candidate's end speed."""
         cfg = self.config
         mark = time.perf_counter()
         corridor = np.full(cfg.steps, max(0.0, min(cfg.corridor_m, clearance_m - CLEARANCE_TOLERANCE_M)))
@@ -102,24 +109,33 @@ class Refiner:
         if not smooth.ok:
             return Refinement(None, f"smoothing_{smooth.status.value}")
         path = np.vstack([np.zeros((1, 2)), smooth.solution.xy])
-        end_speed = float(np.linalg.norm(path[-1] - path[-2]) / cfg.dt)
-        profile = speed_profile(ego.speed, ego.accel, end_speed, self.profile_limits, cfg.dt, cfg.handoff_horizon_s)
+        # the smoothed path is driven at the candidate's own speeds, so that the refined plan is where
+        # the candidate was screened at each time (the candidates come retimed to what the car can
+        # drive, densify.within_speed_limits); past the horizon ruckig continues from the candidate's
+        # end speed and acceleration
+        speed = np.maximum(one.speed[0, :steps + 1], 0.0)
+        travelled = np.r_[0.0, np.cumsum(0.5 * (speed[1:] + speed[:-1]) * cfg.dt)]
+        end_speed, end_accel = float(speed[-1]), float(one.accel[0, steps])
+        profile = speed_profile(end_speed, end_accel, 0.0 if stop_past_horizon else end_speed, self.profile_limits,
+                                cfg.dt, cfg.handoff_horizon_s - cfg.horizon_s)
         mark = ctx.stage("refine_ruckig", mark)
         if not profile.ok:
             return Refinement(None, f"profile_{profile.reason}")
-        speed = profile.solution
-        ref_xy = along_polyline(path, speed.s)
+        tail = profile.solution
+        ref_xy = along_polyline(path, np.r_[travelled, travelled[-1] + tail.s[1:]])
+        ref_v = np.r_[speed, tail.v[1:]]
+        t = np.arange(len(ref_xy)) * cfg.dt
         if self.mpc is None:
-            dense = from_positions(speed.t, ref_xy[None])
+            dense = from_positions(t, ref_xy[None])
             steer = np.arctan(self.vehicle.wheelbase * dense.curvature[0])
-            states = np.stack([ref_xy[:, 0], ref_xy[:, 1], dense.yaw[0], speed.v], -1)
-            controls = np.stack([speed.a, steer], -1)
-            return Refinement(RefinedPlan(speed.t, states, controls))
+            states = np.stack([ref_xy[:, 0], ref_xy[:, 1], dense.yaw[0], ref_v], -1)
+            controls = np.stack([dense.accel[0], steer], -1)
+            return Refinement(RefinedPlan(t, states, controls))
         quick = budget_s - ctx.elapsed() < FULL_SOLVE_S
-        result = self.mpc.solve(ego.speed, ego.accel, ego.steering_angle(self.vehicle.wheelbase), ref_xy[1:], speed.v[1:],
+        result = self.mpc.solve(ego.speed, ego.accel, ego.steering_angle(self.vehicle.wheelbase), ref_xy[1:], ref_v[1:],
                                 quick)
         ctx.stage("refine_mpc", mark)
         if not result.ok:
             return Refinement(None, f"mpc_{result.status.value}")
         controls = result.solution.controls
-        return Refinement(RefinedPlan(speed.t, result.solution.states, np.vstack([controls, controls[-1:]])))
+        return Refinement(RefinedPlan(t, result.solution.states, np.vstack([controls, controls[-1:]])))

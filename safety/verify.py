@@ -17,6 +17,9 @@ from cogad.safety.screening import AgentTracks, screen
 from cogad.safety.types import VehicleParams
 
 LIMIT_TOLERANCE = 1.02  # 2 % over a limit is discretisation, not a violation
+# a collision only past the candidate's horizon, where the hand-off is the layer's own continuation
+# (refinement may then try the continuation that brakes to a stop)
+COLLIDES_PAST_HORIZON = "refined_collides_past_horizon"
 
 
 class Verifier:
@@ -39,7 +42,7 @@ class Verifier:
                                       np.zeros((1, n)))
             again = screen(dense, tracks.first(n), *self.screen_box, cfg.near_distance_m)
             if again.collides[0]:
-                return "refined_collides"
+                return "refined_collides" if again.first_collision_s[0] <= cfg.horizon_s + 1e-9 else COLLIDES_PAST_HORIZON
             # never less safe than the candidate over its horizon: keep its clearance up to the
             # comfortable distance
             k = min(cfg.steps + 1, n)

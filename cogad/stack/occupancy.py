@@ -8,8 +8,13 @@ nearest to the one matched in the next newer frame): the frames are drawn in the
 own time, so a blob's displacement is the agent's motion minus the ego's, and the ego's forward
 travel is added back. The future is constant velocity in three modes, the fitted speed and that
 speed plus and minus the quantisation error of the fit (pixels of 0.6 m over 0.3 s: ~1.5 m/s), so
-that screening covers what the raster cannot resolve. Blobs of two touching cars merge into one
-larger box, which errs on the safe side.
+that screening covers what the raster cannot resolve; a blob that does not move spreads them along
+its long axis, or along the ego's travel when it is about as long as wide. Blobs of two touching cars
+merge into one larger box, which errs on the safe side.
+
+The network's detections are checked against the blobs (`supported`), moved onto the blob of their
+car (`anchored`), and their forecasts retimed to start from the speed the blob measures and to
+brake and accelerate no harder than a road vehicle can (`drivable_forecasts`).
 """
 from __future__ import annotations
 
@@ -26,7 +31,12 @@ OCCUPANCY_CLASS = 2  # the class label the occupancy agents carry (the detector'
 MIN_PIXELS = 3  # smaller blobs are the raster's edge cutting a car, or noise
 SUPPORT_MARGIN_M = 1.0  # a detection's box grown by this must hold an occupied pixel to count as seen
 ANCHOR_RADIUS_M = 3.0  # a detection and a blob whose centres are this close, each the other's nearest, are one car
+SQUARE_RATIO = 1.5  # a blob whose sides differ by less than this factor has no long axis
 ANCHOR_MAX_EXTRA_LENGTH_M = 2.0  # a blob longer than its detection by more than this is two cars merged
+# what a road vehicle can do from the speed the sensor measures: about 0.9 g of braking, and the
+# acceleration of a quick car
+AGENT_MAX_BRAKE = 9.0  # [m/s^2]
+AGENT_MAX_ACCEL = 5.0  # [m/s^2]
 
 
 def _blobs(channel: np.ndarray, centres: np.ndarray) -> list[tuple[np.ndarray, bool]]:
@@ -84,7 +94,13 @@ def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps:
         velocity = np.polyfit(track_t, np.array(track_xy), 1)[0] if len(track_t) > 1 else np.zeros(2)
         velocity = velocity + np.array([ego_speed, 0.0])
         speed = float(np.linalg.norm(velocity))
-        direction = velocity / speed if speed > 1.0 else np.array([np.cos(yaw), np.sin(yaw)])
+        # a blob that does not move spreads its speed along its long axis, when it has one; a blob
+        # about as long as wide (a post, a barrier) has no axis to trust, and its spread lies along
+        # the ego's travel, the direction of the largest error of the fit (the ego's own motion added
+        # back): an axis read off a square blob can point anywhere, across the ego's lane included
+        elongated = length > SQUARE_RATIO * width or width > SQUARE_RATIO * length
+        resting = np.array([np.cos(yaw), np.sin(yaw)]) if elongated else np.array([1.0, 0.0])
+        direction = velocity / speed if speed > 1.0 else resting
         if speed > 1.0:  # a moving blob points where it goes
             heading = float(np.arctan2(direction[1], direction[0]))
             if abs(wrap_angle(heading - yaw)) > np.pi / 2:
@@ -132,10 +148,11 @@ def anchored(detections: PredictedAgents, occupancy: PredictedAgents, spec: BevS
     one car's blob (no longer than the detection by more than ANCHOR_MAX_EXTRA_LENGTH_M) and lies
     whole inside the raster (a blob cut by the edge has a biased centre), the detection's box and
     every one of its forecasts are translated by the offset between the two centres. The network's
-    heading, size and forecast shapes are kept: only its regression's position error goes, which the
+    heading, size and forecast paths are kept: only its regression's position error goes, which the
     raster resolves to about a pixel (0.8 x 0.5 m) and the learned detector does not (measured at a
     junction: a car in the opposing lane detected 1.3 m into the ego's lane, and forecast there).
-    Detections without such a blob are left as they are."""
+    Each forecast is then driven along its path from the speed the blob measures, as a road vehicle
+    can (drivable_forecasts). Detections without such a blob are left as they are."""
     if detections.count == 0 or occupancy.count == 0:
         return detections
     det, occ = detections.boxes, occupancy.boxes
@@ -155,8 +172,48 @@ def anchored(detections: PredictedAgents, occupancy: PredictedAgents, spec: BevS
     boxes[:, :2] += shift
     futures = np.array(detections.futures, float, copy=True)
     futures[..., :2] += shift[:, None, None, :]
+    dt = detections.dt
+    for d in np.flatnonzero(match):
+        # the blob's measured speed (its middle mode), which the detection's forecasts must start from
+        measured = float(np.linalg.norm(occupancy.futures[j[d], 0, 0, :2] - occ[j[d], :2]) / occupancy.dt)
+        futures[d] = drivable_forecasts(boxes[d, :2], futures[d], measured, dt)
     return PredictedAgents(boxes, detections.confidence, detections.classes, futures, detections.mode_probs,
                            detections.dt)
+
+
+def drivable_forecasts(now: np.ndarray, futures: np.ndarray, speed: float, dt: float,
+                       max_brake: float = AGENT_MAX_BRAKE, max_accel: float = AGENT_MAX_ACCEL) -> np.ndarray:
+    """Forecast modes (K, T, 3) [x, y, yaw] of an agent at `now` (2,) retimed along their own paths so
+    that the agent's speed starts from the measured `speed` [m/s] and changes by no more than a road
+    vehicle can (max_brake, max_accel [m/s^2]) each step of dt; past a path's end it runs on straight
+    along the mode's last heading. A mode that is drivable is returned as it is.
+
+    The learned forecaster gives a car measured at 26 m/s a mode that stands still within the second
+    (a deceleration of 26 m/s^2), with a probability of 0.2, at the raster's far edge; screened as
+    forecast, it is a parked car in the ego's lane 90 m ahead. Driven as the car can, it is a hard
+    stop 37 m further on."""
+    out = np.array(futures, float, copy=True)
+    k, steps = out.shape[:2]
+    path = np.concatenate([np.broadcast_to(np.asarray(now, float)[None, None], (k, 1, 2)), out[..., :2]], axis=1)
+    step = np.linalg.norm(np.diff(path, axis=1), axis=-1)  # (K, T)
+    arc = np.concatenate([np.zeros((k, 1)), np.cumsum(step, axis=1)], axis=1)
+    mean = np.empty_like(step)
+    previous = np.full(k, float(speed))
+    for t in range(steps):
+        mean[:, t] = np.clip(step[:, t] / dt, previous - max_brake * dt, previous + max_accel * dt)
+        mean[:, t] = np.maximum(mean[:, t], 0.0)
+        previous = mean[:, t]
+    # a mode whose speeds the limits leave alone (to the centimetre per step) is drivable as forecast
+    retime = np.flatnonzero((np.abs(mean - step / dt) * dt > 0.01).any(axis=1))
+    for m in retime:
+        travelled = np.cumsum(mean[m] * dt)
+        inside = np.minimum(travelled, arc[m, -1])
+        beyond = travelled - inside
+        heading = out[m, -1, 2]
+        out[m, :, 0] = np.interp(inside, arc[m], path[m, :, 0]) + beyond * np.cos(heading)
+        out[m, :, 1] = np.interp(inside, arc[m], path[m, :, 1]) + beyond * np.sin(heading)
+        out[m, :, 2] = np.where(beyond > 0, heading, np.interp(inside, arc[m, 1:], out[m, :, 2]))
+    return out
 
 
 def merged(first: PredictedAgents, second: PredictedAgents) -> PredictedAgents:

@@ -4,7 +4,9 @@ from __future__ import annotations
 import numpy as np
 
 from cogad.safety.densify import DenseTrajectories
-from cogad.safety.screening import AgentTracks
+from cogad.safety.geometry import boxes_may_touch
+from cogad.safety.screening import AgentTracks, agent_tracks
+from cogad.safety.types import PredictedAgents, VehicleParams
 
 
 def straight_candidates(speeds, lateral=0.0, steps: int = 6, dt: float = 0.5) -> np.ndarray:
@@ -22,3 +24,17 @@ def dense_from_poses(xy: np.ndarray, yaw: np.ndarray, dt: float = 0.1) -> DenseT
 def tracks_from_poses(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray) -> AgentTracks:
     m = len(length)
     return AgentTracks(xy, yaw, np.asarray(length, float), np.asarray(width, float), np.arange(m), np.zeros(m, int), np.ones(m))
+
+
+def overlap_at_any_instant(plan, agents: PredictedAgents, step: float = 0.01,
+                           vehicle: VehicleParams = VehicleParams()) -> float | None:
+    """The first time [s] the hand-off's box (the vehicle's, without margins) overlaps an agent's
+    most likely mode, looked at every `step` (linear between the hand-off's points; past the forecast
+    at its last velocity), or None."""
+    t = np.arange(0.0, plan.duration + 1e-9, step)
+    tracks = agent_tracks(agents, t, 0.0, 1.0)
+    xy = np.stack([np.interp(t, plan.t, plan.x), np.interp(t, plan.t, plan.y)], -1)
+    yaw = np.interp(t, plan.t, np.unwrap(plan.yaw))
+    hit = boxes_may_touch(xy[None], yaw[None], vehicle.length, vehicle.width, tracks.xy, tracks.yaw,
+                          tracks.length[:, None], tracks.width[:, None]).any(0)
+    return float(t[np.argmax(hit)]) if hit[1:].any() else None

@@ -11,7 +11,7 @@ from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.config import SafetyConfig
 from cogad.safety.types import Candidates, EgoState, PredictedAgents, VehicleParams
 
-from tests.safety.scenes import straight_candidates
+from tests.safety.scenes import overlap_at_any_instant, straight_candidates
 
 LAYER = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
 
@@ -205,23 +205,6 @@ def test_the_same_inputs_give_the_same_hand_off_whatever_was_planned_before():
     assert worst < 0.01
 
 
-def _overlaps_at_any_instant(plan, agents: PredictedAgents, step: float = 0.01) -> float | None:
-    """The first time [s] the hand-off's box (without margins) overlaps an agent's most likely mode,
-    looked at every `step` (linear between the hand-off's points; past the forecast at its last
-    velocity), or None."""
-    from cogad.safety.geometry import boxes_may_touch
-    from cogad.safety.screening import agent_tracks
-
-    t = np.arange(0.0, plan.duration + 1e-9, step)
-    tracks = agent_tracks(agents, t, 0.0, 1.0)
-    xy = np.stack([np.interp(t, plan.t, plan.x), np.interp(t, plan.t, plan.y)], -1)
-    yaw = np.interp(t, plan.t, np.unwrap(plan.yaw))
-    veh = LAYER.vehicle
-    hit = boxes_may_touch(xy[None], yaw[None], veh.length, veh.width, tracks.xy, tracks.yaw,
-                          tracks.length[:, None], tracks.width[:, None]).any(0)
-    return float(t[np.argmax(hit)]) if hit[1:].any() else None
-
-
 def test_a_small_fast_object_between_samples_is_not_driven_through():
     # a 0.3 m object crosses the ego's path at x = 41 m at 34 m/s, at 2.05 s, when straight(20) puts
     # the ego there; at 2.0 s and 2.1 s it is 1.7 m to either side, so no 0.1 s sample shows it
@@ -231,13 +214,13 @@ def test_a_small_fast_object_between_samples_is_not_driven_through():
                              future, np.ones((1, 1)))
     plan = LAYER.plan(_straight(20.0), EgoState(20.0), agents)
     assert plan.status != PlanStatus.REFINED_NOMINAL
-    assert _overlaps_at_any_instant(plan, agents) is None, (plan.status, plan.reasons)
+    assert overlap_at_any_instant(plan, agents) is None, (plan.status, plan.reasons)
 
 
 def test_the_whole_hand_off_is_verified_not_only_the_first_three_seconds():
     # a parked car 80 m ahead: the 3 s candidate ends at 60 m, but the 5 s hand-off would reach it
     plan = LAYER.plan(_straight(20.0), EgoState(20.0), _car(80.0, length=4.5))
-    assert _overlaps_at_any_instant(plan, _car(80.0, length=4.5)) is None, (plan.status, plan.reasons)
+    assert overlap_at_any_instant(plan, _car(80.0, length=4.5)) is None, (plan.status, plan.reasons)
     assert plan.status != PlanStatus.REFINED_NOMINAL
 
 

@@ -4,7 +4,7 @@ import pytest
 
 from cogad.sim.simulator import HighwayEnvSimulator
 from cogad.sim.raster import BevSpec
-from cogad.stack.occupancy import anchored, merged, occupancy_agents, supported
+from cogad.stack.occupancy import AGENT_MAX_BRAKE, anchored, drivable_forecasts, merged, occupancy_agents, supported
 from cogad.safety.types import PredictedAgents
 
 
@@ -87,7 +87,10 @@ def test_detections_are_anchored_on_the_sensors_measurement():
     ghost = np.array([[60.0, -20.0, 0.0, 5.0, 2.0]])  # nothing near it
     boxes = np.vstack([shifted, twin, ghost])
     n = len(boxes)
-    futures = np.repeat(boxes[:, None, None, :3], 6, 2) + np.arange(1, 7)[None, None, :, None] * np.array([5.0, 0.0, 0.0])
+    # forecasts at each car's own velocity (drivable from the speed the blob measures), 10 m/s for the others
+    step = np.tile([5.0, 0.0, 0.0], (n, 1))
+    step[:len(real), :2] = truth.futures[inside][:, 0, 0, :2] - real[:, :2]
+    futures = np.repeat(boxes[:, None, None, :3], 6, 2) + np.arange(1, 7)[None, None, :, None] * step[:, None, None, :]
     detections = PredictedAgents(boxes, np.ones(n), np.zeros(n, int), futures, np.ones((n, 1)))
     moved = anchored(detections, occ, spec)
     k = len(real)
@@ -99,3 +102,56 @@ def test_detections_are_anchored_on_the_sensors_measurement():
     np.testing.assert_array_equal(moved.boxes[:, 2:], boxes[:, 2:])
     np.testing.assert_array_equal(moved.boxes[k:], boxes[k:])
     np.testing.assert_array_equal(moved.futures[k:], futures[k:])
+
+
+def test_a_resting_square_blob_is_not_forecast_across_the_ego_lane():
+    """A blob about as long as wide (a barrier where a ramp ends) has no long axis to trust: when it
+    does not move, its faster and slower modes lie along the ego's travel. Along an axis read off a
+    square blob (here 1.6 rad) they walked it sideways into the ego's lane at 1.5 m/s."""
+    spec = BevSpec()
+    raster = np.zeros((spec.num_channels, spec.height, spec.width), np.float32)
+    centres = spec.pixel_centres()
+    blob = (np.abs(centres[..., 0] - 40.0) < 1.0) & (np.abs(centres[..., 1] + 4.0) < 1.0)
+    for h in spec.history_s:
+        raster[spec.channel_names.index(f"agents_t-{h:.1f}")][blob] = 1.0
+    occ = occupancy_agents(raster, spec, ego_speed=0.0)
+    assert occ.count == 1
+    lateral = np.abs(occ.futures[0, :, :, 1] - occ.boxes[0, 1])
+    assert lateral.max() < 0.05
+    along = occ.futures[0, :, -1, 0] - occ.boxes[0, 0]
+    assert along.max() > 4.0 and along.min() > -0.05  # the faster mode kept, along the road (no slower than still)
+
+
+def test_a_forecast_that_stops_faster_than_a_car_can_is_driven_as_a_car_can():
+    """A detection of a car measured at 26 m/s with a mode that stands still within the second (as
+    the learned forecaster gives at the raster's far edge) brakes at most as hard as a car can, along
+    its own path; a mode at the measured speed is left as it is."""
+    t = np.arange(1, 7) * 0.5
+    cruising = np.stack([93.0 + 26.0 * t, np.zeros(6), np.zeros(6)], -1)
+    standing = np.stack([np.full(6, 93.3), np.zeros(6), np.zeros(6)], -1)
+    out = drivable_forecasts(np.array([93.0, 0.0]), np.stack([cruising, standing]), 26.0, 0.5)
+    np.testing.assert_array_equal(out[0], cruising)
+    x = np.r_[93.0, out[1, :, 0]]
+    speed = np.diff(x) / 0.5
+    assert (speed >= 0).all() and speed[0] >= 26.0 - AGENT_MAX_BRAKE * 0.5 - 1e-9
+    assert np.diff(np.r_[26.0, speed]).min() >= -AGENT_MAX_BRAKE * 0.5 - 1e-9
+    assert x[-1] > 120.0  # a hard stop, far beyond where the mode stood
+    assert np.allclose(out[1, :, 1], 0.0)
+
+
+def test_anchoring_retimes_the_forecasts_of_a_detection_from_its_blobs_speed():
+    sim = HighwayEnvSimulator("highway", 2_000_002)
+    for _ in range(20):
+        sim.step(0.0, 0.0)
+    obs = sim.observe()
+    spec = BevSpec()
+    occ = occupancy_agents(obs.raster, spec, obs.ego.speed)
+    truth = obs.truth_agents
+    k = int(np.argmin(np.where((truth.boxes[:, 0] > 10) & (truth.boxes[:, 0] < 80), np.abs(truth.boxes[:, 1]), np.inf)))
+    box = truth.boxes[k:k + 1]
+    speed = float(np.linalg.norm(truth.futures[k, 0, 0, :2] - box[0, :2]) / truth.dt)
+    assert speed > 10.0
+    standing = np.repeat(box[:, None, None, :3], 6, 2)  # a mode that stands still now
+    moved = anchored(PredictedAgents(box, np.ones(1), np.zeros(1, int), standing, np.ones((1, 1))), occ, spec)
+    first_step = float(np.linalg.norm(moved.futures[0, 0, 0, :2] - moved.boxes[0, :2]) / moved.dt)
+    assert first_step >= speed - AGENT_MAX_BRAKE * moved.dt - 1.5  # within the blob's quantisation

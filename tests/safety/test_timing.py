@@ -1,0 +1,87 @@
+"""Candidates are screened at the timing the car can drive, refinement keeps that timing, and past
+the candidate's horizon the hand-off brakes where holding its speed would run into an agent."""
+import numpy as np
+
+from cogad.safety.config import SafetyConfig
+from cogad.safety.context import TickContext
+from cogad.safety.densify import densify, within_speed_limits
+from cogad.safety.handoff import PlanStatus
+from cogad.safety.pipeline import SafetyLayer
+from cogad.safety.refine import Refiner
+from cogad.safety.types import Candidates, EgoState, PredictedAgents, VehicleParams
+
+from tests.safety.scenes import overlap_at_any_instant, straight_candidates
+
+LAYER = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
+VEHICLE = LAYER.vehicle
+T = np.arange(1, 7) * 0.5
+
+
+def _one(waypoints: np.ndarray) -> Candidates:
+    return Candidates(waypoints[None], np.ones(1), np.zeros(1, int), np.zeros(1, int))
+
+
+def _crossing_car(x: float, reaches_lane_s: float, speed: float = 10.0) -> PredictedAgents:
+    """A car crossing the ego's path at x, driving +y, its centre on the ego's lane at reaches_lane_s."""
+    y0 = -speed * reaches_lane_s
+    future = np.stack([np.full(6, x), y0 + speed * T, np.full(6, np.pi / 2)], -1)[None, None]
+    return PredictedAgents(np.array([[x, y0, np.pi / 2, 4.5, 2.0]]), np.ones(1), np.zeros(1, int), future, np.ones((1, 1)))
+
+
+def test_a_candidate_faster_than_the_car_can_accelerate_is_screened_where_the_car_will_be():
+    # 80 m in 3 s from 3 m/s, as a network without ego state plans at a crawl: as planned it is past
+    # x = 14 m within the first second, where the car, accelerating as it can, arrives at 2.5 s, when
+    # a crossing car is there
+    fast = _one(np.stack([80.0 / 3.0 * T, np.zeros(6)], -1))
+    car = _crossing_car(14.0, reaches_lane_s=2.5)
+    plan = LAYER.plan(fast, EgoState(3.0), car)
+    verdict = plan.verdicts[0]
+    assert verdict.verdict == "collision", verdict
+    assert 1.8 < verdict.first_collision_s < 3.0
+    assert plan.status == PlanStatus.FALLBACK
+    assert overlap_at_any_instant(plan, car) is None
+
+
+def test_the_retimed_candidate_keeps_its_path_and_the_limits_and_a_drivable_one_is_left_as_planned():
+    ego_speed, cfg = 4.0, LAYER.config
+    way = np.stack([straight_candidates([80.0 / 3.0])[0], straight_candidates([4.0])[0]])
+    way[0, :, 1] = 0.02 * way[0, :, 0] ** 1.5  # a bend, so that the path itself is checked
+    dense = densify(way, 0.5, ego_speed, cfg.dt, cfg.horizon_s)
+    timed = within_speed_limits(dense, 0.0, VEHICLE.max_accel, VEHICLE.max_brake, VEHICLE.max_jerk)
+    # the drivable one (on at 4 m/s) is untouched
+    for field in ("xy", "yaw", "speed", "accel", "jerk", "curvature"):
+        np.testing.assert_array_equal(getattr(timed, field)[1], getattr(dense, field)[1])
+    # the fast one drives its own path, no farther than full throttle from 4 m/s would take it
+    assert timed.xy[0, -1, 0] <= ego_speed * 3.0 + 0.5 * VEHICLE.max_accel * 9.0
+    on_path = np.interp(timed.xy[0, :, 0], dense.xy[0, :, 0], dense.xy[0, :, 1])
+    np.testing.assert_allclose(timed.xy[0, :, 1], on_path, atol=0.05)
+    change = np.diff(timed.speed[0]) / cfg.dt
+    assert change.max() <= VEHICLE.max_accel * 1.001 and change.min() >= -VEHICLE.max_brake * 1.001
+    assert np.abs(np.diff(timed.accel[0]) / cfg.dt).max() <= VEHICLE.max_jerk * 1.001
+
+
+def test_refinement_keeps_the_candidates_timing():
+    # braking gently from 25 to 19 m/s over the 3 s: a profile planned afresh from the present speed
+    # to the end speed gets there at once (2.4 m behind the candidate at 2 s); the candidate was
+    # screened where it is at each time, so the refined plan stays there
+    cfg = LAYER.config
+    refiner = Refiner(VEHICLE, cfg)
+    ego = EgoState(25.0, accel=-2.0)
+    dense = densify(np.stack([25.0 * T - T ** 2, np.zeros(6)], -1)[None], 0.5, ego.speed, cfg.dt, cfg.horizon_s)
+    refinement = refiner.refine(dense, ego, float("inf"), TickContext())
+    assert refinement.ok, refinement.failure
+    k = np.array([10, 20, 30])
+    np.testing.assert_allclose(refinement.plan.states[k, 0], dense.xy[0, k, 0], atol=0.3)
+
+
+def test_past_the_horizon_the_hand_off_brakes_where_holding_the_speed_would_collide():
+    # a parked car 103 m ahead: the 3 s candidate ends at 60 m, holding 20 m/s for the rest of the
+    # 5 s hand-off reaches 100 m, braking from 3 s on stops short of it
+    parked = PredictedAgents(np.array([[103.0, 0.0, 0.0, 4.5, 2.0]]), np.ones(1), np.zeros(1, int),
+                             np.tile([103.0, 0.0, 0.0], (1, 1, 6, 1)), np.ones((1, 1)))
+    plan = LAYER.plan(_one(straight_candidates([20.0])[0]), EgoState(20.0), parked)
+    assert plan.status == PlanStatus.REFINED_NOMINAL, plan.reasons
+    assert "stop_past_horizon" in plan.reasons
+    assert plan.sample(5.0)["speed"] < plan.sample(3.0)["speed"] - 3.0
+    assert abs(plan.sample(3.0)["speed"] - 20.0) < 0.5  # the candidate's own horizon is unchanged
+    assert overlap_at_any_instant(plan, parked) is None
