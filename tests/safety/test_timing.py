@@ -8,7 +8,7 @@ from cogad.safety.densify import densify, within_speed_limits
 from cogad.safety.handoff import PlanStatus
 from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.refine import Refiner
-from cogad.safety.types import Candidates, EgoState, PredictedAgents, VehicleParams
+from cogad.safety.types import Candidates, EgoState, PredictedAgents
 
 from tests.safety.scenes import overlap_at_any_instant, straight_candidates
 
