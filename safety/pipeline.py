@@ -222,7 +222,7 @@ class SafetyLayer:
         mark = ctx.stage("road", mark)
         # 4 score and select
         scores = score_candidates(dense, val.candidates.probabilities, screening, crossing, cfg.weights,
-                                  cfg.comfortable_clearance_m)
+                                  cfg.comfortable_clearance_m, lane)
         ctx.stage("score", mark)
         # 5 refine and 6 verify, best first, a bounded number of attempts
         gated = [int(i) for i in scores.ranking if scores.score[i] > 0]

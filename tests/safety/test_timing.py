@@ -1,13 +1,17 @@
-"""Candidates are screened at the timing the car can drive, refinement keeps that timing, and past
-the candidate's horizon the hand-off brakes where holding its speed would run into an agent."""
+"""Candidates are screened at the timing the car can drive, refinement keeps that timing, past the
+candidate's horizon the hand-off brakes where holding its speed would run into an agent, and
+progress is made along the route."""
 import numpy as np
 
 from cogad.safety.config import SafetyConfig
 from cogad.safety.context import TickContext
-from cogad.safety.densify import densify, within_speed_limits
+from cogad.safety.config import ScoreWeights
+from cogad.safety.densify import DenseTrajectories, densify, within_speed_limits
 from cogad.safety.handoff import PlanStatus
 from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.refine import Refiner
+from cogad.safety.scoring import route_progress, score_candidates
+from cogad.safety.screening import ScreeningResult
 from cogad.safety.types import Candidates, EgoState, PredictedAgents
 
 from tests.safety.scenes import overlap_at_any_instant, straight_candidates
@@ -85,3 +89,27 @@ def test_past_the_horizon_the_hand_off_brakes_where_holding_the_speed_would_coll
     assert plan.sample(5.0)["speed"] < plan.sample(3.0)["speed"] - 3.0
     assert abs(plan.sample(3.0)["speed"] - 20.0) < 0.5  # the candidate's own horizon is unchanged
     assert overlap_at_any_instant(plan, parked) is None
+
+
+def test_progress_is_measured_along_the_route_lane_when_it_is_given():
+    # two candidates of the same path length at 10 m/s: one along the route lane, one that bends
+    # away from it onto another road (a quarter turn over 30 m); along the lane the second makes
+    # about two thirds of the first's progress, by path length as much
+    s = np.linspace(0.0, 30.0, 31)
+    turn = 30.0 * 2 / np.pi
+    bend = np.stack([turn * np.sin(s / turn), turn * (1 - np.cos(s / turn))], -1)
+    straight = np.stack([s, np.zeros_like(s)], -1)
+    t = np.arange(31) * 0.1
+    dense = DenseTrajectories(t, np.stack([straight, bend]), np.zeros((2, 31)), np.full((2, 31), 10.0),
+                              np.zeros((2, 31)), np.zeros((2, 31)), np.zeros((2, 31)))
+    clear = ScreeningResult(np.zeros(2, bool), np.full(2, np.inf), np.full(2, -1), np.full(2, -1), np.zeros(2),
+                            np.full(2, np.inf), np.full(2, np.inf), 0, 0.0)
+    lane = np.stack([np.arange(0.0, 81.0, 2.0), np.zeros(41)], -1)
+    args = (dense, np.array([0.45, 0.55]), clear, np.full(2, np.inf), ScoreWeights(), 2.0)
+    by_length = score_candidates(*args)
+    along_route = score_candidates(*args, lane=lane)
+    np.testing.assert_allclose(by_length.progress, [1.0, 1.0], atol=0.01)
+    assert 0.55 < along_route.progress[1] < 0.75 and along_route.progress[0] == 1.0
+    assert by_length.ranking[0] == 1 and along_route.ranking[0] == 0
+    np.testing.assert_allclose(route_progress(np.array([[95.0, 1.0], [-3.0, 0.0]]), lane), [95.0, -3.0])
+    assert route_progress(np.array([[1.0, 0.0]]), np.full((5, 2), np.nan)) is None
