@@ -158,18 +158,25 @@ def _quads_containing(points: np.ndarray, quads: np.ndarray, tree, reach: float)
 
 
 def drivable_edges(road_map: RoadMap, probe_m: float = EDGE_PROBE_M) -> tuple[np.ndarray, ...]:
-    """The BOUNDARY lines cut to where they are edges of the drivable area: each point (P_i, 2) [m]
-    world frame, NaN where the line runs through the road.
+    """The lines cut to where they are edges of the drivable area: each point (P_i, 2) [m] world
+    frame, NaN where the line runs through the road.
 
-    highway-env paints a lane's continuous line along its whole length, also where another lane
-    joins across it: a roundabout ring's outer line runs across every entry and exit, and a car
-    entering the ring drives over it with its centre. Such a point has lanes flowing the same way on
-    both sides (EDGE_PROBE_M to each side lies on a lane, and the two lanes' directions agree); a
-    line between opposing lanes, or with no road beyond it, stays an edge."""
+    BOUNDARY lines: highway-env paints a lane's continuous line along its whole length, also where
+    another lane joins across it: a roundabout ring's outer line runs across every entry and exit,
+    and a car entering the ring drives over it with its centre. Such a point has lanes flowing the
+    same way on both sides (EDGE_PROBE_M to each side lies on a lane, and the two lanes' directions
+    agree); a line between opposing lanes, or with no road beyond it, stays an edge.
+
+    DIVIDER lines (striped) are edges where they run between opposing lanes only: highway-env judges
+    a car on the road while it is on the nearest lane of its own heading, so a car whose centre
+    crosses the centre line of a two-way road into the oncoming lane is off the road (an
+    intersection's approach, a roundabout's entries), while a car changing lanes across a divider
+    between lanes of one direction is not."""
     from scipy.spatial import cKDTree
 
     quads = road_map.drivable_quads
     boundary = [line for line, cls in zip(road_map.lines, road_map.line_classes) if cls == MapClass.BOUNDARY]
+    dividers = [line for line, cls in zip(road_map.lines, road_map.line_classes) if cls == MapClass.DIVIDER]
     if len(quads) == 0:
         return tuple(line.astype(float) for line in boundary)
     centres = quads.mean(axis=1)
@@ -177,18 +184,27 @@ def drivable_edges(road_map: RoadMap, probe_m: float = EDGE_PROBE_M) -> tuple[np
     tree = cKDTree(centres)
     along = quads[:, 1] - quads[:, 0]  # side 0's direction: the lane's
     along = along / np.maximum(np.linalg.norm(along, axis=-1, keepdims=True), 1e-9)
-    edges = []
-    for line in boundary:
+    def sides(line: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
         tangent = np.gradient(line, axis=0)
         tangent = tangent / np.maximum(np.linalg.norm(tangent, axis=-1, keepdims=True), 1e-9)
         normal = np.c_[-tangent[:, 1], tangent[:, 0]]
-        left = _quads_containing(line + probe_m * normal, quads, tree, reach)
-        right = _quads_containing(line - probe_m * normal, quads, tree, reach)
+        return (_quads_containing(line + probe_m * normal, quads, tree, reach),
+                _quads_containing(line - probe_m * normal, quads, tree, reach))
+
+    edges = []
+    for line in boundary:
         through = np.array([len(a) > 0 and len(b) > 0 and bool(((along[a] @ along[b].T) > 0).any())
-                            for a, b in zip(left, right)])
+                            for a, b in zip(*sides(line))])
         edge = line.astype(float).copy()
         edge[through] = np.nan
         edges.append(edge)
+    for line in dividers:
+        opposing = np.array([len(a) > 0 and len(b) > 0 and bool(((along[a] @ along[b].T) < 0).all())
+                             for a, b in zip(*sides(line))])
+        if opposing.any():
+            edge = line.astype(float).copy()
+            edge[~opposing] = np.nan
+            edges.append(edge)
     return tuple(edges)
 
 

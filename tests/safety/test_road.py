@@ -107,14 +107,28 @@ def test_drivable_edges_cut_a_painted_line_with_traffic_the_same_way_on_both_sid
         assert np.isfinite(cut_outer).all()  # nothing beyond the outer line
 
 
-def test_the_expert_keeps_its_centre_on_the_simulators_roundabout_roads():
+def test_a_divider_is_an_edge_between_opposing_lanes_only():
+    # highway-env judges a car on the road while it is on a lane of its own heading: over the centre
+    # line of a two-way road it is off the road, across a divider between lanes of one way it is not
+    divider = _line(0.0, -40, 40, 81)
+    for direction, edge in ((+1, False), (-1, True)):
+        quads = np.concatenate([_lane_quads(-2.0, +1), _lane_quads(2.0, direction)])
+        road_map = RoadMap((divider,), np.array([MapClass.DIVIDER], np.int8), quads, np.zeros((0, 2, 2)))
+        edges = drivable_edges(road_map)
+        assert len(edges) == (1 if edge else 0)
+        if edge:
+            assert np.isfinite(edges[0]).all()
+
+
+@pytest.mark.parametrize("scene, seed", [("roundabout", 2000100), ("intersection", 2000101)])
+def test_the_expert_keeps_its_centre_on_the_simulators_roads(scene, seed):
     pytest.importorskip("highway_env")
     from cogad.sim.raster import BevSpec
     from cogad.sim.simulator import HighwayEnvSimulator
 
     # the ring's outer line is painted across every entry: before the cut, the expert's own plan
-    # crossed it on entering
-    sim = HighwayEnvSimulator("roundabout", 2000100, 1.0, spec=BevSpec(), expert_drives=True)
+    # crossed it on entering; a junction's turns cross no centre line of the roads they leave or join
+    sim = HighwayEnvSimulator(scene, seed, 1.0, spec=BevSpec(), expert_drives=True)
     exits = []
     for _ in range(60):
         obs = sim.observe()
