@@ -22,7 +22,7 @@ import numpy as np
 from cogad.benchmarks.safety_scene import highway_scene
 from cogad.safety.config import SafetyConfig
 from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE
-from cogad.safety.densify import densify
+from cogad.safety.densify import densify, within_speed_limits
 from cogad.safety.mpc import BicycleMpc
 from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.screening import agent_tracks, screen
@@ -118,7 +118,8 @@ def run(repeats: int = 200, memory_cycles: int = 10_000, naive: bool = True, mar
     alone = []
     for k in range(repeats):
         c, a, e = scenes[k % len(scenes)]
-        d = densify(c.waypoints, c.dt, e.speed, config.dt, config.horizon_s)
+        d = within_speed_limits(densify(c.waypoints, c.dt, e.speed, config.dt, config.horizon_s), e.accel,
+                                vehicle.max_accel, vehicle.max_brake, vehicle.max_jerk)  # as the pipeline does
         alone.append(screen(d, agent_tracks(a, d.t, config.min_confidence, config.min_mode_prob), length, width,
                             config.near_distance_m).timing_s)
     figures["screening_pipeline_scenes"] = _stats(alone)

@@ -144,18 +144,23 @@ def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: floa
     if n == 0 or s1 < 2:
         return dense
     dt = float(dense.t[1] - dense.t[0])
-    wanted = dense.speed
+    wanted = np.ascontiguousarray(dense.speed.T)  # (S+1, N): one contiguous row per step
     speed, accel = np.empty_like(wanted), np.empty_like(wanted)
-    speed[:, 0] = wanted[:, 0]
-    accel[:, 0] = np.clip(accel0, -max_brake, max_accel)
+    speed[0] = wanted[0]
+    accel[0] = min(max(float(accel0), -max_brake), max_accel)
+    jerk_step = max_jerk * dt
     for k in range(1, s1):
-        gap = wanted[:, k] - speed[:, k - 1]
+        gap = wanted[k] - speed[k - 1]
         # the acceleration that closes the gap in one step, no larger than one that can still ramp
-        # to zero at the jerk limit before the speed overshoots
-        desired = np.clip(gap / dt, -np.sqrt(2 * max_jerk * np.abs(gap)), np.sqrt(2 * max_jerk * np.abs(gap)))
-        step = np.clip(desired, accel[:, k - 1] - max_jerk * dt, accel[:, k - 1] + max_jerk * dt)
-        accel[:, k] = np.clip(step, -max_brake, max_accel)
-        speed[:, k] = np.maximum(speed[:, k - 1] + 0.5 * (accel[:, k - 1] + accel[:, k]) * dt, 0.0)
+        # to zero at the jerk limit before the speed overshoots, then within the jerk limit of the
+        # last one and within the limits
+        reach = np.sqrt(2 * max_jerk * np.abs(gap))
+        a = np.minimum(np.maximum(gap / dt, -reach), reach)
+        a = np.minimum(np.maximum(a, np.maximum(accel[k - 1] - jerk_step, -max_brake)),
+                       np.minimum(accel[k - 1] + jerk_step, max_accel))
+        accel[k] = a
+        speed[k] = np.maximum(speed[k - 1] + 0.5 * dt * (accel[k - 1] + a), 0.0)
+    speed, accel = speed.T, accel.T
     travelled = np.concatenate([np.zeros((n, 1)), np.cumsum(0.5 * (speed[:, 1:] + speed[:, :-1]) * dt, axis=1)], 1)
     arc = np.concatenate([np.zeros((n, 1)), np.cumsum(np.linalg.norm(np.diff(dense.xy, axis=1), axis=-1), axis=1)], 1)
     retime = np.flatnonzero(np.abs(travelled - arc).max(axis=1) > tolerance_m)

@@ -71,7 +71,10 @@ class _Attempts:
         self.expected = float(np.percentile(layer._attempt_s, 90)) if layer._attempt_s else 0.0
 
     def fits_budget(self) -> bool:
-        if self.ctx.elapsed() + self.expected > self.layer._budget_s:
+        return self._room_for(self.expected)
+
+    def _room_for(self, seconds: float) -> bool:
+        if self.ctx.elapsed() + seconds > self.layer._budget_s:
             if "time_budget_exceeded" not in self.ctx.reasons:
                 self.ctx.reasons.append("time_budget_exceeded")
             return False
@@ -96,7 +99,8 @@ class _Attempts:
                                              self.ego.accel)
             # past the candidate's horizon the hand-off is the layer's own continuation: where holding
             # the end speed runs into an agent there, the continuation that brakes to a stop may not
-            if why != COLLIDES_PAST_HORIZON:
+            # (tried when the budget has room for a second refinement as long as this one)
+            if why != COLLIDES_PAST_HORIZON or not self._room_for(time.perf_counter() - start):
                 break
         layer._attempt_s.append(time.perf_counter() - start)
         self.expected = max(self.expected, layer._attempt_s[-1])
