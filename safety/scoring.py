@@ -27,7 +27,10 @@ def route_progress(xy_end: np.ndarray, lane: np.ndarray | None) -> np.ndarray | 
     is missing or unusable (fewer than two distinct finite points)."""
     if lane is None:
         return None
-    lane = np.asarray(lane, float)
+    try:
+        lane = np.asarray(lane, float)
+    except (TypeError, ValueError):  # not an array of numbers: no route to measure along
+        return None
     if lane.ndim != 2 or lane.shape[1] != 2 or len(lane) < 2 or not np.isfinite(lane).all():
         return None
     a, seg = lane[:-1], np.diff(lane, axis=0)

@@ -212,7 +212,7 @@ def drivable_forecasts(now: np.ndarray, futures: np.ndarray, speed: float, dt: f
         heading = out[m, -1, 2]
         out[m, :, 0] = np.interp(inside, arc[m], path[m, :, 0]) + beyond * np.cos(heading)
         out[m, :, 1] = np.interp(inside, arc[m], path[m, :, 1]) + beyond * np.sin(heading)
-        out[m, :, 2] = np.where(beyond > 0, heading, np.interp(inside, arc[m, 1:], out[m, :, 2]))
+        out[m, :, 2] = np.where(beyond > 0, heading, np.interp(inside, arc[m, 1:], np.unwrap(out[m, :, 2])))
     return out
 
 

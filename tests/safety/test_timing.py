@@ -113,3 +113,9 @@ def test_progress_is_measured_along_the_route_lane_when_it_is_given():
     assert by_length.ranking[0] == 1 and along_route.ranking[0] == 0
     np.testing.assert_allclose(route_progress(np.array([[95.0, 1.0], [-3.0, 0.0]]), lane), [95.0, -3.0])
     assert route_progress(np.array([[1.0, 0.0]]), np.full((5, 2), np.nan)) is None
+
+
+def test_a_route_lane_that_is_not_numbers_leaves_progress_to_the_path_length():
+    plan = LAYER.plan(_one(straight_candidates([20.0])[0]), EgoState(20.0), None, lane=[[0.0, 0.0], [1.0, 2.0, 3.0]])
+    assert not any(r.startswith("internal_error") for r in plan.reasons), plan.reasons
+    assert plan.status == PlanStatus.REFINED_NOMINAL
