@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from cogad.safety.geometry import interp_rows
+from cogad.safety.geometry import along_paths
 
 CRAWL_SPEED = 0.2  # [m/s]
 
@@ -167,16 +167,11 @@ def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: floa
     if len(retime) == 0:
         return dense
     r = retime
-    inside = np.minimum(travelled[r], arc[r, -1:])
-    beyond = travelled[r] - inside  # past the path's end: straight on along its last heading
-    x, y, heading, bend = interp_rows(inside, arc[r], dense.xy[r, :, 0], dense.xy[r, :, 1], dense.yaw[r],
-                                      dense.curvature[r])
-    end = dense.yaw[r, -1:]
+    moved, heading, past, (bend,) = along_paths(travelled[r], arc[r], dense.xy[r], dense.yaw[r], dense.curvature[r])
     xy, yaw, curvature = dense.xy.copy(), dense.yaw.copy(), dense.curvature.copy()
     v, along, jerk = dense.speed.copy(), dense.accel.copy(), dense.jerk.copy()
-    xy[r] = np.stack([x + beyond * np.cos(end), y + beyond * np.sin(end)], -1)
-    yaw[r] = np.where(beyond > 0, end, heading)
-    curvature[r] = np.where(beyond > 0, 0.0, bend)
+    xy[r], yaw[r] = moved, heading
+    curvature[r] = np.where(past, 0.0, bend)
     v[r], along[r] = speed[r], accel[r]
     jerk[r] = np.gradient(accel[r], dt, axis=1)
     return DenseTrajectories(dense.t, xy, yaw, v, along, jerk, curvature)

@@ -1,6 +1,6 @@
 """Planar geometry that every part of the stack shares (numpy only): angle wrapping, arc length,
-points along a polyline, straight continuation past an end, oriented box corners and the
-separating-axis test. Ego frame conventions: x forward, y left, yaw counter-clockwise [rad]."""
+points along a polyline or along many paths at once (row-wise interpolation), straight
+continuation past an end, oriented box corners and the separating-axis test. Ego frame conventions: x forward, y left, yaw counter-clockwise [rad]."""
 from __future__ import annotations
 
 import numpy as np
@@ -58,6 +58,22 @@ def interp_rows(x_new: np.ndarray, x: np.ndarray, *ys: np.ndarray) -> list[np.nd
     below, above = x_new <= x[:, :1], x_new >= x[:, -1:]
     return [np.where(below, y[:, :1], np.where(above, y[:, -1:], y.ravel()[lo] * (1 - w) + y.ravel()[hi] * w))
             for y in ys]
+
+
+def along_paths(s: np.ndarray, arc: np.ndarray, xy: np.ndarray, yaw: np.ndarray,
+                *extras: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]]:
+    """Poses at arc lengths s (R, Q) [m] along R paths sampled at the non-decreasing arc lengths arc
+    (R, P) with positions xy (R, P, 2) and headings yaw (R, P), continued straight along each path's
+    last heading past its end (a retimed path that runs on where braking could not stop it):
+    (xy (R, Q, 2), yaw (R, Q), past (R, Q) bool: beyond the path's end, every extra (R, P) at s, held
+    at the end past it)."""
+    inside = np.minimum(s, arc[:, -1:])
+    beyond = s - inside
+    x, y, heading, *values = interp_rows(inside, arc, xy[..., 0], xy[..., 1], yaw, *extras)
+    end = yaw[:, -1:]
+    past = beyond > 0
+    return (np.stack([x + beyond * np.cos(end), y + beyond * np.sin(end)], -1), np.where(past, end, heading), past,
+            values)
 
 
 def box_corners(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:

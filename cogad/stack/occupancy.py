@@ -22,7 +22,7 @@ import numpy as np
 from scipy import ndimage
 
 from cogad.sim.raster import BevSpec
-from cogad.safety.geometry import wrap_angle
+from cogad.safety.geometry import along_paths, wrap_angle
 from cogad.safety.types import BoxColumn, PredictedAgents
 
 MAX_STEP_MATCH_M = 3.5  # a blob moves less than this relative to the ego between consecutive frames (0.1 s)
@@ -205,14 +205,11 @@ def drivable_forecasts(now: np.ndarray, futures: np.ndarray, speed: float, dt: f
         previous = mean[:, t]
     # a mode whose speeds the limits leave alone (to the centimetre per step) is drivable as forecast
     retime = np.flatnonzero((np.abs(mean - step / dt) * dt > 0.01).any(axis=1))
-    for m in retime:
-        travelled = np.cumsum(mean[m] * dt)
-        inside = np.minimum(travelled, arc[m, -1])
-        beyond = travelled - inside
-        heading = out[m, -1, 2]
-        out[m, :, 0] = np.interp(inside, arc[m], path[m, :, 0]) + beyond * np.cos(heading)
-        out[m, :, 1] = np.interp(inside, arc[m], path[m, :, 1]) + beyond * np.sin(heading)
-        out[m, :, 2] = np.where(beyond > 0, heading, np.interp(inside, arc[m, 1:], np.unwrap(out[m, :, 2])))
+    if len(retime):
+        # the box's heading now is the first step's, as the forecast gives none for the present
+        yaw = np.unwrap(np.concatenate([out[retime, :1, 2], out[retime, :, 2]], axis=1), axis=1)
+        xy, heading, _, _ = along_paths(np.cumsum(mean[retime] * dt, axis=1), arc[retime], path[retime], yaw)
+        out[retime, :, :2], out[retime, :, 2] = xy, heading
     return out
 
 

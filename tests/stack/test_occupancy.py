@@ -8,12 +8,17 @@ from cogad.stack.occupancy import AGENT_MAX_BRAKE, anchored, drivable_forecasts,
 from cogad.safety.types import PredictedAgents
 
 
-@pytest.mark.parametrize("scene, seed", [("exit", 2_000_001), ("highway", 2_000_002)])
-def test_occupancy_agents_match_the_simulators_agents(scene, seed):
+def _observed(scene: str, seed: int):
+    """The observation 2 s into an episode, the ego rolling on with zero controls among the traffic."""
     sim = HighwayEnvSimulator(scene, seed)
     for _ in range(20):
         sim.step(0.0, 0.0)
-    obs = sim.observe()
+    return sim.observe()
+
+
+@pytest.mark.parametrize("scene, seed", [("exit", 2_000_001), ("highway", 2_000_002)])
+def test_occupancy_agents_match_the_simulators_agents(scene, seed):
+    obs = _observed(scene, seed)
     occ = occupancy_agents(obs.raster, BevSpec(), obs.ego.speed)
     truth = obs.truth_agents
     inside = (np.abs(truth.boxes[:, 0]) < 27) & (np.abs(truth.boxes[:, 1]) < 13)
@@ -48,10 +53,7 @@ def test_merged_pads_modes():
 
 
 def test_detections_over_empty_road_are_not_supported():
-    sim = HighwayEnvSimulator("exit", 2_000_001)
-    for _ in range(20):
-        sim.step(0.0, 0.0)
-    obs = sim.observe()
+    obs = _observed("exit", 2_000_001)
     truth = obs.truth_agents
     inside = (np.abs(truth.boxes[:, 0]) < 27) & (np.abs(truth.boxes[:, 1]) < 13)
     real = truth.boxes[inside]
@@ -68,10 +70,7 @@ def test_detections_are_anchored_on_the_sensors_measurement():
     """A detection off its car by a regression error (here 0.4 m along, 1.2 m across: the size the
     learned detector makes) is moved onto the blob the sensor sees, forecasts included; a detection
     with no blob near it, and the second of two detections on one blob, stay where they are."""
-    sim = HighwayEnvSimulator("exit", 2_000_001)
-    for _ in range(20):
-        sim.step(0.0, 0.0)
-    obs = sim.observe()
+    obs = _observed("exit", 2_000_001)
     spec = BevSpec()
     occ = occupancy_agents(obs.raster, spec, obs.ego.speed)
     truth = obs.truth_agents
@@ -140,10 +139,7 @@ def test_a_forecast_that_stops_faster_than_a_car_can_is_driven_as_a_car_can():
 
 
 def test_anchoring_retimes_the_forecasts_of_a_detection_from_its_blobs_speed():
-    sim = HighwayEnvSimulator("highway", 2_000_002)
-    for _ in range(20):
-        sim.step(0.0, 0.0)
-    obs = sim.observe()
+    obs = _observed("highway", 2_000_002)
     spec = BevSpec()
     occ = occupancy_agents(obs.raster, spec, obs.ego.speed)
     truth = obs.truth_agents
