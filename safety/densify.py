@@ -15,9 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from cogad.safety.geometry import along_paths
+from cogad.safety.geometry import along_paths, interp_rows
 
 CRAWL_SPEED = 0.2  # [m/s]
+CURVE_WINDOW_M = 5.0  # the path length over which a bend's curvature is averaged for its speed
+# the share of the lateral bound a bend's speed is set to: the jerk-limited follower reaches the
+# bend's speed late, and at the whole bound overshot it by 18 % (5.8 m/s^2 in a 12 m turn)
+CURVE_LATERAL_SHARE = 0.85
 
 
 @dataclass(frozen=True)
@@ -127,8 +131,26 @@ def densify(waypoints: np.ndarray, waypoint_dt: float, speed0: float, dt: float,
     return DenseTrajectories(t, xy, yaw, speed, along, jerk, curvature)
 
 
+def curve_speed_cap(arc: np.ndarray, yaw: np.ndarray, max_lateral_accel: float, brake: float) -> np.ndarray:
+    """(N, S+1) [m/s]: the fastest speed at each sample of N paths (arc lengths arc, headings yaw
+    (N, S+1)) at which the car turns within max_lateral_accel, lowered ahead of each bend so that
+    braking at `brake` [m/s^2] from it reaches the bend's speed in time (a backward pass along the
+    path). The curvature is the heading's change over CURVE_WINDOW_M of path about each sample: a
+    spline's curvature spikes where it starts along the car's heading and bends at once onto the
+    waypoints (0.25 1/m over a metre, a 4 m/s cap), which the smoother irons out anyway."""
+    half = 0.5 * CURVE_WINDOW_M
+    ahead, behind = interp_rows(np.minimum(arc + half, arc[:, -1:]), arc, yaw)[0], \
+        interp_rows(np.maximum(arc - half, 0.0), arc, yaw)[0]
+    span = np.maximum(np.minimum(arc + half, arc[:, -1:]) - np.maximum(arc - half, 0.0), 1e-6)
+    bend = np.where(span >= 0.5 * CURVE_WINDOW_M, np.abs(ahead - behind) / span, 0.0)  # too short a path: no bend
+    cap = np.sqrt(max_lateral_accel / np.maximum(bend, 1e-9))
+    for k in range(cap.shape[1] - 2, -1, -1):
+        cap[:, k] = np.minimum(cap[:, k], np.sqrt(cap[:, k + 1] ** 2 + 2 * brake * (arc[:, k + 1] - arc[:, k])))
+    return cap
+
+
 def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: float, max_brake: float, max_jerk: float,
-                        tolerance_m: float = 0.3) -> DenseTrajectories:
+                        max_lateral_accel: float | None = None, tolerance_m: float = 0.3) -> DenseTrajectories:
     """The candidates retimed along their own paths to the speeds the car can reach from its speed
     and acceleration now, within max_accel, max_brake [m/s^2] and max_jerk [m/s^3]: each candidate's
     speed is tracked by a jerk-limited follower, and a candidate that the follower falls more than
@@ -139,17 +161,34 @@ def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: floa
     A learned planner's candidate need not be one the car can drive: a network without ego state
     plans at the speed a scene usually has, 80 m in 3 s from a crawl. Screened as planned, such a
     candidate passes where the car will never be, and its refinement, which keeps the limits, then
-    collides elsewhere; screened as the car can drive it, the verdict is the one refinement meets."""
+    collides elsewhere; screened as the car can drive it, the verdict is the one refinement meets.
+
+    With max_lateral_accel [m/s^2], the follower also slows for each bend of the path to a speed
+    that turns within it (curve_speed_cap at CURVE_LATERAL_SHARE of it, braking into it at half
+    max_brake, which leaves room for the jerk limit's ramp): a lane keeper's 10 m/s through a junction's 12 m turn asks 8 m/s^2, and
+    the smoother, held to the limit, then widened the turn by 1.5 m into the oncoming lane."""
     n, s1 = dense.xy.shape[:2]
     if n == 0 or s1 < 2:
         return dense
     dt = float(dense.t[1] - dense.t[0])
+    arc = np.concatenate([np.zeros((n, 1)), np.cumsum(np.linalg.norm(np.diff(dense.xy, axis=1), axis=-1), axis=1)], 1)
     wanted = np.ascontiguousarray(dense.speed.T)  # (S+1, N): one contiguous row per step
+    bends = np.zeros(0, int)
+    if max_lateral_accel is not None:
+        cap = curve_speed_cap(arc, dense.yaw, CURVE_LATERAL_SHARE * max_lateral_accel, 0.5 * max_brake)
+        bends = np.flatnonzero((dense.speed > cap + 1e-6).any(axis=1))  # the rows whose own timing turns too hard
+        cap, bend_arc = cap[bends], arc[bends]
     speed, accel = np.empty_like(wanted), np.empty_like(wanted)
     speed[0] = wanted[0]
     accel[0] = min(max(float(accel0), -max_brake), max_accel)
     jerk_step = max_jerk * dt
+    at = np.zeros(len(bends))  # the bending rows' arc length reached so far
     for k in range(1, s1):
+        if len(bends):
+            # the cap where the car is about to be (past the path's end it runs on straight: no cap)
+            ahead = (at + speed[k - 1, bends] * dt)[:, None]
+            limit = np.where(ahead[:, 0] < bend_arc[:, -1], interp_rows(ahead, bend_arc, cap)[0][:, 0], np.inf)
+            wanted[k, bends] = np.minimum(wanted[k, bends], limit)
         gap = wanted[k] - speed[k - 1]
         # the acceleration that closes the gap in one step, no larger than one that can still ramp
         # to zero at the jerk limit before the speed overshoots, then within the jerk limit of the
@@ -160,9 +199,10 @@ def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: floa
                        np.minimum(accel[k - 1] + jerk_step, max_accel))
         accel[k] = a
         speed[k] = np.maximum(speed[k - 1] + 0.5 * dt * (accel[k - 1] + a), 0.0)
+        if len(bends):
+            at = at + 0.5 * (speed[k - 1, bends] + speed[k, bends]) * dt
     speed, accel = speed.T, accel.T
     travelled = np.concatenate([np.zeros((n, 1)), np.cumsum(0.5 * (speed[:, 1:] + speed[:, :-1]) * dt, axis=1)], 1)
-    arc = np.concatenate([np.zeros((n, 1)), np.cumsum(np.linalg.norm(np.diff(dense.xy, axis=1), axis=-1), axis=1)], 1)
     retime = np.flatnonzero(np.abs(travelled - arc).max(axis=1) > tolerance_m)
     if len(retime) == 0:
         return dense

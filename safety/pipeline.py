@@ -210,7 +210,8 @@ class SafetyLayer:
         dense = densify(val.candidates.waypoints, val.candidates.dt, ego.speed, cfg.dt, cfg.horizon_s) \
             if val.candidates.count else None
         if dense is not None:
-            dense = within_speed_limits(dense, ego.accel, veh.max_accel, veh.max_brake, veh.max_jerk)
+            dense = within_speed_limits(dense, ego.accel, veh.max_accel, veh.max_brake, veh.max_jerk,
+                                        veh.max_lateral_accel)
         mark = ctx.stage("densify", mark)
         road = RoadCheck.of(boundaries, cfg.road_check, veh.length, veh.width)
         if dense is None or dense.count == 0:

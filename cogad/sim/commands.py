@@ -28,6 +28,10 @@ class Command(IntEnum):
 COMMAND_NAMES = tuple(c.name.lower() for c in Command)
 COMMAND_LATERAL_THRESHOLD_M = 2.0
 COMMAND_HORIZON_S = 3.0  # [s] where the route is looked at: the planning horizon
+# the least distance the route is looked ahead: a car that slows before a junction would otherwise
+# look no further than the junction's entry, read "straight" there, and a network told "straight"
+# where its lane turns planned to stand still (5 m had held a car waiting to turn left for 9 s)
+COMMAND_MIN_LOOKAHEAD_M = 15.0
 
 
 def driving_command(future_xy: np.ndarray, mask: np.ndarray) -> Command:
@@ -77,10 +81,10 @@ def route_point(vehicle, route: list, distance: float) -> np.ndarray:
 
 def route_command(vehicle, route: list) -> Command:
     """Right/left/straight for a highway-env vehicle on a route (a list of lane indices; empty: the
-    road's own next lanes): where the route's lane centre lies COMMAND_HORIZON_S ahead, seen from
-    the vehicle's lane at its position (not from its heading, which in a lane change would read as a
-    turn)."""
-    target = route_point(vehicle, route, max(float(vehicle.speed) * COMMAND_HORIZON_S, 5.0))
+    road's own next lanes): where the route's lane centre lies COMMAND_HORIZON_S ahead (and at least
+    COMMAND_MIN_LOOKAHEAD_M), seen from the vehicle's lane at its position (not from its heading,
+    which in a lane change would read as a turn)."""
+    target = route_point(vehicle, route, max(float(vehicle.speed) * COMMAND_HORIZON_S, COMMAND_MIN_LOOKAHEAD_M))
     lane = vehicle.road.network.get_lane(vehicle.lane_index)
     s, _ = lane.local_coordinates(vehicle.position)
     origin, heading = from_highway_env(np.asarray(lane.position(s, 0.0), float), float(lane.heading_at(s)))

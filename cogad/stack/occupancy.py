@@ -37,6 +37,9 @@ ANCHOR_MAX_EXTRA_LENGTH_M = 2.0  # a blob longer than its detection by more than
 # acceleration of a quick car
 AGENT_MAX_BRAKE = 9.0  # [m/s^2]
 AGENT_MAX_ACCEL = 5.0  # [m/s^2]
+# a blob measured at least this fast moves for certain (twice the fit's quantisation error): its
+# direction of travel overrules a forecast mode that heads the other way
+MEASURED_MOTION_MPS = 2 * SPEED_UNCERTAINTY
 
 
 def _blobs(channel: np.ndarray, centres: np.ndarray) -> list[tuple[np.ndarray, bool]]:
@@ -142,7 +145,7 @@ def supported(agents: PredictedAgents, raster: np.ndarray, spec: BevSpec, margin
 
 
 def anchored(detections: PredictedAgents, occupancy: PredictedAgents, spec: BevSpec,
-             radius_m: float = ANCHOR_RADIUS_M) -> PredictedAgents:
+             radius_m: float = ANCHOR_RADIUS_M, drop_unmatched: bool = False) -> PredictedAgents:
     """The detections moved onto the sensor's own measurement of them. A detection and an occupancy
     box whose centres lie within radius_m, each the other's nearest, are one car; where that box is
     one car's blob (no longer than the detection by more than ANCHOR_MAX_EXTRA_LENGTH_M) and lies
@@ -152,7 +155,16 @@ def anchored(detections: PredictedAgents, occupancy: PredictedAgents, spec: BevS
     raster resolves to about a pixel (0.8 x 0.5 m) and the learned detector does not (measured at a
     junction: a car in the opposing lane detected 1.3 m into the ego's lane, and forecast there).
     Each forecast is then driven along its path from the speed the blob measures, as a road vehicle
-    can (drivable_forecasts). Detections without such a blob are left as they are."""
+    can (drivable_forecasts). Where the blob clearly moves (MEASURED_MOTION_MPS), a mode that starts
+    off against its direction of travel is the blob's own constant-velocity forecast instead: the
+    learned detector reads some cars back to front (measured at a junction: the car ahead, driving
+    away at 7 m/s, detected heading at the ego, with two modes that drove into it while it waited
+    to turn). Detections without such a blob are left as they are, unless drop_unmatched: then a
+    detection whose box lies whole inside the raster, and whose nearest blob is one car's and whole
+    inside it too, is dropped when it is not that blob's match. The raster shows every car within
+    it, each as its own blob, and that blob is screened as it is; such a detection is a second
+    detection of a car or one metres off its car (measured at a junction: a car detected heading at
+    the ego between two crossing cars, 4 m from either, and forecast through the waiting ego)."""
     if detections.count == 0 or occupancy.count == 0:
         return detections
     det, occ = detections.boxes, occupancy.boxes
@@ -165,6 +177,14 @@ def anchored(detections: PredictedAgents, occupancy: PredictedAgents, spec: BevS
               & (occ[j, BoxColumn.Y] - half_diagonal > spec.y_range[0]) & (occ[j, BoxColumn.Y] + half_diagonal < spec.y_range[1]))
     one_car = occ[j, BoxColumn.LENGTH] <= det[:, BoxColumn.LENGTH] + ANCHOR_MAX_EXTRA_LENGTH_M
     match = (gaps[i, j] <= radius_m) & (nearest_det[j] == i) & inside & one_car
+    if drop_unmatched:
+        own_diagonal = 0.5 * np.hypot(det[:, BoxColumn.LENGTH], det[:, BoxColumn.WIDTH])
+        whole = ((det[:, BoxColumn.X] - own_diagonal > spec.x_range[0]) & (det[:, BoxColumn.X] + own_diagonal < spec.x_range[1])
+                 & (det[:, BoxColumn.Y] - own_diagonal > spec.y_range[0]) & (det[:, BoxColumn.Y] + own_diagonal < spec.y_range[1]))
+        keep = match | ~(whole & inside & one_car)
+        if not keep.all():
+            kept = np.flatnonzero(keep)
+            return anchored(detections.take(kept), occupancy, spec, radius_m) if len(kept) else detections.take(kept)
     if not match.any():
         return detections
     shift = np.where(match[:, None], occ[j, :2] - det[:, :2], 0.0)  # (D, 2)
@@ -175,8 +195,13 @@ def anchored(detections: PredictedAgents, occupancy: PredictedAgents, spec: BevS
     dt = detections.dt
     for d in np.flatnonzero(match):
         # the blob's measured speed (its middle mode), which the detection's forecasts must start from
-        measured = float(np.linalg.norm(occupancy.futures[j[d], 0, 0, :2] - occ[j[d], :2]) / occupancy.dt)
+        blob_path = occupancy.futures[j[d], 0]  # (T, 3): constant velocity from the blob's centre
+        velocity = (blob_path[0, :2] - occ[j[d], :2]) / occupancy.dt
+        measured = float(np.linalg.norm(velocity))
         futures[d] = drivable_forecasts(boxes[d, :2], futures[d], measured, dt)
+        if measured >= MEASURED_MOTION_MPS and occupancy.dt == dt and blob_path.shape[0] == futures.shape[2]:
+            against = (futures[d, :, 0, :2] - boxes[d, :2]) @ velocity < 0
+            futures[d, against] = blob_path
     return PredictedAgents(boxes, detections.confidence, detections.classes, futures, detections.mode_probs,
                            detections.dt)
 

@@ -31,13 +31,14 @@ def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpe
                     sensor_occupancy: bool = True) -> PredictedAgents:
     """What the safety layer screens. With sensor_occupancy (the default): the network's predicted
     agents that the raster's own occupancy supports (a detection over empty road is dropped), each
-    moved onto the occupancy's measurement of its car (cogad.stack.occupancy.anchored), and the
-    agents read straight off that occupancy, which the learned detector may have missed. Without
-    it: the network's predicted agents as they are."""
+    moved onto the occupancy's measurement of its car (cogad.stack.occupancy.anchored; inside the
+    raster, a detection that is not its blob's match is dropped), and the agents read straight off
+    that occupancy, which the learned detector may have missed. Without it: the network's
+    predicted agents as they are."""
     if not sensor_occupancy:
         return predicted
     occupancy = occupancy_agents(raster, spec, ego_speed, predicted.futures.shape[2], predicted.dt)
-    confirmed = anchored(predicted.take(supported(predicted, raster, spec)), occupancy, spec)
+    confirmed = anchored(predicted.take(supported(predicted, raster, spec)), occupancy, spec, drop_unmatched=True)
     return merged(confirmed, occupancy)
 
 

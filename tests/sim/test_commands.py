@@ -54,3 +54,18 @@ def test_a_log_without_commands_is_refused_by_name():
     log = constant_velocity_log()
     with pytest.raises(ValueError, match="no route commands"):
         episode_samples(replace(log, commands=None), BevSpec(), SampleLayout())
+
+
+def test_a_car_slowed_before_its_turn_is_still_commanded_to_turn():
+    """A car that has slowed to a crawl 5 m before the junction, its route turning left: 3 s ahead is
+    still the straight lane, and "straight" there made the network plan to stand still; the route is
+    looked at least COMMAND_MIN_LOOKAHEAD_M ahead. Far from the junction the same crawl is straight."""
+    sim = HighwayEnvSimulator("intersection", 5)  # a left turn
+    assert sim.centreline(60.0, 1.0)[-1, 1] > 5.0
+    lane = sim.ego.road.network.get_lane(sim.ego.lane_index)
+    sim.ego.speed = 0.5
+    sim.ego.position = lane.position(lane.length - 5.0, 0.0)
+    assert sim.command() == Command.LEFT
+    sim.ego.position = lane.position(lane.length - 40.0, 0.0)
+    assert sim.command() == Command.STRAIGHT
+    sim.close()

@@ -101,6 +101,15 @@ def test_detections_are_anchored_on_the_sensors_measurement():
     np.testing.assert_array_equal(moved.boxes[:, 2:], boxes[:, 2:])
     np.testing.assert_array_equal(moved.boxes[k:], boxes[k:])
     np.testing.assert_array_equal(moved.futures[k:], futures[k:])
+    # as the stack screens them: inside the raster, only each blob's match is kept (the twin and
+    # the ghost go; every car stays, on its blob); a detection where the raster ends is kept
+    edge = np.array([[spec.x_range[1] - 1.0, real[0, 1], 0.0, 5.0, 2.0]])
+    with_edge = PredictedAgents(np.vstack([boxes, edge]), np.ones(n + 1), np.zeros(n + 1, int),
+                                np.concatenate([futures, np.repeat(edge[:, None, None, :3], 6, 2)]), np.ones((n + 1, 1)))
+    screened = anchored(with_edge, occ, spec, drop_unmatched=True)
+    assert screened.count == k + 1
+    np.testing.assert_allclose(screened.boxes[:k], moved.boxes[:k])
+    np.testing.assert_array_equal(screened.boxes[k], edge[0])
 
 
 def test_a_resting_square_blob_is_not_forecast_across_the_ego_lane():
@@ -151,3 +160,38 @@ def test_anchoring_retimes_the_forecasts_of_a_detection_from_its_blobs_speed():
     moved = anchored(PredictedAgents(box, np.ones(1), np.zeros(1, int), standing, np.ones((1, 1))), occ, spec)
     first_step = float(np.linalg.norm(moved.futures[0, 0, 0, :2] - moved.boxes[0, :2]) / moved.dt)
     assert first_step >= speed - AGENT_MAX_BRAKE * moved.dt - 1.5  # within the blob's quantisation
+
+
+def test_a_detection_read_back_to_front_is_forecast_the_way_its_blob_moves():
+    """The car ahead drives away from the ego; a detection of it heading at the ego, with a mode
+    that drives into the ego and one that drives away, keeps the second and takes the blob's own
+    forecast for the first. A detection of a car that does not clearly move is left as it is."""
+    obs = _observed("highway", 2_000_002)
+    spec = BevSpec()
+    occ = occupancy_agents(obs.raster, spec, obs.ego.speed)
+    truth = obs.truth_agents
+    k = int(np.argmin(np.where((truth.boxes[:, 0] > 10) & (truth.boxes[:, 0] < 80), np.abs(truth.boxes[:, 1]), np.inf)))
+    box = truth.boxes[k:k + 1].copy()
+    speed = float(np.linalg.norm(truth.futures[k, 0, 0, :2] - box[0, :2]) / truth.dt)
+    assert speed > 10.0
+    t = np.arange(1, 7)[:, None] * 0.5
+    towards = np.c_[box[0, 0] - speed * t, np.full((6, 1), box[0, 1]), np.full((6, 1), np.pi)]
+    away = np.c_[box[0, 0] + speed * t, np.full((6, 1), box[0, 1]), np.zeros((6, 1))]
+    box[0, 2] = np.pi  # back to front
+    detection = PredictedAgents(box, np.ones(1), np.zeros(1, int), np.stack([towards, away])[None],
+                                np.full((1, 2), 0.5))
+    moved = anchored(detection, occ, spec)
+    blob = int(np.argmin(np.linalg.norm(occ.boxes[:, :2] - box[0, :2], axis=1)))
+    np.testing.assert_allclose(moved.futures[0, 0], occ.futures[blob, 0])
+    assert (np.diff(np.r_[moved.boxes[0, 0], moved.futures[0, 1, :, 0]]) > 0).all()  # the right-way mode drives on
+    # on a blob that stands still, nothing is overruled
+    raster = np.zeros((spec.num_channels, spec.height, spec.width), np.float32)
+    centres = spec.pixel_centres()
+    parked = (np.abs(centres[..., 0] - 40.0) < 2.5) & (np.abs(centres[..., 1]) < 1.0)
+    for h in spec.history_s:
+        raster[spec.channel_names.index(f"agents_t-{h:.1f}")][parked] = 1.0
+    still = occupancy_agents(raster, spec, ego_speed=0.0)
+    here = np.array([[40.0, 0.0, np.pi, 5.0, 2.0]])
+    rolling = np.c_[40.0 - 1.0 * t, np.zeros((6, 1)), np.full((6, 1), np.pi)][None, None]
+    kept = anchored(PredictedAgents(here, np.ones(1), np.zeros(1, int), rolling, np.ones((1, 1))), still, spec)
+    assert (np.diff(np.r_[kept.boxes[0, 0], kept.futures[0, 0, :, 0]]) < 0).all()
