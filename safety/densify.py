@@ -138,10 +138,11 @@ def curve_speed_cap(arc: np.ndarray, yaw: np.ndarray, max_lateral_accel: float, 
     path). The curvature is the heading's change over CURVE_WINDOW_M of path about each sample: a
     spline's curvature spikes where it starts along the car's heading and bends at once onto the
     waypoints (0.25 1/m over a metre, a 4 m/s cap), which the smoother irons out anyway."""
-    half = 0.5 * CURVE_WINDOW_M
-    ahead, behind = interp_rows(np.minimum(arc + half, arc[:, -1:]), arc, yaw)[0], \
-        interp_rows(np.maximum(arc - half, 0.0), arc, yaw)[0]
-    span = np.maximum(np.minimum(arc + half, arc[:, -1:]) - np.maximum(arc - half, 0.0), 1e-6)
+    half, samples = 0.5 * CURVE_WINDOW_M, arc.shape[1]
+    ends = np.concatenate([np.minimum(arc + half, arc[:, -1:]), np.maximum(arc - half, 0.0)], axis=1)
+    headings = interp_rows(ends, arc, yaw)[0]  # the window's two ends in one search
+    ahead, behind = headings[:, :samples], headings[:, samples:]
+    span = np.maximum(ends[:, :samples] - ends[:, samples:], 1e-6)
     bend = np.where(span >= 0.5 * CURVE_WINDOW_M, np.abs(ahead - behind) / span, 0.0)  # too short a path: no bend
     cap = np.sqrt(max_lateral_accel / np.maximum(bend, 1e-9))
     for k in range(cap.shape[1] - 2, -1, -1):
@@ -165,8 +166,9 @@ def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: floa
 
     With max_lateral_accel [m/s^2], the follower also slows for each bend of the path to a speed
     that turns within it (curve_speed_cap at CURVE_LATERAL_SHARE of it, braking into it at half
-    max_brake, which leaves room for the jerk limit's ramp): a lane keeper's 10 m/s through a junction's 12 m turn asks 8 m/s^2, and
-    the smoother, held to the limit, then widened the turn by 1.5 m into the oncoming lane."""
+    max_brake, which leaves room for the jerk limit's ramp): a lane keeper's 10 m/s through a
+    junction's 12 m turn asks 8 m/s^2, and the smoother, held to the limit, then widened the turn
+    by 1.5 m into the oncoming lane."""
     n, s1 = dense.xy.shape[:2]
     if n == 0 or s1 < 2:
         return dense
@@ -175,9 +177,14 @@ def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: floa
     wanted = np.ascontiguousarray(dense.speed.T)  # (S+1, N): one contiguous row per step
     bends = np.zeros(0, int)
     if max_lateral_accel is not None:
-        cap = curve_speed_cap(arc, dense.yaw, CURVE_LATERAL_SHARE * max_lateral_accel, 0.5 * max_brake)
-        bends = np.flatnonzero((dense.speed > cap + 1e-6).any(axis=1))  # the rows whose own timing turns too hard
-        cap, bend_arc = cap[bends], arc[bends]
+        bound = CURVE_LATERAL_SHARE * max_lateral_accel
+        # a bend's curvature, averaged over a window, is at most the path's largest: a row whose top
+        # speed turns within the bound at that curvature cannot meet its cap anywhere
+        maybe = np.flatnonzero(dense.speed.max(axis=1) ** 2 * np.abs(dense.curvature).max(axis=1) > bound)
+        cap = curve_speed_cap(arc[maybe], dense.yaw[maybe], bound, 0.5 * max_brake)
+        binds = (dense.speed[maybe] > cap + 1e-6).any(axis=1)  # the rows whose own timing turns too hard
+        bends, cap = maybe[binds], cap[binds]
+        bend_arc = arc[bends]
     speed, accel = np.empty_like(wanted), np.empty_like(wanted)
     speed[0] = wanted[0]
     accel[0] = min(max(float(accel0), -max_brake), max_accel)
