@@ -190,12 +190,17 @@ def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: floa
     accel[0] = min(max(float(accel0), -max_brake), max_accel)
     jerk_step = max_jerk * dt
     at = np.zeros(len(bends))  # the bending rows' arc length reached so far
+    rows = np.arange(len(bends))
     for k in range(1, s1):
         if len(bends):
             # the cap where the car is about to be (past the path's end it runs on straight: no cap)
-            ahead = (at + speed[k - 1, bends] * dt)[:, None]
-            limit = np.where(ahead[:, 0] < bend_arc[:, -1], interp_rows(ahead, bend_arc, cap)[0][:, 0], np.inf)
-            wanted[k, bends] = np.minimum(wanted[k, bends], limit)
+            ahead = at + speed[k - 1, bends] * dt
+            # np.interp row by row: the sample after the car is the count of samples at or behind it
+            hi = np.clip((bend_arc <= ahead[:, None]).sum(axis=1), 1, s1 - 1)
+            lo_arc, hi_arc = bend_arc[rows, hi - 1], bend_arc[rows, hi]
+            w = np.where(hi_arc > lo_arc, (ahead - lo_arc) / np.maximum(hi_arc - lo_arc, 1e-12), 0.0)
+            limit = cap[rows, hi - 1] * (1 - w) + cap[rows, hi] * w
+            wanted[k, bends] = np.minimum(wanted[k, bends], np.where(ahead < bend_arc[:, -1], limit, np.inf))
         gap = wanted[k] - speed[k - 1]
         # the acceleration that closes the gap in one step, no larger than one that can still ramp
         # to zero at the jerk limit before the speed overshoots, then within the jerk limit of the
