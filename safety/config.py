@@ -19,12 +19,14 @@ class ScoreWeights:
     The score of a candidate = hard gates (no collision, on road) x weighted mean of the soft terms,
     each in [0, 1]: probability (relative to the most likely candidate), progress (path length
     relative to the longest gated one), clearance (minimum distance to agents over the
-    comfortable_clearance_m) and comfort (share of samples within the comfort bounds)."""
+    comfortable_clearance_m), comfort (share of samples within the comfort bounds) and route
+    adherence (how near the route lane's centre line it stays, when the lane is given)."""
 
     probability: float = 4.0
     progress: float = 5.0
     clearance: float = 5.0
     comfort: float = 2.0
+    route: float = 5.0  # adherence to the route lane, when it is given (as much as progress along it)
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Step 4: score and select, as PDM-Closed does: hard gates multiply a weighted mean of soft terms.
 
-score = no_collision x on_road x (w_p P + w_g G + w_c C + w_f F) / (w_p + w_g + w_c + w_f)
+score = no_collision x on_road x (w_p P + w_g G + w_c C + w_f F + w_r R) / (w_p + w_g + w_c + w_f + w_r)
   P: the planner's probability relative to the most likely candidate
   G: progress, relative to the candidate that passes the gates and makes the most: the distance
      made along the route lane's centre line when it is given (PDM-Closed's ego progress along its
@@ -8,6 +8,10 @@ score = no_collision x on_road x (w_p P + w_g G + w_c C + w_f F) / (w_p + w_g + 
      path length
   C: clearance, min(1, minimum clearance / comfortable clearance)
   F: comfort, the share of samples within the nuPlan comfort bounds
+  R: route adherence, when the route lane is given: 1 - the farthest the candidate strays from its
+     centre line over a lane's width (a learned planner told "left" at a roundabout turned left
+     before the entry had turned right, and left the road; candidates along the lane were there,
+     less likely); 1 for every candidate without a lane
 Deterministic: ties go to the lower candidate index.
 """
 from __future__ import annotations
@@ -21,38 +25,70 @@ from cogad.safety.config import ScoreWeights
 from cogad.safety.densify import DenseTrajectories
 from cogad.safety.screening import ScreeningResult
 
+ROUTE_LANE_WIDTH_M = 4.0  # a lane's width: a candidate this far from the route lane's centre is off it
+ADHERENCE_STRIDE = 3  # every third 0.1 s sample: a smooth path's farthest stray, to a few tens of centimetres
+
+
+@dataclass(frozen=True)
+class RouteLine:
+    """The route lane's centre line as segments, running on straight past either end (as a path
+    continued along its end segment does: the lane ahead may be shorter than where a candidate at
+    highway speed ends)."""
+
+    a: np.ndarray  # (K, 2) segment starts
+    seg: np.ndarray  # (K, 2)
+    length: np.ndarray  # (K,)
+
+    @classmethod
+    def of(cls, lane) -> "RouteLine | None":
+        """None when the lane is missing or unusable (not numbers, or fewer than two distinct finite
+        points)."""
+        if lane is None:
+            return None
+        try:
+            lane = np.asarray(lane, float)
+        except (TypeError, ValueError):  # not an array of numbers: no route to measure along
+            return None
+        if lane.ndim != 2 or lane.shape[1] != 2 or len(lane) < 2 or not np.isfinite(lane).all():
+            return None
+        a, seg = lane[:-1], np.diff(lane, axis=0)
+        length = np.linalg.norm(seg, axis=1)
+        keep = length > 1e-6
+        return cls(a[keep], seg[keep], length[keep]) if keep.any() else None
+
+    def nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(distance along the line (P,), distance from it (P,)) [m] of points (P, 2)."""
+        low, high = np.zeros(len(self.a)), np.ones(len(self.a))
+        low[0], high[-1] = -np.inf, np.inf
+        rel = points[:, None, :] - self.a[None]  # (P, K, 2)
+        u = np.clip((rel * self.seg[None]).sum(-1) / self.length[None] ** 2, low, high)
+        off = np.linalg.norm(rel - u[..., None] * self.seg[None], axis=-1)
+        k = off.argmin(1)
+        rows = np.arange(len(points))
+        start = np.r_[0.0, np.cumsum(self.length)[:-1]]
+        return start[k] + u[rows, k] * self.length[k], off[rows, k]
+
+
 def route_progress(xy_end: np.ndarray, lane: np.ndarray | None) -> np.ndarray | None:
     """(N,) [m] the distance each candidate's end point (N, 2) makes along the route lane's centre
     line (K, 2), from where the ego stands projected onto it (negative behind it); None when the lane
     is missing or unusable (fewer than two distinct finite points)."""
-    if lane is None:
+    line = RouteLine.of(lane)
+    if line is None:
         return None
-    try:
-        lane = np.asarray(lane, float)
-    except (TypeError, ValueError):  # not an array of numbers: no route to measure along
-        return None
-    if lane.ndim != 2 or lane.shape[1] != 2 or len(lane) < 2 or not np.isfinite(lane).all():
-        return None
-    a, seg = lane[:-1], np.diff(lane, axis=0)
-    length = np.linalg.norm(seg, axis=1)
-    keep = length > 1e-6
-    if not keep.any():
-        return None
-    a, seg, length = a[keep], seg[keep], length[keep]
-    start = np.r_[0.0, np.cumsum(length)[:-1]]
+    return line.nearest(np.asarray(xy_end, float))[0] - line.nearest(np.zeros((1, 2)))[0][0]
 
-    # the line runs on straight past either end, as a path continued along its end segment does (the
-    # lane ahead may be shorter than where a candidate at highway speed ends)
-    low, high = np.zeros(len(a)), np.ones(len(a))
-    low[0], high[-1] = -np.inf, np.inf
 
-    def along(points: np.ndarray) -> np.ndarray:
-        rel = points[:, None, :] - a[None]  # (P, K, 2)
-        u = np.clip((rel * seg[None]).sum(-1) / length[None] ** 2, low, high)
-        k = np.linalg.norm(rel - u[..., None] * seg[None], axis=-1).argmin(1)
-        return start[k] + u[np.arange(len(points)), k] * length[k]
-
-    return along(np.asarray(xy_end, float)) - along(np.zeros((1, 2)))[0]
+def route_adherence(xy: np.ndarray, lane: np.ndarray | None) -> np.ndarray | None:
+    """(N,) in [0, 1]: 1 - the farthest each candidate's points (N, S, 2) stray from the route lane's
+    centre line over ROUTE_LANE_WIDTH_M (1 on it, 0.5 at its edge, 0 a lane or more away); None
+    when the lane is missing or unusable."""
+    line = RouteLine.of(lane)
+    if line is None:
+        return None
+    n, s = xy.shape[:2]
+    off = line.nearest(np.asarray(xy, float).reshape(-1, 2))[1].reshape(n, s)
+    return np.clip(1.0 - off.max(axis=1) / ROUTE_LANE_WIDTH_M, 0.0, 1.0)
 
 
 def comfort_share(dense: DenseTrajectories) -> np.ndarray:
@@ -72,6 +108,7 @@ class Scores:
     progress: np.ndarray
     clearance: np.ndarray
     comfort: np.ndarray
+    route: np.ndarray
     score: np.ndarray
     ranking: np.ndarray
 
@@ -92,9 +129,12 @@ def score_candidates(dense: DenseTrajectories, probabilities: np.ndarray, screen
     progress = np.clip(length / longest, 0, 1) if longest > 0 else np.ones(n)
     clearance = np.clip(screening.min_clearance_m / max(comfortable_clearance_m, 1e-6), 0, 1)
     comfort = comfort_share(dense)
+    adherence = route_adherence(dense.xy[:, ::ADHERENCE_STRIDE], lane) if n else None
+    route = np.ones(n) if adherence is None else adherence
     w = weights
-    total = max(w.probability + w.progress + w.clearance + w.comfort, 1e-9)
-    soft = (w.probability * prob + w.progress * progress + w.clearance * clearance + w.comfort * comfort) / total
+    total = max(w.probability + w.progress + w.clearance + w.comfort + w.route, 1e-9)
+    soft = (w.probability * prob + w.progress * progress + w.clearance * clearance + w.comfort * comfort
+            + w.route * route) / total
     score = gated * soft
     ranking = np.lexsort((np.arange(n), -score))
-    return Scores(no_collision, on_road, prob, progress, clearance, comfort, score, ranking)
+    return Scores(no_collision, on_road, prob, progress, clearance, comfort, route, score, ranking)

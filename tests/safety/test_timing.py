@@ -10,7 +10,7 @@ from cogad.safety.densify import DenseTrajectories, densify, within_speed_limits
 from cogad.safety.handoff import PlanStatus
 from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.refine import Refiner
-from cogad.safety.scoring import route_progress, score_candidates
+from cogad.safety.scoring import route_adherence, route_progress, score_candidates
 from cogad.safety.screening import ScreeningResult
 from cogad.safety.types import Candidates, EgoState, PredictedAgents
 
@@ -149,3 +149,23 @@ def test_a_bend_too_tight_for_the_speed_is_driven_slower_on_its_own_path_not_wid
     timed = within_speed_limits(gentle, 0.0, VEHICLE.max_accel, VEHICLE.max_brake, VEHICLE.max_jerk,
                                 VEHICLE.max_lateral_accel)
     np.testing.assert_array_equal(timed.xy, gentle.xy)
+
+
+def test_a_candidate_that_strays_from_the_route_lane_ranks_below_one_along_it():
+    # a learned planner told "left" at a roundabout's entry turned left before the lane did; a less
+    # likely candidate along the lane was there. Both are clear of agents and on the road.
+    t = np.arange(31) * 0.1
+    along_lane = np.stack([10.0 * t, np.zeros(31)], -1)
+    strays = np.stack([10.0 * t, 0.5 * (10.0 * t) ** 2 / 30.0], -1)  # 5 m to the left after 30 m
+    dense = DenseTrajectories(t, np.stack([along_lane, strays]), np.zeros((2, 31)), np.full((2, 31), 10.0),
+                              np.zeros((2, 31)), np.zeros((2, 31)), np.zeros((2, 31)))
+    clear = ScreeningResult(np.zeros(2, bool), np.full(2, np.inf), np.full(2, -1), np.full(2, -1), np.zeros(2),
+                            np.full(2, np.inf), np.full(2, np.inf), 0, 0.0)
+    lane = np.stack([np.arange(0.0, 81.0, 2.0), np.zeros(41)], -1)
+    args = (dense, np.array([0.3, 0.7]), clear, np.full(2, np.inf), ScoreWeights(), 2.0)
+    assert score_candidates(*args).ranking[0] == 1  # without a route, the likelier one
+    with_route = score_candidates(*args, lane=lane)
+    assert with_route.ranking[0] == 0
+    np.testing.assert_allclose(with_route.route, [1.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(route_adherence(np.array([[[5.0, 2.0]], [[5.0, -1.0]]]), lane), [0.5, 0.75])
+    assert route_adherence(np.zeros((1, 3, 2)), [[0.0, 0.0], [1.0]]) is None
