@@ -60,13 +60,17 @@ class RouteLine:
         """(distance along the line (P,), distance from it (P,)) [m] of points (P, 2)."""
         low, high = np.zeros(len(self.a)), np.ones(len(self.a))
         low[0], high[-1] = -np.inf, np.inf
-        rel = points[:, None, :] - self.a[None]  # (P, K, 2)
-        u = np.clip((rel * self.seg[None]).sum(-1) / self.length[None] ** 2, low, high)
-        off = np.linalg.norm(rel - u[..., None] * self.seg[None], axis=-1)
-        k = off.argmin(1)
+        # x and y as (P, K) planes, and squared distances until the nearest segment is known: this
+        # runs on every sample of every candidate, where (P, K, 2) temporaries and norms cost 8 ms
+        sx, sy = self.seg[:, 0], self.seg[:, 1]
+        rx, ry = points[:, :1] - self.a[:, 0], points[:, 1:] - self.a[:, 1]
+        u = np.minimum(np.maximum((rx * sx + ry * sy) * (1.0 / self.length ** 2), low), high)
+        dx, dy = rx - u * sx, ry - u * sy
+        off2 = dx * dx + dy * dy
+        k = off2.argmin(1)
         rows = np.arange(len(points))
         start = np.r_[0.0, np.cumsum(self.length)[:-1]]
-        return start[k] + u[rows, k] * self.length[k], off[rows, k]
+        return start[k] + u[rows, k] * self.length[k], np.sqrt(off2[rows, k])
 
 
 def route_progress(xy_end: np.ndarray, lane: np.ndarray | None) -> np.ndarray | None:
