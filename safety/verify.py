@@ -44,12 +44,15 @@ class Verifier:
             if again.collides[0]:
                 return "refined_collides" if again.first_collision_s[0] <= cfg.horizon_s + 1e-9 else COLLIDES_PAST_HORIZON
             # never less safe than the candidate over its horizon: keep its clearance up to the
-            # comfortable distance
+            # comfortable distance. The clearance over the whole hand-off is a lower bound of the one
+            # over the candidate's horizon (a minimum over more samples), so only a plan that is too
+            # near somewhere is screened again over the horizon alone
             k = min(cfg.steps + 1, n)
-            near = screen(dense.take_samples(k), tracks.first(k), *self.screen_box, cfg.near_distance_m)
             needed = min(candidate_clearance, cfg.comfortable_clearance_m) - CLEARANCE_TOLERANCE_M
-            if near.min_clearance_m[0] < needed:
-                return "refined_less_clear_than_candidate"
+            if again.min_clearance_m[0] < needed:
+                near = screen(dense.take_samples(k), tracks.first(k), *self.screen_box, cfg.near_distance_m)
+                if near.min_clearance_m[0] < needed:
+                    return "refined_less_clear_than_candidate"
             # the road over what was planned (the candidates' horizon); past it the hand-off runs on
             # straight along its last heading, an extrapolation the next tick replaces, which on a
             # curve leaves any road: it is screened against the agents, not against the road

@@ -169,3 +169,29 @@ def test_a_candidate_that_strays_from_the_route_lane_ranks_below_one_along_it():
     np.testing.assert_allclose(with_route.route, [1.0, 0.0], atol=1e-9)
     np.testing.assert_allclose(route_adherence(np.array([[[5.0, 2.0]], [[5.0, -1.0]]]), lane), [0.5, 0.75])
     assert route_adherence(np.zeros((1, 3, 2)), [[0.0, 0.0], [1.0]]) is None
+
+
+def test_verification_asks_the_candidates_clearance_over_its_horizon_only():
+    # a straight plan at 10 m/s past a car parked 0.7 m beside its path: within the candidate's 3 s
+    # (the car at x = 20 m) the plan is less clear than its 1.5 m candidate and is refused; past
+    # them (x = 45 m) it is not, though the whole hand-off's clearance is the same 0.7 m
+    from cogad.safety.refine import RefinedPlan
+    from cogad.safety.road import RoadCheck
+    from cogad.safety.screening import agent_tracks
+    from cogad.safety.verify import Verifier
+
+    cfg = LAYER.config
+    t = np.arange(51) * cfg.dt
+    states = np.stack([10.0 * t, np.zeros(51), np.zeros(51), np.full(51, 10.0)], -1)
+    plan = RefinedPlan(t, states, np.zeros((51, 2)))
+    box = (VEHICLE.length + 2 * cfg.longitudinal_margin_m, VEHICLE.width + 2 * cfg.lateral_margin_m)
+    verifier = Verifier(VEHICLE, cfg, box)
+    road = RoadCheck.of(None, cfg.road_check, VEHICLE.length, VEHICLE.width)
+    beside = 0.5 * box[1] + 1.0 + 0.7  # the parked car's centre, 0.7 m clear of the ego's box
+    verdicts = {}
+    for x in (20.0, 45.0):
+        parked = PredictedAgents(np.array([[x, beside, 0.0, 4.5, 2.0]]), np.ones(1), np.zeros(1, int),
+                                 np.tile([x, beside, 0.0], (1, 1, 6, 1)), np.ones((1, 1)))
+        tracks = agent_tracks(parked, t, cfg.min_confidence, cfg.min_mode_prob)
+        verdicts[x] = verifier.problem(plan, tracks, road, 1.5, TickContext())
+    assert verdicts == {20.0: "refined_less_clear_than_candidate", 45.0: None}, verdicts
