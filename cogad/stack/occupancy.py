@@ -144,6 +144,14 @@ def supported(agents: PredictedAgents, raster: np.ndarray, spec: BevSpec, margin
     return unseen | inside.any(1)
 
 
+def _whole_inside(boxes: np.ndarray, spec: BevSpec) -> np.ndarray:
+    """(B,) bool: boxes (B, 5) whose circumscribed circle lies inside the raster."""
+    half_diagonal = 0.5 * np.hypot(boxes[:, BoxColumn.LENGTH], boxes[:, BoxColumn.WIDTH])
+    x, y = boxes[:, BoxColumn.X], boxes[:, BoxColumn.Y]
+    return ((x - half_diagonal > spec.x_range[0]) & (x + half_diagonal < spec.x_range[1])
+            & (y - half_diagonal > spec.y_range[0]) & (y + half_diagonal < spec.y_range[1]))
+
+
 def anchored(detections: PredictedAgents, occupancy: PredictedAgents, spec: BevSpec,
              radius_m: float = ANCHOR_RADIUS_M, drop_unmatched: bool = False) -> PredictedAgents:
     """The detections moved onto the sensor's own measurement of them. A detection and an occupancy
@@ -172,16 +180,11 @@ def anchored(detections: PredictedAgents, occupancy: PredictedAgents, spec: BevS
     nearest_occ, nearest_det = gaps.argmin(1), gaps.argmin(0)
     i = np.arange(detections.count)
     j = nearest_occ
-    half_diagonal = 0.5 * np.hypot(occ[j, BoxColumn.LENGTH], occ[j, BoxColumn.WIDTH])
-    inside = ((occ[j, BoxColumn.X] - half_diagonal > spec.x_range[0]) & (occ[j, BoxColumn.X] + half_diagonal < spec.x_range[1])
-              & (occ[j, BoxColumn.Y] - half_diagonal > spec.y_range[0]) & (occ[j, BoxColumn.Y] + half_diagonal < spec.y_range[1]))
+    inside = _whole_inside(occ[j], spec)
     one_car = occ[j, BoxColumn.LENGTH] <= det[:, BoxColumn.LENGTH] + ANCHOR_MAX_EXTRA_LENGTH_M
     match = (gaps[i, j] <= radius_m) & (nearest_det[j] == i) & inside & one_car
     if drop_unmatched:
-        own_diagonal = 0.5 * np.hypot(det[:, BoxColumn.LENGTH], det[:, BoxColumn.WIDTH])
-        whole = ((det[:, BoxColumn.X] - own_diagonal > spec.x_range[0]) & (det[:, BoxColumn.X] + own_diagonal < spec.x_range[1])
-                 & (det[:, BoxColumn.Y] - own_diagonal > spec.y_range[0]) & (det[:, BoxColumn.Y] + own_diagonal < spec.y_range[1]))
-        keep = match | ~(whole & inside & one_car)
+        keep = match | ~(_whole_inside(det, spec) & inside & one_car)
         if not keep.all():
             kept = np.flatnonzero(keep)
             return anchored(detections.take(kept), occupancy, spec, radius_m) if len(kept) else detections.take(kept)

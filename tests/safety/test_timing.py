@@ -91,6 +91,19 @@ def test_past_the_horizon_the_hand_off_brakes_where_holding_the_speed_would_coll
     assert overlap_at_any_instant(plan, parked) is None
 
 
+ROUTE_ALONG_X = np.stack([np.arange(0.0, 81.0, 2.0), np.zeros(41)], -1)  # a route lane straight along x
+
+
+def _clear_pair(paths: np.ndarray, probabilities) -> tuple:
+    """score_candidates' arguments for two paths (2, 31, 2) sampled at 0.1 s at 10 m/s, both clear of
+    agents and on the road."""
+    dense = DenseTrajectories(np.arange(31) * 0.1, paths, np.zeros((2, 31)), np.full((2, 31), 10.0),
+                              np.zeros((2, 31)), np.zeros((2, 31)), np.zeros((2, 31)))
+    clear = ScreeningResult(np.zeros(2, bool), np.full(2, np.inf), np.full(2, -1), np.full(2, -1), np.zeros(2),
+                            np.full(2, np.inf), np.full(2, np.inf), 0, 0.0)
+    return dense, np.asarray(probabilities, float), clear, np.full(2, np.inf), ScoreWeights(), 2.0
+
+
 def test_progress_is_measured_along_the_route_lane_when_it_is_given():
     # two candidates of the same path length at 10 m/s: one along the route lane, one that bends
     # away from it onto another road (a quarter turn over 30 m); along the lane the second makes
@@ -99,13 +112,8 @@ def test_progress_is_measured_along_the_route_lane_when_it_is_given():
     turn = 30.0 * 2 / np.pi
     bend = np.stack([turn * np.sin(s / turn), turn * (1 - np.cos(s / turn))], -1)
     straight = np.stack([s, np.zeros_like(s)], -1)
-    t = np.arange(31) * 0.1
-    dense = DenseTrajectories(t, np.stack([straight, bend]), np.zeros((2, 31)), np.full((2, 31), 10.0),
-                              np.zeros((2, 31)), np.zeros((2, 31)), np.zeros((2, 31)))
-    clear = ScreeningResult(np.zeros(2, bool), np.full(2, np.inf), np.full(2, -1), np.full(2, -1), np.zeros(2),
-                            np.full(2, np.inf), np.full(2, np.inf), 0, 0.0)
-    lane = np.stack([np.arange(0.0, 81.0, 2.0), np.zeros(41)], -1)
-    args = (dense, np.array([0.45, 0.55]), clear, np.full(2, np.inf), ScoreWeights(), 2.0)
+    args = _clear_pair(np.stack([straight, bend]), [0.45, 0.55])
+    lane = ROUTE_ALONG_X
     by_length = score_candidates(*args)
     along_route = score_candidates(*args, lane=lane)
     np.testing.assert_allclose(by_length.progress, [1.0, 1.0], atol=0.01)
@@ -154,15 +162,11 @@ def test_a_bend_too_tight_for_the_speed_is_driven_slower_on_its_own_path_not_wid
 def test_a_candidate_that_strays_from_the_route_lane_ranks_below_one_along_it():
     # a learned planner told "left" at a roundabout's entry turned left before the lane did; a less
     # likely candidate along the lane was there. Both are clear of agents and on the road.
-    t = np.arange(31) * 0.1
-    along_lane = np.stack([10.0 * t, np.zeros(31)], -1)
-    strays = np.stack([10.0 * t, 0.5 * (10.0 * t) ** 2 / 30.0], -1)  # 5 m to the left after 30 m
-    dense = DenseTrajectories(t, np.stack([along_lane, strays]), np.zeros((2, 31)), np.full((2, 31), 10.0),
-                              np.zeros((2, 31)), np.zeros((2, 31)), np.zeros((2, 31)))
-    clear = ScreeningResult(np.zeros(2, bool), np.full(2, np.inf), np.full(2, -1), np.full(2, -1), np.zeros(2),
-                            np.full(2, np.inf), np.full(2, np.inf), 0, 0.0)
-    lane = np.stack([np.arange(0.0, 81.0, 2.0), np.zeros(41)], -1)
-    args = (dense, np.array([0.3, 0.7]), clear, np.full(2, np.inf), ScoreWeights(), 2.0)
+    x = np.arange(31) * 1.0  # 10 m/s over 3 s
+    along_lane = np.stack([x, np.zeros(31)], -1)
+    strays = np.stack([x, 0.5 * x ** 2 / 30.0], -1)  # 5 m to the left after 30 m
+    args = _clear_pair(np.stack([along_lane, strays]), [0.3, 0.7])
+    lane = ROUTE_ALONG_X
     assert score_candidates(*args).ranking[0] == 1  # without a route, the likelier one
     with_route = score_candidates(*args, lane=lane)
     assert with_route.ranking[0] == 0
