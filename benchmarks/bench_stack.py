@@ -23,7 +23,7 @@ TARGET_P99_MS = 100.0
 PLANNERS = ("cogad-safe", "cogad-raw", "constant-velocity")
 SIMULATOR_PARTS = {"simulator_observe": "render_and_observe", "simulator_step": "traffic_step"}
 # the order of the table; stages absent from a tick (e.g. no fallback) count only where they ran
-STAGES = ("network", "safety_inputs", "validate", "densify", "screen", "road", "score", "refine_qp", "refine_ruckig",
+STAGES = ("network", "safety_inputs", "validate", "lane_twins", "densify", "screen", "road", "score", "refine_qp", "refine_ruckig",
           "refine_mpc", "verify", "previous_plan", "fallback", "controller", "tick")
 
 

@@ -47,7 +47,9 @@ class SafetyConfig:
     [m/s] of it.
     road_check: "footprint" (the car's whole box stays inside the road edges: the default, what a
     real car needs) or "centre" (its centre never crosses an edge: the rule of a simulator that
-    judges the road by the car's centre on a lane, highway-env's); see road.py."""
+    judges the road by the car's centre on a lane, highway-env's); see road.py.
+    lane_twins: how many of the likeliest candidates are also tried along the route lane, with their
+    own distances travelled (lane_twins.py); only when a lane is given; 0: none."""
 
     dt: float = 0.1
     horizon_s: float = 3.0
@@ -68,6 +70,7 @@ class SafetyConfig:
     reuse_tolerance_m: float = 0.75
     reuse_speed_tolerance: float = 1.5
     road_check: str = "footprint"
+    lane_twins: int = 0
     weights: ScoreWeights = ScoreWeights()
 
     @property

@@ -38,6 +38,7 @@ class CandidateVerdict:
     hit_agent: int = -1
     risk: float = 0.0
     min_clearance_m: float = float("inf")
+    twin_of: int = -1  # a lane twin (cogad.safety.lane_twins): the index of the candidate it came from
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,8 @@
 """The safety layer as one numbered pipeline (PDM-Closed habit): each step lives in its own module and
 can be tested alone; this module only runs them in order, keeps time, and never raises.
 
-    1 validate (validate)   2 densify (densify: splined, then retimed to what the car can drive)
+    1 validate (validate)   1b lane twins of the likeliest candidates, where a lane is given (lane_twins)
+    2 densify (densify: splined, then retimed to what the car can drive)
     3 screen (screening: FCL; road: boundaries, timed as its own stage "road")
     4 score and select (scoring)   5 refine (refine: smoothing, profiles, mpc)   6 verify (verify);
        where the hand-off collides only past the candidate's horizon, refined and verified again with
@@ -28,6 +29,7 @@ from cogad.safety.context import TickContext
 from cogad.safety.densify import DenseTrajectories, densify, within_speed_limits
 from cogad.safety.fallback import STOP_COLLIDES, Fallback, StopCheck, stop_collides
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory, handoff_from_plan
+from cogad.safety.lane_twins import TWIN_OF, with_lane_twins
 from cogad.safety.refine import Refiner
 from cogad.safety.road import RoadCheck
 from cogad.safety.scoring import score_candidates
@@ -167,7 +169,8 @@ class SafetyLayer:
              lane: np.ndarray | None = None) -> Trajectory:
         """previous: the last hand-off, already moved into this tick (Trajectory.moved), followed
         again when no new candidate passes; lane: (K, 2) [m] the centre line of the ego's lane ahead,
-        where the fallback stops (else it stops along the current curvature)."""
+        where the fallback stops (else it stops along the current curvature), along which progress
+        and route adherence are scored and lane twins run (SafetyConfig.lane_twins)."""
         ctx = TickContext()
         try:
             return self._plan(candidates, ego, agents, boundaries, previous, lane, ctx)
@@ -203,6 +206,9 @@ class SafetyLayer:
         val = validate_inputs(candidates, agents)
         ctx.reasons += val.problems
         mark = ctx.stage("validate", ctx.started)
+        if not val.world_unusable:
+            val = with_lane_twins(val, lane, cfg.lane_twins)
+            mark = ctx.stage("lane_twins", mark)
         if val.world_unusable:  # an agent is somewhere unknown: nothing can be checked, so stop now
             verdicts = candidate_verdicts(candidates, val, None, None, None, {})
             return self.fallbacks.safe_stop(ego, tuple(ctx.reasons), verdicts, ctx.timings, lane, None)
@@ -274,6 +280,9 @@ class SafetyLayer:
             ctx.reasons.append(f"nominal_rejected:{attempts.failures[first]}")
         if local in attempts.stopping_past_horizon:
             ctx.reasons.append(STOP_PAST_HORIZON)
+        source = val.twin_of.get(int(val.candidate_index[local]))
+        if source is not None:
+            ctx.reasons.append(f"{TWIN_OF}{source}")
         verdicts = candidate_verdicts(candidates, val, screening, scores, crossing, attempts.failures, selected=local)
         return handoff_from_plan(plan, status, tuple(ctx.reasons), int(val.candidate_index[local]), verdicts, ctx.finish(),
                                  cfg.dt, cfg.handoff_dt, cfg.handoff_horizon_s, self.vehicle.wheelbase)
@@ -291,7 +300,8 @@ class SafetyLayer:
                             self.config.near_distance_m)
             if not result.collides[0]:
                 return StopCheck(False)
-            agent = int(world.agent_index[world.tracks.agent[result.hit_agent[0]]]) if result.hit_agent[0] >= 0 else -1
+            # screening names the validated agent (not the row of its mode): the caller's index of it
+            agent = int(world.agent_index[result.hit_agent[0]]) if result.hit_agent[0] >= 0 else -1
             return StopCheck(True, float(result.first_collision_s[0]), agent)
         return check
 

@@ -72,6 +72,16 @@ class RouteLine:
         start = np.r_[0.0, np.cumsum(self.length)[:-1]]
         return start[k] + u[rows, k] * self.length[k], np.sqrt(off2[rows, k])
 
+    def at(self, along: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(points (P, 2), unit tangents (P, 2)) at distances along (P,) [m] on the line, running on
+        straight past either end."""
+        along = np.asarray(along, float)
+        ends = np.cumsum(self.length)
+        k = np.minimum(np.searchsorted(ends, along, side="right"), len(self.length) - 1)
+        start = ends[k] - self.length[k]
+        tangent = self.seg[k] / self.length[k, None]
+        return self.a[k] + tangent * (along - start)[:, None], tangent
+
 
 def route_progress(xy_end: np.ndarray, lane: np.ndarray | None) -> np.ndarray | None:
     """(N,) [m] the distance each candidate's end point (N, 2) makes along the route lane's centre

@@ -16,7 +16,7 @@ which leaves no candidate to follow (the candidates are dropped, the last plan o
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -37,7 +37,9 @@ class ValidatedInputs:
     candidate_index: (N',) indices of the kept candidates in the caller's array; dropped_candidates:
     {index: reason}; agent_index: (A',) indices of the kept agents (every agent with a usable
     position); repaired_agents: {index: reasons}; world_unusable: the reason the agents cannot be
-    trusted at all ('' when they can); problems: every reason, for the hand-off."""
+    trusted at all ('' when they can); problems: every reason, for the hand-off; twin_of: {index of
+    a lane twin (numbered on from the caller's candidates): the caller's index of its source}
+    (lane_twins)."""
 
     candidates: Candidates
     candidate_index: np.ndarray
@@ -47,6 +49,7 @@ class ValidatedInputs:
     repaired_agents: dict[int, tuple[str, ...]]
     world_unusable: str
     problems: list[str]
+    twin_of: dict[int, int] = field(default_factory=dict)
 
 
 CANDIDATE_REASONS = ("non_finite_waypoints", "waypoints_out_of_range", "bad_probability")

@@ -13,7 +13,7 @@ from cogad.safety.validate import ValidatedInputs
 def candidate_verdicts(candidates: Candidates, val: ValidatedInputs, screening: ScreeningResult | None,
                        scores: Scores | None, crossing: np.ndarray | None, failures: dict[int, str],
                        selected: int | None = None) -> tuple[CandidateVerdict, ...]:
-    """One verdict per input candidate, in input order. failures: refinement or verification
+    """One verdict per input candidate, in input order, then one per lane twin. failures: refinement or verification
     failure per kept candidate (local index); selected: the kept candidate handed off, if any."""
     out = []
     for index, reason in sorted(val.dropped_candidates.items()):
@@ -47,5 +47,5 @@ def candidate_verdicts(candidates: Candidates, val: ValidatedInputs, screening: 
             extra = dict(score=float(score[local]), first_collision_s=float(first[local]), hit_agent=int(hit[local]),
                          risk=float(risk[local]), min_clearance_m=float(clearance[local]))
         out.append(CandidateVerdict(int(index[local]), int(intent[local]), int(mode[local]), float(probability[local]),
-                                    verdict, **extra))
+                                    verdict, **extra, twin_of=val.twin_of.get(index[local], -1)))
     return tuple(sorted(out, key=lambda v: v.index))

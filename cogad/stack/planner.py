@@ -101,12 +101,16 @@ STACK_VEHICLE = HIGHWAY_ENV_VEHICLE
 # which the lane centres pass within 0.1-0.4 m): the stack checks the road by the centre, the rule
 # the benchmark judges, not by the whole footprint
 STACK_ROAD_CHECK = "centre"
+# the six likeliest candidates are also tried along the route lane (cogad.safety.lane_twins): the
+# network's right and left turns cut junction corners by metres where its speed is sound
+STACK_LANE_TWINS = 6
 
 
 def stack_safety_layer(time_budget_s: float = SafetyConfig().time_budget_s) -> SafetyLayer:
     """The safety layer for STACK_VEHICLE on highway-env's roads (time_budget_s 0: no wall-clock
     budget, reproducible)."""
-    return SafetyLayer(STACK_VEHICLE, SafetyConfig(time_budget_s=time_budget_s, road_check=STACK_ROAD_CHECK))
+    return SafetyLayer(STACK_VEHICLE, SafetyConfig(time_budget_s=time_budget_s, road_check=STACK_ROAD_CHECK,
+                                                   lane_twins=STACK_LANE_TWINS))
 
 
 def ego_motion(ego: EgoState) -> tuple[float, float, float]:

@@ -143,6 +143,17 @@ def test_an_emergency_stop_that_still_collides_says_so_and_sets_apollos_estop():
     hit = [r for r in plan.reasons if r.startswith("emergency_stop_collides")]
     assert len(hit) == 1 and hit[0].endswith("agent=0")
     assert plan.to_apollo()["estop"]["is_estop"] is True
+    # the agent is named by the caller's index, not by the row of its mode: a car far to the side
+    # with three forecast modes before it (had it named agent 0, the far car)
+    t = np.arange(1, 7) * 0.5
+    far = np.stack([np.stack([5.0 * k * t, np.full(6, 60.0), np.zeros(6)], -1) for k in range(3)])
+    stopped = _car(30.0)
+    agents = PredictedAgents(np.r_[[[0.0, 60.0, 0.0, 4.5, 2.0]], stopped.boxes], np.ones(2), np.zeros(2, int),
+                             np.stack([far, np.repeat(stopped.futures[0], 3, axis=0)]),
+                             np.array([[0.4, 0.3, 0.3], [1.0, 0.0, 0.0]]))
+    hit = [r for r in LAYER.plan(_straight(20.0, 3), EgoState(20.0), agents).reasons
+           if r.startswith("emergency_stop_collides")]
+    assert len(hit) == 1 and hit[0].endswith("agent=1"), hit
 
 
 @pytest.mark.parametrize("accel", [-4.0, 0.0, 2.0])

@@ -37,7 +37,9 @@ class TrackedPath:
 class PurePursuit:
     vehicle_length: float = VehicleParams().length  # [m] the bicycle model's length
     min_lookahead_m: float = 4.0
-    lookahead_s: float = 0.8
+    # a 0.8 s look-ahead cut highway-env's 9 m right turns by 1.5 m at 9 m/s (its car is off the road
+    # 2 m from the lane); 0.5 s cuts them by 1 m and still settles onto a lane at 30 m/s unswung
+    lookahead_s: float = 0.5
     speed_horizon_s: float = 0.2  # reach the plan's speed this far ahead
     control_dt: float = 0.1
     # the rate and range limits sit just inside nuPlan's comfort bounds (cogad.safety.comfort): a

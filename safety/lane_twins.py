@@ -1,0 +1,73 @@
+"""Step 1b: lane twins. Each of the likeliest candidates is also tried along the route lane: the same
+distance travelled by each waypoint (the planner's own speed profile: when to go, slow down or
+stop), on the lane's centre line instead of the planner's own path.
+
+Why: a learned planner's speed is usually better than its path where its training data are thin.
+The shipped network, told "right" at a junction, plans a right turn that cuts the corner by 2 m or
+more; the hand-off then leaves the road, or every candidate is refused and the car stops at the
+junction for good (highway-env intersection, held-out seeds: no candidate within 2 m of the lane
+0.4 s before the road exit). The twin keeps the network's decision of how far to go and takes the
+path from the map, the path-speed split of classical planners. Twins go through every later step
+as any candidate does (screening, road, score, refinement, verification); the hand-off names the
+candidate a selected twin came from.
+
+The twin starts where the ego stands: its sideways offset from the lane's centre line closes
+linearly over LANE_JOIN_S, so that a car beside the centre is not asked to jump onto it.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from cogad.safety.scoring import RouteLine
+from cogad.safety.types import Candidates
+from cogad.safety.validate import ValidatedInputs
+
+LANE_JOIN_S = 1.0  # the sideways offset from the centre line closes over this long [s]
+TWIN_OF = "lane_twin_of:"  # the reason a hand-off built from a twin carries, with its source's index
+
+
+def lane_twins(candidates: Candidates, lane: np.ndarray | None, count: int) -> tuple[Candidates, np.ndarray] | None:
+    """The twins of the `count` likeliest candidates (ties: the lower index) along the route lane's
+    centre line (K, 2), and the index in `candidates` each came from; None when there is no usable
+    lane, no candidate or count is 0. The candidates must be finite (validated)."""
+    line = RouteLine.of(lane)
+    n = candidates.count
+    if line is None or n == 0 or count <= 0:
+        return None
+    source = np.lexsort((np.arange(n), -np.asarray(candidates.probabilities, float)))[:count]
+    way = np.asarray(candidates.waypoints, float)[source]  # (k, T, 2)
+    steps = np.linalg.norm(np.diff(np.concatenate([np.zeros((len(source), 1, 2)), way], 1), axis=1), axis=-1)
+    travelled = np.cumsum(steps, axis=1)  # (k, T): the distance each waypoint lies along the candidate
+    origin = np.zeros((1, 2))
+    start, offset = line.nearest(origin)
+    points, tangent = line.at(start[0] + travelled.reshape(-1))
+    normal = np.stack([-tangent[:, 1], tangent[:, 0]], -1)
+    here, here_tangent = line.at(start)
+    side = np.sign(here_tangent[0, 0] * (0.0 - here[0, 1]) - here_tangent[0, 1] * (0.0 - here[0, 0]))
+    t = np.arange(1, way.shape[1] + 1) * candidates.dt
+    join = np.tile(np.maximum(0.0, 1.0 - t / LANE_JOIN_S), len(source))
+    twins = (points + normal * (side * offset[0] * join)[:, None]).reshape(way.shape)
+    return (Candidates(twins, np.asarray(candidates.probabilities, float)[source],
+                       np.asarray(candidates.intent_ids)[source], np.asarray(candidates.mode_ids)[source],
+                       candidates.dt), source)
+
+
+def with_lane_twins(val: ValidatedInputs, lane: np.ndarray | None, count: int) -> ValidatedInputs:
+    """The validated inputs with the twins of their likeliest candidates appended (numbered on from
+    the caller's candidates, kept and dropped, each source named in twin_of); unchanged without
+    twins."""
+    made = lane_twins(val.candidates, lane, count)
+    if made is None:
+        return val
+    twins, source = made
+    c = val.candidates
+    numbers = len(val.candidate_index) + len(val.dropped_candidates) + np.arange(twins.count)
+    joined = Candidates(np.concatenate([np.asarray(c.waypoints, float), twins.waypoints]),
+                        np.r_[np.asarray(c.probabilities, float), twins.probabilities],
+                        np.r_[np.asarray(c.intent_ids), twins.intent_ids], np.r_[np.asarray(c.mode_ids), twins.mode_ids],
+                        c.dt)
+    sources = val.candidate_index[source].tolist()
+    return replace(val, candidates=joined, candidate_index=np.r_[val.candidate_index, numbers],
+                   twin_of=dict(zip(numbers.tolist(), sources)))

@@ -1,0 +1,63 @@
+"""Lane twins: the likeliest candidates tried again along the route lane, with their own distances."""
+import json
+
+import numpy as np
+
+from cogad.safety.config import SafetyConfig
+from cogad.safety.handoff import PlanStatus
+from cogad.safety.lane_twins import LANE_JOIN_S, TWIN_OF, lane_twins
+from cogad.safety.pipeline import SafetyLayer
+from cogad.safety.types import Candidates, EgoState, RoadBoundaries
+from tests.safety.test_timing import _left_turn
+
+T = np.arange(1, 7) * 0.5
+
+
+def _travelled(way: np.ndarray) -> np.ndarray:
+    return np.cumsum(np.linalg.norm(np.diff(np.concatenate([np.zeros((1, 2)), way]), axis=0), axis=1))
+
+
+def test_a_twin_keeps_its_sources_distances_and_runs_on_the_lane_from_where_the_ego_stands():
+    lane = _left_turn(np.linspace(0.0, 80.0, 801)) + np.array([0.0, -0.6])  # the ego 0.6 m left of it
+    slow = np.stack([4.0 * T, 0.1 * T ** 2], -1)  # slowing to a stop is the planner's own call
+    cutting = np.stack([9.0 * T, 0.8 * T ** 2], -1)  # a turn that leaves the lane early
+    wide = np.stack([8.0 * T, -1.5 * T], -1)
+    candidates = Candidates(np.stack([slow, cutting, wide]), np.array([0.2, 0.5, 0.3]), np.arange(3), np.zeros(3, int))
+    twins, source = lane_twins(candidates, lane, 2)
+    np.testing.assert_array_equal(source, [1, 2])  # the two likeliest, likeliest first
+    np.testing.assert_array_equal(twins.probabilities, [0.5, 0.3])
+    for twin, k in zip(twins.waypoints, source):
+        off = np.hypot(twin[:, None, 0] - lane[None, :, 0], twin[:, None, 1] - lane[None, :, 1]).min(axis=1)
+        joined = T >= LANE_JOIN_S
+        assert off[joined].max() < 0.05, off  # on the centre line once joined
+        assert 0.2 < off[0] < 0.6  # half way from the ego's offset at 0.5 s
+        # the same distance travelled at every waypoint (the sideways join adds a little)
+        np.testing.assert_allclose(_travelled(twin), _travelled(candidates.waypoints[k]), rtol=0.02, atol=0.05)
+    assert lane_twins(candidates, None, 2) is None and lane_twins(candidates, lane, 0) is None
+    assert lane_twins(candidates, np.full((4, 2), np.nan), 2) is None
+
+
+def test_where_every_candidate_leaves_the_road_its_twin_along_the_lane_is_handed_off_and_named():
+    # the network's right and left turns cut junction corners by metres: here its one candidate
+    # bends 5 m to the left over a road edge, while the route lane runs straight on
+    x = np.arange(0.0, 100.0, 1.0)
+    lane = np.stack([x, np.zeros_like(x)], -1)
+    edges = RoadBoundaries(np.stack([np.stack([x - 10, np.full_like(x, 3.0)], -1),
+                                     np.stack([x - 10, np.full_like(x, -3.0)], -1)]))
+    strays = np.stack([10.0 * T, 0.5 * (10.0 * T) ** 2 / 30.0], -1)
+    unusable = np.full_like(strays, np.nan)  # dropped by validation: the twin is numbered after it
+    candidates = Candidates(np.stack([unusable, strays]), np.ones(2), np.zeros(2, int), np.zeros(2, int))
+    ego = EgoState(10.0)
+    without = SafetyLayer(config=SafetyConfig(time_budget_s=0.0)).plan(candidates, ego, None, edges, lane=lane)
+    assert without.status == PlanStatus.FALLBACK, without.reasons
+    plan = SafetyLayer(config=SafetyConfig(time_budget_s=0.0, lane_twins=1)).plan(candidates, ego, None, edges, lane=lane)
+    assert plan.status == PlanStatus.REFINED_NOMINAL, plan.reasons
+    assert f"{TWIN_OF}1" in plan.reasons and plan.selected == 2
+    assert np.abs(plan.y).max() < 0.1 and plan.x[plan.t <= 3.0 + 1e-9][-1] > 25.0  # along the lane, at speed
+    verdicts = {v.index: v for v in plan.verdicts}
+    assert verdicts[0].verdict.startswith("dropped:") and verdicts[1].verdict == "off_road"
+    assert verdicts[1].twin_of == -1 and verdicts[2].verdict == "selected" and verdicts[2].twin_of == 1
+    assert json.loads(plan.to_json())["verdicts"][2]["twin_of"] == 1
+    # without a lane there is nothing to twin: the verdicts are the caller's candidates only
+    alone = SafetyLayer(config=SafetyConfig(time_budget_s=0.0, lane_twins=1)).plan(candidates, ego, None, edges)
+    assert alone.status == PlanStatus.FALLBACK and len(alone.verdicts) == 2
