@@ -37,9 +37,11 @@ class TrackedPath:
 class PurePursuit:
     vehicle_length: float = VehicleParams().length  # [m] the bicycle model's length
     min_lookahead_m: float = 4.0
-    # a 0.8 s look-ahead cut highway-env's 9 m right turns by 1.5 m at 9 m/s (its car is off the road
-    # 2 m from the lane); 0.5 s cuts them by 1 m and still settles onto a lane at 30 m/s unswung
-    lookahead_s: float = 0.5
+    # 0.8 s cuts highway-env's 9 m right turns by 1.5 m at 9 m/s (its car is off the road 2 m from the
+    # lane); 0.5 s cuts them by 1 m, but at 8 m/s its 4 m look-ahead takes a roundabout entry's first
+    # bend so tightly that the yaw-acceleration limit cannot turn the car back for the ring (the
+    # constant-velocity planner's roundabouts, 50 held-out episodes: DS 43 against 77)
+    lookahead_s: float = 0.8
     speed_horizon_s: float = 0.2  # reach the plan's speed this far ahead
     control_dt: float = 0.1
     # the rate and range limits sit just inside nuPlan's comfort bounds (cogad.safety.comfort): a

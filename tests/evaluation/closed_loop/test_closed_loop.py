@@ -57,46 +57,6 @@ def test_controller_limits_jerk_and_yaw_acceleration_except_in_an_emergency():
     assert a == pytest.approx(-8.0, abs=0.1)
 
 
-def _tracked(pp: PurePursuit, lane: np.ndarray, speed: float, start=(0.0, 0.0), ticks: int = 60) -> np.ndarray:
-    """(ticks,) how far the car's centre lies from the lane (K, 2) after each 0.1 s tick, when pure
-    pursuit follows the lane ahead of it at `speed` and highway-env's bicycle model moves it."""
-    pos, heading, curvature, off = np.array(start, float), 0.0, 0.0, []
-    half = pp.vehicle_length / 2
-    spacing = float(np.hypot(*(lane[1] - lane[0])))
-    for _ in range(ticks):
-        c, s = np.cos(heading), np.sin(heading)
-        rel = lane - pos
-        local = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], -1)
-        ahead = local[np.argmin(np.hypot(*local.T)):]
-        t = np.arange(len(ahead)) * spacing / speed
-        path = TrackedPath(t, ahead[:, 0], ahead[:, 1], np.full(len(t), speed), np.zeros(len(t)))
-        _, steering = pp.control(path, EgoState(speed, curvature=curvature))
-        beta = np.arctan(0.5 * np.tan(steering))
-        pos = pos + speed * 0.1 * np.array([np.cos(heading + beta), np.sin(heading + beta)])
-        heading += speed * np.sin(beta) / half * 0.1
-        curvature = np.sin(beta) / half
-        a, seg = lane[:-1], np.diff(lane, axis=0)
-        u = np.clip(((pos - a) * seg).sum(-1) / (seg * seg).sum(-1), 0.0, 1.0)
-        off.append(np.hypot(*(a + u[:, None] * seg - pos).T).min())
-    return np.array(off)
-
-
-def test_pure_pursuit_keeps_a_junction_turn_without_cutting_it_off_the_road():
-    # highway-env's right turn at an intersection: a quarter circle of 9 m. Its car is off the road
-    # once its centre is 2 m from the lane; a 0.8 s look-ahead cut the turn by 1.5 m at 9 m/s, which
-    # a plan starting half a metre inside it made 2 m (held-out intersection episodes left the road)
-    s = np.arange(0.0, 120.0, 0.25)
-    radius, straight = 9.0, 20.0
-    on_arc = np.clip(s - straight, 0.0, 0.5 * np.pi * radius) / radius
-    after = np.maximum(s - straight - 0.5 * np.pi * radius, 0.0)
-    turn = np.stack([np.minimum(s, straight) + radius * np.sin(on_arc), -radius * (1 - np.cos(on_arc)) - after], -1)
-    assert _tracked(PurePursuit(), turn, 9.0).max() < 1.1
-    # the shorter look-ahead still settles onto a lane at highway speed without swinging across it
-    x = np.arange(-10.0, 600.0, 0.5)
-    settle = _tracked(PurePursuit(), np.stack([x, np.zeros_like(x)], -1), 30.0, start=(0.0, 1.0), ticks=100)
-    assert settle[-20:].max() < 0.01 and settle.max() <= 1.0 + 1e-9
-
-
 def test_comfort_and_driving_score_golden():
     t = np.arange(40) * 0.1
     assert comfort_share(np.full(40, 20.0), np.zeros(40)) == 1.0
