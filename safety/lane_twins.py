@@ -25,12 +25,19 @@ from cogad.safety.types import Candidates
 from cogad.safety.validate import ValidatedInputs
 
 LANE_JOIN_S = 1.0  # the sideways offset from the centre line closes over this long [s]
+# a twin counts this share of its source's probability: the planner's own path stays the choice
+# unless it fails a gate or strays from the lane (the most likely candidate: by more than 1.6 m
+# under the default weights, where route adherence outweighs the halved probability); at equal
+# probability the twin, on the centre line by construction, won 79 % of the ticks, the highway's
+# straight lanes included
+TWIN_PROBABILITY_SHARE = 0.5
 TWIN_OF = "lane_twin_of:"  # the reason a hand-off built from a twin carries, with its source's index
 
 
 def lane_twins(candidates: Candidates, lane: np.ndarray | None, count: int) -> tuple[Candidates, np.ndarray] | None:
     """The twins of the `count` likeliest candidates (ties: the lower index) along the route lane's
-    centre line (K, 2), and the index in `candidates` each came from; None when there is no usable
+    centre line (K, 2), at TWIN_PROBABILITY_SHARE of their probabilities, and the index in
+    `candidates` each came from; None when there is no usable
     lane, no candidate or count is 0. The candidates must be finite (validated)."""
     line = RouteLine.of(lane)
     n = candidates.count
@@ -49,7 +56,7 @@ def lane_twins(candidates: Candidates, lane: np.ndarray | None, count: int) -> t
     t = np.arange(1, way.shape[1] + 1) * candidates.dt
     join = np.tile(np.maximum(0.0, 1.0 - t / LANE_JOIN_S), len(source))
     twins = (points + normal * (side * offset[0] * join)[:, None]).reshape(way.shape)
-    return (Candidates(twins, np.asarray(candidates.probabilities, float)[source],
+    return (Candidates(twins, TWIN_PROBABILITY_SHARE * np.asarray(candidates.probabilities, float)[source],
                        np.asarray(candidates.intent_ids)[source], np.asarray(candidates.mode_ids)[source],
                        candidates.dt), source)
 

@@ -5,7 +5,7 @@ import numpy as np
 
 from cogad.safety.config import SafetyConfig
 from cogad.safety.handoff import PlanStatus
-from cogad.safety.lane_twins import LANE_JOIN_S, TWIN_OF, lane_twins
+from cogad.safety.lane_twins import LANE_JOIN_S, TWIN_OF, TWIN_PROBABILITY_SHARE, lane_twins
 from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.types import Candidates, EgoState, RoadBoundaries
 from tests.safety.test_timing import _left_turn
@@ -25,7 +25,7 @@ def test_a_twin_keeps_its_sources_distances_and_runs_on_the_lane_from_where_the_
     candidates = Candidates(np.stack([slow, cutting, wide]), np.array([0.2, 0.5, 0.3]), np.arange(3), np.zeros(3, int))
     twins, source = lane_twins(candidates, lane, 2)
     np.testing.assert_array_equal(source, [1, 2])  # the two likeliest, likeliest first
-    np.testing.assert_array_equal(twins.probabilities, [0.5, 0.3])
+    np.testing.assert_allclose(twins.probabilities, TWIN_PROBABILITY_SHARE * np.array([0.5, 0.3]))
     for twin, k in zip(twins.waypoints, source):
         off = np.hypot(twin[:, None, 0] - lane[None, :, 0], twin[:, None, 1] - lane[None, :, 1]).min(axis=1)
         joined = T >= LANE_JOIN_S
@@ -61,3 +61,18 @@ def test_where_every_candidate_leaves_the_road_its_twin_along_the_lane_is_handed
     # without a lane there is nothing to twin: the verdicts are the caller's candidates only
     alone = SafetyLayer(config=SafetyConfig(time_budget_s=0.0, lane_twins=1)).plan(candidates, ego, None, edges)
     assert alone.status == PlanStatus.FALLBACK and len(alone.verdicts) == 2
+
+
+def test_the_planners_own_path_is_kept_where_it_keeps_near_the_lane_and_its_twin_taken_where_it_strays():
+    # at its source's full probability the twin, on the centre line by construction, won almost
+    # every tick, the highway's straight lanes included; at half of it the planner's own path stays
+    x = np.arange(0.0, 100.0, 1.0)
+    lane = np.stack([x, np.zeros_like(x)], -1)
+    layer = SafetyLayer(config=SafetyConfig(time_budget_s=0.0, lane_twins=1))
+    near = np.stack([10.0 * T, 0.4 * np.minimum(T, 1.0)], -1)  # 0.4 m beside the centre line
+    far = np.stack([10.0 * T, 0.5 * (10.0 * T) ** 2 / 30.0], -1)  # 5 m off it after 30 m
+    for path, twin_taken in ((near, False), (far, True)):
+        plan = layer.plan(Candidates(path[None], np.ones(1), np.zeros(1, int), np.zeros(1, int)), EgoState(10.0),
+                          None, lane=lane)
+        assert plan.status == PlanStatus.REFINED_NOMINAL, plan.reasons
+        assert (plan.selected == 1) == twin_taken and (f"{TWIN_OF}0" in plan.reasons) == twin_taken
