@@ -37,8 +37,8 @@ TWIN_OF = "lane_twin_of:"  # the reason a hand-off built from a twin carries, wi
 def lane_twins(candidates: Candidates, lane: np.ndarray | None, count: int) -> tuple[Candidates, np.ndarray] | None:
     """The twins of the `count` likeliest candidates (ties: the lower index) along the route lane's
     centre line (K, 2), at TWIN_PROBABILITY_SHARE of their probabilities, and the index in
-    `candidates` each came from; None when there is no usable
-    lane, no candidate or count is 0. The candidates must be finite (validated)."""
+    `candidates` each came from; None when there is no usable lane, no candidate or count is 0.
+    The candidates must be finite (validated)."""
     line = RouteLine.of(lane)
     n = candidates.count
     if line is None or n == 0 or count <= 0:
