@@ -14,6 +14,17 @@ def straight_candidates(speeds, lateral=0.0, steps: int = 6, dt: float = 0.5) ->
     return np.array([np.stack([v * t, np.full_like(t, lateral)], -1) for v in speeds]).reshape(len(speeds), steps, 2)
 
 
+def left_turn(s: np.ndarray, straight_m: float = 8.0, radius: float = 12.0) -> np.ndarray:
+    """Points at distances s along a lane that runs straight, then turns left by a quarter turn of
+    `radius`, then runs straight again (a junction's left turn)."""
+    quarter = 0.5 * np.pi * radius
+    on_arc = np.clip(s - straight_m, 0.0, quarter) / radius
+    after = np.maximum(s - straight_m - quarter, 0.0)
+    x = np.minimum(s, straight_m) + radius * np.sin(on_arc)
+    y = radius * (1 - np.cos(on_arc)) + after
+    return np.stack([x, y], -1)
+
+
 def dense_from_poses(xy: np.ndarray, yaw: np.ndarray, dt: float = 0.1) -> DenseTrajectories:
     """DenseTrajectories straight from poses (N, S+1, 2) and (N, S+1); other fields zero."""
     n, s1 = yaw.shape

@@ -8,7 +8,7 @@ from cogad.safety.handoff import PlanStatus
 from cogad.safety.lane_twins import LANE_JOIN_S, TWIN_OF, TWIN_PROBABILITY_SHARE, lane_twins
 from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.types import Candidates, EgoState, RoadBoundaries
-from tests.safety.test_timing import _left_turn
+from tests.safety.scenes import left_turn
 
 T = np.arange(1, 7) * 0.5
 
@@ -18,7 +18,7 @@ def _travelled(way: np.ndarray) -> np.ndarray:
 
 
 def test_a_twin_keeps_its_sources_distances_and_runs_on_the_lane_from_where_the_ego_stands():
-    lane = _left_turn(np.linspace(0.0, 80.0, 801)) + np.array([0.0, -0.6])  # the ego 0.6 m left of it
+    lane = left_turn(np.linspace(0.0, 80.0, 801)) + np.array([0.0, -0.6])  # the ego 0.6 m left of it
     slow = np.stack([4.0 * T, 0.1 * T ** 2], -1)  # slowing to a stop is the planner's own call
     cutting = np.stack([9.0 * T, 0.8 * T ** 2], -1)  # a turn that leaves the lane early
     wide = np.stack([8.0 * T, -1.5 * T], -1)

@@ -14,7 +14,7 @@ from cogad.safety.scoring import route_adherence, route_progress, score_candidat
 from cogad.safety.screening import ScreeningResult
 from cogad.safety.types import Candidates, EgoState, PredictedAgents
 
-from tests.safety.scenes import overlap_at_any_instant, straight_candidates
+from tests.safety.scenes import left_turn, overlap_at_any_instant, straight_candidates
 
 LAYER = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
 VEHICLE = LAYER.vehicle
@@ -129,23 +129,12 @@ def test_a_route_lane_that_is_not_numbers_leaves_progress_to_the_path_length():
     assert plan.status == PlanStatus.REFINED_NOMINAL
 
 
-def _left_turn(s: np.ndarray, straight_m: float = 8.0, radius: float = 12.0) -> np.ndarray:
-    """Points at distances s along a lane that runs straight, then turns left by a quarter turn of
-    `radius`, then runs straight again (a junction's left turn)."""
-    quarter = 0.5 * np.pi * radius
-    on_arc = np.clip(s - straight_m, 0.0, quarter) / radius
-    after = np.maximum(s - straight_m - quarter, 0.0)
-    x = np.minimum(s, straight_m) + radius * np.sin(on_arc)
-    y = radius * (1 - np.cos(on_arc)) + after
-    return np.stack([x, y], -1)
-
-
 def test_a_bend_too_tight_for_the_speed_is_driven_slower_on_its_own_path_not_wider():
     # a lane keeper's 10 m/s through a 12 m left turn asks 8.3 m/s^2 of lateral acceleration; held to
     # the comfort bound (4.89), the plan must slow for the bend (to at most sqrt(4.89 x 12) = 7.7 m/s)
     # instead of widening it: the smoother had cut 1.5 m inside it, into the oncoming lane
-    lane = _left_turn(np.linspace(0.0, 80.0, 401))
-    plan = LAYER.plan(_one(_left_turn(10.0 * T)), EgoState(10.0), None, lane=lane)
+    lane = left_turn(np.linspace(0.0, 80.0, 401))
+    plan = LAYER.plan(_one(left_turn(10.0 * T)), EgoState(10.0), None, lane=lane)
     assert plan.status == PlanStatus.REFINED_NOMINAL, plan.reasons
     own = plan.t <= 2.5 + 1e-9  # within the candidate's horizon (past it the plan runs on straight)
     x, y = plan.x[own], plan.y[own]
@@ -153,7 +142,7 @@ def test_a_bend_too_tight_for_the_speed_is_driven_slower_on_its_own_path_not_wid
     assert off_lane.max() < 0.6, off_lane.max()  # 1.6 m when the plan kept 10 m/s
     assert plan.speed[own][x > 10.0].max() < np.sqrt(VEHICLE.max_lateral_accel * 12.0) + 0.3
     # a bend the speed can take is left as planned
-    gentle = densify(_left_turn(10.0 * T, radius=40.0)[None], 0.5, 10.0, LAYER.config.dt, LAYER.config.horizon_s)
+    gentle = densify(left_turn(10.0 * T, radius=40.0)[None], 0.5, 10.0, LAYER.config.dt, LAYER.config.horizon_s)
     timed = within_speed_limits(gentle, 0.0, VEHICLE.max_accel, VEHICLE.max_brake, VEHICLE.max_jerk,
                                 VEHICLE.max_lateral_accel)
     np.testing.assert_array_equal(timed.xy, gentle.xy)
