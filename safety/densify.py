@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from cogad.safety.geometry import along_paths, interp_rows
+from cogad.safety.geometry import along_paths, arc_length, interp_rows
 
 CRAWL_SPEED = 0.2  # [m/s]
 CURVE_WINDOW_M = 5.0  # the path length over which a bend's curvature is averaged for its speed
@@ -173,7 +173,7 @@ def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: floa
     if n == 0 or s1 < 2:
         return dense
     dt = float(dense.t[1] - dense.t[0])
-    arc = np.concatenate([np.zeros((n, 1)), np.cumsum(np.linalg.norm(np.diff(dense.xy, axis=1), axis=-1), axis=1)], 1)
+    arc = arc_length(dense.xy)
     wanted = np.ascontiguousarray(dense.speed.T)  # (S+1, N): one contiguous row per step
     bends = np.zeros(0, int)
     if max_lateral_accel is not None:

@@ -12,8 +12,9 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
 
 
 def arc_length(xy: np.ndarray) -> np.ndarray:
-    """(P,) [m] cumulative length along a polyline (P, 2), starting at 0."""
-    return np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=-1))]
+    """(..., P) [m] cumulative length along polylines (..., P, 2), each starting at 0."""
+    steps = np.linalg.norm(np.diff(xy, axis=-2), axis=-1)
+    return np.concatenate([np.zeros(steps.shape[:-1] + (1,)), np.cumsum(steps, axis=-1)], axis=-1)
 
 
 def straight_on(end: np.ndarray, direction: np.ndarray, distance: np.ndarray) -> np.ndarray:

@@ -20,6 +20,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from cogad.safety.geometry import arc_length
 from cogad.safety.scoring import RouteLine
 from cogad.safety.types import Candidates
 from cogad.safety.validate import ValidatedInputs
@@ -45,8 +46,8 @@ def lane_twins(candidates: Candidates, lane: np.ndarray | None, count: int) -> t
         return None
     source = np.lexsort((np.arange(n), -np.asarray(candidates.probabilities, float)))[:count]
     way = np.asarray(candidates.waypoints, float)[source]  # (k, T, 2)
-    steps = np.linalg.norm(np.diff(np.concatenate([np.zeros((len(source), 1, 2)), way], 1), axis=1), axis=-1)
-    travelled = np.cumsum(steps, axis=1)  # (k, T): the distance each waypoint lies along the candidate
+    # (k, T): the distance each waypoint lies along the candidate, from the ego
+    travelled = arc_length(np.concatenate([np.zeros((len(source), 1, 2)), way], 1))[:, 1:]
     origin = np.zeros((1, 2))
     start, offset = line.nearest(origin)
     points, tangent = line.at(start[0] + travelled.reshape(-1))

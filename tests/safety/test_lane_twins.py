@@ -4,6 +4,7 @@ import json
 import numpy as np
 
 from cogad.safety.config import SafetyConfig
+from cogad.safety.geometry import arc_length
 from cogad.safety.handoff import PlanStatus
 from cogad.safety.lane_twins import LANE_JOIN_S, TWIN_OF, TWIN_PROBABILITY_SHARE, lane_twins
 from cogad.safety.pipeline import SafetyLayer
@@ -11,10 +12,6 @@ from cogad.safety.types import Candidates, EgoState, RoadBoundaries
 from tests.safety.scenes import left_turn
 
 T = np.arange(1, 7) * 0.5
-
-
-def _travelled(way: np.ndarray) -> np.ndarray:
-    return np.cumsum(np.linalg.norm(np.diff(np.concatenate([np.zeros((1, 2)), way]), axis=0), axis=1))
 
 
 def test_a_twin_keeps_its_sources_distances_and_runs_on_the_lane_from_where_the_ego_stands():
@@ -32,7 +29,8 @@ def test_a_twin_keeps_its_sources_distances_and_runs_on_the_lane_from_where_the_
         assert off[joined].max() < 0.05, off  # on the centre line once joined
         assert 0.2 < off[0] < 0.6  # half way from the ego's offset at 0.5 s
         # the same distance travelled at every waypoint (the sideways join adds a little)
-        np.testing.assert_allclose(_travelled(twin), _travelled(candidates.waypoints[k]), rtol=0.02, atol=0.05)
+        np.testing.assert_allclose(arc_length(np.vstack([np.zeros(2), twin]))[1:],
+                                   arc_length(np.vstack([np.zeros(2), candidates.waypoints[k]]))[1:], rtol=0.02, atol=0.05)
     assert lane_twins(candidates, None, 2) is None and lane_twins(candidates, lane, 0) is None
     assert lane_twins(candidates, np.full((4, 2), np.nan), 2) is None
 
