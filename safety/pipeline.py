@@ -206,12 +206,12 @@ class SafetyLayer:
         val = validate_inputs(candidates, agents)
         ctx.reasons += val.problems
         mark = ctx.stage("validate", ctx.started)
-        if not val.world_unusable:
-            val = with_lane_twins(val, lane, cfg.lane_twins)
-            mark = ctx.stage("lane_twins", mark)
         if val.world_unusable:  # an agent is somewhere unknown: nothing can be checked, so stop now
             verdicts = candidate_verdicts(candidates, val, None, None, None, {})
             return self.fallbacks.safe_stop(ego, tuple(ctx.reasons), verdicts, ctx.timings, lane, None)
+        # 1b lane twins
+        val = with_lane_twins(val, lane, cfg.lane_twins)
+        mark = ctx.stage("lane_twins", mark)
         # 2 densify
         dense = densify(val.candidates.waypoints, val.candidates.dt, ego.speed, cfg.dt, cfg.horizon_s) \
             if val.candidates.count else None
