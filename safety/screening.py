@@ -4,11 +4,11 @@ time, with python-fcl confirming every collision.
 Between two samples (0.1 s apart) both boxes move linearly, as the hand-off's interpolation and the
 agents' forecasts do, so a small or fast object may cross the ego's box where neither sample shows it
 (at 30 m/s a 0.3 m object travels 3 m a step). Each step interval is therefore screened as a whole:
-  1. per interval, the axis-aligned box swept by each candidate against the one swept by all modes
-     of an agent (and the box around all candidates, first);
-  2. per interval, the closest approach of the two circumscribed circles along the relative motion,
-     then the separating-axis gap at the interval's ends less the relative motion in between (which
-     tells a car in the next lane from one in the way);
+  1. per interval, the axis-aligned box that holds each candidate's box throughout the interval
+     against the one that holds all modes of an agent (and the box around all candidates, first);
+  2. per interval, the same boxes for each candidate against each mode, then the separating-axis
+     gap at the interval's ends less the relative motion in between (which tells a car in the next
+     lane from one in the way);
   3. the separating-axis test over the interval: on each of the four box axes the projections
      overlap during one sub-interval of time, and the boxes overlap at some instant exactly where
      the four sub-intervals meet. This is exact for a translation; a box that also turns is covered
@@ -21,8 +21,9 @@ are passed on), so no collision between samples is lost; the oracle tests check 
 shapely at 0.01 s sub-steps on random scenes, and the benchmark against a plain FCL loop.
 
 The minimum clearance is the exact box-to-box distance at every sample of every near pair (a
-vertex of one box to the other box, both ways, in numpy; pruned by the circles' gap, a lower bound),
-so it is never over-estimated; the tests check it against shapely and FCL.
+vertex of one box to the other box, both ways, in numpy; pruned by the swept boxes' gap and the
+separating-axis gap, lower bounds), so it is never over-estimated; the tests check it against
+shapely and FCL.
 """
 from __future__ import annotations
 
@@ -141,12 +142,17 @@ _POOL = _ObjectPool()
 class _FclWorld:
     """The FCL objects of one screening call: pool slots 0 (the ego) and 1 (an agent), resized for
     each confirmation (a turning box is confirmed grown as the swept test grew it), and only when its
-    size changes."""
+    size changes. The poses go in through arrays kept per slot and filled in place, and one result
+    object serves every call (collide's return value says whether the boxes touch): a confirmation
+    then costs about half of what fresh arrays and results cost."""
 
     def __init__(self):
         self.request = fcl.CollisionRequest()
+        self.result = fcl.CollisionResult()
         self.calls = 0
         self._sides: list[tuple[float, float] | None] = [None, None]
+        self._translation = [np.zeros(3), np.zeros(3)]
+        self._rotation = [np.zeros(4), np.zeros(4)]
 
     def _placed(self, slot: int, x: float, y: float, yaw: float, length: float, width: float) -> fcl.CollisionObject:
         if self._sides[slot] != (length, width):
@@ -154,16 +160,18 @@ class _FclWorld:
             self._sides[slot] = (length, width)
         else:
             obj = _POOL.objects[slot][1]
-        obj.setTranslation(np.array([x, y, 0.0]))
-        obj.setQuatRotation(np.array([math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)]))
+        translation, rotation = self._translation[slot], self._rotation[slot]
+        translation[0], translation[1] = x, y
+        rotation[0], rotation[3] = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+        obj.setTranslation(translation)
+        obj.setQuatRotation(rotation)
         return obj
 
     def collide(self, ego_pose: tuple[float, ...], agent_pose: tuple[float, ...]) -> bool:
         """fcl.collide of two boxes, each (x, y, yaw, length, width) in Python floats (this runs once
         per colliding candidate, and numpy's per-call cost on scalars would be most of it)."""
         self.calls += 1
-        return fcl.collide(self._placed(0, *ego_pose), self._placed(1, *agent_pose), self.request,
-                           fcl.CollisionResult()) > 0
+        return fcl.collide(self._placed(0, *ego_pose), self._placed(1, *agent_pose), self.request, self.result) > 0
 
 
 def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_width: float,
@@ -184,24 +192,21 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
     if n == 0 or m == 0 or steps < 1:
         return ScreeningResult(collides, first, hit_agent, hit_mode, risk, clearance, first.copy(), 0,
                                time.perf_counter() - started)
-    ego_r = 0.5 * np.hypot(ego_length, ego_width)
-    agent_r = 0.5 * np.hypot(tracks.length, tracks.width)
     reach = near_distance  # pairs this close are kept for the clearance
 
-    # 1. per interval, each candidate's swept box (grown by the near distance, so near pairs survive
-    # too) against the swept box of all screened modes of one agent; tracks are grouped by agent
+    # 1. per interval, the axis-aligned box that holds each candidate's box throughout it (grown by
+    # the near distance, so near pairs survive too) against the one that holds all screened modes of
+    # one agent; tracks are grouped by agent
     starts = np.flatnonzero(np.r_[True, tracks.agent[1:] != tracks.agent[:-1]])
     counts = np.diff(np.r_[starts, m])
-    track_lo = np.minimum(tracks.xy[:, :-1], tracks.xy[:, 1:]) - agent_r[:, None, None]  # (M, S, 2)
-    track_hi = np.maximum(tracks.xy[:, :-1], tracks.xy[:, 1:]) + agent_r[:, None, None]
+    ego_lo, ego_hi = swept_bounds(ego.xy, ego.yaw, ego_length, ego_width)  # (N, S, 2)
+    track_lo, track_hi = swept_bounds(tracks.xy, tracks.yaw, tracks.length[:, None], tracks.width[:, None])
     lo = np.minimum.reduceat(track_lo, starts, axis=0)  # (G, S, 2)
     hi = np.maximum.reduceat(track_hi, starts, axis=0)
-    grow = ego_r + reach
-    ego_lo = np.minimum(ego.xy[:, :-1], ego.xy[:, 1:]) - grow  # (N, S, 2)
-    ego_hi = np.maximum(ego.xy[:, :-1], ego.xy[:, 1:]) + grow
+    near_lo, near_hi = ego_lo - reach, ego_hi + reach
     # first per interval against the box around all candidates, which drops most (interval, agent) pairs
-    live_k, live_g = np.nonzero(((ego_lo.min(0)[None] <= hi) & (lo <= ego_hi.max(0)[None])).all(-1).T)
-    overlap = ((ego_lo[:, live_k] <= hi[live_g, live_k][None]) & (lo[live_g, live_k][None] <= ego_hi[:, live_k])).all(-1)
+    live_k, live_g = np.nonzero(((near_lo.min(0)[None] <= hi) & (lo <= near_hi.max(0)[None])).all(-1).T)
+    overlap = ((near_lo[:, live_k] <= hi[live_g, live_k][None]) & (lo[live_g, live_k][None] <= near_hi[:, live_k])).all(-1)
     ci, li = np.nonzero(overlap)  # (candidate, live pair)
     world = _FclWorld()
     if len(ci):
@@ -209,28 +214,27 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
         reps = counts[gi]
         ti = np.repeat(starts[gi], reps) + (np.arange(reps.sum()) - np.repeat(np.cumsum(reps) - reps, reps))
         ci, ki = np.repeat(ci, reps), np.repeat(ki, reps)
-        # 2. the circles' closest approach along the relative motion over the interval (x and y as
-        # flat columns: this runs on every surviving triple, and (P, 2) gathers cost twice as much)
+        # 2. the gap between the two swept boxes of each (candidate, track, interval), a lower bound of
+        # the boxes' distance throughout the interval and so at its end sample (x and y as flat
+        # columns: this runs on every surviving triple, and (P, 2) gathers cost twice as much)
+        s = steps
+        ego_row, track_row = ci * s + ki, ti * s + ki
+        gap = np.maximum(
+            np.maximum(track_lo[..., 0].ravel()[track_row] - ego_hi[..., 0].ravel()[ego_row],
+                       ego_lo[..., 0].ravel()[ego_row] - track_hi[..., 0].ravel()[track_row]),
+            np.maximum(track_lo[..., 1].ravel()[track_row] - ego_hi[..., 1].ravel()[ego_row],
+                       ego_lo[..., 1].ravel()[ego_row] - track_hi[..., 1].ravel()[track_row]))
         flat = _FlatPoses(ego, tracks, ego_length, ego_width)
-        ego_at, track_at = flat.rows(ci, ti, ki)
-        ex, ey, tx, ty = flat.ex, flat.ey, flat.tx, flat.ty
-        p0x, p0y = tx[track_at] - ex[ego_at], ty[track_at] - ey[ego_at]
-        p1x, p1y = tx[track_at + 1] - ex[ego_at + 1], ty[track_at + 1] - ey[ego_at + 1]
-        dx, dy = p1x - p0x, p1y - p0y
-        tau = np.clip(-(p0x * dx + p0y * dy) / np.maximum(dx * dx + dy * dy, 1e-12), 0.0, 1.0)
-        radii = ego_r + agent_r[ti]
-        swept_gap = np.hypot(p0x + tau * dx, p0y + tau * dy) - radii
-        touch = np.flatnonzero(swept_gap <= SAT_SLACK_M)
+        touch = np.flatnonzero(gap <= SAT_SLACK_M)
         touch = touch[_interval_gap(flat, ci[touch], ti[touch], ki[touch]) <= SAT_SLACK_M]
         # 3-4. the separating-axis test over the interval, then FCL confirms
         _collisions(world, flat, ego, tracks, ci[touch], ti[touch], ki[touch], ego_length, ego_width, collides, first,
                     hit_agent, hit_mode, risk)
         # clearance of the collision-free candidates at each interval's end sample, branch and bound
-        # on lower bounds only: the circumscribed circles' gap, then the separating-axis gap; the
+        # on lower bounds only: the swept boxes' gap, then the separating-axis gap; the
         # exact distance of each candidate's pair with the least bound is an upper bound of its
         # clearance, and only the pairs whose bound is below it can be nearer
-        lower = np.hypot(p1x, p1y) - radii
-        near = np.flatnonzero((lower < reach) & ~collides[ci])
+        near = np.flatnonzero((gap < reach) & ~collides[ci])
         if len(near):
             c, t_, k = ci[near], ti[near], ki[near] + 1
             def exact(rows):
@@ -254,6 +258,22 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
     clearance[collides] = 0.0
     return ScreeningResult(collides, first, hit_agent, hit_mode, risk, clearance, first.copy(), world.calls,
                            time.perf_counter() - started)
+
+
+def swept_bounds(xy: np.ndarray, yaw: np.ndarray, length, width) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi), each (..., S, 2): per interval between samples (xy (..., S+1, 2), yaw (..., S+1)) the
+    axis-aligned box that holds the oriented box (length, width broadcast against yaw) at every
+    instant of the interval, its centre and heading moving linearly. The box's half extent along x,
+    a |cos| + b |sin| of its heading, changes by at most its half diagonal R per radian, and every
+    heading of the interval lies within |dyaw| / 2 of one of its ends: the larger end extent plus
+    R |dyaw| / 2 holds it throughout."""
+    half_length, half_width = 0.5 * np.asarray(length, float), 0.5 * np.asarray(width, float)
+    c, s = np.abs(np.cos(yaw)), np.abs(np.sin(yaw))
+    half_x, half_y = half_length * c + half_width * s, half_length * s + half_width * c
+    turn = np.hypot(half_length, half_width) * 0.5 * np.abs(np.diff(yaw, axis=-1))
+    half = np.stack([np.maximum(half_x[..., :-1], half_x[..., 1:]) + turn,
+                     np.maximum(half_y[..., :-1], half_y[..., 1:]) + turn], -1)
+    return np.minimum(xy[..., :-1, :], xy[..., 1:, :]) - half, np.maximum(xy[..., :-1, :], xy[..., 1:, :]) + half
 
 
 class _FlatPoses:
