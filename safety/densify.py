@@ -10,6 +10,7 @@ the car can be.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,6 +107,22 @@ def from_positions(t: np.ndarray, xy: np.ndarray, initial_yaw: float | np.ndarra
     return DenseTrajectories(t, xy, yaw, speed, along, jerk, curvature)
 
 
+@functools.lru_cache(maxsize=16)
+def _spline_weights(t_count: int, waypoint_dt: float, steps: int, dt: float) -> np.ndarray:
+    """(3 (S+1), T+2): the value, first and second derivative at t = 0, dt, ..., S dt of the cubic
+    spline in time through 0 at t = 0 and T knots at waypoint_dt, 2 waypoint_dt, ..., as weights of
+    those T+1 knot values and of the start velocity (the last column); the far end is natural. The
+    spline of each unit input, evaluated once: any spline of the family is their weighted sum."""
+    knots_t = np.concatenate([[0.0], np.arange(1, t_count + 1) * waypoint_dt])
+    inputs = t_count + 2
+    unit = np.eye(inputs)
+    spline = CubicSpline(knots_t, unit[:, :-1].T, axis=0, bc_type=((1, unit[:, -1]), (2, np.zeros(inputs))))
+    t = np.arange(steps + 1) * dt
+    weights = np.concatenate([spline(t), spline(t, 1), spline(t, 2)])
+    weights.setflags(write=False)
+    return weights
+
+
 def densify(waypoints: np.ndarray, waypoint_dt: float, speed0: float, dt: float, horizon_s: float) -> DenseTrajectories:
     """waypoints (N, T, 2) at waypoint_dt .. T waypoint_dt -> DenseTrajectories at dt up to horizon_s
     (or the waypoints' own horizon, if shorter)."""
@@ -116,13 +133,14 @@ def densify(waypoints: np.ndarray, waypoint_dt: float, speed0: float, dt: float,
     if n == 0:
         empty = np.zeros((0, steps + 1))
         return DenseTrajectories(t, np.zeros((0, steps + 1, 2)), empty, empty, empty, empty, empty)
-    knots_t = np.concatenate([[0.0], np.arange(1, t_count + 1) * waypoint_dt])
-    knots = np.concatenate([np.zeros((n, 1, 2)), waypoints], axis=1)  # (N, T+1, 2)
-    start_velocity = np.zeros((n, 2))
-    start_velocity[:, 0] = speed0
-    spline = CubicSpline(knots_t, knots, axis=1, bc_type=((1, start_velocity), (2, np.zeros((n, 2)))))
-    xy = spline(t)
-    vel, acc = spline(t, 1), spline(t, 2)
+    # the spline is linear in what it runs through: its values and derivatives at t are fixed
+    # weights of the knots and the start velocity, computed once per timing (a spline fit per tick
+    # cost a millisecond of scipy's set-up for 180 candidates)
+    weights = _spline_weights(t_count, float(waypoint_dt), steps, float(dt))  # (3 (S+1), T+2)
+    data = np.zeros((t_count + 2, n, 2))
+    data[1:-1] = np.moveaxis(waypoints, 1, 0)
+    data[-1, :, 0] = speed0
+    xy, vel, acc = np.moveaxis((weights @ data.reshape(t_count + 2, 2 * n)).reshape(3, steps + 1, n, 2), 2, 1)
     speed = np.linalg.norm(vel, axis=-1)
     yaw = headings_from_velocity(vel[..., 0], vel[..., 1], speed)
     curvature = curvature_of(vel, acc, speed)

@@ -231,29 +231,38 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
         _collisions(world, flat, ego, tracks, ci[touch], ti[touch], ki[touch], ego_length, ego_width, collides, first,
                     hit_agent, hit_mode, risk)
         # clearance of the collision-free candidates at each interval's end sample, branch and bound
-        # on lower bounds only: the swept boxes' gap, then the separating-axis gap; the
-        # exact distance of each candidate's pair with the least bound is an upper bound of its
-        # clearance, and only the pairs whose bound is below it can be nearer
+        # on lower bounds only: the exact distance of each candidate's pair with the least bound is
+        # an upper bound of its clearance, and only the pairs whose bound is below it can be nearer.
+        # The swept boxes' gap (known already) prunes first, then the separating-axis gap at the
+        # sample, tighter, on the pairs that are left
         near = np.flatnonzero((gap < reach) & ~collides[ci])
         if len(near):
             c, t_, k = ci[near], ti[near], ki[near] + 1
+
             def exact(rows):
                 cr, tr, kr = c[rows], t_[rows], k[rows]
                 return box_distance(ego.xy[cr, kr], ego.yaw[cr, kr], ego_length, ego_width, tracks.xy[tr, kr],
                                     tracks.yaw[tr, kr], tracks.length[tr], tracks.width[tr])
 
-            bound = np.maximum(flat.separation(*flat.rows(c, t_, k), t_), 0.0)
-            # c is sorted (the pairs come candidate by candidate): each candidate's least bound is
-            # the first pair of its run that holds the run's minimum
-            run = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
-            least = np.repeat(np.minimum.reduceat(bound, run), np.diff(np.r_[run, len(c)]))
-            at_least = np.flatnonzero(bound == least)
-            best = at_least[np.r_[True, c[at_least][1:] != c[at_least][:-1]]]
             upper = np.full(n, np.inf)
-            upper[c[best]] = exact(best)
-            rest = np.flatnonzero(bound < upper[c])
-            rest = rest[~np.isin(rest, best)]
-            np.minimum.at(upper, c[rest], exact(rest))
+            rows = np.arange(len(c))
+            for bound in (gap[near], None):
+                if len(rows) == 0:
+                    break
+                if bound is None:  # the separating-axis gap of the pairs still in
+                    bound = np.maximum(flat.separation(*flat.rows(c[rows], t_[rows], k[rows]), t_[rows]), 0.0)
+                # the rows come candidate by candidate: each candidate's least bound is the first
+                # row of its run that holds the run's minimum
+                cr = c[rows]
+                run = np.flatnonzero(np.r_[True, cr[1:] != cr[:-1]])
+                least = np.repeat(np.minimum.reduceat(bound, run), np.diff(np.r_[run, len(cr)]))
+                at_least = np.flatnonzero(bound == least)
+                best = at_least[np.r_[True, cr[at_least][1:] != cr[at_least][:-1]]]
+                upper[cr[best]] = np.minimum(upper[cr[best]], exact(rows[best]))
+                keep = bound < upper[cr]
+                keep[best] = False
+                rows = rows[keep]
+            np.minimum.at(upper, c[rows], exact(rows))
             clearance = np.minimum(clearance, upper)
     clearance[collides] = 0.0
     return ScreeningResult(collides, first, hit_agent, hit_mode, risk, clearance, first.copy(), world.calls,

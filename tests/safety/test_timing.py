@@ -32,6 +32,25 @@ def _crossing_car(x: float, reaches_lane_s: float, speed: float = 10.0) -> Predi
     return PredictedAgents(np.array([[x, y0, np.pi / 2, 4.5, 2.0]]), np.ones(1), np.zeros(1, int), future, np.ones((1, 1)))
 
 
+def test_densify_is_the_cubic_spline_through_the_ego_and_the_waypoints():
+    # densify evaluates the spline as fixed weights of its inputs: the same values and derivatives
+    # as the spline fitted to each candidate, for any waypoints, horizon and resolution
+    from scipy.interpolate import CubicSpline
+
+    rng = np.random.default_rng(3)
+    for n, count, waypoint_dt, dt, horizon, speed0 in ((7, 6, 0.5, 0.1, 3.0, 12.0), (3, 4, 0.5, 0.05, 5.0, 0.0),
+                                                       (2, 8, 0.25, 0.1, 1.5, 30.0)):
+        waypoints = np.cumsum(rng.uniform(-1.0, 8.0, (n, count, 2)), axis=1)
+        dense = densify(waypoints, waypoint_dt, speed0, dt, horizon)
+        t = np.arange(int(round(min(horizon, count * waypoint_dt) / dt)) + 1) * dt
+        for i in range(n):
+            knots = np.vstack([np.zeros((1, 2)), waypoints[i]])
+            spline = CubicSpline(np.r_[0.0, np.arange(1, count + 1) * waypoint_dt], knots, axis=0,
+                                 bc_type=((1, np.array([speed0, 0.0])), (2, np.zeros(2))))
+            assert np.allclose(dense.xy[i], spline(t), atol=1e-9)
+            assert np.allclose(dense.speed[i], np.linalg.norm(spline(t, 1), axis=-1), atol=1e-9)
+
+
 def test_a_candidate_faster_than_the_car_can_accelerate_is_screened_where_the_car_will_be():
     # 80 m in 3 s from 3 m/s, as a network without ego state plans at a crawl: as planned it is past
     # x = 14 m within the first second, where the car, accelerating as it can, arrives at 2.5 s, when
