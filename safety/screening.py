@@ -27,6 +27,7 @@ shapely and FCL.
 """
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -62,10 +63,25 @@ class AgentTracks:
     def count(self) -> int:
         return int(self.xy.shape[0])
 
+    @functools.cached_property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """swept_bounds of every track, (M, S, 2) each: computed once, since a tick screens the same
+        tracks again and again (the candidates, each verification, each stop)."""
+        return swept_bounds(self.xy, self.yaw, self.length[:, None], self.width[:, None])
+
+    @functools.cached_property
+    def heading_cos_sin(self) -> tuple[np.ndarray, np.ndarray]:
+        """The cosine and sine (M, S+1) of every heading, computed once (see bounds)."""
+        return np.cos(self.yaw), np.sin(self.yaw)
+
     def first(self, samples: int) -> "AgentTracks":
-        """The tracks at their first `samples` times."""
-        return AgentTracks(self.xy[:, :samples], self.yaw[:, :samples], self.length, self.width, self.agent, self.mode,
+        """The tracks at their first `samples` times, with this set's bounds and headings cut to them."""
+        part = AgentTracks(self.xy[:, :samples], self.yaw[:, :samples], self.length, self.width, self.agent, self.mode,
                            self.weight)
+        # a frozen dataclass keeps cached properties in its __dict__, which is where they are set
+        part.__dict__["bounds"] = tuple(b[:, :max(samples - 1, 0)] for b in self.bounds)
+        part.__dict__["heading_cos_sin"] = tuple(v[:, :samples] for v in self.heading_cos_sin)
+        return part
 
 
 def agent_tracks(agents: PredictedAgents, t: np.ndarray, min_confidence: float, min_mode_prob: float) -> AgentTracks:
@@ -200,7 +216,7 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
     starts = np.flatnonzero(np.r_[True, tracks.agent[1:] != tracks.agent[:-1]])
     counts = np.diff(np.r_[starts, m])
     ego_lo, ego_hi = swept_bounds(ego.xy, ego.yaw, ego_length, ego_width)  # (N, S, 2)
-    track_lo, track_hi = swept_bounds(tracks.xy, tracks.yaw, tracks.length[:, None], tracks.width[:, None])
+    track_lo, track_hi = tracks.bounds
     lo = np.minimum.reduceat(track_lo, starts, axis=0)  # (G, S, 2)
     hi = np.maximum.reduceat(track_hi, starts, axis=0)
     near_lo, near_hi = ego_lo - reach, ego_hi + reach
@@ -240,9 +256,7 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
             c, t_, k = ci[near], ti[near], ki[near] + 1
 
             def exact(rows):
-                cr, tr, kr = c[rows], t_[rows], k[rows]
-                return box_distance(ego.xy[cr, kr], ego.yaw[cr, kr], ego_length, ego_width, tracks.xy[tr, kr],
-                                    tracks.yaw[tr, kr], tracks.length[tr], tracks.width[tr])
+                return flat.distance(*flat.rows(c[rows], t_[rows], k[rows]), t_[rows])
 
             upper = np.full(n, np.inf)
             rows = np.arange(len(c))
@@ -285,6 +299,9 @@ def swept_bounds(xy: np.ndarray, yaw: np.ndarray, length, width) -> tuple[np.nda
     return np.minimum(xy[..., :-1, :], xy[..., 1:, :]) - half, np.maximum(xy[..., :-1, :], xy[..., 1:, :]) + half
 
 
+_CORNER_SIGNS = np.array([[1.0, -1.0, -1.0, 1.0], [1.0, 1.0, -1.0, -1.0]])  # a box's corners, in half sizes
+
+
 class _FlatPoses:
     """The candidates' and the tracks' poses as flat columns, with each pose's cosine and sine
     computed once: the pair tests below run on hundreds of thousands of (candidate, track, sample)
@@ -296,12 +313,37 @@ class _FlatPoses:
         self.ex, self.ey, self.eyaw = ego.xy[..., 0].ravel(), ego.xy[..., 1].ravel(), ego.yaw.ravel()
         self.tx, self.ty, self.tyaw = tracks.xy[..., 0].ravel(), tracks.xy[..., 1].ravel(), tracks.yaw.ravel()
         self.ec, self.es = np.cos(self.eyaw), np.sin(self.eyaw)
-        self.tc, self.ts = np.cos(self.tyaw), np.sin(self.tyaw)
+        self.tc, self.ts = (v.ravel() for v in tracks.heading_cos_sin)
         self.half_ego = (0.5 * ego_length, 0.5 * ego_width)
         self.half_length, self.half_width = 0.5 * tracks.length, 0.5 * tracks.width
 
     def rows(self, ci, ti, k) -> tuple[np.ndarray, np.ndarray]:
         return ci * self.s1 + k, ti * self.s1 + k
+
+    def distance(self, e, t, ti) -> np.ndarray:
+        """box_distance of the ego rows e and the track rows t (of tracks ti), from the cosines and
+        sines computed once per pose: the least distance from a corner of either box to the other
+        box, 0 where the separating-axis test finds no gap."""
+        ex, ey, ec, es, tx, ty, tc, ts = (v[r] for v, r in ((self.ex, e), (self.ey, e), (self.ec, e), (self.es, e),
+                                                              (self.tx, t), (self.ty, t), (self.tc, t), (self.ts, t)))
+        ego_half, track_half = self.half_ego, (self.half_length[ti], self.half_width[ti])
+
+        def corners_to_box(x, y, c, s, half, x_q, y_q, c_q, s_q, half_q):
+            # the corners of box p relative to box q's centre, in q's frame, then outside q by how much
+            along = (c * c_q + s * s_q)[:, None] * (_CORNER_SIGNS[0] * np.asarray(half[0])[..., None]) \
+                + (c * s_q - s * c_q)[:, None] * (_CORNER_SIGNS[1] * np.asarray(half[1])[..., None])
+            across = (s * c_q - c * s_q)[:, None] * (_CORNER_SIGNS[0] * np.asarray(half[0])[..., None]) \
+                + (c * c_q + s * s_q)[:, None] * (_CORNER_SIGNS[1] * np.asarray(half[1])[..., None])
+            dx, dy = x - x_q, y - y_q
+            along = along + (dx * c_q + dy * s_q)[:, None]
+            across = across + (dy * c_q - dx * s_q)[:, None]
+            out_l = np.maximum(np.abs(along) - np.asarray(half_q[0])[..., None], 0.0)
+            out_w = np.maximum(np.abs(across) - np.asarray(half_q[1])[..., None], 0.0)
+            return np.sqrt(out_l * out_l + out_w * out_w).min(-1)
+
+        d = np.minimum(corners_to_box(ex, ey, ec, es, ego_half, tx, ty, tc, ts, track_half),
+                       corners_to_box(tx, ty, tc, ts, track_half, ex, ey, ec, es, ego_half))
+        return np.where(self.separation(e, t, ti) <= 0.0, 0.0, d)
 
     def separation(self, e, t, ti, lateral_only: bool = False) -> np.ndarray:
         """box_separation of the ego rows e and the track rows t (of tracks ti)."""
