@@ -70,6 +70,18 @@ class AgentTracks:
         return swept_bounds(self.xy, self.yaw, self.length[:, None], self.width[:, None])
 
     @functools.cached_property
+    def agent_bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(starts, counts, lo, hi): the tracks grouped by agent (the first row and the number of
+        rows of each; the rows come agent by agent) and the bounds (G, S, 2) that hold all of an
+        agent's modes, computed once (see bounds)."""
+        starts = np.flatnonzero(np.r_[True, self.agent[1:] != self.agent[:-1]]) if self.count else np.zeros(0, int)
+        counts = np.diff(np.r_[starts, self.count])
+        lo, hi = self.bounds
+        if self.count == 0:
+            return starts, counts, lo, hi
+        return starts, counts, np.minimum.reduceat(lo, starts, axis=0), np.maximum.reduceat(hi, starts, axis=0)
+
+    @functools.cached_property
     def heading_cos_sin(self) -> tuple[np.ndarray, np.ndarray]:
         """The cosine and sine (M, S+1) of every heading, computed once (see bounds)."""
         return np.cos(self.yaw), np.sin(self.yaw)
@@ -81,6 +93,8 @@ class AgentTracks:
         # a frozen dataclass keeps cached properties in its __dict__, which is where they are set
         part.__dict__["bounds"] = tuple(b[:, :max(samples - 1, 0)] for b in self.bounds)
         part.__dict__["heading_cos_sin"] = tuple(v[:, :samples] for v in self.heading_cos_sin)
+        starts, counts, lo, hi = self.agent_bounds
+        part.__dict__["agent_bounds"] = (starts, counts, lo[:, :max(samples - 1, 0)], hi[:, :max(samples - 1, 0)])
         return part
 
 
@@ -213,12 +227,9 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
     # 1. per interval, the axis-aligned box that holds each candidate's box throughout it (grown by
     # the near distance, so near pairs survive too) against the one that holds all screened modes of
     # one agent; tracks are grouped by agent
-    starts = np.flatnonzero(np.r_[True, tracks.agent[1:] != tracks.agent[:-1]])
-    counts = np.diff(np.r_[starts, m])
+    starts, counts, lo, hi = tracks.agent_bounds  # lo, hi: (G, S, 2)
     ego_lo, ego_hi = swept_bounds(ego.xy, ego.yaw, ego_length, ego_width)  # (N, S, 2)
     track_lo, track_hi = tracks.bounds
-    lo = np.minimum.reduceat(track_lo, starts, axis=0)  # (G, S, 2)
-    hi = np.maximum.reduceat(track_hi, starts, axis=0)
     near_lo, near_hi = ego_lo - reach, ego_hi + reach
     # first per interval against the box around all candidates, which drops most (interval, agent) pairs
     live_k, live_g = np.nonzero(((near_lo.min(0)[None] <= hi) & (lo <= near_hi.max(0)[None])).all(-1).T)
