@@ -34,7 +34,10 @@ def boundary_points(boundaries: RoadBoundaries | None) -> np.ndarray:
 
 def boundary_segments(boundaries: RoadBoundaries | None) -> np.ndarray:
     """(M, 2, 2) the boundary polylines as segments at most SPACING_M long (between finite points)."""
-    points, starts = _resampled(boundaries)
+    return _segments(*_resampled(boundaries))
+
+
+def _segments(points: np.ndarray, starts: np.ndarray) -> np.ndarray:
     return np.stack([points[starts], points[starts + 1]], 1) if len(starts) else np.zeros((0, 2, 2))
 
 
@@ -193,8 +196,8 @@ class RoadCheck:
     def of(cls, boundaries: RoadBoundaries | None, rule: str, length: float, width: float) -> "RoadCheck":
         if rule not in ROAD_RULES:
             raise ValueError(f"road_check must be one of {ROAD_RULES}, got {rule!r}")
-        points = boundary_points(boundaries)
-        segments = boundary_segments(boundaries) if rule == "centre" else np.zeros((0, 2, 2))
+        points, starts = _resampled(boundaries)
+        segments = _segments(points, starts) if rule == "centre" else np.zeros((0, 2, 2))  # one resampling for both
         return cls(rule, float(length), float(width), points, segments,
                    cKDTree(points) if len(points) else None,
                    cKDTree(segments.mean(axis=1)) if len(segments) else None)
