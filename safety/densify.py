@@ -208,17 +208,27 @@ def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: floa
     accel[0] = min(max(float(accel0), -max_brake), max_accel)
     jerk_step = max_jerk * dt
     at = np.zeros(len(bends))  # the bending rows' arc length reached so far
-    rows = np.arange(len(bends))
+    if len(bends):
+        # np.interp row by row, as one search of the rows laid end to end: each row's arc lengths
+        # shifted past the row before's (and the car's distance kept within its row's span), flat
+        # gathers after it (this loop's cost is numpy's per-call overhead, step after step)
+        rows = np.arange(len(bends))
+        last = bend_arc[:, -1]
+        shift = rows * (float(last.max()) + 2.0)
+        keys, flat_arc, flat_cap = (bend_arc + shift[:, None]).ravel(), bend_arc.ravel(), cap.ravel()
+        first_after, last_after = rows * s1 + 1, rows * s1 + s1 - 1
     for k in range(1, s1):
         if len(bends):
+            before = speed[k - 1, bends]
             # the cap where the car is about to be (past the path's end it runs on straight: no cap)
-            ahead = at + speed[k - 1, bends] * dt
-            # np.interp row by row: the sample after the car is the count of samples at or behind it
-            hi = np.clip((bend_arc <= ahead[:, None]).sum(axis=1), 1, s1 - 1)
-            lo_arc, hi_arc = bend_arc[rows, hi - 1], bend_arc[rows, hi]
+            ahead = at + before * dt
+            after = np.clip(np.searchsorted(keys, np.minimum(ahead, last + 1.0) + shift, side="right"), first_after,
+                            last_after)
+            lo_arc, hi_arc = flat_arc[after - 1], flat_arc[after]
             w = np.where(hi_arc > lo_arc, (ahead - lo_arc) / np.maximum(hi_arc - lo_arc, 1e-12), 0.0)
-            limit = cap[rows, hi - 1] * (1 - w) + cap[rows, hi] * w
-            wanted[k, bends] = np.minimum(wanted[k, bends], np.where(ahead < bend_arc[:, -1], limit, np.inf))
+            lo_cap = flat_cap[after - 1]
+            limit = lo_cap + (flat_cap[after] - lo_cap) * w
+            wanted[k, bends] = np.minimum(wanted[k, bends], np.where(ahead < last, limit, np.inf))
         gap = wanted[k] - speed[k - 1]
         # the acceleration that closes the gap in one step, no larger than one that can still ramp
         # to zero at the jerk limit before the speed overshoots, then within the jerk limit of the
@@ -230,7 +240,7 @@ def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: floa
         accel[k] = a
         speed[k] = np.maximum(speed[k - 1] + 0.5 * dt * (accel[k - 1] + a), 0.0)
         if len(bends):
-            at = at + 0.5 * (speed[k - 1, bends] + speed[k, bends]) * dt
+            at = at + 0.5 * (before + speed[k, bends]) * dt
     speed, accel = speed.T, accel.T
     travelled = np.concatenate([np.zeros((n, 1)), np.cumsum(0.5 * (speed[:, 1:] + speed[:, :-1]) * dt, axis=1)], 1)
     retime = np.flatnonzero(np.abs(travelled - arc).max(axis=1) > tolerance_m)
