@@ -408,30 +408,28 @@ def swept_overlap(a0, a1, yaw_a0, yaw_a1, length_a, width_a, b0, b1, yaw_b0, yaw
     # heading lies within R |dyaw| / 2 of the same point of the middle-heading box (R: half diagonal)
     grow_a = _turn_growth(length_a, width_a, yaw_a0, yaw_a1)
     grow_b = _turn_growth(length_b, width_b, yaw_b0, yaw_b1)
-    half_a = np.stack([np.broadcast_to(0.5 * np.asarray(length_a) + grow_a, grow_a.shape),
-                       np.broadcast_to(0.5 * np.asarray(width_a) + grow_a, grow_a.shape)], -1)
-    half_b = np.stack([0.5 * np.asarray(length_b) + grow_b, 0.5 * np.asarray(width_b) + grow_b], -1)
+    la, wa = 0.5 * np.asarray(length_a) + grow_a, 0.5 * np.asarray(width_a) + grow_a
+    lb, wb = 0.5 * np.asarray(length_b) + grow_b, 0.5 * np.asarray(width_b) + grow_b
     mid_a, mid_b = 0.5 * (yaw_a0 + yaw_a1), 0.5 * (yaw_b0 + yaw_b1)
-    axes_a = np.stack([np.stack([np.cos(mid_a), np.sin(mid_a)], -1), np.stack([-np.sin(mid_a), np.cos(mid_a)], -1)], 1)
-    axes_b = np.stack([np.stack([np.cos(mid_b), np.sin(mid_b)], -1), np.stack([-np.sin(mid_b), np.cos(mid_b)], -1)], 1)
-    p0 = b0 - a0  # B's centre relative to A's
-    dp = (b1 - a1) - p0
-    first = np.zeros(len(p0))
-    last = np.ones(len(p0))
-    for axes in (axes_a, axes_b):
-        for k in range(2):
-            n = axes[:, k]  # (P, 2)
-            reach = (np.abs((axes_a * n[:, None]).sum(-1)) * half_a).sum(-1) \
-                + (np.abs((axes_b * n[:, None]).sum(-1)) * half_b).sum(-1) + slack
-            c0, c1 = (p0 * n).sum(-1), (dp * n).sum(-1)
-            moving = np.abs(c1) > 1e-12
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t_in = np.where(moving, (-reach - c0) / c1, -np.inf)
-                t_out = np.where(moving, (reach - c0) / c1, np.inf)
-            low, high = np.minimum(t_in, t_out), np.maximum(t_in, t_out)
-            static_apart = ~moving & (np.abs(c0) > reach)
-            low, high = np.where(static_apart, np.inf, low), np.where(static_apart, -np.inf, high)
-            first, last = np.maximum(first, low), np.minimum(last, high)
+    ca, sa, cb, sb = np.cos(mid_a), np.sin(mid_a), np.cos(mid_b), np.sin(mid_b)
+    c, s = np.abs(ca * cb + sa * sb), np.abs(sa * cb - ca * sb)  # of the boxes' relative heading
+    px, py = b0[:, 0] - a0[:, 0], b0[:, 1] - a0[:, 1]  # B's centre relative to A's
+    dx, dy = (b1[:, 0] - a1[:, 0]) - px, (b1[:, 1] - a1[:, 1]) - py
+    first = np.zeros(len(px))
+    last = np.ones(len(px))
+    # the four axes (A's length and width, B's), each with the two boxes' projected half extents
+    for nx, ny, reach in ((ca, sa, la + lb * c + wb * s), (-sa, ca, wa + lb * s + wb * c),
+                          (cb, sb, lb + la * c + wa * s), (-sb, cb, wb + la * s + wa * c)):
+        reach = reach + slack
+        c0, c1 = px * nx + py * ny, dx * nx + dy * ny
+        moving = np.abs(c1) > 1e-12
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_in = np.where(moving, (-reach - c0) / c1, -np.inf)
+            t_out = np.where(moving, (reach - c0) / c1, np.inf)
+        low, high = np.minimum(t_in, t_out), np.maximum(t_in, t_out)
+        static_apart = ~moving & (np.abs(c0) > reach)
+        low, high = np.where(static_apart, np.inf, low), np.where(static_apart, -np.inf, high)
+        first, last = np.maximum(first, low), np.minimum(last, high)
     return first <= last, first, last
 
 
