@@ -435,7 +435,7 @@ def swept_overlap(a0, a1, yaw_a0, yaw_a1, length_a, width_a, b0, b1, yaw_b0, yaw
 
 def _collisions(world: "_FclWorld", flat: _FlatPoses, ego: DenseTrajectories, tracks: AgentTracks, ci, ti, ki,
                 ego_length: float, ego_width: float, collides, first, hit_agent, hit_mode, risk) -> None:
-    """Stages 3 and 4 on the (candidate, track, interval) triples whose circles touch.
+    """Stages 3 and 4 on the (candidate, track, interval) triples that stages 1-2 could not separate.
 
     A (candidate, track) that overlaps at a sample collides there already; only the intervals up to
     its first such sample can hold an earlier contact, so the swept test runs on those alone (a car
