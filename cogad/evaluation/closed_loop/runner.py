@@ -302,6 +302,23 @@ def _mean_of_measured(values) -> float:
     return float(a.mean()) if len(a) else float("nan")
 
 
+BOOTSTRAP_RESAMPLES = 2000
+
+
+def driving_score_interval(scores, level: float = 0.95) -> list[float]:
+    """[low, high]: the percentile bootstrap interval of the mean driving score over episodes
+    (resampled with a fixed seed, so that the same episodes give the same interval; [nan, nan]
+    below two episodes). Ten episodes of a scene spread widely, and the closed loop carries tiny
+    differences of a tick's inputs into other episodes: a scene's mean is read with its interval."""
+    a = np.asarray(scores, float)
+    a = a[np.isfinite(a)]
+    if len(a) < 2:
+        return [float("nan"), float("nan")]
+    means = a[np.random.default_rng(0).integers(0, len(a), (BOOTSTRAP_RESAMPLES, len(a)))].mean(axis=1)
+    tail = 50.0 * (1.0 - level)
+    return [float(np.percentile(means, tail)), float(np.percentile(means, 100.0 - tail))]
+
+
 def summarise(results: list[dict], planners) -> dict:
     table: dict = {}
     for r in results:
@@ -311,6 +328,7 @@ def summarise(results: list[dict], planners) -> dict:
     for (planner, scene), rows in sorted(table.items()):
         entry = {m: _mean_of_measured([x[m] for x in rows]) for m in METRICS}
         entry["episodes"] = len(rows)
+        entry["driving_score_ci95"] = driving_score_interval([x["driving_score"] for x in rows])
         ticks = [x["latency_ms"]["tick"]["p99"] for x in rows if "tick" in x["latency_ms"]]
         entry["tick_p99_ms"] = float(np.max(ticks)) if ticks else float("nan")
         summary.setdefault(planner, {})[scene] = entry
@@ -318,22 +336,26 @@ def summarise(results: list[dict], planners) -> dict:
         rows = [x for x in results if x["episode"]["planner"] == planner]
         summary[planner]["all"] = {m: _mean_of_measured([x[m] for x in rows]) for m in METRICS}
         summary[planner]["all"]["episodes"] = len(rows)
+        summary[planner]["all"]["driving_score_ci95"] = driving_score_interval([x["driving_score"] for x in rows])
     return summary
 
 
 def format_summary(summary: dict) -> str:
-    """The summary as a Markdown table (a blank line above it, so that it renders after a paragraph)."""
-    lines = ["", "| planner | scene | episodes | DS | success % | completion | collision % | off-road % | efficiency | "
-             "comfortable windows % | nuPlan comfortable % | TTC<1.5s % |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    """The summary as a Markdown table (a blank line above it, so that it renders after a paragraph),
+    each driving score with its bootstrap interval over the episodes."""
+    lines = ["", "| planner | scene | episodes | DS | DS 95 % interval | success % | completion | collision % | off-road % | "
+             "efficiency | comfortable windows % | nuPlan comfortable % | TTC<1.5s % |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for planner, scenes in summary.items():
         for scene, e in scenes.items():
-            lines.append(f"| {planner} | {scene} | {e['episodes']} | {cell(e['driving_score'], '.1f')} | "
+            low, high = e.get("driving_score_ci95", [float("nan")] * 2)
+            interval = f"{cell(low, '.1f')}-{cell(high, '.1f')}" if np.isfinite([low, high]).all() else NOT_MEASURED
+            lines.append(f"| {planner} | {scene} | {e['episodes']} | {cell(e['driving_score'], '.1f')} | {interval} | "
                          f"{cell(e['success'], '.0f', 100)} | {cell(e['route_completion'])} | "
                          f"{cell(e['collision'], '.0f', 100)} | {cell(e['off_road'], '.0f', 100)} | "
                          f"{cell(e['efficiency'], '.0f')} | {cell(e['comfort'], '.0f', 100)} | "
                          f"{cell(e['nuplan_comfortable'], '.0f', 100)} | {cell(e['ttc_violation_share'], '.1f', 100)} |")
     if has_unmeasured(lines):
         lines += ["", f"{NOT_MEASURED}: not measured in these episodes (efficiency needs traffic within 60 m moving "
-                      "faster than 0.1 m/s; the comfort figures need 2 s of driving)."]
+                      "faster than 0.1 m/s; the comfort figures need 2 s of driving; the interval needs two episodes)."]
     return "\n".join(lines)

@@ -10,7 +10,8 @@ from cogad import shipped_checkpoint
 from cogad.cli import EXIT_USAGE, main
 from cogad.evaluation.closed_loop.controller import PurePursuit, TrackedPath
 from cogad.evaluation.closed_loop.metrics import EpisodeTrace, comfort_share, episode_scores
-from cogad.evaluation.closed_loop.runner import EpisodeSpec, run_episode
+from cogad.evaluation.closed_loop.runner import (METRICS, EpisodeSpec, driving_score_interval, format_summary, run_episode,
+                                                 summarise)
 from cogad.sim.raster import bev_preset
 from cogad.sim.simulator import HighwayEnvSimulator
 from cogad.sim.commands import Command
@@ -27,6 +28,25 @@ def _arc(curvature, speed=10.0):
     else:
         x, y = np.sin(curvature * s) / curvature, (1 - np.cos(curvature * s)) / curvature
     return TrackedPath(t, x, y, np.full_like(t, speed), np.zeros_like(t))
+
+
+def test_each_driving_score_comes_with_its_bootstrap_interval():
+    # ten episodes spread as a junction's do: the interval holds the mean, is the same on every
+    # call, narrows with four times the episodes, and is not given below two episodes
+    scores = [31.2, 95.1, 43.1, 60.0, 33.9, 24.9, 22.4, 24.7, 31.0, 23.4]
+    low, high = driving_score_interval(scores)
+    assert low < np.mean(scores) < high and 25.0 < low < 32.0 and 48.0 < high < 58.0
+    assert driving_score_interval(scores) == [low, high]
+    low4, high4 = driving_score_interval(scores * 4)
+    assert high4 - low4 < 0.7 * (high - low)
+    assert all(np.isnan(driving_score_interval([80.0])))
+    episodes = [{"episode": {"planner": "cogad-safe", "scene": "intersection", "seed": 2000000 + i},
+                 "latency_ms": {"tick": {"p99": 60.0}}, **{m: 0.5 for m in METRICS}, "driving_score": score}
+                for i, score in enumerate(scores)]
+    summary = summarise(episodes, ["cogad-safe"])
+    assert summary["cogad-safe"]["intersection"]["driving_score_ci95"] == [low, high]
+    assert summary["cogad-safe"]["all"]["driving_score_ci95"] == [low, high]
+    assert f"| {np.mean(scores):.1f} | {low:.1f}-{high:.1f} |" in format_summary(summary)
 
 
 def test_pure_pursuit_steers_toward_the_path_and_holds_speed():
