@@ -158,8 +158,8 @@ def test_swept_overlap_is_exact_for_translations():
 
 def test_swept_bounds_hold_a_moving_turning_box_at_every_instant():
     # random boxes moving and turning by up to a radian a step: every corner at 0.01 s sub-steps lies
-    # inside the interval's bounds, and the bounds are no looser than the corners' own extent plus
-    # the turn term (the test fails without that term: the box's corners swing out mid-turn)
+    # inside the interval's bounds (the test fails without the turn term: the box's corners swing out
+    # mid-turn), and a box that only translates is held exactly
     rng = np.random.default_rng(7)
     boxes, steps = 200, 4
     xy = rng.uniform(-20, 20, (boxes, steps + 1, 2))
