@@ -36,7 +36,7 @@ import fcl
 import numpy as np
 
 from cogad.safety.densify import DenseTrajectories
-from cogad.safety.geometry import box_corners, boxes_may_touch, even_parts, separation_of_offset
+from cogad.safety.geometry import boxes_may_touch, even_parts, separation_of_offset
 from cogad.safety.types import BoxColumn, PredictedAgents
 
 BOX_HEIGHT = 1.0
@@ -91,10 +91,11 @@ class AgentTracks:
         part = AgentTracks(self.xy[:, :samples], self.yaw[:, :samples], self.length, self.width, self.agent, self.mode,
                            self.weight)
         # a frozen dataclass keeps cached properties in its __dict__, which is where they are set
-        part.__dict__["bounds"] = tuple(b[:, :max(samples - 1, 0)] for b in self.bounds)
+        intervals = max(samples - 1, 0)
+        part.__dict__["bounds"] = tuple(b[:, :intervals] for b in self.bounds)
         part.__dict__["heading_cos_sin"] = tuple(v[:, :samples] for v in self.heading_cos_sin)
         starts, counts, lo, hi = self.agent_bounds
-        part.__dict__["agent_bounds"] = (starts, counts, lo[:, :max(samples - 1, 0)], hi[:, :max(samples - 1, 0)])
+        part.__dict__["agent_bounds"] = (starts, counts, lo[:, :intervals], hi[:, :intervals])
         return part
 
 
@@ -244,8 +245,7 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
         # 2. the gap between the two swept boxes of each (candidate, track, interval), a lower bound of
         # the boxes' distance throughout the interval and so at its end sample (x and y as flat
         # columns: this runs on every surviving triple, and (P, 2) gathers cost twice as much)
-        s = steps
-        ego_row, track_row = ci * s + ki, ti * s + ki
+        ego_row, track_row = ci * steps + ki, ti * steps + ki
         gap = np.maximum(
             np.maximum(track_lo[..., 0].ravel()[track_row] - ego_hi[..., 0].ravel()[ego_row],
                        ego_lo[..., 0].ravel()[ego_row] - track_hi[..., 0].ravel()[track_row]),
@@ -337,23 +337,7 @@ class _FlatPoses:
         box, 0 where the separating-axis test finds no gap."""
         ex, ey, ec, es, tx, ty, tc, ts = (v[r] for v, r in ((self.ex, e), (self.ey, e), (self.ec, e), (self.es, e),
                                                               (self.tx, t), (self.ty, t), (self.tc, t), (self.ts, t)))
-        ego_half, track_half = self.half_ego, (self.half_length[ti], self.half_width[ti])
-
-        def corners_to_box(x, y, c, s, half, x_q, y_q, c_q, s_q, half_q):
-            # the corners of box p relative to box q's centre, in q's frame, then outside q by how much
-            along = (c * c_q + s * s_q)[:, None] * (_CORNER_SIGNS[0] * np.asarray(half[0])[..., None]) \
-                + (c * s_q - s * c_q)[:, None] * (_CORNER_SIGNS[1] * np.asarray(half[1])[..., None])
-            across = (s * c_q - c * s_q)[:, None] * (_CORNER_SIGNS[0] * np.asarray(half[0])[..., None]) \
-                + (c * c_q + s * s_q)[:, None] * (_CORNER_SIGNS[1] * np.asarray(half[1])[..., None])
-            dx, dy = x - x_q, y - y_q
-            along = along + (dx * c_q + dy * s_q)[:, None]
-            across = across + (dy * c_q - dx * s_q)[:, None]
-            out_l = np.maximum(np.abs(along) - np.asarray(half_q[0])[..., None], 0.0)
-            out_w = np.maximum(np.abs(across) - np.asarray(half_q[1])[..., None], 0.0)
-            return np.sqrt(out_l * out_l + out_w * out_w).min(-1)
-
-        d = np.minimum(corners_to_box(ex, ey, ec, es, ego_half, tx, ty, tc, ts, track_half),
-                       corners_to_box(tx, ty, tc, ts, track_half, ex, ey, ec, es, ego_half))
+        d = corner_distance(ex, ey, ec, es, *self.half_ego, tx, ty, tc, ts, self.half_length[ti], self.half_width[ti])
         return np.where(self.separation(e, t, ti) <= 0.0, 0.0, d)
 
     def separation(self, e, t, ti, lateral_only: bool = False) -> np.ndarray:
@@ -528,26 +512,34 @@ def step_clearance(one: DenseTrajectories, tracks: AgentTracks, ego_length: floa
     return np.where(centre_gap[near].min(axis=0) < within, distance.min(axis=1), np.inf)
 
 
+def corner_distance(xa, ya, ca, sa, half_length_a, half_width_a, xb, yb, cb, sb, half_length_b, half_width_b):
+    """The least distance [m] from a corner of either oriented box to the other box (broadcast over
+    leading dimensions; centres, headings as cosine and sine, half sizes): the boxes' distance where
+    they are apart (for two separate convex polygons the nearest points are a vertex of one and the
+    other's boundary); the caller sets 0 where they touch."""
+
+    def corners_to_box(x, y, c, s, half_length, half_width, x_q, y_q, c_q, s_q, half_length_q, half_width_q):
+        # the corners of box p relative to box q's centre, in q's frame, then outside q by how much
+        corner_x = _CORNER_SIGNS[0] * np.asarray(half_length)[..., None]
+        corner_y = _CORNER_SIGNS[1] * np.asarray(half_width)[..., None]
+        cos_rel, sin_rel = (c * c_q + s * s_q)[..., None], (s * c_q - c * s_q)[..., None]
+        dx, dy = x - x_q, y - y_q
+        along = cos_rel * corner_x - sin_rel * corner_y + (dx * c_q + dy * s_q)[..., None]
+        across = sin_rel * corner_x + cos_rel * corner_y + (dy * c_q - dx * s_q)[..., None]
+        out_l = np.maximum(np.abs(along) - np.asarray(half_length_q)[..., None], 0.0)
+        out_w = np.maximum(np.abs(across) - np.asarray(half_width_q)[..., None], 0.0)
+        return np.sqrt(out_l * out_l + out_w * out_w).min(-1)
+
+    return np.minimum(corners_to_box(xa, ya, ca, sa, half_length_a, half_width_a, xb, yb, cb, sb, half_length_b, half_width_b),
+                      corners_to_box(xb, yb, cb, sb, half_length_b, half_width_b, xa, ya, ca, sa, half_length_a, half_width_a))
+
+
 def box_distance(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b) -> np.ndarray:
-    """Exact distance (P,) [m] between oriented boxes (0 where they overlap): for two separate convex
-    polygons the nearest points are a vertex of one and the other's boundary, so it is the least
-    distance from a corner of either box to the other box."""
+    """Exact distance (P,) [m] between oriented boxes (0 where they overlap): corner_distance where
+    the separating-axis test finds them apart."""
     xy_a, xy_b = np.asarray(xy_a, float), np.asarray(xy_b, float)
-    shape = np.broadcast_shapes(xy_a.shape[:-1], xy_b.shape[:-1])
-    length_a, width_a, length_b, width_b = (np.broadcast_to(np.asarray(v, float), shape)
-                                            for v in (length_a, width_a, length_b, width_b))
-    yaw_a, yaw_b = np.broadcast_to(np.asarray(yaw_a, float), shape), np.broadcast_to(np.asarray(yaw_b, float), shape)
-
-    def corners_to_box(xy_p, yaw_p, l_p, w_p, xy_q, yaw_q, l_q, w_q):
-        corners = box_corners(xy_p, yaw_p, l_p, w_p)  # (P, 4, 2)
-        rel = corners - xy_q[..., None, :]
-        c, s = np.cos(yaw_q)[..., None], np.sin(yaw_q)[..., None]
-        along, across = rel[..., 0] * c + rel[..., 1] * s, -rel[..., 0] * s + rel[..., 1] * c
-        out_l = np.maximum(np.abs(along) - 0.5 * l_q[..., None], 0.0)
-        out_w = np.maximum(np.abs(across) - 0.5 * w_q[..., None], 0.0)
-        return np.hypot(out_l, out_w).min(-1)
-
-    d = np.minimum(corners_to_box(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b),
-                   corners_to_box(xy_b, yaw_b, length_b, width_b, xy_a, yaw_a, length_a, width_a))
+    d = corner_distance(xy_a[..., 0], xy_a[..., 1], np.cos(yaw_a), np.sin(yaw_a), 0.5 * np.asarray(length_a, float),
+                        0.5 * np.asarray(width_a, float), xy_b[..., 0], xy_b[..., 1], np.cos(yaw_b), np.sin(yaw_b),
+                        0.5 * np.asarray(length_b, float), 0.5 * np.asarray(width_b, float))
     touching = boxes_may_touch(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b)
     return np.where(touching, 0.0, d)
