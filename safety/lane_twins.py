@@ -12,7 +12,8 @@ as any candidate does (screening, road, score, refinement, verification); the ha
 candidate a selected twin came from.
 
 The twin starts where the ego stands: its sideways offset from the lane's centre line closes
-linearly over LANE_JOIN_S, so that a car beside the centre is not asked to jump onto it.
+linearly over the distance the candidate covers in LANE_JOIN_S, at least LANE_JOIN_MIN_M, so that a
+car beside the centre is not asked to jump onto it, at speed or from a standstill.
 """
 from __future__ import annotations
 
@@ -25,7 +26,12 @@ from cogad.safety.scoring import RouteLine
 from cogad.safety.types import Candidates
 from cogad.safety.validate import ValidatedInputs
 
-LANE_JOIN_S = 1.0  # the sideways offset from the centre line closes over this long [s]
+# the sideways offset from the centre line closes over the distance the candidate travels in
+# LANE_JOIN_S, and over at least LANE_JOIN_MIN_M: a twin that joined within its first second asked a
+# car starting from a standstill 1 m beside the centre for a sideways step no steering can make
+# (every refinement failed, and the car stood there for the rest of the episode)
+LANE_JOIN_S = 1.0  # [s]
+LANE_JOIN_MIN_M = 8.0  # [m]
 # a twin counts this share of its source's probability: the planner's own path stays the choice
 # unless it fails a gate or strays from the lane (the most likely candidate: by more than 1.6 m
 # under the default weights, where route adherence outweighs the halved probability); at equal
@@ -55,7 +61,9 @@ def lane_twins(candidates: Candidates, lane: np.ndarray | None, count: int) -> t
     here, here_tangent = line.at(start)
     side = np.sign(here_tangent[0, 0] * (0.0 - here[0, 1]) - here_tangent[0, 1] * (0.0 - here[0, 0]))
     t = np.arange(1, way.shape[1] + 1) * candidates.dt
-    join = np.tile(np.maximum(0.0, 1.0 - t / LANE_JOIN_S), len(source))
+    # (k, 1): how far each twin travels while it joins the centre line
+    join_m = np.maximum(LANE_JOIN_MIN_M, [np.interp(LANE_JOIN_S, t, row) for row in travelled])[:, None]
+    join = np.maximum(0.0, 1.0 - travelled / join_m).reshape(-1)
     twins = (points + normal * (side * offset[0] * join)[:, None]).reshape(way.shape)
     return (Candidates(twins, TWIN_PROBABILITY_SHARE * np.asarray(candidates.probabilities, float)[source],
                        np.asarray(candidates.intent_ids)[source], np.asarray(candidates.mode_ids)[source],

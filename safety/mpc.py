@@ -6,7 +6,7 @@ car can drive and comes with its controls (acceleration, steering angle).
     minimise  sum w_pos |p - r|^2 + w_v (v - v_r)^2 + w_a a^2 + w_d delta^2 + w_da da^2 + w_dd ddelta^2
     subject to a in [-brake, accel] (or on the way back there at the jerk limit), |delta| <= max_steer,
                |ddelta| <= steer_rate dt, |da| <= jerk dt,
-               0 <= v <= max_speed, |v^2 tan(delta) / wheelbase| <= max_lateral_accel
+               0 <= v <= max_speed, |v_k^2 tan(delta_k) / wheelbase| <= max_lateral_accel
 The problem is built once per horizon as a casadi Function (SQP with the qrqp QP solver on an
 expanded graph, ~3 ms warm). Every solve starts from its own reference, never from an earlier tick's
 solution, so that the same inputs give the same plan whatever ran before.
@@ -72,7 +72,12 @@ class BicycleMpc:
             opti.subject_to(opti.bounded(ca.fmin(-brake, u_prev[0] + back), U[0, k], ca.fmax(accel, u_prev[0] - back)))
         opti.subject_to(opti.bounded(-vehicle.max_steer, U[1, :], vehicle.max_steer))
         opti.subject_to(opti.bounded(0.0, X[3, :], vehicle.max_speed))
-        lateral = X[3, 1:] ** 2 * ca.tan(U[1, :]) / L
+        # the lateral acceleration of each step at the speed it starts with, as the dynamics turn the
+        # car (yaw' = v_k tan(delta_k) / L) and as verification measures it, and the last control at
+        # the end speed, which verification also holds it to. Bounded at the end speed of each step
+        # instead, a plan braking into a bend it entered fast passed here and failed verification by
+        # 2-4 %; every candidate then failed and the car fell back to a stop inside the bend
+        lateral = ca.horzcat(X[3, :-1] ** 2 * ca.tan(U[1, :]), X[3, -1] ** 2 * ca.tan(U[1, -1])) / L
         opti.subject_to(opti.bounded(-vehicle.max_lateral_accel, lateral, vehicle.max_lateral_accel))
         opti.minimize(cost)
         # capped so that one hard solve cannot take a tick's budget: measured on 60 random references,

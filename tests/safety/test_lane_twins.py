@@ -6,7 +6,7 @@ import numpy as np
 from cogad.safety.config import SafetyConfig
 from cogad.safety.geometry import arc_length
 from cogad.safety.handoff import PlanStatus
-from cogad.safety.lane_twins import LANE_JOIN_S, TWIN_OF, TWIN_PROBABILITY_SHARE, lane_twins
+from cogad.safety.lane_twins import LANE_JOIN_MIN_M, LANE_JOIN_S, TWIN_OF, TWIN_PROBABILITY_SHARE, lane_twins
 from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.types import Candidates, EgoState, RoadBoundaries
 from tests.safety.scenes import left_turn
@@ -33,6 +33,18 @@ def test_a_twin_keeps_its_sources_distances_and_runs_on_the_lane_from_where_the_
                                    arc_length(np.vstack([np.zeros(2), candidates.waypoints[k]]))[1:], rtol=0.02, atol=0.05)
     assert lane_twins(candidates, None, 2) is None and lane_twins(candidates, lane, 0) is None
     assert lane_twins(candidates, np.full((4, 2), np.nan), 2) is None
+
+
+def test_a_twin_from_a_standstill_joins_the_lane_over_distance_not_time():
+    # a car stopped 1 m right of a straight lane sets off at 1.5 m/s^2: over its first second it
+    # covers 0.75 m, and a twin that joined in that second asked for a sideways step of 1 m there
+    lane = np.stack([np.linspace(-10.0, 80.0, 901), np.full(901, 1.0)], -1)
+    start = np.stack([0.75 * T ** 2, 0.0 * T], -1)
+    twin = lane_twins(Candidates(start[None], np.ones(1), np.zeros(1, int), np.zeros(1, int)), lane, 1)[0].waypoints[0]
+    travelled = 0.75 * T ** 2
+    # the offset closes linearly with distance over LANE_JOIN_MIN_M, from the ego's side of the lane
+    np.testing.assert_allclose(twin[:, 1], 1.0 - np.maximum(0.0, 1.0 - travelled / LANE_JOIN_MIN_M), atol=1e-9)
+    assert np.abs(np.diff(np.r_[0.0, twin[:, 1]])).max() < 0.35  # no waypoint steps sideways by more
 
 
 def test_where_every_candidate_leaves_the_road_its_twin_along_the_lane_is_handed_off_and_named():

@@ -130,3 +130,25 @@ def test_a_tick_short_of_time_gets_the_quick_mpc_solve_and_one_with_time_the_ful
     full, quick = (mpc.solve(20.0, 0.0, 0.0, d.xy[0, 1:], d.speed[0, 1:], q) for q in (False, True))
     assert full.ok and quick.ok
     assert np.abs(full.solution.states - quick.solution.states).max() < 0.05
+
+
+def test_mpc_keeps_the_lateral_bound_as_verification_measures_it_braking_into_a_bend():
+    # recorded in the closed loop (highway-env intersection, a left turn entered at 7.4 m/s): the MPC
+    # bounded each step's lateral acceleration at the speed the step ends with, verification
+    # measures it at the speed it starts with, and this plan braking into the bend failed
+    # verification by 2-4 % (as did every other candidate: the car fell back to a stop in the bend)
+    from pathlib import Path
+
+    from cogad.safety.refine import RefinedPlan
+    from cogad.safety.verify import limit_violation
+    case = np.load(Path(__file__).parent / "data" / "mpc_fast_into_bend.npz")
+    vehicle = VehicleParams(length=5.0, width=2.0, emergency_brake=5.0)  # highway-env's car
+    steps = len(case["ref_v"])  # the hand-off's 5 s
+    result = BicycleMpc(steps, DT, vehicle).solve(float(case["speed0"]), float(case["accel0"]), float(case["steer0"]),
+                                              case["ref_xy"], case["ref_v"])
+    assert result.ok, result.reason
+    states, controls = result.solution.states, result.solution.controls
+    lateral = states[:, 3] ** 2 * np.tan(np.r_[controls[:, 1], controls[-1, 1]]) / vehicle.wheelbase
+    assert np.abs(lateral).max() > 0.9 * vehicle.max_lateral_accel  # the bound binds in this bend
+    plan = RefinedPlan(np.arange(steps + 1) * DT, states, np.vstack([controls, controls[-1:]]))
+    assert limit_violation(plan, vehicle, DT, float(case["accel0"])) is None

@@ -59,6 +59,84 @@ def test_pure_pursuit_steers_toward_the_path_and_holds_speed():
     assert faster > 0  # behind the path's speed: accelerate
 
 
+def _right_turn(radius=9.0, step=0.2):
+    """A 25 m approach, a 90-degree right turn and the road after it, points every `step` [m]."""
+    straight = np.arange(0.0, 25.0, step)
+    turn = np.arange(0.0, np.pi / 2, step / radius)
+    after = np.arange(0.0, 30.0, step)
+    return np.concatenate([np.stack([straight, 0 * straight], 1),  # our frame: x ahead, y left
+                           np.stack([25.0 + radius * np.sin(turn), -radius * (1 - np.cos(turn))], 1),
+                           np.stack([25.0 + radius + 0 * after, -radius - after], 1)])
+
+
+def _s_bends(step=0.2):
+    """A roundabout's passage: a right bend onto the ring (12 m), the ring to the left (20 m), a right
+    bend off it (15 m), each joined to the next without a straight."""
+    points, heading = [np.zeros(2)], 0.0
+    for radius, degrees in ((np.inf, 15.0), (-12.0, 30.0), (20.0, 75.0), (-15.0, 45.0), (np.inf, 30.0)):
+        length = degrees if np.isinf(radius) else abs(np.radians(degrees) * radius)
+        for _ in range(int(length / step)):
+            heading += 0.0 if np.isinf(radius) else step / radius
+            points.append(points[-1] + step * np.array([np.cos(heading), np.sin(heading)]))
+    return np.array(points)
+
+
+def _tracking_error(controller, world, speed, step=0.2):
+    """The farthest [m] highway-env's own car strays from the path `world` (K, 2) [m], points every
+    `step`, driven by the controller at constant speed; the path is handed over each 0.1 s from the
+    car's nearest point on, as a replanning stack hands it, with no planner between."""
+    from highway_env.road.road import Road, RoadNetwork
+    from highway_env.vehicle.kinematics import Vehicle
+
+    from cogad.sim.frames import from_highway_env, world_to_ego
+    car = Vehicle(Road(RoadNetwork.straight_road_network()), np.zeros(2), 0.0, speed)
+    assert car.LENGTH == controller.vehicle_length
+    curvature, steering, worst = 0.0, 0.0, 0.0
+    for _ in range(400):
+        xy, yaw = from_highway_env(np.asarray(car.position, float), float(car.heading))
+        gap = np.hypot(*(world - xy).T)
+        nearest = int(np.argmin(gap))
+        worst = max(worst, float(gap[nearest]))
+        if nearest > len(world) - 80:
+            return worst
+        ahead = world_to_ego(world[nearest:nearest + 300], xy, float(yaw))
+        t = np.arange(len(ahead)) * step / speed
+        path = TrackedPath(t, ahead[:, 0], ahead[:, 1], np.full(len(t), speed), np.zeros(len(t)))
+        _, steering = controller.control(path, EgoState(speed, 0.0, curvature, steering))
+        car.act({"acceleration": 0.0, "steering": -steering})  # highway-env steers toward its +y, our right
+        before = float(car.heading)
+        car.step(0.1)
+        curvature = -(float(car.heading) - before) / 0.1 / speed
+    raise AssertionError("the car never reached the end of the path")
+
+
+def test_the_pursuit_arc_leaves_along_the_slip_its_curvature_sets_and_meets_the_target():
+    from cogad.evaluation.closed_loop.controller import _arc_through
+    half = 2.5
+    for x, y in ((7.0, 0.5), (7.0, -2.0), (5.0, 3.0), (4.0, -4.0), (10.0, 0.0)):
+        curvature = _arc_through(x, y, half)
+        beta = np.arcsin(curvature * half)
+        # the circle through the origin, tangent to the direction beta, with this curvature
+        s = np.linspace(0.0, 2.0 * np.hypot(x, y), 20001)
+        heading = beta + curvature * s
+        if abs(curvature) > 1e-9:
+            px = (np.sin(heading) - np.sin(beta)) / curvature
+            py = (np.cos(beta) - np.cos(heading)) / curvature
+        else:
+            px, py = s * np.cos(beta), s * np.sin(beta)
+        assert np.hypot(px - x, py - y).min() < 1e-3
+        assert abs(curvature) <= abs(2.0 * y / (x * x + y * y)) + 1e-12  # the slip turns part of the way
+
+
+def test_controller_tracks_tight_turns_and_bends_with_the_cars_slip():
+    # highway-env's centre moves at the slip angle off its heading (about 0.28 rad on a 9 m turn): a
+    # pursuit arc drawn tangent to the heading turned the car 1.35 m inside this turn at 8 m/s, and
+    # strayed 0.7 m on the bends; at the 0.8 s look-ahead the slip-aware arc still strayed 0.8 m
+    controller = PurePursuit(vehicle_length=5.0)
+    assert _tracking_error(controller, _right_turn(), 8.0) < 0.6
+    assert _tracking_error(controller, _s_bends(), 8.0) < 0.5
+
+
 def test_controller_limits_jerk_and_yaw_acceleration_except_in_an_emergency():
     pp = PurePursuit()
     # far behind the plan's speed: the command rises by at most max_jerk * dt from the measured accel
