@@ -9,9 +9,11 @@ from dataclasses import dataclass, field
 
 @dataclass
 class TickContext:
-    """started: perf_counter() at the tick's start [s]; timings: stage -> wall time [s] (stages that
-    run once per refinement attempt add up); reasons: what the hand-off will say, in order."""
+    """started: perf_counter() at the tick's start [s]; budget_s: the tick's wall-clock budget [s]
+    (inf: none); timings: stage -> wall time [s] (stages that run once per refinement attempt add
+    up); reasons: what the hand-off will say, in order."""
 
+    budget_s: float = float("inf")
     started: float = field(default_factory=time.perf_counter)
     timings: dict[str, float] = field(default_factory=dict)
     reasons: list[str] = field(default_factory=list)

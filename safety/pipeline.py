@@ -76,7 +76,7 @@ class _Attempts:
         return self._room_for(self.expected)
 
     def _room_for(self, seconds: float) -> bool:
-        if self.ctx.elapsed() + seconds > self.layer._budget_s:
+        if self.ctx.elapsed() + seconds > self.ctx.budget_s:
             if "time_budget_exceeded" not in self.ctx.reasons:
                 self.ctx.reasons.append("time_budget_exceeded")
             return False
@@ -93,7 +93,7 @@ class _Attempts:
         near = step_clearance(one, self.tracks, *layer._screen_box, within=cfg.comfortable_clearance_m + cfg.corridor_m)
         why = None
         for stop_past_horizon in (False, True):
-            refinement = layer.refiner.refine(one, self.ego, clearance, self.ctx, self.road, near, layer._budget_s,
+            refinement = layer.refiner.refine(one, self.ego, clearance, self.ctx, self.road, near, self.ctx.budget_s,
                                               stop_past_horizon)
             why = refinement.failure
             if refinement.ok:
@@ -166,16 +166,29 @@ class SafetyLayer:
     # ---- the pipeline -------------------------------------------------------------------------
     def plan(self, candidates: Candidates, ego: EgoState, agents: PredictedAgents | None = None,
              boundaries: RoadBoundaries | None = None, previous: Trajectory | None = None,
-             lane: np.ndarray | None = None) -> Trajectory:
+             lane: np.ndarray | None = None, budget_s: float | None = None) -> Trajectory:
         """previous: the last hand-off, already moved into this tick (Trajectory.moved), followed
         again when no new candidate passes; lane: (K, 2) [m] the centre line of the ego's lane ahead,
         where the fallback stops (else it stops along the current curvature), along which progress
-        and route adherence are scored and lane twins run (SafetyConfig.lane_twins)."""
-        ctx = TickContext()
+        and route adherence are scored and lane twins run (SafetyConfig.lane_twins); budget_s: this
+        tick's wall-clock budget [s] instead of the config's, as a control loop's deadline leaves it
+        (at or below 0 no refinement starts: the tick ends with the previous plan or a stop)."""
+        ctx = TickContext(self._tick_budget(budget_s))
         try:
             return self._plan(candidates, ego, agents, boundaries, previous, lane, ctx)
         except Exception as exc:  # the control loop must get a trajectory, whatever happened
             return self._after_error(exc, ego, agents, lane, ctx)
+
+    def _tick_budget(self, budget_s) -> float:
+        """The budget of one tick: the config's, or the caller's where it gives one (what is not a
+        positive number, NaN included, leaves no time)."""
+        if budget_s is None:
+            return self._budget_s
+        try:
+            budget = float(budget_s)
+        except (TypeError, ValueError):
+            return 0.0
+        return budget if budget > 0 else 0.0
 
     def _after_error(self, exc: Exception, ego, agents, lane, ctx: TickContext) -> Trajectory:
         """The stop after an internal error, chosen as every other stop is: the comfortable one unless
@@ -229,7 +242,9 @@ class SafetyLayer:
         tracks = world.tracks.first(len(dense.t))
         screening = screen(dense, tracks, *self._screen_box, cfg.near_distance_m)
         mark = ctx.stage("screen", mark)
-        crossing = road.first_exit(dense)  # the road's own stage: the standalone screening has no road
+        # the road's own stage (the standalone screening has no road), on the candidates that do not
+        # collide: a colliding one is out whatever the road says, and its verdict is the collision
+        crossing = road.first_exit(dense, ~screening.collides)
         mark = ctx.stage("road", mark)
         # 4 score and select
         scores = score_candidates(dense, val.candidates.probabilities, screening, crossing, cfg.weights,

@@ -202,8 +202,15 @@ class RoadCheck:
                    cKDTree(points) if len(points) else None,
                    cKDTree(segments.mean(axis=1)) if len(segments) else None)
 
-    def first_exit(self, ego: DenseTrajectories) -> np.ndarray:
-        """(N,) time [s] of the first step at which each trajectory leaves the road (inf if none)."""
+    def first_exit(self, ego: DenseTrajectories, rows: np.ndarray | None = None) -> np.ndarray:
+        """(N,) time [s] of the first step at which each trajectory leaves the road (inf if none).
+        rows: (N,) bool, the trajectories to check; the others are given inf (unchecked)."""
+        if rows is not None:
+            first = np.full(ego.count, np.inf)
+            checked = np.flatnonzero(rows)
+            if len(checked):
+                first[checked] = self.first_exit(ego.take(checked))
+            return first
         if self.rule == "centre":
             return first_centre_crossing(ego, self.segments, self.segment_tree)
         return first_boundary_crossing(ego, self.points, self.length, self.width, self.point_tree)

@@ -114,7 +114,10 @@ def comfort_share(dense: DenseTrajectories) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Scores:
-    """Per candidate (N,): gates, soft terms, the final score and the ranking (best first)."""
+    """Per candidate (N,): gates, soft terms, the final score and the ranking (best first). The terms
+    that cost most are measured only where they can count: on_road is True for a colliding candidate
+    (the pipeline checks the road only on the others), route is 1 for a gated-out one; either way
+    its score is 0."""
 
     no_collision: np.ndarray
     on_road: np.ndarray
@@ -143,8 +146,11 @@ def score_candidates(dense: DenseTrajectories, probabilities: np.ndarray, screen
     progress = np.clip(length / longest, 0, 1) if longest > 0 else np.ones(n)
     clearance = np.clip(screening.min_clearance_m / max(comfortable_clearance_m, 1e-6), 0, 1)
     comfort = comfort_share(dense)
-    adherence = route_adherence(dense.xy[:, ::ADHERENCE_STRIDE], lane) if n else None
-    route = np.ones(n) if adherence is None else adherence
+    # adherence only where it can count: the score of a gated-out candidate is 0 whatever its terms
+    adherence = route_adherence(dense.xy[gated, ::ADHERENCE_STRIDE], lane) if gated.any() else None
+    route = np.ones(n)
+    if adherence is not None:
+        route[gated] = adherence
     w = weights
     total = max(w.probability + w.progress + w.clearance + w.comfort + w.route, 1e-9)
     soft = (w.probability * prob + w.progress * progress + w.clearance * clearance + w.comfort * comfort

@@ -30,22 +30,22 @@ def candidate_verdicts(candidates: Candidates, val: ValidatedInputs, screening: 
         agent_of = val.agent_index.tolist()
         hit = [agent_of[h] if h >= 0 else -1 for h in screening.hit_agent.tolist()]
         off_road = np.isfinite(crossing).tolist() if crossing is not None else [False] * c.count
+    twin_of = val.twin_of
     for local in range(c.count):
         if screening is None or scores is None:
-            verdict, extra = "not_screened", {}
+            out.append(CandidateVerdict(index[local], intent[local], mode[local], probability[local], "not_screened",
+                                        twin_of=twin_of.get(index[local], -1)))
+            continue
+        if local == selected:
+            verdict = "selected"
+        elif local in failures:
+            verdict = f"refine_failed:{failures[local]}"
+        elif collides[local]:
+            verdict = "collision"
+        elif off_road[local]:
+            verdict = "off_road"
         else:
-            if local == selected:
-                verdict = "selected"
-            elif local in failures:
-                verdict = f"refine_failed:{failures[local]}"
-            elif collides[local]:
-                verdict = "collision"
-            elif off_road[local]:
-                verdict = "off_road"
-            else:
-                verdict = "passed"
-            extra = dict(score=float(score[local]), first_collision_s=float(first[local]), hit_agent=int(hit[local]),
-                         risk=float(risk[local]), min_clearance_m=float(clearance[local]))
-        out.append(CandidateVerdict(int(index[local]), int(intent[local]), int(mode[local]), float(probability[local]),
-                                    verdict, **extra, twin_of=val.twin_of.get(index[local], -1)))
+            verdict = "passed"
+        out.append(CandidateVerdict(index[local], intent[local], mode[local], probability[local], verdict, score[local],
+                                    first[local], hit[local], risk[local], clearance[local], twin_of.get(index[local], -1)))
     return tuple(sorted(out, key=lambda v: v.index))

@@ -67,16 +67,22 @@ class SafeTick:
 def safe_handoff(safety: SafetyLayer, out: PlanOutput, raster: np.ndarray, ego: EgoState, spec: BevSpec,
                  sensor_occupancy: bool = True, index: int = 0, boundaries: RoadBoundaries | None = None,
                  agents: PredictedAgents | None = None, previous: Trajectory | None = None,
-                 lane: np.ndarray | None = None) -> SafeTick:
+                 lane: np.ndarray | None = None, deadline: float | None = None) -> SafeTick:
     """Sample `index` of a PlanOutput through the safety layer. agents: screen these (e.g. the
     simulator's ground truth, for diagnosis) instead of the network's predictions and the sensor
-    occupancy; previous, lane: see SafetyLayer.plan."""
+    occupancy; previous, lane: see SafetyLayer.plan; deadline: time.perf_counter() by which the
+    layer is to be done, when it has a wall-clock budget (its budget is then the lesser of its own
+    and what is left until the deadline)."""
     mark = time.perf_counter()
     candidates, predicted = to_safety_inputs(out, index)
     if agents is None:
         agents = screened_agents(predicted, raster, spec, ego.speed, sensor_occupancy)
-    inputs_s = time.perf_counter() - mark
-    return SafeTick(safety.plan(candidates, ego, agents, boundaries, previous, lane), agents, inputs_s)
+    now = time.perf_counter()
+    inputs_s = now - mark
+    budget = None
+    if deadline is not None and safety.config.time_budget_s > 0:
+        budget = min(safety.config.time_budget_s, deadline - now)
+    return SafeTick(safety.plan(candidates, ego, agents, boundaries, previous, lane, budget), agents, inputs_s)
 
 
 @dataclass(frozen=True)
@@ -104,6 +110,14 @@ STACK_ROAD_CHECK = "centre"
 # the six likeliest candidates are also tried along the route lane (cogad.safety.lane_twins): the
 # network's right and left turns cut junction corners by metres where its speed is sound
 STACK_LANE_TWINS = 6
+
+
+# A tick of the 10 Hz loop, and what of it the safety layer's budget leaves for the attempt under way
+# when the budget runs out, the stop after it and the controller: the layer is done by TICK_S less
+# TICK_MARGIN_S after the tick started, whatever the network took (measured by `cogad bench stack`,
+# docs/benchmarks.md)
+TICK_S = 0.1
+TICK_MARGIN_S = 0.015
 
 
 def stack_safety_layer(time_budget_s: float = SafetyConfig().time_budget_s) -> SafetyLayer:
@@ -174,10 +188,13 @@ class NetworkPlanner:
     def plan(self, raster: np.ndarray, command: int, ego: EgoState, boundaries: RoadBoundaries | None = None,
              agents: PredictedAgents | None = None, previous: Trajectory | None = None,
              lane: np.ndarray | None = None) -> SafePlan:
-        """One tick: propose, then safe_handoff (see there for agents, previous and lane)."""
+        """One tick: propose, then safe_handoff (see there for agents, previous and lane). Where the
+        safety layer has a wall-clock budget, the tick is held to TICK_S: the layer's budget is what
+        the network and the input conversion left of TICK_S - TICK_MARGIN_S, at most its own."""
+        deadline = time.perf_counter() + TICK_S - TICK_MARGIN_S
         proposal = self.propose(raster, command, ego)
         tick = safe_handoff(self.safety, proposal.output, raster, ego, self.bev_spec, self.sensor_occupancy,
-                            boundaries=boundaries, agents=agents, previous=previous, lane=lane)
+                            boundaries=boundaries, agents=agents, previous=previous, lane=lane, deadline=deadline)
         timings = {**tick.handoff.timings_s, "network": proposal.network_s, "safety_inputs": tick.inputs_s}
         handoff = replace(tick.handoff, timings_s=timings)
         return SafePlan(proposal.raw, proposal.intent, proposal.mode, handoff, proposal.network_s, proposal.output)

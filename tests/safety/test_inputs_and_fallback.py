@@ -333,3 +333,12 @@ def test_a_tick_out_of_time_keeps_its_flagged_stop_without_claiming_an_escape():
     assert plan.status == PlanStatus.FALLBACK and "time_budget_exceeded" in plan.reasons
     assert any(r.startswith("emergency_stop_collides") for r in plan.reasons)
     assert not any(r.startswith("escape") for r in plan.reasons)
+
+
+@pytest.mark.parametrize("budget", [0.0, -0.01, float("nan"), "soon"])
+def test_a_tick_left_no_time_refines_nothing_and_says_so(budget):
+    candidates, ego, agents = _straight(10.0), EgoState(10.0), _car(80.0, speed=10.0)
+    assert LAYER.plan(candidates, ego, agents).status == PlanStatus.REFINED_NOMINAL  # the layer's own: no budget
+    late = LAYER.plan(candidates, ego, agents, budget_s=budget)
+    assert late.status == PlanStatus.FALLBACK and "time_budget_exceeded" in late.reasons
+    assert LAYER.plan(candidates, ego, agents, budget_s=10.0).status == PlanStatus.REFINED_NOMINAL

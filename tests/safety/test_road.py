@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cogad.safety.config import SafetyConfig
-from cogad.safety.densify import from_positions
+from cogad.safety.densify import DenseTrajectories, from_positions
 from cogad.safety.handoff import PlanStatus
 from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.road import RoadCheck, boundary_points, boundary_segments
@@ -138,3 +138,17 @@ def test_the_expert_keeps_its_centre_on_the_simulators_roads(scene, seed):
         sim.step(0.0, 0.0)
     sim.close()
     assert np.isinf(exits).all(), exits
+
+
+def test_the_road_is_checked_on_the_rows_asked_and_only_on_them():
+    line = RoadBoundaries(_line(1.5)[None])
+    centre = RoadCheck.of(line, "centre", VEHICLE.length, VEHICLE.width)
+    across = _path(lambda x: 0.1 * x)  # crosses the line at x = 15 m
+    along = _path(lambda x: np.zeros_like(x))
+    both = DenseTrajectories(across.t, *(np.concatenate([getattr(across, f), getattr(along, f), getattr(across, f)])
+                                         for f in ("xy", "yaw", "speed", "accel", "jerk", "curvature")))
+    every = centre.first_exit(both)
+    assert np.isfinite(every[0]) and np.isinf(every[1]) and every[2] == every[0]
+    some = centre.first_exit(both, np.array([True, True, False]))
+    assert some[0] == every[0] and np.isinf(some[1]) and np.isinf(some[2])  # the last one is not looked at
+    assert np.isinf(centre.first_exit(both, np.zeros(3, bool))).all()

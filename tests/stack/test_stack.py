@@ -1,10 +1,13 @@
 """The network-to-safety conversion and one planning tick through both."""
+import time
+
 import numpy as np
 import torch
 
 from cogad.model.network import CogAD
 from cogad.stack.inputs import forecast_headings, to_safety_inputs
-from cogad.stack.planner import NetworkPlanner
+from cogad.safety.config import REAL_TIME_BUDGET_S
+from cogad.stack.planner import TICK_MARGIN_S, TICK_S, NetworkPlanner, stack_safety_layer
 from cogad.safety.handoff import PlanStatus
 from cogad.safety.types import EgoState
 
@@ -58,3 +61,28 @@ def test_forecast_headings_follow_real_motion_and_ignore_short_or_backward_steps
     assert np.allclose(headings[0, 0, :3], 0.0) and np.allclose(headings[0, 0, 3:], np.pi / 2)
     assert np.allclose(headings[1], 0.1)  # too short to say: the box's heading is kept
     assert np.allclose(headings[2], 0.0)  # a box backing up keeps pointing along its axis
+
+
+def test_the_tick_deadline_gives_the_safety_layer_what_the_network_left(monkeypatch):
+    torch.manual_seed(0)
+    config = tiny_config()
+    raster = random_batch(config).raster[0].numpy()
+    budgets = []
+    for layer_budget in (REAL_TIME_BUDGET_S, 0.0):
+        planner = NetworkPlanner(CogAD(config), safety=stack_safety_layer(layer_budget), sensor_occupancy=False)
+        layer_plan, propose = planner.safety.plan, planner.propose
+
+        def spy(*args, **kwargs):
+            budgets.append(args[6])  # safe_handoff hands the tick's budget on as the seventh argument
+            return layer_plan(*args, **kwargs)
+
+        def slow_network(*args):
+            time.sleep(0.05)
+            return propose(*args)
+
+        monkeypatch.setattr(planner.safety, "plan", spy)
+        monkeypatch.setattr(planner, "propose", slow_network)
+        planner.plan(raster, 2, EgoState(speed=10.0))
+    # a 50 ms network leaves the layer less than its own 60 ms: at most what is left of the deadline
+    assert budgets[0] is not None and budgets[0] < TICK_S - TICK_MARGIN_S - 0.05 < REAL_TIME_BUDGET_S
+    assert budgets[1] is None  # a layer with no wall-clock budget (the closed loop's) gets no deadline
