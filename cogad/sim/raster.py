@@ -84,17 +84,23 @@ class BevSpec:
         return float(np.hypot(max(map(abs, self.x_range)), max(map(abs, self.y_range))))
 
     def to_pixels(self, xy_ego: np.ndarray) -> np.ndarray:
-        """Ego-frame points (..., 2) [m] -> PIL coordinates (..., 2) (column, row), pixel centres at integers."""
+        """Ego-frame points (..., 2) [m] -> the PIL coordinates (..., 2) (column, row) the renderer
+        draws at. PIL's pixel (c, r) spans [c, c + 1) x [r, r + 1), so a pixel shows what lies half a
+        pixel behind and to the right of the centre these coordinates meant to give it (0.4 m and
+        0.25 m at the default resolution): kept, since every dataset and checkpoint was made with it,
+        and pixel_centres says where each drawn pixel's centre truly is."""
         rx, ry = self.resolution
         col = (self.y_range[1] - xy_ego[..., 1]) / ry - 0.5
         row = (self.x_range[1] - xy_ego[..., 0]) / rx - 0.5
         return np.stack([col, row], axis=-1)
 
     def pixel_centres(self) -> np.ndarray:
-        """Ego-frame coordinates (H, W, 2) [m] of every pixel centre."""
+        """Ego-frame coordinates (H, W, 2) [m] of every drawn pixel's centre: where the renderer's
+        geometry puts it (see to_pixels), what a reader of the raster locates things by. Read half a
+        pixel forward and left of it, the sensor occupancy placed every car 0.47 m off."""
         rx, ry = self.resolution
-        x = self.x_range[1] - (np.arange(self.height) + 0.5) * rx
-        y = self.y_range[1] - (np.arange(self.width) + 0.5) * ry
+        x = self.x_range[1] - (np.arange(self.height) + 1.0) * rx
+        y = self.y_range[1] - (np.arange(self.width) + 1.0) * ry
         return np.stack(np.meshgrid(x, y, indexing="ij"), axis=-1)
 
 

@@ -71,8 +71,11 @@ def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps:
     t = np.arange(1, steps + 1) * dt
     for pts, _ in now:
         centre = pts.mean(0)
-        # principal axes of the pixel centres; the extent adds a pixel's footprint (the outermost
-        # centres lie half a pixel inside the car)
+        # principal axes of the pixel centres, and their spread along each plus a pixel's footprint.
+        # The renderer outlines every box (each pixel its edge passes through is marked), so the spread
+        # alone is already 0.2-0.35 m over the car's size and the footprint makes it 0.7-1.2 m over
+        # (600 rendered cars read back): kept as a margin, since with the spread alone cogad-safe
+        # collided in 6 of 75 held-out episodes against 4 (docs/benchmarks.md)
         cov = np.cov((pts - centre).T)
         axis = np.linalg.eigh(cov)[1][:, -1]
         yaw = float(np.arctan2(axis[1], axis[0]))

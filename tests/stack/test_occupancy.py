@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from cogad.sim.simulator import HighwayEnvSimulator
-from cogad.sim.raster import BevSpec
+from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
+from cogad.sim.road_map import RoadMap
 from cogad.stack.occupancy import AGENT_MAX_BRAKE, anchored, drivable_forecasts, merged, occupancy_agents, supported
 from cogad.safety.types import PredictedAgents
 
@@ -26,9 +27,9 @@ def test_occupancy_agents_match_the_simulators_agents(scene, seed):
     for box, future in zip(truth.boxes[inside], truth.futures[inside]):
         gaps = np.linalg.norm(occ.boxes[:, :2] - box[:2], axis=-1)
         k = int(np.argmin(gaps))
-        assert gaps[k] < 1.0
-        # the box covers the car (within a pixel) and the velocity is the car's
-        assert occ.boxes[k, 3] >= box[3] - 0.7 and occ.boxes[k, 4] >= box[4] - 0.4
+        assert gaps[k] < 0.5
+        # the box covers the car, a pixel larger, and the velocity is the car's
+        assert box[3] <= occ.boxes[k, 3] <= box[3] + 1.6 and box[4] <= occ.boxes[k, 4] <= box[4] + 1.6
         truth_velocity = (future[0, 0, :2] - box[:2]) / truth.dt
         occ_velocity = (occ.futures[k, 0, 0, :2] - occ.boxes[k, :2]) / occ.dt
         assert np.linalg.norm(occ_velocity - truth_velocity) < 1.5
@@ -195,3 +196,26 @@ def test_a_detection_read_back_to_front_is_forecast_the_way_its_blob_moves():
     rolling = np.c_[40.0 - 1.0 * t, np.zeros((6, 1)), np.full((6, 1), np.pi)][None, None]
     kept = anchored(PredictedAgents(here, np.ones(1), np.zeros(1, int), rolling, np.ones((1, 1))), still, spec)
     assert (np.diff(np.r_[kept.boxes[0, 0], kept.futures[0, 0, :, 0]]) < 0).all()
+
+
+def test_cars_are_read_off_the_raster_where_they_are_and_as_large_as_they_are():
+    """The renderer's pixels lie half a pixel behind and right of where the raster's indices alone
+    would put them (PIL's pixel spans [c, c + 1)); read as if they did not, every car was placed
+    0.47 m forward-left of itself. Its size is read a pixel large on purpose (a margin kept, see
+    occupancy_agents), never smaller than the car. 300 cars at random poses, ego at rest."""
+    spec = BevSpec()
+    renderer = BevRenderer(spec, RoadMap((), np.zeros(0, np.int8), np.zeros((0, 4, 2)), np.zeros((0, 2, 2))))
+    rng = np.random.default_rng(7)
+    errors = []
+    for _ in range(300):
+        box = np.array([rng.uniform(0, 80), rng.uniform(-18, 18), rng.uniform(-np.pi, np.pi), rng.uniform(4.5, 5.5),
+                        rng.uniform(1.8, 2.2)])
+        frame = SensorFrame(np.zeros(2), 0.0, box[None])
+        occ = occupancy_agents(renderer.render([frame] * len(spec.history_s)).astype(np.float32), spec, 0.0)
+        assert occ.count == 1
+        errors.append(np.r_[occ.boxes[0, :2] - box[:2], occ.boxes[0, 3:] - box[3:]])
+    errors = np.array(errors)
+    assert np.abs(errors[:, :2].mean(axis=0)).max() < 0.05  # no offset
+    assert np.percentile(np.linalg.norm(errors[:, :2], axis=1), 95) < 0.35
+    assert (0.5 < errors[:, 2:].mean(axis=0)).all() and (errors[:, 2:].mean(axis=0) < 1.4).all()  # a pixel larger
+    assert np.percentile(errors[:, 2:], 1, axis=0).min() > 0.0
