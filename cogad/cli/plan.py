@@ -32,7 +32,8 @@ def plan_sample(data: str | Path, split: str = "test", index: int = 0, checkpoin
     sample = reader[index]
     planner = NetworkPlanner.from_checkpoint(checkpoint, device, inference_mode=inference_mode, seed=seed,
                                              safety=stack_safety_layer(time_budget),
-                                             sensor_occupancy=sensor_occupancy, bev_spec=reader.bev_spec)
+                                             sensor_occupancy=sensor_occupancy, bev_spec=reader.bev_spec,
+                                             tick_s=None)  # one plan, not a control loop: its own budget
     road = None
     if boundaries == "ground-truth":
         keep = sample.map_mask & (sample.map_classes == MapClass.BOUNDARY)

@@ -138,14 +138,17 @@ class NetworkPlanner:
 
     def __init__(self, model: Network, safety: SafetyLayer | None = None, inference_mode: str = "deterministic",
                  temperature: float = 1.0, seed: int = 0, sensor_occupancy: bool = True,
-                 bev_spec: BevSpec | None = None):
+                 bev_spec: BevSpec | None = None, tick_s: float | None = TICK_S):
         """model: the CogAD module (on any device) or its ONNX export (cogad.model.backends);
-        bev_spec: the geometry of the rasters it will be given (default: the one the network reads)."""
+        bev_spec: the geometry of the rasters it will be given (default: the one the network reads);
+        tick_s: the control loop's tick, whose deadline (tick_s - TICK_MARGIN_S after plan() starts)
+        bounds the safety layer's budget when it has one; None: no deadline (a one-shot plan, whose
+        layer keeps the budget it was given)."""
         bev_spec = model.config.bev_spec() if bev_spec is None else bev_spec
         model.config.check_against(bev_spec)
         self.model = model.eval() if isinstance(model, torch.nn.Module) else model
         self.device = network_device(model)
-        self.sensor_occupancy, self.bev_spec = sensor_occupancy, bev_spec
+        self.sensor_occupancy, self.bev_spec, self.tick_s = sensor_occupancy, bev_spec, tick_s
         self.safety = safety or stack_safety_layer()
         self.mode = InferenceMode(inference_mode)
         self.temperature = temperature
@@ -189,9 +192,9 @@ class NetworkPlanner:
              agents: PredictedAgents | None = None, previous: Trajectory | None = None,
              lane: np.ndarray | None = None) -> SafePlan:
         """One tick: propose, then safe_handoff (see there for agents, previous and lane). Where the
-        safety layer has a wall-clock budget, the tick is held to TICK_S: the layer's budget is what
-        the network and the input conversion left of TICK_S - TICK_MARGIN_S, at most its own."""
-        deadline = time.perf_counter() + TICK_S - TICK_MARGIN_S
+        safety layer has a wall-clock budget, the tick is held to tick_s: the layer's budget is what
+        the network and the input conversion left of tick_s - TICK_MARGIN_S, at most its own."""
+        deadline = None if self.tick_s is None else time.perf_counter() + self.tick_s - TICK_MARGIN_S
         proposal = self.propose(raster, command, ego)
         tick = safe_handoff(self.safety, proposal.output, raster, ego, self.bev_spec, self.sensor_occupancy,
                             boundaries=boundaries, agents=agents, previous=previous, lane=lane, deadline=deadline)

@@ -68,8 +68,9 @@ def test_the_tick_deadline_gives_the_safety_layer_what_the_network_left(monkeypa
     config = tiny_config()
     raster = random_batch(config).raster[0].numpy()
     budgets = []
-    for layer_budget in (REAL_TIME_BUDGET_S, 0.0):
-        planner = NetworkPlanner(CogAD(config), safety=stack_safety_layer(layer_budget), sensor_occupancy=False)
+    for layer_budget, tick in ((REAL_TIME_BUDGET_S, TICK_S), (0.0, TICK_S), (REAL_TIME_BUDGET_S, None)):
+        planner = NetworkPlanner(CogAD(config), safety=stack_safety_layer(layer_budget), sensor_occupancy=False,
+                                 tick_s=tick)
         layer_plan, propose = planner.safety.plan, planner.propose
 
         def spy(*args, **kwargs):
@@ -86,3 +87,4 @@ def test_the_tick_deadline_gives_the_safety_layer_what_the_network_left(monkeypa
     # a 50 ms network leaves the layer less than its own 60 ms: at most what is left of the deadline
     assert budgets[0] is not None and budgets[0] < TICK_S - TICK_MARGIN_S - 0.05 < REAL_TIME_BUDGET_S
     assert budgets[1] is None  # a layer with no wall-clock budget (the closed loop's) gets no deadline
+    assert budgets[2] is None  # nor does a one-shot plan (`cogad plan`): its layer keeps its own budget
