@@ -198,7 +198,7 @@ def test_a_detection_read_back_to_front_is_forecast_the_way_its_blob_moves():
     assert (np.diff(np.r_[kept.boxes[0, 0], kept.futures[0, 0, :, 0]]) < 0).all()
 
 
-def test_cars_are_read_off_the_raster_where_they_are_and_as_large_as_they_are():
+def test_cars_are_read_off_the_raster_where_they_are_and_never_smaller_than_they_are():
     """The renderer's pixels lie half a pixel behind and right of where the raster's indices alone
     would put them (PIL's pixel spans [c, c + 1)); read as if they did not, every car was placed
     0.47 m forward-left of itself. Its size is read a pixel large on purpose (a margin kept, see
