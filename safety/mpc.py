@@ -4,7 +4,7 @@ car can drive and comes with its controls (acceleration, steering angle).
     state (x, y, yaw, v), control (a, delta), Euler steps of dt:
       x' = v cos yaw, y' = v sin yaw, yaw' = v tan(delta) / wheelbase, v' = a
     minimise  sum w_pos |p - r|^2 + w_v (v - v_r)^2 + w_a a^2 + w_d delta^2 + w_da da^2 + w_dd ddelta^2
-    subject to a in [-brake, accel] (or on the way back there at the jerk limit), |delta| <= max_steer,
+    subject to a in [-brake, accel] (or on the way back there at the jerk limit), |delta| <= steering_limit,
                |ddelta| <= steer_rate dt, |da| <= jerk dt,
                0 <= v <= max_speed, |v_k^2 tan(delta_k) / wheelbase| <= max_lateral_accel
 The problem is built once per horizon as a casadi Function (SQP with the qrqp QP solver on an
@@ -70,7 +70,10 @@ class BicycleMpc:
         for k in range(steps):
             back = vehicle.max_jerk * dt * (k + 1)
             opti.subject_to(opti.bounded(ca.fmin(-brake, u_prev[0] + back), U[0, k], ca.fmax(accel, u_prev[0] - back)))
-        opti.subject_to(opti.bounded(-vehicle.max_steer, U[1, :], vehicle.max_steer))
+        # the steering within both the stop and the minimum turning radius: bounded by the stop alone,
+        # a car standing in a tight bend steered to 0.6 rad (0.23 1/m) while the speed was too low
+        # for the lateral bound to bind, failed verification's curvature limit, and waited there
+        opti.subject_to(opti.bounded(-vehicle.steering_limit, U[1, :], vehicle.steering_limit))
         opti.subject_to(opti.bounded(0.0, X[3, :], vehicle.max_speed))
         # the lateral acceleration of each step at the speed it starts with, as the dynamics turn the
         # car (yaw' = v_k tan(delta_k) / L) and as verification measures it, and the last control at

@@ -51,6 +51,13 @@ class VehicleParams:
     max_lateral_accel: float = MAX_LAT_ACCEL  # [m/s^2] nuPlan bound
     max_curvature: float = 0.2  # [1/m] (minimum turning radius 5 m)
 
+    @property
+    def steering_limit(self) -> float:
+        """The largest steering angle [rad] the car may use: its steering stop, or the angle of its
+        minimum turning radius (max_curvature) where that binds first, as it does for the defaults
+        (tan(0.6) / 3 m is 0.23 1/m, over the 0.2 1/m that verification holds a plan to)."""
+        return min(self.max_steer, float(np.arctan(self.wheelbase * self.max_curvature)))
+
     def validate(self) -> None:
         for name, value in self.__dict__.items():
             if not (np.isfinite(value) and value > 0):

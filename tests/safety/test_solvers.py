@@ -152,3 +152,26 @@ def test_mpc_keeps_the_lateral_bound_as_verification_measures_it_braking_into_a_
     assert np.abs(lateral).max() > 0.9 * vehicle.max_lateral_accel  # the bound binds in this bend
     plan = RefinedPlan(np.arange(steps + 1) * DT, states, np.vstack([controls, controls[-1:]]))
     assert limit_violation(plan, vehicle, DT, float(case["accel0"])) is None
+
+
+def test_mpc_steers_a_standing_car_no_tighter_than_its_minimum_turning_radius():
+    # recorded in the closed loop (highway-env roundabout, the constant-velocity lane keeper through
+    # the layer): the car stood in a tight bend, where the lateral bound does not bind at a crawl;
+    # bounded by the steering stop alone (0.6 rad, 0.23 1/m) the MPC steered past the 0.2 1/m that
+    # verification holds a plan to, every refinement failed, and the car waited there for 9 s
+    from pathlib import Path
+
+    from cogad.safety.refine import RefinedPlan
+    from cogad.safety.verify import limit_violation
+    case = np.load(Path(__file__).parent / "data" / "mpc_standing_in_a_tight_bend.npz")
+    vehicle = VehicleParams(length=5.0, width=2.0, emergency_brake=5.0)  # highway-env's car
+    steps = len(case["ref_v"])
+    result = BicycleMpc(steps, DT, vehicle).solve(float(case["speed0"]), float(case["accel0"]), float(case["steer0"]),
+                                              case["ref_xy"], case["ref_v"])
+    assert result.ok, result.reason
+    states, controls = result.solution.states, result.solution.controls
+    curvature = np.tan(controls[:, 1]) / vehicle.wheelbase
+    assert np.abs(curvature).max() > 0.9 * vehicle.max_curvature  # the bend asks for the tightest turn
+    plan = RefinedPlan(np.arange(steps + 1) * DT, states, np.vstack([controls, controls[-1:]]))
+    assert limit_violation(plan, vehicle, DT, float(case["accel0"])) != "limit:curvature"
+    assert vehicle.steering_limit < vehicle.max_steer  # for this car the turning radius binds first
