@@ -13,6 +13,7 @@ solution, so that the same inputs give the same plan whatever ran before.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -34,6 +35,7 @@ class MpcWeights:
 
 
 BOUND_SHARE = 0.97
+OVERSTEP_TOLERANCE = 1e-6  # a control bound broken by more than this marks a QP stopped unconverged
 FULL_SOLVE_S = 0.04  # the full solve's p99 and a little: a tick with less left takes the quick one
 
 
@@ -101,6 +103,11 @@ class BicycleMpc:
         # solves of four closed-loop episodes (9 failed instead of 7; some hard references, such as
         # easing off a hard stop at the jerk limit, need the full solve)
         self._quick = compiled("bicycle_mpc_quick", max(qp_options["max_iter"] // 2, 1))
+        # for a solve whose controls broke the linear bounds they were given (a QP stopped at its cap
+        # unconverged): 2.5x the QP iterations, which on the recorded roundabout exit converged in 4
+        # SQP iterations where the full solve stopped at its 5 (every solve pays 1 ms more at the
+        # median with this cap, so only such a solve takes it)
+        self._thorough = compiled("bicycle_mpc_thorough", max(qp_options["max_iter"] * 5 // 2, 1))
 
     def solve(self, speed0: float, accel0: float, steer0: float, reference_xy: np.ndarray,
               reference_speed: np.ndarray, quick: bool = False) -> SolverResult:
@@ -118,10 +125,12 @@ class BicycleMpc:
         u_init = np.zeros((2, self.steps))
         try:
             X, U = (self._quick if quick else self._function)(x0, np.array([accel0, steer0]), ref, x_init, u_init)
+            X, U = np.asarray(X), np.asarray(U)
+            if not quick and self.control_overstep(U, accel0, steer0) > OVERSTEP_TOLERANCE:
+                X, U = (np.asarray(v) for v in self._thorough(x0, np.array([accel0, steer0]), ref, x_init, u_init))
         except Exception as exc:
             return SolverResult("casadi", SolverStatus.FAILED, reason=f"{type(exc).__name__}: {exc}",
                                 time_s=time.perf_counter() - started)
-        X, U = np.asarray(X), np.asarray(U)
         if not np.isfinite(X).all() or not np.isfinite(U).all():
             return SolverResult("casadi", SolverStatus.FAILED, reason="non-finite solution",
                                 time_s=time.perf_counter() - started)
@@ -133,8 +142,53 @@ class BicycleMpc:
         if status == SolverStatus.FAILED:
             return SolverResult("casadi", status, reason=f"dynamics residual {residual:.3g}",
                                 time_s=time.perf_counter() - started)
+        X, U = self.rollout_within_limits(speed0, accel0, steer0, U)
         return SolverResult("casadi", status, MpcSolution(X.T.copy(), U.T.copy()),
                             f"dynamics residual {residual:.2g}", time.perf_counter() - started)
+
+    def control_overstep(self, U: np.ndarray, accel0: float, steer0: float) -> float:
+        """How far [in the bound's units a step] the controls U (2, N) break the linear bounds the
+        MPC gives them: the jerk and steering-rate steps from the measured controls, and the
+        steering limit (0 where they keep them all)."""
+        a, d = np.r_[accel0, U[0]], np.r_[steer0, U[1]]
+        veh, dt = self.vehicle, self.dt
+        return float(max(np.abs(np.diff(a)).max() - veh.max_jerk * dt, np.abs(np.diff(d)).max() - veh.max_steer_rate * dt,
+                         np.abs(U[1]).max() - veh.steering_limit, 0.0))
+
+    def rollout_within_limits(self, speed0: float, accel0: float, steer0: float, U: np.ndarray
+                              ) -> tuple[np.ndarray, np.ndarray]:
+        """(states (4, N+1), controls (2, N)): the controls U (2, N) held, step by step, to the bounds
+        the MPC sets them (acceleration within its envelope and the jerk limit, steering within the
+        steering limit, its rate limit and the lateral bound at the step's speeds, speed never
+        below 0), and the bicycle model driven by them from the ego now. The capped SQP's last
+        iterate can overstep its bounds (measured on recorded roundabout ticks: steering rates of
+        1.1 rad/s against 0.8, after 5 iterations unconverged), and its states then are not
+        exactly what its controls drive: verification failed such plans on their limits and the car
+        kept a stale plan off its lane. The rollout is what the car does under the controls handed
+        off, exactly (where the solve converged, the same plan within its residual)."""
+        veh, dt, n = self.vehicle, self.dt, U.shape[1]
+        jerk_step, rate_step, steer_limit = veh.max_jerk * dt, veh.max_steer_rate * dt, veh.steering_limit
+        brake, accel, wheelbase = BOUND_SHARE * veh.max_brake, BOUND_SHARE * veh.max_accel, veh.wheelbase
+        lateral_share = veh.max_lateral_accel * wheelbase
+        X, held = np.empty((4, n + 1)), np.empty((2, n))
+        x = y = yaw = 0.0
+        v = max(float(speed0), 0.0)
+        X[:, 0] = (x, y, yaw, v)
+        last_a, last_d = float(accel0), float(steer0)
+        for k, (a, d) in enumerate(zip(U[0].tolist(), U[1].tolist())):  # Python floats: 50 short steps
+            back = jerk_step * (k + 1)
+            a = min(max(a, last_a - jerk_step, min(-brake, accel0 + back)), last_a + jerk_step, max(accel, accel0 - back))
+            a = max(a, -v / dt)  # a stop stays a stop
+            v_next = v + dt * a
+            fastest = max(v, v_next)
+            cap = math.atan(lateral_share / (fastest * fastest)) if fastest > 0.0 else steer_limit
+            d = min(max(d, last_d - rate_step, -steer_limit, -cap), last_d + rate_step, steer_limit, cap)
+            x, y, yaw = x + dt * v * math.cos(yaw), y + dt * v * math.sin(yaw), yaw + dt * v * math.tan(d) / wheelbase
+            v = v_next
+            X[:, k + 1] = (x, y, yaw, v)
+            held[:, k] = (a, d)
+            last_a, last_d = a, d
+        return X, held
 
     def dynamics_residual(self, X: np.ndarray, U: np.ndarray) -> float:
         """Largest violation of the bicycle model between consecutive states (4, N+1) under controls (2, N)."""

@@ -175,3 +175,44 @@ def test_mpc_steers_a_standing_car_no_tighter_than_its_minimum_turning_radius():
     plan = RefinedPlan(np.arange(steps + 1) * DT, states, np.vstack([controls, controls[-1:]]))
     assert limit_violation(plan, vehicle, DT, float(case["accel0"])) != "limit:curvature"
     assert vehicle.steering_limit < vehicle.max_steer  # for this car the turning radius binds first
+
+
+def test_an_mpc_solve_that_broke_its_bounds_is_solved_again_and_hands_off_what_its_controls_drive():
+    # recorded in the closed loop (highway-env roundabout exit, the constant-velocity lane keeper
+    # through the layer): the SQP stopped at its iteration cap, a QP unconverged, with steering rates
+    # of 1.1 rad/s against the 0.8 it was bounded to; verification failed the plan on its limits
+    # tick after tick
+    from pathlib import Path
+
+    from cogad.safety.refine import RefinedPlan
+    from cogad.safety.verify import limit_violation
+    case = np.load(Path(__file__).parent / "data" / "mpc_unconverged_out_of_a_roundabout.npz")
+    vehicle = VehicleParams(length=5.0, width=2.0, emergency_brake=5.0)  # highway-env's car
+    steps = len(case["ref_v"])
+    mpc = BicycleMpc(steps, DT, vehicle)
+    speed0, accel0, steer0 = float(case["speed0"]), float(case["accel0"]), float(case["steer0"])
+    result = mpc.solve(speed0, accel0, steer0, case["ref_xy"], case["ref_v"])
+    assert result.ok, result.reason
+    states, controls = result.solution.states, result.solution.controls
+    plan = RefinedPlan(np.arange(steps + 1) * DT, states, np.vstack([controls, controls[-1:]]))
+    assert limit_violation(plan, vehicle, DT, accel0) is None
+    assert abs(controls[0, 1] - steer0) <= vehicle.max_steer_rate * DT + 1e-9  # from the measured steering
+    assert mpc.dynamics_residual(states.T, controls.T) < 1e-9  # the states are what the controls drive
+    assert np.allclose(states[0], [0.0, 0.0, 0.0, speed0])
+    assert np.abs(states[:, :2] - np.vstack([np.zeros(2), case["ref_xy"]])).max() < 1.0  # still on the reference
+
+
+def test_the_rollout_holds_every_control_bound_whatever_it_is_given():
+    vehicle = VehicleParams(length=5.0, width=2.0, emergency_brake=5.0)
+    mpc = BicycleMpc(S, DT, vehicle)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        wild = np.stack([rng.uniform(-20, 20, S), rng.uniform(-2, 2, S)])
+        speed0 = float(rng.uniform(0, 20))
+        states, controls = mpc.rollout_within_limits(speed0, 0.0, 0.0, wild)
+        a, steer, v = controls[0], controls[1], states[3]
+        assert v.min() >= -1e-9
+        assert np.abs(np.diff(np.r_[0.0, a])).max() <= vehicle.max_jerk * DT + 1e-9
+        assert np.abs(np.diff(np.r_[0.0, steer])).max() <= vehicle.max_steer_rate * DT + 1e-9
+        assert np.abs(steer).max() <= vehicle.steering_limit + 1e-12
+        assert mpc.dynamics_residual(states, controls) < 1e-9
