@@ -9,7 +9,9 @@ car can drive and comes with its controls (acceleration, steering angle).
                0 <= v <= max_speed, |v_k^2 tan(delta_k) / wheelbase| <= max_lateral_accel
 The problem is built once per horizon as a casadi Function (SQP with the qrqp QP solver on an
 expanded graph, ~3 ms warm). Every solve starts from its own reference, never from an earlier tick's
-solution, so that the same inputs give the same plan whatever ran before.
+solution, so that the same inputs give the same plan whatever ran before. What a solve returns is
+the model driven by its controls, each held to the bounds above (rollout_within_limits): the
+states are then exactly what the controls handed off do, even where the capped SQP stopped short.
 """
 from __future__ import annotations
 
