@@ -11,9 +11,13 @@ path from the map, the path-speed split of classical planners. Twins go through 
 as any candidate does (screening, road, score, refinement, verification); the hand-off names the
 candidate a selected twin came from.
 
-The twin starts where the ego stands: its sideways offset from the lane's centre line closes
-linearly over the distance the candidate covers in LANE_JOIN_S, at least LANE_JOIN_MIN_M, so that a
-car beside the centre is not asked to jump onto it, at speed or from a standstill.
+The twin starts where the ego stands and along its heading: its sideways offset from the lane's
+centre line runs from the ego's, at the slope of the ego's heading against the lane, to none over the
+distance the candidate covers in LANE_JOIN_S, at least LANE_JOIN_MIN_M (a cubic, flat where it
+joins), so that a car beside the centre is not asked to jump onto it, at speed or from a
+standstill. A join that closed the offset along a straight line, whatever the car's heading, asked
+a car heading out of a bend for a kink it could not drive: smoothing rounded it off outward, every
+tick again, and on highway-env's roundabout exits the car drifted to its lane's edge and off the road.
 """
 from __future__ import annotations
 
@@ -32,6 +36,9 @@ from cogad.safety.validate import ValidatedInputs
 # (every refinement failed, and the car stood there for the rest of the episode)
 LANE_JOIN_S = 1.0  # [s]
 LANE_JOIN_MIN_M = 8.0  # [m]
+# the steepest the join may start against the lane (sideways metres per metre along it, 45 degrees):
+# a car across its lane joins it as if at this angle
+MAX_JOIN_SLOPE = 1.0
 # a twin counts this share of its source's probability: the planner's own path stays the choice
 # unless it fails a gate or strays from the lane (the most likely candidate: by more than 1.6 m
 # under the default weights, where route adherence outweighs the halved probability); at equal
@@ -63,8 +70,14 @@ def lane_twins(candidates: Candidates, lane: np.ndarray | None, count: int) -> t
     t = np.arange(1, way.shape[1] + 1) * candidates.dt
     # (k, 1): how far each twin travels while it joins the centre line
     join_m = np.maximum(LANE_JOIN_MIN_M, [np.interp(LANE_JOIN_S, t, row) for row in travelled])[:, None]
-    join = np.maximum(0.0, 1.0 - travelled / join_m).reshape(-1)
-    twins = (points + normal * (side * offset[0] * join)[:, None]).reshape(way.shape)
+    # the sideways offset along the way (k, T), a cubic in the share u of the join: from the ego's
+    # offset and the slope its heading has against the lane's (sideways metres per metre along it)
+    # to 0 and flat at the join's end
+    u = np.minimum(travelled / join_m, 1.0)
+    slope = -here_tangent[0, 1] / max(here_tangent[0, 0], 1e-3)
+    slope = float(np.clip(slope, -MAX_JOIN_SLOPE, MAX_JOIN_SLOPE))
+    sideways = side * offset[0] * (1 - 3 * u ** 2 + 2 * u ** 3) + slope * join_m * (u - 2 * u ** 2 + u ** 3)
+    twins = (points + normal * sideways.reshape(-1)[:, None]).reshape(way.shape)
     return (Candidates(twins, TWIN_PROBABILITY_SHARE * np.asarray(candidates.probabilities, float)[source],
                        np.asarray(candidates.intent_ids)[source], np.asarray(candidates.mode_ids)[source],
                        candidates.dt), source)

@@ -3,7 +3,8 @@ its factorisation reused, its iterates started afresh each solve) or by any qpso
 
 Variables: the positions p_1..p_S (x then y) at dt, then one longitudinal slack e_i per step. The ego now is p_0 = 0 and a virtual p_-1 =
 (-v0 dt, 0) carries the current velocity, so the first accelerations and jerks join the present.
-  minimise   w_track |p - r|^2 + w_accel |a|^2 + w_jerk |j|^2 + w_slack |e|^2  (a, j: finite differences)
+  minimise   w_track |p - r|^2 + w_accel |a - a_r|^2 + w_jerk |j|^2 + w_slack |e|^2
+             (a, j: finite differences from the ego's motion now; a_r the reference's own acceleration)
   subject to |n_i . (p_i - r_i)| <= corridor_i       lateral corridor around the reference r
              |t_i . (p_i - r_i)| <= corridor_lon + e_i  keeps the timing (soft: e_i >= 0, penalised)
              -max_brake <= t_i . a_i <= max_accel
@@ -116,7 +117,8 @@ zero iterates, so that an earlier tick's answer never moves this one.
         self._d2_free, self._d3_free = d2[:, 2:], d3[:, 2:]  # columns of p_1..p_S
         self._d2_fixed, self._d3_fixed = d2[:, :2], d3[:, :2]  # columns of p_-1, p_0
         w = weights
-        h = 2 * (w.track * np.eye(steps) + w.accel * self._d2_free.T @ self._d2_free + w.jerk * self._d3_free.T @ self._d3_free)
+        self._d2_gram = self._d2_free.T @ self._d2_free
+        h = 2 * (w.track * np.eye(steps) + w.accel * self._d2_gram + w.jerk * self._d3_free.T @ self._d3_free)
         self.P = sp.csc_matrix(sp.block_diag([h, h, 2 * slack_weight * np.eye(steps)]))
         self._pattern = self._constraint_pattern()
         self._solver: osqp.OSQP | None = None
@@ -173,7 +175,12 @@ zero iterates, so that an earlier tick's answer never moves this one.
         current_accel = np.array([accel0, speed0 ** 2 * curvature0])
         j_const = self._d3_fixed @ fixed
         j_const[0] -= current_accel / dt
-        q_axis = [-2 * w.track * reference[:, k] + 2 * w.accel * self._d2_free.T @ a_const[:, k]
+        # the acceleration is penalised where it departs from the reference's own (both start from
+        # the ego's motion now, so that term is D2 (p - r)): penalised whole, it pulled every bend
+        # straight until the path rode the corridor's outer edge, 0.8-1 m off a reference on the
+        # lane's centre, and each tick's hand-off took the car further out of the bend (highway-env
+        # roundabout exits, where it left the road). The jerk is penalised whole: it smooths kinks
+        q_axis = [-2 * w.track * reference[:, k] - 2 * w.accel * self._d2_gram @ reference[:, k]
                   + 2 * w.jerk * self._d3_free.T @ j_const[:, k] for k in range(2)]
         q = np.concatenate(q_axis + [np.zeros(s)])
         # values in the pattern's order: the coefficient times the tangent or the normal at the row's

@@ -42,9 +42,28 @@ def test_a_twin_from_a_standstill_joins_the_lane_over_distance_not_time():
     start = np.stack([0.75 * T ** 2, 0.0 * T], -1)
     twin = lane_twins(Candidates(start[None], np.ones(1), np.zeros(1, int), np.zeros(1, int)), lane, 1)[0].waypoints[0]
     travelled = 0.75 * T ** 2
-    # the offset closes linearly with distance over LANE_JOIN_MIN_M, from the ego's side of the lane
-    np.testing.assert_allclose(twin[:, 1], 1.0 - np.maximum(0.0, 1.0 - travelled / LANE_JOIN_MIN_M), atol=1e-9)
+    # the offset closes with distance over LANE_JOIN_MIN_M, from the ego's side of the lane, along a
+    # cubic that starts along the ego's heading (here the lane's) and is flat where it joins
+    u = np.minimum(travelled / LANE_JOIN_MIN_M, 1.0)
+    np.testing.assert_allclose(twin[:, 1], 1.0 - (1 - 3 * u ** 2 + 2 * u ** 3), atol=1e-9)
     assert np.abs(np.diff(np.r_[0.0, twin[:, 1]])).max() < 0.35  # no waypoint steps sideways by more
+
+
+def test_a_twin_sets_off_along_the_egos_heading_not_straight_at_the_lane():
+    # the ego 0.5 m beside a straight lane and turned 0.3 rad away from it (heading out of a bend):
+    # the twin starts where the car points, as a car can drive it. A twin that closed the offset
+    # along a straight line asked for a kink of 0.36 rad at once; smoothing rounded it off outward
+    angle = 0.3
+    s = np.linspace(-10.0, 80.0, 901)
+    lane = np.array([0.0, 0.5]) + s[:, None] * np.array([np.cos(angle), np.sin(angle)])
+    crawl = np.stack([1.0 * T, 0.0 * T], -1)  # 0.5 m to the first waypoint
+    cruise = np.stack([5.0 * T, 0.0 * T], -1)  # past the join's 8 m within 2 s
+    candidates = Candidates(np.stack([crawl, cruise]), np.array([0.6, 0.4]), np.arange(2), np.zeros(2, int))
+    twins = lane_twins(candidates, lane, 2)[0].waypoints
+    first_heading = np.arctan2(twins[0, 0, 1], twins[0, 0, 0])
+    assert abs(first_heading) < 0.05, first_heading
+    off = np.abs((twins[1] - [0.0, 0.5]) @ np.array([-np.sin(angle), np.cos(angle)]))
+    assert off[5.0 * T >= LANE_JOIN_MIN_M].max() < 1e-9  # on the lane once joined
 
 
 def test_where_every_candidate_leaves_the_road_its_twin_along_the_lane_is_handed_off_and_named():

@@ -28,6 +28,22 @@ def test_constant_velocity_reference_is_its_own_smoothing():
     assert np.abs(result.solution.xy - ref).max() < 1e-4
 
 
+def test_a_bend_driven_as_planned_is_its_own_smoothing():
+    # a car on a 15 m bend at 6 m/s (2.4 m/s^2 sideways, within every limit), planned along it: the
+    # smoothing keeps it there. With the whole acceleration penalised, the path was pulled 0.43 m
+    # out of the bend, towards the corridor's outer edge, and each tick's hand-off took the car
+    # further out (highway-env roundabout exits, where it left the road)
+    speed, radius = 6.0, 15.0
+    t = np.arange(1, S + 1) * DT
+    angle = speed * t / radius
+    bend = np.stack([radius * np.sin(angle), radius * (1 - np.cos(angle))], -1)
+    smoother = TrajectorySmoother(S, DT, LIMITS)
+    result = smoother.solve(smoother.build(bend, np.full(S, 1.0), speed, 0.0, 1 / radius, np.full(S, speed), angle))
+    assert result.ok, result.reason
+    off_bend = np.abs(np.linalg.norm(result.solution.xy - [0.0, radius], axis=1) - radius)
+    assert off_bend.max() < 0.1
+
+
 def test_zero_corridor_pins_the_path_and_the_soft_timing_stays_close():
     smoother = TrajectorySmoother(S, DT, SmoothingLimits(**{**LIMITS.__dict__, "corridor_lon_m": 0.0}))
     d = _lane_change()
