@@ -1,16 +1,22 @@
 """Golden values for the smoothing QP, agreement of OSQP, qpsolvers backends and casadi, the MPC,
 and ruckig profiles."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from cogad.safety.densify import densify
 from cogad.safety.mpc import BicycleMpc
 from cogad.safety.profiles import ProfileLimits, speed_profile, stopping_distance_bound
+from cogad.safety.refine import RefinedPlan
 from cogad.safety.smoothing import SmoothingLimits, TrajectorySmoother, solve_with_casadi, solve_with_qpsolvers
 from cogad.safety.types import VehicleParams
+from cogad.safety.verify import limit_violation
 
 LIMITS = SmoothingLimits(max_accel=2.4, max_brake=4.05, max_jerk=4.13, max_lateral_accel=4.89, max_curvature=0.2)
 S, DT = 30, 0.1
+# the car of the MPC problems recorded in highway-env's closed loop (tests/safety/data/mpc_*.npz)
+HIGHWAY_ENV_CAR = VehicleParams(length=5.0, width=2.0, emergency_brake=5.0)
 
 
 def _lane_change(speed=20.0):
@@ -148,26 +154,32 @@ def test_a_tick_short_of_time_gets_the_quick_mpc_solve_and_one_with_time_the_ful
     assert np.abs(full.solution.states - quick.solution.states).max() < 0.05
 
 
+def _solve_recorded(name: str):
+    """(case, mpc, result): one recorded MPC problem, over its own horizon, solved for HIGHWAY_ENV_CAR."""
+    case = np.load(Path(__file__).parent / "data" / name)
+    mpc = BicycleMpc(len(case["ref_v"]), DT, HIGHWAY_ENV_CAR)
+    result = mpc.solve(float(case["speed0"]), float(case["accel0"]), float(case["steer0"]), case["ref_xy"], case["ref_v"])
+    return case, mpc, result
+
+
+def _plan_of(result) -> RefinedPlan:
+    """An MPC solution as the refined plan verification judges (the last control held)."""
+    states, controls = result.solution.states, result.solution.controls
+    return RefinedPlan(np.arange(len(states)) * DT, states, np.vstack([controls, controls[-1:]]))
+
+
 def test_mpc_keeps_the_lateral_bound_as_verification_measures_it_braking_into_a_bend():
     # recorded in the closed loop (highway-env intersection, a left turn entered at 7.4 m/s): the MPC
     # bounded each step's lateral acceleration at the speed the step ends with, verification
     # measures it at the speed it starts with, and this plan braking into the bend failed
     # verification by 2-4 % (as did every other candidate: the car fell back to a stop in the bend)
-    from pathlib import Path
-
-    from cogad.safety.refine import RefinedPlan
-    from cogad.safety.verify import limit_violation
-    case = np.load(Path(__file__).parent / "data" / "mpc_fast_into_bend.npz")
-    vehicle = VehicleParams(length=5.0, width=2.0, emergency_brake=5.0)  # highway-env's car
-    steps = len(case["ref_v"])  # the hand-off's 5 s
-    result = BicycleMpc(steps, DT, vehicle).solve(float(case["speed0"]), float(case["accel0"]), float(case["steer0"]),
-                                              case["ref_xy"], case["ref_v"])
+    case, _, result = _solve_recorded("mpc_fast_into_bend.npz")  # over the hand-off's 5 s
+    vehicle = HIGHWAY_ENV_CAR
     assert result.ok, result.reason
     states, controls = result.solution.states, result.solution.controls
     lateral = states[:, 3] ** 2 * np.tan(np.r_[controls[:, 1], controls[-1, 1]]) / vehicle.wheelbase
     assert np.abs(lateral).max() > 0.9 * vehicle.max_lateral_accel  # the bound binds in this bend
-    plan = RefinedPlan(np.arange(steps + 1) * DT, states, np.vstack([controls, controls[-1:]]))
-    assert limit_violation(plan, vehicle, DT, float(case["accel0"])) is None
+    assert limit_violation(_plan_of(result), vehicle, DT, float(case["accel0"])) is None
 
 
 def test_mpc_steers_a_standing_car_no_tighter_than_its_minimum_turning_radius():
@@ -175,21 +187,12 @@ def test_mpc_steers_a_standing_car_no_tighter_than_its_minimum_turning_radius():
     # the layer): the car stood in a tight bend, where the lateral bound does not bind at a crawl;
     # bounded by the steering stop alone (0.6 rad, 0.23 1/m) the MPC steered past the 0.2 1/m that
     # verification holds a plan to, every refinement failed, and the car waited there for 9 s
-    from pathlib import Path
-
-    from cogad.safety.refine import RefinedPlan
-    from cogad.safety.verify import limit_violation
-    case = np.load(Path(__file__).parent / "data" / "mpc_standing_in_a_tight_bend.npz")
-    vehicle = VehicleParams(length=5.0, width=2.0, emergency_brake=5.0)  # highway-env's car
-    steps = len(case["ref_v"])
-    result = BicycleMpc(steps, DT, vehicle).solve(float(case["speed0"]), float(case["accel0"]), float(case["steer0"]),
-                                              case["ref_xy"], case["ref_v"])
+    case, _, result = _solve_recorded("mpc_standing_in_a_tight_bend.npz")
+    vehicle = HIGHWAY_ENV_CAR
     assert result.ok, result.reason
-    states, controls = result.solution.states, result.solution.controls
-    curvature = np.tan(controls[:, 1]) / vehicle.wheelbase
+    curvature = np.tan(result.solution.controls[:, 1]) / vehicle.wheelbase
     assert np.abs(curvature).max() > 0.9 * vehicle.max_curvature  # the bend asks for the tightest turn
-    plan = RefinedPlan(np.arange(steps + 1) * DT, states, np.vstack([controls, controls[-1:]]))
-    assert limit_violation(plan, vehicle, DT, float(case["accel0"])) != "limit:curvature"
+    assert limit_violation(_plan_of(result), vehicle, DT, float(case["accel0"])) != "limit:curvature"
     assert vehicle.steering_limit < vehicle.max_steer  # for this car the turning radius binds first
 
 
@@ -198,20 +201,12 @@ def test_an_mpc_solve_that_broke_its_bounds_is_solved_again_and_hands_off_what_i
     # through the layer): the SQP stopped at its iteration cap, a QP unconverged, with steering rates
     # of 1.1 rad/s against the 0.8 it was bounded to; verification failed the plan on its limits
     # tick after tick
-    from pathlib import Path
-
-    from cogad.safety.refine import RefinedPlan
-    from cogad.safety.verify import limit_violation
-    case = np.load(Path(__file__).parent / "data" / "mpc_unconverged_out_of_a_roundabout.npz")
-    vehicle = VehicleParams(length=5.0, width=2.0, emergency_brake=5.0)  # highway-env's car
-    steps = len(case["ref_v"])
-    mpc = BicycleMpc(steps, DT, vehicle)
+    case, mpc, result = _solve_recorded("mpc_unconverged_out_of_a_roundabout.npz")
+    vehicle = HIGHWAY_ENV_CAR
     speed0, accel0, steer0 = float(case["speed0"]), float(case["accel0"]), float(case["steer0"])
-    result = mpc.solve(speed0, accel0, steer0, case["ref_xy"], case["ref_v"])
     assert result.ok, result.reason
     states, controls = result.solution.states, result.solution.controls
-    plan = RefinedPlan(np.arange(steps + 1) * DT, states, np.vstack([controls, controls[-1:]]))
-    assert limit_violation(plan, vehicle, DT, accel0) is None
+    assert limit_violation(_plan_of(result), vehicle, DT, accel0) is None
     assert abs(controls[0, 1] - steer0) <= vehicle.max_steer_rate * DT + 1e-9  # from the measured steering
     assert mpc.dynamics_residual(states.T, controls.T) < 1e-9  # the states are what the controls drive
     assert np.allclose(states[0], [0.0, 0.0, 0.0, speed0])
@@ -219,7 +214,7 @@ def test_an_mpc_solve_that_broke_its_bounds_is_solved_again_and_hands_off_what_i
 
 
 def test_the_rollout_holds_every_control_bound_whatever_it_is_given():
-    vehicle = VehicleParams(length=5.0, width=2.0, emergency_brake=5.0)
+    vehicle = HIGHWAY_ENV_CAR
     mpc = BicycleMpc(S, DT, vehicle)
     rng = np.random.default_rng(0)
     for _ in range(20):
