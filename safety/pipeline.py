@@ -6,7 +6,8 @@ can be tested alone; this module only runs them in order, keeps time, and never 
     3 screen (screening: FCL; road: boundaries, timed as its own stage "road")
     4 score and select (scoring)   5 refine (refine: smoothing, profiles, mpc)   6 verify (verify);
        where the hand-off collides only past the candidate's horizon, refined and verified again with
-       the continuation that brakes to a stop there
+       the continuation that brakes to a stop there (at once, where the candidate's own path
+       continued at its end speed runs into an agent)
     6b when nothing new passes: the last verified plan, stitched into this tick and verified again
        (stitching)
     7 fall back: a stop in the lane, or along the current path (fallback, stop_path)
@@ -28,6 +29,7 @@ from cogad.safety.config import SafetyConfig
 from cogad.safety.context import TickContext
 from cogad.safety.densify import DenseTrajectories, densify, within_speed_limits
 from cogad.safety.fallback import STOP_COLLIDES, Fallback, StopCheck, stop_collides
+from cogad.safety.geometry import end_direction
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory, handoff_from_plan
 from cogad.safety.lane_twins import TWIN_OF, with_lane_twins
 from cogad.safety.refine import Refiner
@@ -44,6 +46,10 @@ from cogad.safety.verify import COLLIDES_PAST_HORIZON, Verifier
 # candidate's end speed there would have run into an agent)
 STOP_PAST_HORIZON = "stop_past_horizon"
 ATTEMPT_HISTORY = 50  # refinement attempts remembered for the budget's estimate of the next one
+# ticks after which a remembered attempt no longer counts: an estimate kept from a slow spell of the
+# machine would otherwise stop every later attempt, and no attempt would then ever renew it (a stack
+# bench run refined in 16 ticks of 400 so)
+ATTEMPT_MEMORY_TICKS = 50
 
 
 @dataclass(frozen=True)
@@ -59,8 +65,10 @@ class ScreenedWorld:
 class _Attempts:
     """Refinement and verification of one tick's candidates, one at a time, within the time budget.
     An attempt starts only if one as long as the recent long ones (the 90th percentile of the last
-    attempts, or the longest of this tick) still fits the budget, so that a tick ends near its budget
-    rather than one attempt past it. tried: the candidates attempted, in order; failures: why each
+    attempts of the last ATTEMPT_MEMORY_TICKS ticks, or the longest of this tick) still fits the
+    budget, so that a tick ends near its budget rather than one attempt past it; an attempt is timed to
+    its first verification (a second refinement starts only where the first one's time is left).
+    tried: the candidates attempted, in order; failures: why each
     failed."""
 
     def __init__(self, layer: "SafetyLayer", ctx: TickContext, dense: DenseTrajectories, tracks: AgentTracks,
@@ -70,7 +78,8 @@ class _Attempts:
         self.tried: list[int] = []
         self.failures: dict[int, str] = {}
         self.stopping_past_horizon: set[int] = set()  # the candidates verified with the continuation that stops
-        self.expected = float(np.percentile(layer._attempt_s, 90)) if layer._attempt_s else 0.0
+        recent = [seconds for tick, seconds in layer._attempt_s if layer._ticks - tick < ATTEMPT_MEMORY_TICKS]
+        self.expected = float(np.percentile(recent, 90)) if recent else 0.0
 
     def fits_budget(self) -> bool:
         return self._room_for(self.expected)
@@ -82,6 +91,30 @@ class _Attempts:
             return False
         return True
 
+    def _continuations(self, one: DenseTrajectories) -> tuple[bool, ...]:
+        """The continuations past the candidate's horizon to refine it with, in order (stop_past_horizon
+        False: holding its end speed; True: braking to a stop): both, holding first, unless the
+        candidate's own path continued at its end speed already runs into an agent, when only the
+        stop. A refinement follows its candidate to within the corridor, so its held continuation
+        then collides too (verified, it fails on COLLIDES_PAST_HORIZON after a whole refinement and
+        the stop is refined anyway); the look costs one screening of one trajectory."""
+        layer, cfg = self.layer, self.layer.config
+        if one.xy.shape[1] - 1 != cfg.steps or self.world.tracks.count == 0:
+            return False, True
+        mark = time.perf_counter()
+        reference = layer.refiner.reference(one.xy[0], one, False)
+        held_collides = False
+        if not isinstance(reference, str):
+            # only what follows the horizon: over the horizon the candidate passed screening
+            start, stop = cfg.steps, min(len(reference[0]), self.world.tracks.xy.shape[1])
+            xy = reference[0][start:stop]
+            yaw = np.r_[one.yaw[0, start], np.full(len(xy) - 1, np.arctan2(*end_direction(one.xy[0])[::-1]))]
+            zeros = np.zeros((1, len(xy)))
+            held = DenseTrajectories(np.arange(len(xy)) * cfg.dt, xy[None], yaw[None], zeros, zeros, zeros, zeros)
+            held_collides = bool(screen(held, self.world.tracks.window(start, stop), *layer._screen_box, 0.0).collides[0])
+        self.ctx.stage("continuation", mark)
+        return (True,) if held_collides else (False, True)
+
     def refine_and_verify(self, local: int):
         """The verified plan of candidate `local`, or None (its failure recorded)."""
         layer, cfg = self.layer, self.layer.config
@@ -91,21 +124,23 @@ class _Attempts:
         one = self.dense.take(np.array([local]))
         # the corridor is narrowed by the agents nearer than this; farther ones cannot bind it
         near = step_clearance(one, self.tracks, *layer._screen_box, within=cfg.comfortable_clearance_m + cfg.corridor_m)
-        why = None
-        for stop_past_horizon in (False, True):
+        why, first_pass = None, True
+        for stop_past_horizon in self._continuations(one):
             refinement = layer.refiner.refine(one, self.ego, clearance, self.ctx, self.road, near, self.ctx.budget_s,
                                               stop_past_horizon)
             why = refinement.failure
             if refinement.ok:
                 why = layer.verifier.problem(refinement.plan, self.world.tracks, self.road, clearance, self.ctx,
                                              self.ego.accel)
+            if first_pass:
+                first_pass = False
+                layer._attempt_s.append((layer._ticks, time.perf_counter() - start))
+                self.expected = max(self.expected, layer._attempt_s[-1][1])
             # past the candidate's horizon the hand-off is the layer's own continuation: where holding
             # the end speed runs into an agent there, the continuation that brakes to a stop may not
             # (tried when the budget has room for a second refinement as long as this one)
             if why != COLLIDES_PAST_HORIZON or not self._room_for(time.perf_counter() - start):
                 break
-        layer._attempt_s.append(time.perf_counter() - start)
-        self.expected = max(self.expected, layer._attempt_s[-1])
         if why is None:
             if stop_past_horizon:
                 self.stopping_past_horizon.add(local)
@@ -127,7 +162,8 @@ class SafetyLayer:
         self.verifier = Verifier(vehicle, config, self._screen_box)
         self.fallbacks = Fallback(vehicle, config)
         self._budget_s = float("inf")
-        self._attempt_s: deque[float] = deque(maxlen=ATTEMPT_HISTORY)
+        self._attempt_s: deque[tuple[int, float]] = deque(maxlen=ATTEMPT_HISTORY)  # (tick, seconds)
+        self._ticks = 0
         self._warm_up()
         self._attempt_s.clear()  # the warm-up's first solves are 10-100x slower than what follows
         self._budget_s = config.time_budget_s or float("inf")  # 0: no wall-clock budget (deterministic)
@@ -174,6 +210,7 @@ class SafetyLayer:
         tick's wall-clock budget [s] instead of the config's, as a control loop's deadline leaves it
         (at or below 0 no refinement starts: the tick ends with the previous plan or a stop)."""
         ctx = TickContext(self._tick_budget(budget_s))
+        self._ticks += 1
         try:
             return self._plan(candidates, ego, agents, boundaries, previous, lane, ctx)
         except Exception as exc:  # the control loop must get a trajectory, whatever happened

@@ -72,6 +72,24 @@ class Refiner:
         if self.mpc is not None:
             self.mpc.reset()
 
+    def reference(self, path: np.ndarray, one: DenseTrajectories, stop_past_horizon: bool
+                  ) -> tuple[np.ndarray, np.ndarray] | str:
+        """(positions (H+1, 2), speeds (H+1,)) over the hand-off, or why there are none: the path
+        (S+1, 2) driven at the candidate's own speeds over its horizon, then ruckig's continuation from
+        its end speed and acceleration (held, or braking to a stop), straight along the path's last
+        heading."""
+        cfg = self.config
+        steps = cfg.steps
+        speed = np.maximum(one.speed[0, :steps + 1], 0.0)
+        travelled = np.r_[0.0, np.cumsum(0.5 * (speed[1:] + speed[:-1]) * cfg.dt)]
+        end_speed, end_accel = float(speed[-1]), float(one.accel[0, steps])
+        profile = speed_profile(end_speed, end_accel, 0.0 if stop_past_horizon else end_speed, self.profile_limits,
+                                cfg.dt, cfg.handoff_horizon_s - cfg.horizon_s)
+        if not profile.ok:
+            return f"profile_{profile.reason}"
+        tail = profile.solution
+        return along_polyline(path, np.r_[travelled, travelled[-1] + tail.s[1:]]), np.r_[speed, tail.v[1:]]
+
     def refine(self, one: DenseTrajectories, ego: EgoState, clearance_m: float, ctx: TickContext,
                road: RoadCheck | None = None, step_clearance_m: np.ndarray | None = None,
                budget_s: float = float("inf"), stop_past_horizon: bool = False) -> Refinement:
@@ -113,17 +131,11 @@ class Refiner:
         # the candidate was screened at each time (the candidates come retimed to what the car can
         # drive, densify.within_speed_limits); past the horizon ruckig continues from the candidate's
         # end speed and acceleration
-        speed = np.maximum(one.speed[0, :steps + 1], 0.0)
-        travelled = np.r_[0.0, np.cumsum(0.5 * (speed[1:] + speed[:-1]) * cfg.dt)]
-        end_speed, end_accel = float(speed[-1]), float(one.accel[0, steps])
-        profile = speed_profile(end_speed, end_accel, 0.0 if stop_past_horizon else end_speed, self.profile_limits,
-                                cfg.dt, cfg.handoff_horizon_s - cfg.horizon_s)
+        reference = self.reference(path, one, stop_past_horizon)
         mark = ctx.stage("refine_ruckig", mark)
-        if not profile.ok:
-            return Refinement(None, f"profile_{profile.reason}")
-        tail = profile.solution
-        ref_xy = along_polyline(path, np.r_[travelled, travelled[-1] + tail.s[1:]])
-        ref_v = np.r_[speed, tail.v[1:]]
+        if isinstance(reference, str):
+            return Refinement(None, reference)
+        ref_xy, ref_v = reference
         t = np.arange(len(ref_xy)) * cfg.dt
         if self.mpc is None:
             dense = from_positions(t, ref_xy[None])

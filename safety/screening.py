@@ -88,14 +88,19 @@ class AgentTracks:
 
     def first(self, samples: int) -> "AgentTracks":
         """The tracks at their first `samples` times, with this set's bounds and headings cut to them."""
-        part = AgentTracks(self.xy[:, :samples], self.yaw[:, :samples], self.length, self.width, self.agent, self.mode,
-                           self.weight)
+        return self.window(0, samples)
+
+    def window(self, start: int, stop: int) -> "AgentTracks":
+        """The tracks at their times start .. stop - 1, with this set's bounds and headings cut to them."""
+        part = AgentTracks(self.xy[:, start:stop], self.yaw[:, start:stop], self.length, self.width, self.agent,
+                           self.mode, self.weight)
         # a frozen dataclass keeps cached properties in its __dict__, which is where they are set
-        intervals = max(samples - 1, 0)
-        part.__dict__["bounds"] = tuple(b[:, :intervals] for b in self.bounds)
-        part.__dict__["heading_cos_sin"] = tuple(v[:, :samples] for v in self.heading_cos_sin)
+        samples = part.xy.shape[1]
+        intervals = slice(start, start + max(samples - 1, 0))
+        part.__dict__["bounds"] = tuple(b[:, intervals] for b in self.bounds)
+        part.__dict__["heading_cos_sin"] = tuple(v[:, start:stop] for v in self.heading_cos_sin)
         starts, counts, lo, hi = self.agent_bounds
-        part.__dict__["agent_bounds"] = (starts, counts, lo[:, :intervals], hi[:, :intervals])
+        part.__dict__["agent_bounds"] = (starts, counts, lo[:, intervals], hi[:, intervals])
         return part
 
 

@@ -1,6 +1,7 @@
 """Unusable input is never an empty road, and the fallback starts from the measured state, never
 reverses, and says when even the emergency stop collides."""
 import json
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -342,3 +343,26 @@ def test_a_tick_left_no_time_refines_nothing_and_says_so(budget):
     late = LAYER.plan(candidates, ego, agents, budget_s=budget)
     assert late.status == PlanStatus.FALLBACK and "time_budget_exceeded" in late.reasons
     assert LAYER.plan(candidates, ego, agents, budget_s=10.0).status == PlanStatus.REFINED_NOMINAL
+
+
+def test_an_estimate_from_a_slow_spell_expires_and_refinement_resumes(monkeypatch):
+    # one attempt slower than the tick's budget (the machine busy elsewhere): the next ticks start no
+    # attempt, since one as long would not fit. Left at that, no attempt would ever run again to show
+    # that the machine is fast once more; after ATTEMPT_MEMORY_TICKS ticks the slow one is forgotten
+    from cogad.safety import pipeline
+    layer = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
+    refine = layer.refiner.refine
+    slow = {"left": 1}
+
+    def slow_once(*args, **kwargs):
+        if slow["left"]:
+            slow["left"] -= 1
+            time.sleep(0.3)
+        return refine(*args, **kwargs)
+
+    monkeypatch.setattr(layer.refiner, "refine", slow_once)
+    candidates, ego, agents = _straight(10.0), EgoState(10.0), _car(80.0, speed=10.0)
+    assert layer.plan(candidates, ego, agents, budget_s=0.2).status == PlanStatus.REFINED_NOMINAL  # started at once
+    statuses = [layer.plan(candidates, ego, agents, budget_s=0.2).status for _ in range(pipeline.ATTEMPT_MEMORY_TICKS)]
+    assert statuses[:-1] == [PlanStatus.FALLBACK] * (pipeline.ATTEMPT_MEMORY_TICKS - 1)
+    assert statuses[-1] == PlanStatus.REFINED_NOMINAL

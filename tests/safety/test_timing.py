@@ -110,6 +110,31 @@ def test_past_the_horizon_the_hand_off_brakes_where_holding_the_speed_would_coll
     assert overlap_at_any_instant(plan, parked) is None
 
 
+def test_the_stop_is_refined_at_once_where_the_candidates_own_continuation_collides(monkeypatch):
+    # the parked car 103 m ahead again: the candidate continued at its end speed runs into it, so
+    # refining it with that continuation (a whole refinement and verification) would only fail
+    layer = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
+    refine, continuations = layer.refiner.refine, []
+
+    def recorded(*args, **kwargs):
+        continuations.append(args[-1])
+        return refine(*args, **kwargs)
+
+    monkeypatch.setattr(layer.refiner, "refine", recorded)
+    parked = PredictedAgents(np.array([[103.0, 0.0, 0.0, 4.5, 2.0]]), np.ones(1), np.zeros(1, int),
+                             np.tile([103.0, 0.0, 0.0], (1, 1, 6, 1)), np.ones((1, 1)))
+    plan = layer.plan(_one(straight_candidates([20.0])[0]), EgoState(20.0), parked)
+    assert plan.status == PlanStatus.REFINED_NOMINAL and "stop_past_horizon" in plan.reasons
+    assert continuations == [True]
+    # with the car 30 m further on, holding the speed is clear: it is refined first, and handed off
+    farther = PredictedAgents(np.array([[133.0, 0.0, 0.0, 4.5, 2.0]]), np.ones(1), np.zeros(1, int),
+                              np.tile([133.0, 0.0, 0.0], (1, 1, 6, 1)), np.ones((1, 1)))
+    continuations.clear()
+    plan = layer.plan(_one(straight_candidates([20.0])[0]), EgoState(20.0), farther)
+    assert plan.status == PlanStatus.REFINED_NOMINAL and "stop_past_horizon" not in plan.reasons
+    assert continuations == [False]
+
+
 ROUTE_ALONG_X = np.stack([np.arange(0.0, 81.0, 2.0), np.zeros(41)], -1)  # a route lane straight along x
 
 
