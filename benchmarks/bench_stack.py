@@ -22,9 +22,10 @@ from cogad.safety.config import REAL_TIME_BUDGET_S
 TARGET_P99_MS = 100.0
 PLANNERS = ("cogad-safe", "cogad-raw", "constant-velocity")
 SIMULATOR_PARTS = {"simulator_observe": "render_and_observe", "simulator_step": "traffic_step"}
-# the order of the table; stages absent from a tick (e.g. no fallback) count only where they ran
-STAGES = ("network", "safety_inputs", "validate", "lane_twins", "densify", "screen", "road", "score", "refine_qp", "refine_ruckig",
-          "refine_mpc", "verify", "previous_plan", "fallback", "controller", "tick")
+# the order of the table; stages absent from a tick (e.g. no fallback) count only where they ran, and
+# a stage not named here is listed after the others rather than left out
+STAGES = ("network", "safety_inputs", "validate", "lane_twins", "densify", "screen", "road", "score", "continuation",
+          "refine_qp", "refine_ruckig", "refine_mpc", "verify", "previous_plan", "fallback", "controller", "tick")
 
 
 def _stats(values) -> dict:
@@ -59,7 +60,8 @@ def run(checkpoint: str, scenes=("highway", "merge", "intersection"), seed: int 
              f"safety budget {1e3 * time_budget_s:.0f} ms", "",
              "| stage | cogad-safe median ms | p99 ms | ticks that ran it | cogad-raw median | p99 | constant velocity median | p99 |",
              "|---|---|---|---|---|---|---|---|"]
-    for stage in STAGES:
+    seen = {stage for name in PLANNERS for stage in figures[name]["stages"]}
+    for stage in STAGES[:-1] + tuple(sorted(seen - set(STAGES))) + STAGES[-1:]:
         cells = []
         for name in PLANNERS:
             st = figures[name]["stages"].get(stage)
