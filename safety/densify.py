@@ -87,11 +87,10 @@ def headings_from_velocity(vx: np.ndarray, vy: np.ndarray, speed: np.ndarray, in
     return yaw + np.pi * start[:, None]
 
 
-def curvature_of(vel: np.ndarray, acc: np.ndarray, speed: np.ndarray) -> np.ndarray:
-    """Signed curvature [1/m] of a motion from its velocity and acceleration (..., 2); zero below a
-    crawl, where the heading itself is undefined."""
-    cross = vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]
-    return np.where(speed > CRAWL_SPEED, cross / np.maximum(speed, CRAWL_SPEED) ** 3, 0.0)
+def curvature_of(vx: np.ndarray, vy: np.ndarray, ax: np.ndarray, ay: np.ndarray, speed: np.ndarray) -> np.ndarray:
+    """Signed curvature [1/m] of a motion from its velocity (vx, vy) and acceleration (ax, ay); zero
+    below a crawl, where the heading itself is undefined."""
+    return np.where(speed > CRAWL_SPEED, (vx * ay - vy * ax) / np.maximum(speed, CRAWL_SPEED) ** 3, 0.0)
 
 
 def from_positions(t: np.ndarray, xy: np.ndarray, initial_yaw: float | np.ndarray = 0.0) -> DenseTrajectories:
@@ -101,7 +100,7 @@ def from_positions(t: np.ndarray, xy: np.ndarray, initial_yaw: float | np.ndarra
     acc = np.gradient(vel, dt, axis=1)
     speed = np.linalg.norm(vel, axis=-1)
     yaw = headings_from_velocity(vel[..., 0], vel[..., 1], speed, initial_yaw)
-    curvature = curvature_of(vel, acc, speed)
+    curvature = curvature_of(vel[..., 0], vel[..., 1], acc[..., 0], acc[..., 1], speed)
     along = np.gradient(speed, dt, axis=1)
     jerk = np.gradient(along, dt, axis=1)
     return DenseTrajectories(t, xy, yaw, speed, along, jerk, curvature)
@@ -137,14 +136,18 @@ def densify(waypoints: np.ndarray, waypoint_dt: float, speed0: float, dt: float,
     # weights of the knots and the start velocity, computed once per timing (a spline fit per tick
     # cost a millisecond of scipy's set-up for 180 candidates)
     weights = _spline_weights(t_count, float(waypoint_dt), steps, float(dt))  # (3 (S+1), T+2)
-    data = np.zeros((t_count + 2, n, 2))
-    data[1:-1] = np.moveaxis(waypoints, 1, 0)
-    data[-1, :, 0] = speed0
-    xy, vel, acc = np.moveaxis((weights @ data.reshape(t_count + 2, 2 * n)).reshape(3, steps + 1, n, 2), 2, 1)
-    speed = np.linalg.norm(vel, axis=-1)
-    yaw = headings_from_velocity(vel[..., 0], vel[..., 1], speed)
-    curvature = curvature_of(vel, acc, speed)
-    along = np.where(speed > CRAWL_SPEED, (vel * acc).sum(-1) / np.maximum(speed, CRAWL_SPEED), np.linalg.norm(acc, axis=-1))
+    data = np.zeros((t_count + 2, 2, n))  # every candidate's x, then every candidate's y
+    data[1:-1] = np.moveaxis(waypoints, 0, 2)
+    data[-1, 0] = speed0
+    # the value, velocity and acceleration of x and y, each as one contiguous (N, S+1) array (the
+    # screening reads them as flat columns, and strided views cost twice as much in every step)
+    (x, y), (vx, vy), (ax, ay) = np.ascontiguousarray(
+        (weights @ data.reshape(t_count + 2, 2 * n)).reshape(3, steps + 1, 2, n).transpose(0, 2, 3, 1))
+    xy = np.stack([x, y], -1)
+    speed = np.hypot(vx, vy)
+    yaw = headings_from_velocity(vx, vy, speed)
+    curvature = curvature_of(vx, vy, ax, ay, speed)
+    along = np.where(speed > CRAWL_SPEED, (vx * ax + vy * ay) / np.maximum(speed, CRAWL_SPEED), np.hypot(ax, ay))
     jerk = np.gradient(along, dt, axis=1)
     return DenseTrajectories(t, xy, yaw, speed, along, jerk, curvature)
 
@@ -163,9 +166,11 @@ def curve_speed_cap(arc: np.ndarray, yaw: np.ndarray, max_lateral_accel: float, 
     span = np.maximum(ends[:, :samples] - ends[:, samples:], 1e-6)
     bend = np.where(span >= 0.5 * CURVE_WINDOW_M, np.abs(ahead - behind) / span, 0.0)  # too short a path: no bend
     cap = np.sqrt(max_lateral_accel / np.maximum(bend, 1e-9))
-    for k in range(cap.shape[1] - 2, -1, -1):
-        cap[:, k] = np.minimum(cap[:, k], np.sqrt(cap[:, k + 1] ** 2 + 2 * brake * (arc[:, k + 1] - arc[:, k])))
-    return cap
+    # braking back from every later sample j: cap_k^2 = min over j >= k of cap_j^2 + 2 brake (arc_j -
+    # arc_k), that is a running minimum from the far end of cap^2 + 2 brake arc, less 2 brake arc_k
+    reach = cap * cap + 2 * brake * arc
+    reach = np.minimum.accumulate(reach[:, ::-1], axis=1)[:, ::-1]
+    return np.sqrt(np.maximum(reach - 2 * brake * arc, 0.0))
 
 
 def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: float, max_brake: float, max_jerk: float,

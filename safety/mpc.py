@@ -1,14 +1,18 @@
 """Step 5c: a casadi nonlinear MPC with a kinematic bicycle, so that the hand-off is a trajectory the
 car can drive and comes with its controls (acceleration, steering angle).
 
-    state (x, y, yaw, v), control (a, delta), Euler steps of dt:
+    state (x, y, yaw, v), control (a, delta), Euler steps of h (the grid's step, below):
       x' = v cos yaw, y' = v sin yaw, yaw' = v tan(delta) / wheelbase, v' = a
     minimise  sum w_pos |p - r|^2 + w_v (v - v_r)^2 + w_a a^2 + w_d delta^2 + w_da da^2 + w_dd ddelta^2
     subject to a in [-brake, accel] (or on the way back there at the jerk limit), |delta| <= steering_limit,
-               |ddelta| <= steer_rate dt, |da| <= jerk dt,
+               |ddelta| <= steer_rate h, |da| <= jerk h,
                0 <= v <= max_speed, |v_k^2 tan(delta_k) / wheelbase| <= max_lateral_accel
-The problem is built once per horizon as a casadi Function (SQP with the qrqp QP solver on an
-expanded graph, ~3 ms warm). Every solve starts from its own reference, never from an earlier tick's
+The problem is posed on a grid of h = GRID_STEPS steps of dt (0.2 s for the hand-off's 0.1 s), which
+halves its size and its solve time (measured on the bench's 35 solves: 4.9 against 9.4 ms at the
+median, the plans within 5 cm of the fine grid's); the model integrates each grid step in steps of dt with the control
+ramped from the step before's (ramped), so that what is handed off at dt, the bicycle driven by the
+ramped controls, is the plan itself, and every dt step keeps the rate and jerk limits. The problem is built once per horizon as a casadi Function (SQP with the qrqp QP
+solver on an expanded graph). Every solve starts from its own reference, never from an earlier tick's
 solution, so that the same inputs give the same plan whatever ran before. What a solve returns is
 the model driven by its controls, each held to the bounds above (rollout_within_limits): the
 states are then exactly what the controls handed off do, even where the capped SQP stopped short.
@@ -39,29 +43,45 @@ class MpcWeights:
 BOUND_SHARE = 0.97
 OVERSTEP_TOLERANCE = 1e-6  # a control bound broken by more than this marks a QP stopped unconverged
 FULL_SOLVE_S = 0.04  # the full solve's p99 and a little: a tick with less left takes the quick one
+GRID_STEPS = 2  # steps of dt per step of the optimisation's grid
 
 
 class BicycleMpc:
     def __init__(self, steps: int, dt: float, vehicle: VehicleParams, weights: MpcWeights = MpcWeights(),
-                 max_iterations: int = 5, qp_solver: str = "qrqp", qp_options: dict | None = None):
-        self.steps, self.dt, self.vehicle = steps, dt, vehicle
+                 max_iterations: int = 5, qp_solver: str = "qrqp", qp_options: dict | None = None,
+                 grid: int = GRID_STEPS):
+        """steps of dt: the horizon and the resolution of what solve returns; grid: steps of dt per
+        step of the optimisation (steps must be a multiple of it)."""
+        if grid < 1 or steps % grid:
+            raise ValueError(f"BicycleMpc: steps ({steps}) must be a positive multiple of grid ({grid})")
+        self.steps, self.dt, self.vehicle, self.grid = steps, dt, vehicle, grid
+        steps, dt = steps // grid, dt * grid  # the optimisation's grid from here on
+        self.grid_dt = dt
+        # each grid step's cost stands for `grid` steps of dt: the levels weigh grid times as much,
+        # and a rate, a change per step grid times as large, 1 / grid as much
+        w = MpcWeights(weights.position * grid, weights.speed * grid, weights.accel * grid, weights.steer * grid,
+                       weights.accel_rate / grid, weights.steer_rate / grid)
         opti = ca.Opti()
         X = opti.variable(4, steps + 1)
         U = opti.variable(2, steps)
         x0 = opti.parameter(4)
         u_prev = opti.parameter(2)
-        ref = opti.parameter(3, steps)  # x, y, v at steps 1..N
-        w = weights
+        ref = opti.parameter(3, steps)  # x, y, v at grid steps 1..N
         L = vehicle.wheelbase
         cost = 0
         opti.subject_to(X[:, 0] == x0)
         for k in range(steps):
             xk, uk = X[:, k], U[:, k]
-            nxt = ca.vertcat(xk[0] + dt * xk[3] * ca.cos(xk[2]), xk[1] + dt * xk[3] * ca.sin(xk[2]),
-                             xk[2] + dt * xk[3] * ca.tan(uk[1]) / L, xk[3] + dt * uk[0])
-            opti.subject_to(X[:, k + 1] == nxt)
             before = u_prev if k == 0 else U[:, k - 1]
             du = uk - before
+            # the Euler steps of dt within the grid step, the controls ramped as ramped() hands them
+            # off: the model planned is then exactly the one the hand-off drives
+            nxt = xk
+            for m in range(grid):
+                u = before + du * ((m + 1) / grid)
+                nxt = ca.vertcat(nxt[0] + self.dt * nxt[3] * ca.cos(nxt[2]), nxt[1] + self.dt * nxt[3] * ca.sin(nxt[2]),
+                                 nxt[2] + self.dt * nxt[3] * ca.tan(u[1]) / L, nxt[3] + self.dt * u[0])
+            opti.subject_to(X[:, k + 1] == nxt)
             cost += (w.position * ca.sumsqr(X[0:2, k + 1] - ref[0:2, k]) + w.speed * (X[3, k + 1] - ref[2, k]) ** 2
                      + w.accel * uk[0] ** 2 + w.steer * uk[1] ** 2 + w.accel_rate * du[0] ** 2 + w.steer_rate * du[1] ** 2)
             opti.subject_to(opti.bounded(-vehicle.max_jerk * dt, du[0], vehicle.max_jerk * dt))
@@ -114,21 +134,23 @@ class BicycleMpc:
     def solve(self, speed0: float, accel0: float, steer0: float, reference_xy: np.ndarray,
               reference_speed: np.ndarray, quick: bool = False) -> SolverResult:
         """reference_xy (N, 2), reference_speed (N,) at dt..N dt; the ego starts at the origin, yaw 0.
-        Returns states (N+1, 4) [x, y, yaw, v] and controls (N, 2) [a, delta]. quick: the solve with
-        half the QP iterations, for a tick that has less than FULL_SOLVE_S left."""
+        Returns states (N+1, 4) [x, y, yaw, v] and controls (N, 2) [a, delta] at dt. quick: the
+        solve with half the QP iterations, for a tick that has less than FULL_SOLVE_S left."""
         started = time.perf_counter()
         x0 = np.array([0.0, 0.0, 0.0, max(speed0, 0.0)])
+        # the reference at the grid's steps
+        reference_xy, reference_speed = reference_xy[self.grid - 1::self.grid], reference_speed[self.grid - 1::self.grid]
         ref = np.vstack([reference_xy.T, reference_speed[None]])
         # the initial guess is the reference itself, never an earlier tick's solution: the SQP stops
         # after a few iterations, so a guess carried over from another scene would move the answer
-        x_init = np.vstack([np.c_[np.zeros(2), reference_xy.T], np.zeros((1, self.steps + 1)),
-                            np.r_[speed0, reference_speed][None]])
+        n = len(reference_speed)
+        x_init = np.vstack([np.c_[np.zeros(2), reference_xy.T], np.zeros((1, n + 1)), np.r_[speed0, reference_speed][None]])
         x_init[2, 1:] = np.arctan2(np.diff(np.c_[np.zeros(2), reference_xy.T][1]), np.diff(np.c_[np.zeros(2), reference_xy.T][0]))
-        u_init = np.zeros((2, self.steps))
+        u_init = np.zeros((2, n))
         try:
             X, U = (self._quick if quick else self._function)(x0, np.array([accel0, steer0]), ref, x_init, u_init)
             X, U = np.asarray(X), np.asarray(U)
-            if not quick and self.control_overstep(U, accel0, steer0) > OVERSTEP_TOLERANCE:
+            if not quick and self.control_overstep(U, accel0, steer0, self.grid_dt) > OVERSTEP_TOLERANCE:
                 X, U = (np.asarray(v) for v in self._thorough(x0, np.array([accel0, steer0]), ref, x_init, u_init))
         except Exception as exc:
             return SolverResult("casadi", SolverStatus.FAILED, reason=f"{type(exc).__name__}: {exc}",
@@ -138,22 +160,33 @@ class BicycleMpc:
                                 time_s=time.perf_counter() - started)
         # judged by the model's own residual rather than Function.stats(), which keeps ~0.7 KB per call
         # in casadi 3.8 and so grows a long-running planner's memory
-        residual = self.dynamics_residual(X, U)
+        fine = self.ramped(U, accel0, steer0)
+        residual = self.dynamics_residual(X, fine, self.grid)
         status = (SolverStatus.SOLVED if residual < 1e-4 else SolverStatus.SOLVED_INACCURATE if residual < 0.05
                   else SolverStatus.FAILED)
         if status == SolverStatus.FAILED:
             return SolverResult("casadi", status, reason=f"dynamics residual {residual:.3g}",
                                 time_s=time.perf_counter() - started)
-        X, U = self.rollout_within_limits(speed0, accel0, steer0, U)
+        X, U = self.rollout_within_limits(speed0, accel0, steer0, fine)
         return SolverResult("casadi", status, MpcSolution(X.T.copy(), U.T.copy()),
                             f"dynamics residual {residual:.2g}", time.perf_counter() - started)
 
-    def control_overstep(self, U: np.ndarray, accel0: float, steer0: float) -> float:
-        """How far [in the bound's units a step] the controls U (2, N) break the linear bounds the
-        MPC gives them: the jerk and steering-rate steps from the measured controls, and the
-        steering limit (0 where they keep them all)."""
+    def ramped(self, U: np.ndarray, accel0: float, steer0: float) -> np.ndarray:
+        """(2, N) controls at dt from the grid's controls U (2, N / grid): over each grid step the
+        control ramps from the one before (the measured one at first) to the step's own, in equal
+        steps of dt, so that a grid step's change within the limits is one within them at dt."""
+        if self.grid == 1:
+            return U
+        before = np.c_[[accel0, steer0], U[:, :-1]]
+        share = np.arange(1, self.grid + 1) / self.grid
+        return (before[:, :, None] + (U - before)[:, :, None] * share).reshape(2, -1)
+
+    def control_overstep(self, U: np.ndarray, accel0: float, steer0: float, dt: float | None = None) -> float:
+        """How far [in the bound's units a step] the controls U (2, N), at steps of dt (the hand-off's
+        by default), break the linear bounds the MPC gives them: the jerk and steering-rate steps
+        from the measured controls, and the steering limit (0 where they keep them all)."""
         a, d = np.r_[accel0, U[0]], np.r_[steer0, U[1]]
-        veh, dt = self.vehicle, self.dt
+        veh, dt = self.vehicle, self.dt if dt is None else dt
         return float(max(np.abs(np.diff(a)).max() - veh.max_jerk * dt, np.abs(np.diff(d)).max() - veh.max_steer_rate * dt,
                          np.abs(U[1]).max() - veh.steering_limit, 0.0))
 
@@ -192,13 +225,15 @@ class BicycleMpc:
             last_a, last_d = a, d
         return X, held
 
-    def dynamics_residual(self, X: np.ndarray, U: np.ndarray) -> float:
-        """Largest violation of the bicycle model between consecutive states (4, N+1) under controls (2, N)."""
+    def dynamics_residual(self, X: np.ndarray, U: np.ndarray, substeps: int = 1) -> float:
+        """Largest violation of the bicycle model between consecutive states (4, N+1) under controls
+        (2, N substeps) at dt, `substeps` Euler steps of dt from each state to the next."""
         dt, L = self.dt, self.vehicle.wheelbase
         x, y, yaw, v = X[:, :-1]
-        predicted = np.stack([x + dt * v * np.cos(yaw), y + dt * v * np.sin(yaw), yaw + dt * v * np.tan(U[1]) / L,
-                              v + dt * U[0]])
-        return float(np.abs(X[:, 1:] - predicted).max())
+        for m in range(substeps):
+            a, steer = U[0, m::substeps], U[1, m::substeps]
+            x, y, yaw, v = x + dt * v * np.cos(yaw), y + dt * v * np.sin(yaw), yaw + dt * v * np.tan(steer) / L, v + dt * a
+        return float(np.abs(X[:, 1:] - np.stack([x, y, yaw, v])).max())
 
     def reset(self) -> None:
         """Nothing to forget: every solve starts from its own reference."""

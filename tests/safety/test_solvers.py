@@ -106,6 +106,23 @@ def test_mpc_tracks_a_lane_change_within_the_vehicle_limits():
     assert controls[:, 0].max() <= vehicle.max_accel + 1e-6 and controls[:, 0].min() >= -vehicle.max_brake - 1e-6
 
 
+def test_the_mpc_solved_on_its_coarser_grid_hands_off_at_dt_within_every_rate_limit():
+    # the optimisation's grid is 0.2 s; what it hands off is at 0.1 s, the controls ramped between
+    # the grid's, so that no 0.1 s step changes the steering or the acceleration faster than allowed
+    vehicle = VehicleParams()
+    d = _lane_change()
+    fine = BicycleMpc(S, DT, vehicle, grid=1).solve(20.0, 1.0, 0.05, d.xy[0, 1:], d.speed[0, 1:])
+    coarse = BicycleMpc(S, DT, vehicle, grid=2).solve(20.0, 1.0, 0.05, d.xy[0, 1:], d.speed[0, 1:])
+    assert fine.ok and coarse.ok
+    states, controls = coarse.solution.states, coarse.solution.controls
+    assert states.shape == (S + 1, 4) and controls.shape == (S, 2)
+    assert np.abs(np.diff(np.r_[0.05, controls[:, 1]])).max() / DT <= vehicle.max_steer_rate + 1e-6
+    assert np.abs(np.diff(np.r_[1.0, controls[:, 0]])).max() / DT <= vehicle.max_jerk + 1e-6
+    assert np.abs(states[:, :2] - fine.solution.states[:, :2]).max() < 0.1
+    with pytest.raises(ValueError, match="multiple of grid"):
+        BicycleMpc(S + 1, DT, vehicle, grid=2)
+
+
 @pytest.mark.parametrize("v0,a0,target", [(0.0, 0.0, 15.0), (25.0, 1.0, 10.0), (10.0, -2.0, 10.0), (30.0, 0.0, 0.0)])
 def test_ruckig_profiles_reach_their_target_within_limits(v0, a0, target):
     limits = ProfileLimits(max_speed=35.0, max_accel=2.4, max_brake=4.05, max_jerk=4.13)
