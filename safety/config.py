@@ -49,7 +49,10 @@ class SafetyConfig:
     real car needs) or "centre" (its centre never crosses an edge: the rule of a simulator that
     judges the road by the car's centre on a lane, highway-env's); see road.py.
     lane_twins: how many of the likeliest candidates are also tried along the route lane, with their
-    own distances travelled (lane_twins.py); only when a lane is given; 0: none."""
+    own distances travelled (lane_twins.py); only when a lane is given; 0: none.
+    following_twin: the likeliest candidate is also tried along the route lane at the speed that
+    follows the lane's leader by the intelligent driver model (lane_twins.following_twin); only when
+    a lane is given."""
 
     dt: float = 0.1
     horizon_s: float = 3.0
@@ -71,6 +74,7 @@ class SafetyConfig:
     reuse_speed_tolerance: float = 1.5
     road_check: str = "footprint"
     lane_twins: int = 0
+    following_twin: bool = False
     weights: ScoreWeights = ScoreWeights()
 
     @property

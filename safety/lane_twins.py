@@ -1,6 +1,8 @@
 """Step 1b: lane twins. Each of the likeliest candidates is also tried along the route lane: the same
 distance travelled by each waypoint (the planner's own speed profile: when to go, slow down or
-stop), on the lane's centre line instead of the planner's own path.
+stop), on the lane's centre line instead of the planner's own path. The following twin is the
+likeliest candidate once more along the lane, at the speed that follows the lane's leader by the
+intelligent driver model (following_twin).
 
 Why: a learned planner's speed is usually better than its path where its training data are thin.
 The shipped network, told "right" at a junction, plans a right turn that cuts the corner by 2 m or
@@ -27,7 +29,7 @@ import numpy as np
 
 from cogad.safety.geometry import arc_length
 from cogad.safety.scoring import RouteLine
-from cogad.safety.types import Candidates
+from cogad.safety.types import BoxColumn, Candidates, EgoState, PredictedAgents, VehicleParams
 from cogad.safety.validate import ValidatedInputs
 
 # the sideways offset from the centre line closes over the distance the candidate travels in
@@ -46,6 +48,19 @@ MAX_JOIN_SLOPE = 1.0
 # straight lanes included
 TWIN_PROBABILITY_SHARE = 0.5
 TWIN_OF = "lane_twin_of:"  # the reason a hand-off built from a twin carries, with its source's index
+FOLLOWING_TWIN = "following_twin"  # and the one built from the following twin carries this too
+
+# The following twin's speed: the intelligent driver model (Treiber, Hennecke and Helbing 2000), with
+# which highway-env's own cars follow their leaders, at highway-env's time gap and exponent; the
+# standstill gap is bumper to bumper
+IDM_TIME_GAP_S = 1.5
+IDM_STANDSTILL_GAP_M = 3.0
+IDM_COMFORT_BRAKE = 3.0  # [m/s^2]
+IDM_EXPONENT = 4
+IDM_DT = 0.1  # [s] the model's step
+# an agent mode is in the lane while its centre is within this of the centre line, beyond the two
+# half widths: it then overlaps the ego's swath along the lane
+IN_LANE_MARGIN_M = 0.5
 
 
 def lane_twins(candidates: Candidates, lane: np.ndarray | None, count: int) -> tuple[Candidates, np.ndarray] | None:
@@ -61,13 +76,26 @@ def lane_twins(candidates: Candidates, lane: np.ndarray | None, count: int) -> t
     way = np.asarray(candidates.waypoints, float)[source]  # (k, T, 2)
     # (k, T): the distance each waypoint lies along the candidate, from the ego
     travelled = arc_length(np.concatenate([np.zeros((len(source), 1, 2)), way], 1))[:, 1:]
+    return _twin_candidates(candidates, source, _along_lane(line, travelled, candidates.dt))
+
+
+def _twin_candidates(candidates: Candidates, source: np.ndarray, waypoints: np.ndarray) -> tuple[Candidates, np.ndarray]:
+    """Twins (k, T, 2) of the candidates `source`, at TWIN_PROBABILITY_SHARE of their probabilities."""
+    return (Candidates(waypoints, TWIN_PROBABILITY_SHARE * np.asarray(candidates.probabilities, float)[source],
+                       np.asarray(candidates.intent_ids)[source], np.asarray(candidates.mode_ids)[source],
+                       candidates.dt), source)
+
+
+def _along_lane(line: RouteLine, travelled: np.ndarray, dt: float) -> np.ndarray:
+    """Waypoints (k, T, 2) that lie travelled (k, T) [m] along the lane from the ego at dt, 2 dt, ...
+    [s], joining the centre line from the ego's offset and heading (the module's docstring)."""
     origin = np.zeros((1, 2))
     start, offset = line.nearest(origin)
     points, tangent = line.at(start[0] + travelled.reshape(-1))
     normal = np.stack([-tangent[:, 1], tangent[:, 0]], -1)
     here, here_tangent = line.at(start)
     side = np.sign(here_tangent[0, 0] * (0.0 - here[0, 1]) - here_tangent[0, 1] * (0.0 - here[0, 0]))
-    t = np.arange(1, way.shape[1] + 1) * candidates.dt
+    t = np.arange(1, travelled.shape[1] + 1) * dt
     # (k, 1): how far each twin travels while it joins the centre line
     join_m = np.maximum(LANE_JOIN_MIN_M, [np.interp(LANE_JOIN_S, t, row) for row in travelled])[:, None]
     # the sideways offset along the way (k, T), a cubic in the share u of the join: from the ego's
@@ -77,17 +105,108 @@ def lane_twins(candidates: Candidates, lane: np.ndarray | None, count: int) -> t
     slope = -here_tangent[0, 1] / max(here_tangent[0, 0], 1e-3)
     slope = float(np.clip(slope, -MAX_JOIN_SLOPE, MAX_JOIN_SLOPE))
     sideways = side * offset[0] * (1 - 3 * u ** 2 + 2 * u ** 3) + slope * join_m * (u - 2 * u ** 2 + u ** 3)
-    twins = (points + normal * sideways.reshape(-1)[:, None]).reshape(way.shape)
-    return (Candidates(twins, TWIN_PROBABILITY_SHARE * np.asarray(candidates.probabilities, float)[source],
-                       np.asarray(candidates.intent_ids)[source], np.asarray(candidates.mode_ids)[source],
-                       candidates.dt), source)
+    return (points + normal * sideways.reshape(-1)[:, None]).reshape(travelled.shape + (2,))
 
 
-def with_lane_twins(val: ValidatedInputs, lane: np.ndarray | None, count: int) -> ValidatedInputs:
+def following_twin(candidates: Candidates, lane: np.ndarray | None, agents: PredictedAgents, ego: EgoState,
+                   vehicle: VehicleParams, min_confidence: float, min_mode_prob: float
+                   ) -> tuple[Candidates, np.ndarray] | None:
+    """The likeliest candidate's twin along the route lane, at the speed with which the intelligent
+    driver model follows the lane's leader (PDM-Closed's proposals: a centre line at IDM speeds),
+    towards the candidate's own end speed; and its source (an array of one index). None as for
+    lane_twins.
+
+    The leader at each instant is the nearest agent mode ahead whose centre is in the lane (the
+    screening's thresholds: each confident agent's likeliest mode, and every mode at least
+    min_mode_prob likely), at its forecast position along the lane; a mode that enters the lane later
+    (a car crossing it) leads from now, standing where it will enter, until it has left it, so that
+    the twin slows in time, waits for it and goes on once it has passed. Why: where the
+    network's candidates all run into a slower leader, or into a crossing car, the layer had only its
+    stops, ticks too late (a held-out exit episode closed on a braking leader at 19 m/s behind a lane
+    change that became blocked)."""
+    line = RouteLine.of(lane)
+    n, steps = candidates.count, candidates.waypoints.shape[1] if candidates.count else 0
+    if line is None or n == 0 or steps < 2:
+        return None
+    source = int(np.lexsort((np.arange(n), -np.asarray(candidates.probabilities, float)))[0])
+    way = np.asarray(candidates.waypoints, float)[source]
+    desired = max(float(np.linalg.norm(way[-1] - way[-2])) / candidates.dt, 0.5)
+    horizon = steps * candidates.dt
+    t = np.arange(int(round(horizon / IDM_DT)) + 1) * IDM_DT
+    ego_s = float(line.nearest(np.zeros((1, 2)))[0][0])
+    lead_s, lead_v = _leaders(line, agents, t, vehicle.width, min_confidence, min_mode_prob)  # (M, len(t))
+    a_max = vehicle.max_accel
+    v, x = max(float(ego.speed), 0.0), 0.0
+    travelled = [0.0]
+    for k in range(len(t) - 1):
+        front = ego_s + x + 0.5 * vehicle.length
+        gaps = lead_s[:, k] - front
+        ahead = np.flatnonzero(np.isfinite(gaps) & (lead_s[:, k] > ego_s + x))
+        accel = a_max * (1.0 - (v / desired) ** IDM_EXPONENT)
+        if len(ahead):
+            j = ahead[np.argmin(gaps[ahead])]
+            wanted = IDM_STANDSTILL_GAP_M + max(0.0, v * IDM_TIME_GAP_S
+                                                + v * (v - lead_v[j, k]) / (2.0 * np.sqrt(a_max * IDM_COMFORT_BRAKE)))
+            accel -= a_max * (wanted / max(float(gaps[j]), 0.1)) ** 2
+        accel = min(max(accel, -vehicle.max_brake), a_max)
+        v_next = max(v + accel * IDM_DT, 0.0)
+        x += 0.5 * (v + v_next) * IDM_DT
+        v = v_next
+        travelled.append(x)
+    at = np.interp(np.arange(1, steps + 1) * candidates.dt, t, np.asarray(travelled))
+    return _twin_candidates(candidates, np.array([source]), _along_lane(line, at[None], candidates.dt))
+
+
+def _leaders(line: RouteLine, agents: PredictedAgents, t: np.ndarray, ego_width: float, min_confidence: float,
+             min_mode_prob: float) -> tuple[np.ndarray, np.ndarray]:
+    """(rear (M, len(t)), speed (M, len(t))): where along the lane each screened agent mode's rear
+    end is at times t [s] (NaN while its centre is not in the lane) and how fast it moves along it."""
+    if agents.count == 0:
+        return np.zeros((0, len(t))), np.zeros((0, len(t)))
+    keep = (agents.mode_probs >= min_mode_prob) | (np.arange(agents.mode_probs.shape[1])[None]
+                                                   == agents.mode_probs.argmax(1)[:, None])
+    ai, mi = np.nonzero(keep & (agents.confidence >= min_confidence)[:, None])
+    now = agents.boxes[ai, None, :BoxColumn.LENGTH]
+    path = np.concatenate([now, agents.futures[ai, mi]], axis=1)  # (M, K+1, 3): x, y, yaw
+    knots = np.arange(path.shape[1]) * agents.dt
+    along, off = (v.reshape(path.shape[:2]) for v in line.nearest(path[..., :2].reshape(-1, 2)))
+    _, tangent = line.at(along.reshape(-1))
+    tangent = tangent.reshape(path.shape[:2] + (2,))
+    # the agent's half extent along the lane, from its heading against the lane's
+    cos_rel = np.abs(np.cos(path[..., 2]) * tangent[..., 0] + np.sin(path[..., 2]) * tangent[..., 1])
+    half_length, half_width = 0.5 * agents.boxes[ai, BoxColumn.LENGTH, None], 0.5 * agents.boxes[ai, BoxColumn.WIDTH, None]
+    extent = half_length * cos_rel + half_width * np.sqrt(np.maximum(1.0 - cos_rel ** 2, 0.0))
+    inside = off <= 0.5 * ego_width + half_width + IN_LANE_MARGIN_M
+    rear = along - extent
+    rate = np.diff(along, axis=1) / agents.dt
+    speed = np.c_[rate, rate[:, -1:]] if path.shape[1] > 1 else np.zeros_like(rear)  # forward differences
+    # a mode that enters the lane later (a car crossing it, or cutting in) stands where it enters from
+    # now on: the twin then slows in time to let it through, rather than braking once it is there
+    entering = inside.any(axis=1) & ~inside[:, 0]
+    first = inside.argmax(axis=1)
+    before = entering[:, None] & (np.arange(inside.shape[1])[None] < first[:, None])
+    rear = np.where(before, rear[np.arange(len(ai)), first][:, None], rear)
+    speed = np.where(before, 0.0, speed)
+    inside = inside | before
+    rear_t = np.stack([np.interp(t, knots, row) for row in rear])
+    speed_t = np.stack([np.interp(t, knots, row) for row in speed])
+    in_lane = np.stack([np.interp(t, knots, row.astype(float)) for row in inside]) > 0.5
+    return np.where(in_lane, rear_t, np.nan), np.maximum(speed_t, 0.0)
+
+
+def with_lane_twins(val: ValidatedInputs, lane: np.ndarray | None, count: int,
+                    following: tuple[EgoState, VehicleParams, float, float] | None = None) -> ValidatedInputs:
     """The validated inputs with the twins of their likeliest candidates appended (numbered on from
-    the caller's candidates, kept and dropped, each source named in twin_of); unchanged without
+    the caller's candidates, kept and dropped, each source named in twin_of), and the following twin
+    last where `following` gives (ego, vehicle, min_confidence, min_mode_prob); unchanged without
     twins."""
     made = lane_twins(val.candidates, lane, count)
+    follow = following_twin(val.candidates, lane, val.agents, *following) if following is not None else None
+    if follow is not None:
+        made = follow if made is None else (Candidates(
+            np.concatenate([made[0].waypoints, follow[0].waypoints]), np.r_[made[0].probabilities, follow[0].probabilities],
+            np.r_[made[0].intent_ids, follow[0].intent_ids], np.r_[made[0].mode_ids, follow[0].mode_ids], made[0].dt),
+            np.r_[made[1], follow[1]])
     if made is None:
         return val
     twins, source = made
@@ -99,4 +218,5 @@ def with_lane_twins(val: ValidatedInputs, lane: np.ndarray | None, count: int) -
                         c.dt)
     sources = val.candidate_index[source].tolist()
     return replace(val, candidates=joined, candidate_index=np.r_[val.candidate_index, numbers],
-                   twin_of=dict(zip(numbers.tolist(), sources)))
+                   twin_of=dict(zip(numbers.tolist(), sources)),
+                   following_twin=int(numbers[-1]) if follow is not None else -1)

@@ -1,7 +1,8 @@
 """The safety layer as one numbered pipeline (PDM-Closed habit): each step lives in its own module and
 can be tested alone; this module only runs them in order, keeps time, and never raises.
 
-    1 validate (validate)   1b lane twins of the likeliest candidates, where a lane is given (lane_twins)
+    1 validate (validate)   1b lane twins of the likeliest candidates, and the one that follows the
+       lane's leader, where a lane is given (lane_twins)
     2 densify (densify: splined, then retimed to what the car can drive)
     3 screen (screening: FCL; road: boundaries, timed as its own stage "road")
     4 score and select (scoring)   5 refine (refine: smoothing, profiles, mpc)   6 verify (verify);
@@ -31,7 +32,7 @@ from cogad.safety.densify import DenseTrajectories, densify, within_speed_limits
 from cogad.safety.fallback import STOP_COLLIDES, Fallback, StopCheck, stop_collides
 from cogad.safety.geometry import end_direction
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory, handoff_from_plan
-from cogad.safety.lane_twins import TWIN_OF, with_lane_twins
+from cogad.safety.lane_twins import FOLLOWING_TWIN, TWIN_OF, with_lane_twins
 from cogad.safety.refine import Refiner
 from cogad.safety.road import RoadCheck
 from cogad.safety.scoring import score_candidates
@@ -260,7 +261,8 @@ class SafetyLayer:
             verdicts = candidate_verdicts(candidates, val, None, None, None, {})
             return self.fallbacks.safe_stop(ego, tuple(ctx.reasons), verdicts, ctx.timings, lane, None)
         # 1b lane twins
-        val = with_lane_twins(val, lane, cfg.lane_twins)
+        val = with_lane_twins(val, lane, cfg.lane_twins, (ego, veh, cfg.min_confidence, cfg.min_mode_prob)
+                              if cfg.following_twin else None)
         mark = ctx.stage("lane_twins", mark)
         # 2 densify
         dense = densify(val.candidates.waypoints, val.candidates.dt, ego.speed, cfg.dt, cfg.horizon_s) \
@@ -335,6 +337,8 @@ class SafetyLayer:
         source = val.twin_of.get(int(val.candidate_index[local]))
         if source is not None:
             ctx.reasons.append(f"{TWIN_OF}{source}")
+            if int(val.candidate_index[local]) == val.following_twin:
+                ctx.reasons.append(FOLLOWING_TWIN)
         verdicts = candidate_verdicts(candidates, val, screening, scores, crossing, attempts.failures, selected=local)
         return handoff_from_plan(plan, status, tuple(ctx.reasons), int(val.candidate_index[local]), verdicts, ctx.finish(),
                                  cfg.dt, cfg.handoff_dt, cfg.handoff_horizon_s, self.vehicle.wheelbase)

@@ -39,7 +39,7 @@ class ValidatedInputs:
     position); repaired_agents: {index: reasons}; world_unusable: the reason the agents cannot be
     trusted at all ('' when they can); problems: every reason, for the hand-off; twin_of: {index of
     a lane twin (numbered on from the caller's candidates): the caller's index of its source}
-    (lane_twins)."""
+    (lane_twins); following_twin: the number of the twin that follows the lane's leader."""
 
     candidates: Candidates
     candidate_index: np.ndarray
@@ -50,6 +50,7 @@ class ValidatedInputs:
     world_unusable: str
     problems: list[str]
     twin_of: dict[int, int] = field(default_factory=dict)
+    following_twin: int = -1  # the number of the following twin among them (lane_twins), -1: none
 
 
 CANDIDATE_REASONS = ("non_finite_waypoints", "waypoints_out_of_range", "bad_probability")

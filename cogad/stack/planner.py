@@ -110,6 +110,8 @@ STACK_ROAD_CHECK = "centre"
 # the six likeliest candidates are also tried along the route lane (cogad.safety.lane_twins): the
 # network's right and left turns cut junction corners by metres where its speed is sound
 STACK_LANE_TWINS = 6
+# and the likeliest one along the route lane at the speed that follows the lane's leader
+STACK_FOLLOWING_TWIN = True
 
 
 # A tick of the 10 Hz loop, and what of it the safety layer's budget leaves for the attempt under way
@@ -124,7 +126,7 @@ def stack_safety_layer(time_budget_s: float = SafetyConfig().time_budget_s) -> S
     """The safety layer for STACK_VEHICLE on highway-env's roads (time_budget_s 0: no wall-clock
     budget, reproducible)."""
     return SafetyLayer(STACK_VEHICLE, SafetyConfig(time_budget_s=time_budget_s, road_check=STACK_ROAD_CHECK,
-                                                   lane_twins=STACK_LANE_TWINS))
+                                                   lane_twins=STACK_LANE_TWINS, following_twin=STACK_FOLLOWING_TWIN))
 
 
 def ego_motion(ego: EgoState) -> tuple[float, float, float]:

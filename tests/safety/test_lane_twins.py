@@ -1,4 +1,5 @@
-"""Lane twins: the likeliest candidates tried again along the route lane, with their own distances."""
+"""Lane twins: the likeliest candidates tried again along the route lane, with their own distances,
+and the following twin, at the speed that follows the lane's leader."""
 import json
 
 import numpy as np
@@ -6,10 +7,11 @@ import numpy as np
 from cogad.safety.config import SafetyConfig
 from cogad.safety.geometry import arc_length
 from cogad.safety.handoff import PlanStatus
-from cogad.safety.lane_twins import LANE_JOIN_MIN_M, LANE_JOIN_S, TWIN_OF, TWIN_PROBABILITY_SHARE, lane_twins
+from cogad.safety.lane_twins import (FOLLOWING_TWIN, IDM_STANDSTILL_GAP_M, LANE_JOIN_MIN_M, LANE_JOIN_S, TWIN_OF,
+                                     TWIN_PROBABILITY_SHARE, following_twin, lane_twins)
 from cogad.safety.pipeline import SafetyLayer
-from cogad.safety.types import Candidates, EgoState, RoadBoundaries
-from tests.safety.scenes import left_turn
+from cogad.safety.types import Candidates, EgoState, PredictedAgents, RoadBoundaries, VehicleParams
+from tests.safety.scenes import left_turn, overlap_at_any_instant
 
 T = np.arange(1, 7) * 0.5
 
@@ -105,3 +107,48 @@ def test_the_planners_own_path_is_kept_where_it_keeps_near_the_lane_and_its_twin
                           None, lane=lane)
         assert plan.status == PlanStatus.REFINED_NOMINAL, plan.reasons
         assert (plan.selected == 1) == twin_taken and (f"{TWIN_OF}0" in plan.reasons) == twin_taken
+
+
+STRAIGHT_LANE = np.stack([np.linspace(-10.0, 150.0, 81), np.zeros(81)], -1)
+AT_15 = Candidates(np.stack([15.0 * T, np.zeros(6)], -1)[None], np.ones(1), np.zeros(1, int), np.zeros(1, int))
+
+
+def _car(x: float, y: float = 0.0, vx: float = 0.0, vy: float = 0.0) -> PredictedAgents:
+    yaw = np.arctan2(vy, vx) if vx or vy else 0.0
+    future = np.stack([x + vx * T, y + vy * T, np.full(6, yaw)], -1)[None, None]
+    return PredictedAgents(np.array([[x, y, yaw, 5.0, 2.0]]), np.ones(1), np.zeros(1, int), future, np.ones((1, 1)))
+
+
+def _following(agents: PredictedAgents) -> np.ndarray:
+    made = following_twin(AT_15, STRAIGHT_LANE, agents, EgoState(15.0), VehicleParams(), 0.3, 0.15)
+    assert made is not None and made[1].tolist() == [0]
+    return made[0].waypoints[0]
+
+
+def test_the_following_twin_drives_at_its_sources_speed_on_a_free_lane_and_a_car_beside_it_leads_nothing():
+    free = _following(PredictedAgents.empty())
+    np.testing.assert_allclose(free[:, 0], 15.0 * T, atol=0.05)
+    np.testing.assert_allclose(free, _following(_car(40.0, y=3.7)), atol=1e-9)  # in the next lane
+
+
+def test_the_following_twin_stops_behind_a_stopped_car_where_the_candidate_runs_into_it():
+    vehicle = VehicleParams()
+    twin = _following(_car(45.0))
+    assert np.all(np.diff(twin[:, 0]) >= 0) and np.diff(twin[:, 0])[-1] < 0.5 * np.diff(twin[:, 0])[0]
+    assert twin[-1, 0] + 0.5 * vehicle.length <= 45.0 - 2.5 - 0.5 * IDM_STANDSTILL_GAP_M
+    # through the layer: the candidate collides, the following twin is verified and handed off
+    plain = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
+    layer = SafetyLayer(config=SafetyConfig(time_budget_s=0.0, following_twin=True))
+    assert plain.plan(AT_15, EgoState(15.0), _car(45.0), lane=STRAIGHT_LANE).status == PlanStatus.FALLBACK
+    plan = layer.plan(AT_15, EgoState(15.0), _car(45.0), lane=STRAIGHT_LANE)
+    assert plan.status == PlanStatus.REFINED_NOMINAL, plan.reasons
+    assert FOLLOWING_TWIN in plan.reasons and f"{TWIN_OF}0" in plan.reasons
+    assert overlap_at_any_instant(plan, _car(45.0)) is None
+
+
+def test_the_following_twin_waits_while_a_crossing_car_is_in_the_lane_and_goes_on_after_it():
+    # a car crossing the lane at x = 35 m, in it from about 1.2 s to 1.8 s
+    twin = _following(_car(35.0, y=-12.0, vy=8.0))
+    free = 15.0 * T
+    assert twin[2, 0] < free[2] - 1.0  # held back while the car crosses
+    assert np.diff(twin[:, 0])[-1] > np.diff(twin[:, 0])[2]  # and picking up again once it has
