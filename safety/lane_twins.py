@@ -168,7 +168,7 @@ def _leaders(line: RouteLine, agents: PredictedAgents, t: np.ndarray, ego_width:
     ai, mi = np.nonzero(keep & (agents.confidence >= min_confidence)[:, None])
     now = agents.boxes[ai, None, :BoxColumn.LENGTH]
     path = np.concatenate([now, agents.futures[ai, mi]], axis=1)  # (M, K+1, 3): x, y, yaw
-    knots = np.arange(path.shape[1]) * agents.dt
+    knots = np.arange(path.shape[1])  # in steps of agents.dt
     along, off = (v.reshape(path.shape[:2]) for v in line.nearest(path[..., :2].reshape(-1, 2)))
     _, tangent = line.at(along.reshape(-1))
     tangent = tangent.reshape(path.shape[:2] + (2,))
@@ -188,10 +188,17 @@ def _leaders(line: RouteLine, agents: PredictedAgents, t: np.ndarray, ego_width:
     rear = np.where(before, rear[np.arange(len(ai)), first][:, None], rear)
     speed = np.where(before, 0.0, speed)
     inside = inside | before
-    rear_t = np.stack([np.interp(t, knots, row) for row in rear])
-    speed_t = np.stack([np.interp(t, knots, row) for row in speed])
-    in_lane = np.stack([np.interp(t, knots, row.astype(float)) for row in inside]) > 0.5
-    return np.where(in_lane, rear_t, np.nan), np.maximum(speed_t, 0.0)
+    # linear in time between the forecast's steps, held past its last (all rows at once)
+    at = np.clip(t / agents.dt, 0.0, len(knots) - 1)
+    low = np.minimum(at.astype(int), max(len(knots) - 2, 0))
+    high = np.minimum(low + 1, len(knots) - 1)
+    w = (at - low)[None]
+
+    def between(values: np.ndarray) -> np.ndarray:
+        return values[:, low] * (1.0 - w) + values[:, high] * w
+
+    in_lane = between(inside.astype(float)) > 0.5
+    return np.where(in_lane, between(rear), np.nan), np.maximum(between(speed), 0.0)
 
 
 def with_lane_twins(val: ValidatedInputs, lane: np.ndarray | None, count: int,
