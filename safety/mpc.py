@@ -8,10 +8,14 @@ car can drive and comes with its controls (acceleration, steering angle).
                |ddelta| <= steer_rate h, |da| <= jerk h,
                0 <= v <= max_speed, |v_k^2 tan(delta_k) / wheelbase| <= max_lateral_accel
 The problem is posed on a grid of h = GRID_STEPS steps of dt (0.2 s for the hand-off's 0.1 s), which
-halves its size and its solve time (measured on the bench's 35 solves: 4.9 against 9.4 ms at the
-median, the plans within 5 cm of the fine grid's); the model integrates each grid step in steps of dt with the control
-ramped from the step before's (ramped), so that what is handed off at dt, the bicycle driven by the
-ramped controls, is the plan itself, and every dt step keeps the rate and jerk limits. The problem is built once per horizon as a casadi Function (SQP with the qrqp QP
+halves its variables: on the bench's 35 pipeline solves 4.4 against 6.1 ms at the median and 6.3
+against 12.4 ms at p99, the plans within 4 cm of the fine grid's. The model integrates each grid
+step in steps of dt with the control ramped from the step before's (ramped), and holds the lateral
+bound at every step of dt, so that what is handed off at dt, the bicycle driven by the ramped
+controls, is the plan itself, every dt step within the rate and jerk limits (bounded at the grid's
+steps alone, a plan speeding up through a tight junction turn broke the bound in between, the
+hand-off steered less there and ran 0.15 m wider, tick after tick, until the car left the road).
+The problem is built once per horizon as a casadi Function (SQP with the qrqp QP
 solver on an expanded graph). Every solve starts from its own reference, never from an earlier tick's
 solution, so that the same inputs give the same plan whatever ran before. What a solve returns is
 the model driven by its controls, each held to the bounds above (rollout_within_limits): the
@@ -57,7 +61,7 @@ class BicycleMpc:
         self.steps, self.dt, self.vehicle, self.grid = steps, dt, vehicle, grid
         steps, dt = steps // grid, dt * grid  # the optimisation's grid from here on
         self.grid_dt = dt
-        # each grid step's cost stands for `grid` steps of dt: the levels weigh grid times as much,
+        # each grid step's tracking stands for `grid` steps of dt: the levels weigh grid times as much,
         # and a rate, a change per step grid times as large, 1 / grid as much
         w = MpcWeights(weights.position * grid, weights.speed * grid, weights.accel * grid, weights.steer * grid,
                        weights.accel_rate / grid, weights.steer_rate / grid)
@@ -66,23 +70,28 @@ class BicycleMpc:
         U = opti.variable(2, steps)
         x0 = opti.parameter(4)
         u_prev = opti.parameter(2)
-        ref = opti.parameter(3, steps)  # x, y, v at grid steps 1..N
+        ref = opti.parameter(3, steps * grid)  # x, y, v at the steps of dt 1..N grid
         L = vehicle.wheelbase
         cost = 0
+        lateral = []  # v^2 tan(delta) of every step of dt, at the speed it starts with
         opti.subject_to(X[:, 0] == x0)
         for k in range(steps):
             xk, uk = X[:, k], U[:, k]
             before = u_prev if k == 0 else U[:, k - 1]
             du = uk - before
             # the Euler steps of dt within the grid step, the controls ramped as ramped() hands them
-            # off: the model planned is then exactly the one the hand-off drives
+            # off: the model planned is then exactly the one the hand-off drives, and the cost is the
+            # one of the problem at dt (every step's tracking and control, each dt step's change
+            # du / grid), so that only the controls' form differs from it
             nxt = xk
             for m in range(grid):
                 u = before + du * ((m + 1) / grid)
+                lateral.append(nxt[3] ** 2 * ca.tan(u[1]))
                 nxt = ca.vertcat(nxt[0] + self.dt * nxt[3] * ca.cos(nxt[2]), nxt[1] + self.dt * nxt[3] * ca.sin(nxt[2]),
                                  nxt[2] + self.dt * nxt[3] * ca.tan(u[1]) / L, nxt[3] + self.dt * u[0])
             opti.subject_to(X[:, k + 1] == nxt)
-            cost += (w.position * ca.sumsqr(X[0:2, k + 1] - ref[0:2, k]) + w.speed * (X[3, k + 1] - ref[2, k]) ** 2
+            r = ref[:, (k + 1) * grid - 1]
+            cost += (w.position * ca.sumsqr(X[0:2, k + 1] - r[0:2]) + w.speed * (X[3, k + 1] - r[2]) ** 2
                      + w.accel * uk[0] ** 2 + w.steer * uk[1] ** 2 + w.accel_rate * du[0] ** 2 + w.steer_rate * du[1] ** 2)
             opti.subject_to(opti.bounded(-vehicle.max_jerk * dt, du[0], vehicle.max_jerk * dt))
             opti.subject_to(opti.bounded(-vehicle.max_steer_rate * dt, du[1], vehicle.max_steer_rate * dt))
@@ -99,12 +108,14 @@ class BicycleMpc:
         # for the lateral bound to bind, failed verification's curvature limit, and waited there
         opti.subject_to(opti.bounded(-vehicle.steering_limit, U[1, :], vehicle.steering_limit))
         opti.subject_to(opti.bounded(0.0, X[3, :], vehicle.max_speed))
-        # the lateral acceleration of each step at the speed it starts with, as the dynamics turn the
-        # car (yaw' = v_k tan(delta_k) / L) and as verification measures it, and the last control at
-        # the end speed, which verification also holds it to. Bounded at the end speed of each step
-        # instead, a plan braking into a bend it entered fast passed here and failed verification by
-        # 2-4 %; every candidate then failed and the car fell back to a stop inside the bend
-        lateral = ca.horzcat(X[3, :-1] ** 2 * ca.tan(U[1, :]), X[3, -1] ** 2 * ca.tan(U[1, -1])) / L
+        # the lateral acceleration of each step of dt at the speed it starts with, as the dynamics
+        # turn the car (yaw' = v_k tan(delta_k) / L) and as verification measures it, and the last
+        # control at the end speed, which verification also holds it to. Bounded at the end speed of
+        # each step instead, a plan braking into a bend it entered fast passed here and failed
+        # verification by 2-4 %; every candidate then failed and the car fell back to a stop inside
+        # the bend. Bounded at the grid's steps alone, a plan speeding up through a tight turn broke
+        # it in between, where the hand-off then steered less and ran 0.15 m wider a second on
+        lateral = ca.horzcat(*lateral, X[3, -1] ** 2 * ca.tan(U[1, -1])) / L
         opti.subject_to(opti.bounded(-vehicle.max_lateral_accel, lateral, vehicle.max_lateral_accel))
         opti.minimize(cost)
         # capped so that one hard solve cannot take a tick's budget: measured on 60 random references,
@@ -138,9 +149,9 @@ class BicycleMpc:
         solve with half the QP iterations, for a tick that has less than FULL_SOLVE_S left."""
         started = time.perf_counter()
         x0 = np.array([0.0, 0.0, 0.0, max(speed0, 0.0)])
-        # the reference at the grid's steps
-        reference_xy, reference_speed = reference_xy[self.grid - 1::self.grid], reference_speed[self.grid - 1::self.grid]
         ref = np.vstack([reference_xy.T, reference_speed[None]])
+        # the initial guess at the grid's steps
+        reference_xy, reference_speed = reference_xy[self.grid - 1::self.grid], reference_speed[self.grid - 1::self.grid]
         # the initial guess is the reference itself, never an earlier tick's solution: the SQP stops
         # after a few iterations, so a guess carried over from another scene would move the answer
         n = len(reference_speed)

@@ -230,6 +230,21 @@ def test_an_mpc_solve_that_broke_its_bounds_is_solved_again_and_hands_off_what_i
     assert np.abs(states[:, :2] - np.vstack([np.zeros(2), case["ref_xy"]])).max() < 1.0  # still on the reference
 
 
+def test_the_mpc_on_its_coarser_grid_tracks_a_tight_turn_it_speeds_up_through_as_the_fine_grid_does():
+    # recorded in the closed loop (highway-env intersection, the network through the layer): a left
+    # turn taken at the lateral bound while speeding up. Bounded only at the 0.2 s grid's steps, the
+    # plan broke the bound in between, where the hand-off at 0.1 s then steered less: 0.15 m wider
+    # than the fine grid's plan at 3 s, tick after tick, until the car left the road
+    case = np.load(Path(__file__).parent / "data" / "mpc_speeding_up_through_a_tight_turn.npz")
+    args = (float(case["speed0"]), float(case["accel0"]), float(case["steer0"]), case["ref_xy"], case["ref_v"])
+    errors = []
+    for grid in (1, 2):
+        result = BicycleMpc(len(case["ref_v"]), DT, HIGHWAY_ENV_CAR, grid=grid).solve(*args)
+        assert result.ok, result.reason
+        errors.append(np.linalg.norm(result.solution.states[1:, :2] - case["ref_xy"], axis=1)[[19, 29]])
+    assert np.all(errors[1] <= errors[0] + 0.1), errors
+
+
 def test_the_rollout_holds_every_control_bound_whatever_it_is_given():
     vehicle = HIGHWAY_ENV_CAR
     mpc = BicycleMpc(S, DT, vehicle)
