@@ -29,6 +29,7 @@ import numpy as np
 
 from cogad.safety.geometry import arc_length
 from cogad.safety.scoring import RouteLine
+from cogad.safety.screening import screened_modes
 from cogad.safety.types import BoxColumn, Candidates, EgoState, PredictedAgents, VehicleParams
 from cogad.safety.validate import ValidatedInputs
 
@@ -163,9 +164,7 @@ def _leaders(line: RouteLine, agents: PredictedAgents, t: np.ndarray, ego_width:
     end is at times t [s] (NaN while its centre is not in the lane) and how fast it moves along it."""
     if agents.count == 0:
         return np.zeros((0, len(t))), np.zeros((0, len(t)))
-    keep = (agents.mode_probs >= min_mode_prob) | (np.arange(agents.mode_probs.shape[1])[None]
-                                                   == agents.mode_probs.argmax(1)[:, None])
-    ai, mi = np.nonzero(keep & (agents.confidence >= min_confidence)[:, None])
+    ai, mi = screened_modes(agents, min_confidence, min_mode_prob)
     now = agents.boxes[ai, None, :BoxColumn.LENGTH]
     path = np.concatenate([now, agents.futures[ai, mi]], axis=1)  # (M, K+1, 3): x, y, yaw
     knots = np.arange(path.shape[1])  # in steps of agents.dt

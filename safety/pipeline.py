@@ -67,10 +67,9 @@ class _Attempts:
     """Refinement and verification of one tick's candidates, one at a time, within the time budget.
     An attempt starts only if one as long as the recent long ones (the 90th percentile of the last
     attempts of the last ATTEMPT_MEMORY_TICKS ticks, or the longest of this tick) still fits the
-    budget, so that a tick ends near its budget rather than one attempt past it; an attempt is timed to
-    its first verification (a second refinement starts only where the first one's time is left).
-    tried: the candidates attempted, in order; failures: why each
-    failed."""
+    budget, so that a tick ends near its budget rather than one attempt past it; an attempt is timed
+    to its first verification (a second refinement starts only where the first one's time is left).
+    tried: the candidates attempted, in order; failures: why each failed."""
 
     def __init__(self, layer: "SafetyLayer", ctx: TickContext, dense: DenseTrajectories, tracks: AgentTracks,
                  world: ScreenedWorld, road: RoadCheck, screening, ego: EgoState):

@@ -104,19 +104,24 @@ class AgentTracks:
         return part
 
 
+def screened_modes(agents: PredictedAgents, min_confidence: float, min_mode_prob: float) -> tuple[np.ndarray, np.ndarray]:
+    """(agent, mode) indices of the modes screened: every mode at least min_mode_prob likely and each
+    agent's likeliest, of the agents at least min_confidence confident."""
+    k = agents.mode_probs.shape[1]
+    keep = (agents.mode_probs >= min_mode_prob) | (np.arange(k)[None] == agents.mode_probs.argmax(1)[:, None])
+    return np.nonzero(keep & (agents.confidence >= min_confidence)[:, None])
+
+
 def agent_tracks(agents: PredictedAgents, t: np.ndarray, min_confidence: float, min_mode_prob: float) -> AgentTracks:
     """Agent modes above the thresholds (each confident agent's most likely mode always), linearly
     resampled at times t (t[0] = 0 is the box now). Beyond the forecast an agent keeps the velocity
     of its last forecast step and its last heading (a car that was moving does not stop where its
     forecast ends)."""
-    a, k = agents.futures.shape[:2] if agents.count else (0, 0)
+    a = agents.futures.shape[0] if agents.count else 0
     if a == 0:
         z = np.zeros(0)
         return AgentTracks(np.zeros((0, len(t), 2)), np.zeros((0, len(t))), z, z, z.astype(int), z.astype(int), z)
-    confident = agents.confidence >= min_confidence
-    keep = (agents.mode_probs >= min_mode_prob) | (np.arange(k)[None] == agents.mode_probs.argmax(1)[:, None])
-    keep &= confident[:, None]
-    ai, mi = np.nonzero(keep)
+    ai, mi = screened_modes(agents, min_confidence, min_mode_prob)
     steps = agents.futures.shape[2]
     knots_t = np.arange(steps + 1) * agents.dt
     now = np.broadcast_to(agents.boxes[ai, None, :BoxColumn.LENGTH], (len(ai), 1, 3))  # x, y, yaw
