@@ -185,7 +185,7 @@ def format_report(f: dict, cycles: int) -> str:
              f"cold setup + solve {f['osqp_cold_setup_and_solve']['median_ms']:.3f} ms |",
              f"| DAQP solve through qpsolvers (the smoother's first choice) | {f[daqp]['median_ms']:.3f} ms | "
              f"{f[daqp]['p99_ms']:.3f} ms | | the same problem as OSQP's |",
-             f"| casadi bicycle MPC (5 s: 25 grid steps of 0.2 s, handed off at 0.1 s) solve | {f['mpc_warm']['median_ms']:.2f} ms | {f['mpc_warm']['p99_ms']:.2f} ms | < 10 ms | |",
+             f"| casadi bicycle MPC (5 s at 0.1 s) solve | {f['mpc_warm']['median_ms']:.2f} ms | {f['mpc_warm']['p99_ms']:.2f} ms | < 10 ms | |",
              "", "pipeline stages (median ms): " + ", ".join(f"{k} {v:.2f}" for k, v in f["pipeline_stages_median_ms"].items()),
              f"FCL calls in screening: {f['screen_fcl_calls']}; colliding candidates: {f['colliding_candidates']} of {f['candidates']}",
              f"memory over {cycles} cycles (RSS MB at each tenth): " + ", ".join(f"{v:.0f}" for v in f["memory_rss_mb"])

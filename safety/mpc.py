@@ -7,14 +7,16 @@ car can drive and comes with its controls (acceleration, steering angle).
     subject to a in [-brake, accel] (or on the way back there at the jerk limit), |delta| <= steering_limit,
                |ddelta| <= steer_rate h, |da| <= jerk h,
                0 <= v <= max_speed, |v_k^2 tan(delta_k) / wheelbase| <= max_lateral_accel
-The problem is posed on a grid of h = GRID_STEPS steps of dt (0.2 s for the hand-off's 0.1 s), which
-halves its variables: on the bench's 35 pipeline solves 4.4 against 6.1 ms at the median and 6.3
-against 12.4 ms at p99, the plans within 4 cm of the fine grid's. The model integrates each grid
-step in steps of dt with the control ramped from the step before's (ramped), and holds the lateral
-bound at every step of dt, so that what is handed off at dt, the bicycle driven by the ramped
-controls, is the plan itself, every dt step within the rate and jerk limits (bounded at the grid's
-steps alone, a plan speeding up through a tight junction turn broke the bound in between, the
-hand-off steered less there and ran 0.15 m wider, tick after tick, until the car left the road).
+The problem can be posed on a coarser grid, h = grid steps of dt, which halves its variables at
+grid 2: on the bench's 35 pipeline solves 4.4 against 6.1 ms at the median and 6.3 against 12.4 ms
+at p99, the plans within 4 cm of the fine grid's. The model then integrates each grid step in steps
+of dt with the control ramped from the step before's (ramped), and holds the lateral bound at every
+step of dt, so that what is handed off at dt, the bicycle driven by the ramped controls, is the plan
+itself, every dt step within the rate and jerk limits (bounded at the grid's steps alone, a plan
+speeding up through a tight junction turn broke the bound in between, and the hand-off ran 0.1-0.15
+m wider). The layer keeps the fine grid (GRID_STEPS 1): in closed loop at grid 2, three of ten
+held-out intersection episodes of the network through the layer left the road in a turn, in two runs
+(where none did at grid 1), and the same three of the constant-velocity planner's in one.
 The problem is built once per horizon as a casadi Function (SQP with the qrqp QP
 solver on an expanded graph). Every solve starts from its own reference, never from an earlier tick's
 solution, so that the same inputs give the same plan whatever ran before. What a solve returns is
@@ -47,7 +49,7 @@ class MpcWeights:
 BOUND_SHARE = 0.97
 OVERSTEP_TOLERANCE = 1e-6  # a control bound broken by more than this marks a QP stopped unconverged
 FULL_SOLVE_S = 0.04  # the full solve's p99 and a little: a tick with less left takes the quick one
-GRID_STEPS = 2  # steps of dt per step of the optimisation's grid
+GRID_STEPS = 1  # steps of dt per step of the optimisation's grid (the module's docstring)
 
 
 class BicycleMpc:
