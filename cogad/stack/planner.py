@@ -110,8 +110,12 @@ STACK_ROAD_CHECK = "centre"
 # the six likeliest candidates are also tried along the route lane (cogad.safety.lane_twins): the
 # network's right and left turns cut junction corners by metres where its speed is sound
 STACK_LANE_TWINS = 6
-# and the likeliest one along the route lane at the speed that follows the lane's leader
-STACK_FOLLOWING_TWIN = True
+# the following twin (the likeliest candidate along the route lane at the speed that follows the
+# lane's leader, cogad.safety.lane_twins.following_twin) stays off: in a run of 50 held-out episodes it
+# helped merges (87 -> 88, and 93 -> 95 for constant velocity through the layer) and cost
+# roundabouts (86 -> 78, 81 -> 78) and intersections, where constant velocity through the layer left
+# the road in two turns it had kept to without it (docs/benchmarks.md)
+STACK_FOLLOWING_TWIN = False
 
 
 # A tick of the 10 Hz loop, and what of it the safety layer's budget leaves for the attempt under way
