@@ -82,9 +82,9 @@ class BicycleMpc:
             before = u_prev if k == 0 else U[:, k - 1]
             du = uk - before
             # the Euler steps of dt within the grid step, the controls ramped as ramped() hands them
-            # off: the model planned is then exactly the one the hand-off drives, and the cost is the
-            # one of the problem at dt (every step's tracking and control, each dt step's change
-            # du / grid), so that only the controls' form differs from it
+            # off: the model planned is then exactly the one the hand-off drives (the cost is taken
+            # at the grid's steps; weighing the tracking at every step of dt as well cost most of the
+            # coarse grid's speed-up and tracked no closer)
             nxt = xk
             for m in range(grid):
                 u = before + du * ((m + 1) / grid)
@@ -116,7 +116,7 @@ class BicycleMpc:
         # each step instead, a plan braking into a bend it entered fast passed here and failed
         # verification by 2-4 %; every candidate then failed and the car fell back to a stop inside
         # the bend. Bounded at the grid's steps alone, a plan speeding up through a tight turn broke
-        # it in between, where the hand-off then steered less and ran 0.15 m wider a second on
+        # it in between, where the hand-off then steered less and ran 0.1-0.15 m wider 2-3 s on
         lateral = ca.horzcat(*lateral, X[3, -1] ** 2 * ca.tan(U[1, -1])) / L
         opti.subject_to(opti.bounded(-vehicle.max_lateral_accel, lateral, vehicle.max_lateral_accel))
         opti.minimize(cost)
