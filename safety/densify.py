@@ -140,7 +140,7 @@ def densify(waypoints: np.ndarray, waypoint_dt: float, speed0: float, dt: float,
     data[1:-1] = np.moveaxis(waypoints, 0, 2)
     data[-1, 0] = speed0
     # the value, velocity and acceleration of x and y, each as one contiguous (N, S+1) array (the
-    # screening reads them as flat columns, and strided views cost twice as much in every step)
+    # screening reads them as flat columns, and every step on a strided view costs more)
     (x, y), (vx, vy), (ax, ay) = np.ascontiguousarray(
         (weights @ data.reshape(t_count + 2, 2 * n)).reshape(3, steps + 1, 2, n).transpose(0, 2, 3, 1))
     xy = np.stack([x, y], -1)
