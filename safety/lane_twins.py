@@ -73,11 +73,16 @@ def lane_twins(candidates: Candidates, lane: np.ndarray | None, count: int) -> t
     n = candidates.count
     if line is None or n == 0 or count <= 0:
         return None
-    source = np.lexsort((np.arange(n), -np.asarray(candidates.probabilities, float)))[:count]
+    source = _likeliest(candidates)[:count]
     way = np.asarray(candidates.waypoints, float)[source]  # (k, T, 2)
     # (k, T): the distance each waypoint lies along the candidate, from the ego
     travelled = arc_length(np.concatenate([np.zeros((len(source), 1, 2)), way], 1))[:, 1:]
     return _twin_candidates(candidates, source, _along_lane(line, travelled, candidates.dt))
+
+
+def _likeliest(candidates: Candidates) -> np.ndarray:
+    """The candidates' indices, likeliest first (ties: the lower index)."""
+    return np.lexsort((np.arange(candidates.count), -np.asarray(candidates.probabilities, float)))
 
 
 def _twin_candidates(candidates: Candidates, source: np.ndarray, waypoints: np.ndarray) -> tuple[Candidates, np.ndarray]:
@@ -129,7 +134,7 @@ def following_twin(candidates: Candidates, lane: np.ndarray | None, agents: Pred
     n, steps = candidates.count, candidates.waypoints.shape[1] if candidates.count else 0
     if line is None or n == 0 or steps < 2:
         return None
-    source = int(np.lexsort((np.arange(n), -np.asarray(candidates.probabilities, float)))[0])
+    source = int(_likeliest(candidates)[0])
     way = np.asarray(candidates.waypoints, float)[source]
     desired = max(float(np.linalg.norm(way[-1] - way[-2])) / candidates.dt, 0.5)
     horizon = steps * candidates.dt
@@ -206,23 +211,18 @@ def with_lane_twins(val: ValidatedInputs, lane: np.ndarray | None, count: int,
     the caller's candidates, kept and dropped, each source named in twin_of), and the following twin
     last where `following` gives (ego, vehicle, min_confidence, min_mode_prob); unchanged without
     twins."""
-    made = lane_twins(val.candidates, lane, count)
-    follow = following_twin(val.candidates, lane, val.agents, *following) if following is not None else None
-    if follow is not None:
-        made = follow if made is None else (Candidates(
-            np.concatenate([made[0].waypoints, follow[0].waypoints]), np.r_[made[0].probabilities, follow[0].probabilities],
-            np.r_[made[0].intent_ids, follow[0].intent_ids], np.r_[made[0].mode_ids, follow[0].mode_ids], made[0].dt),
-            np.r_[made[1], follow[1]])
-    if made is None:
+    made = [lane_twins(val.candidates, lane, count),
+            following_twin(val.candidates, lane, val.agents, *following) if following is not None else None]
+    parts = [val.candidates] + [twins for twins, _ in filter(None, made)]
+    if len(parts) == 1:
         return val
-    twins, source = made
-    c = val.candidates
-    numbers = len(val.candidate_index) + len(val.dropped_candidates) + np.arange(twins.count)
-    joined = Candidates(np.concatenate([np.asarray(c.waypoints, float), twins.waypoints]),
-                        np.r_[np.asarray(c.probabilities, float), twins.probabilities],
-                        np.r_[np.asarray(c.intent_ids), twins.intent_ids], np.r_[np.asarray(c.mode_ids), twins.mode_ids],
-                        c.dt)
+    source = np.concatenate([index for _, index in filter(None, made)])
+    numbers = len(val.candidate_index) + len(val.dropped_candidates) + np.arange(len(source))
+    joined = Candidates(np.concatenate([np.asarray(c.waypoints, float) for c in parts]),
+                        np.concatenate([np.asarray(c.probabilities, float) for c in parts]),
+                        np.concatenate([np.asarray(c.intent_ids) for c in parts]),
+                        np.concatenate([np.asarray(c.mode_ids) for c in parts]), val.candidates.dt)
     sources = val.candidate_index[source].tolist()
     return replace(val, candidates=joined, candidate_index=np.r_[val.candidate_index, numbers],
                    twin_of=dict(zip(numbers.tolist(), sources)),
-                   following_twin=int(numbers[-1]) if follow is not None else -1)
+                   following_twin=int(numbers[-1]) if made[1] is not None else -1)

@@ -124,16 +124,15 @@ class _Attempts:
         one = self.dense.take(np.array([local]))
         # the corridor is narrowed by the agents nearer than this; farther ones cannot bind it
         near = step_clearance(one, self.tracks, *layer._screen_box, within=cfg.comfortable_clearance_m + cfg.corridor_m)
-        why, first_pass = None, True
-        for stop_past_horizon in self._continuations(one):
+        why, continuations = None, self._continuations(one)
+        for stop_past_horizon in continuations:
             refinement = layer.refiner.refine(one, self.ego, clearance, self.ctx, self.road, near, self.ctx.budget_s,
                                               stop_past_horizon)
             why = refinement.failure
             if refinement.ok:
                 why = layer.verifier.problem(refinement.plan, self.world.tracks, self.road, clearance, self.ctx,
                                              self.ego.accel)
-            if first_pass:
-                first_pass = False
+            if stop_past_horizon == continuations[0]:  # an attempt is timed to its first verification
                 layer._attempt_s.append((layer._ticks, time.perf_counter() - start))
                 self.expected = max(self.expected, layer._attempt_s[-1][1])
             # past the candidate's horizon the hand-off is the layer's own continuation: where holding
