@@ -14,6 +14,16 @@ def straight_candidates(speeds, lateral=0.0, steps: int = 6, dt: float = 0.5) ->
     return np.array([np.stack([v * t, np.full_like(t, lateral)], -1) for v in speeds]).reshape(len(speeds), steps, 2)
 
 
+def car(x: float, y: float = 0.0, vx: float = 0.0, vy: float = 0.0, length: float = 4.5, width: float = 2.0,
+        steps: int = 6, dt: float = 0.5) -> PredictedAgents:
+    """One sure car at (x, y) [m], one forecast mode at constant velocity (vx, vy) [m/s], heading
+    along it (along x when standing)."""
+    t = np.arange(1, steps + 1) * dt
+    yaw = float(np.arctan2(vy, vx)) if vx or vy else 0.0
+    future = np.stack([x + vx * t, y + vy * t, np.full(steps, yaw)], -1)[None, None]
+    return PredictedAgents(np.array([[x, y, yaw, length, width]]), np.ones(1), np.zeros(1, int), future, np.ones((1, 1)))
+
+
 def left_turn(s: np.ndarray, straight_m: float = 8.0, radius: float = 12.0) -> np.ndarray:
     """Points at distances s along a lane that runs straight, then turns left by a quarter turn of
     `radius`, then runs straight again (a junction's left turn)."""

@@ -12,7 +12,7 @@ from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.config import SafetyConfig
 from cogad.safety.types import Candidates, EgoState, PredictedAgents, VehicleParams
 
-from tests.safety.scenes import overlap_at_any_instant, straight_candidates
+from tests.safety.scenes import car, overlap_at_any_instant, straight_candidates
 
 LAYER = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
 
@@ -23,9 +23,7 @@ def _straight(speed: float, count: int = 1) -> Candidates:
 
 
 def _car(x: float, y: float = 0.0, length: float = 4.5, width: float = 2.0, speed: float = 0.0) -> PredictedAgents:
-    t = np.arange(1, 7) * 0.5
-    future = np.stack([x + speed * t, np.full(6, y), np.zeros(6)], -1)[None, None]
-    return PredictedAgents(np.array([[x, y, 0.0, length, width]]), np.ones(1), np.zeros(1, int), future, np.ones((1, 1)))
+    return car(x, y, vx=speed, length=length, width=width)
 
 
 def _with(agents: PredictedAgents, **changes) -> SimpleNamespace:

@@ -11,7 +11,7 @@ from cogad.safety.lane_twins import (FOLLOWING_TWIN, IDM_STANDSTILL_GAP_M, LANE_
                                      TWIN_PROBABILITY_SHARE, following_twin, lane_twins)
 from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.types import Candidates, EgoState, PredictedAgents, RoadBoundaries, VehicleParams
-from tests.safety.scenes import left_turn, overlap_at_any_instant
+from tests.safety.scenes import car, left_turn, overlap_at_any_instant
 
 T = np.arange(1, 7) * 0.5
 
@@ -114,9 +114,7 @@ AT_15 = Candidates(np.stack([15.0 * T, np.zeros(6)], -1)[None], np.ones(1), np.z
 
 
 def _car(x: float, y: float = 0.0, vx: float = 0.0, vy: float = 0.0) -> PredictedAgents:
-    yaw = np.arctan2(vy, vx) if vx or vy else 0.0
-    future = np.stack([x + vx * T, y + vy * T, np.full(6, yaw)], -1)[None, None]
-    return PredictedAgents(np.array([[x, y, yaw, 5.0, 2.0]]), np.ones(1), np.zeros(1, int), future, np.ones((1, 1)))
+    return car(x, y, vx, vy, length=5.0)
 
 
 def _following(agents: PredictedAgents) -> np.ndarray:
