@@ -51,6 +51,9 @@ ATTEMPT_HISTORY = 50  # refinement attempts remembered for the budget's estimate
 # machine would otherwise stop every later attempt, and no attempt would then ever renew it (a stack
 # bench run refined in 16 ticks of 400 so)
 ATTEMPT_MEMORY_TICKS = 50
+# the failure of a candidate whose own path, continued past its horizon either way (holding its end
+# speed, braking to a stop), runs into an agent: none of its refinements could pass verification
+CONTINUATIONS_COLLIDE = "continuations_collide_past_horizon"
 
 
 @dataclass(frozen=True)
@@ -94,26 +97,42 @@ class _Attempts:
     def _continuations(self, one: DenseTrajectories) -> tuple[bool, ...]:
         """The continuations past the candidate's horizon to refine it with, in order (stop_past_horizon
         False: holding its end speed; True: braking to a stop): both, holding first, unless the
-        candidate's own path continued at its end speed already runs into an agent, when only the
-        stop. A refinement follows its candidate to within the corridor, so its held continuation
-        then collides too (verified, it fails on COLLIDES_PAST_HORIZON after a whole refinement and
-        the stop is refined anyway); the look costs one screening of one trajectory."""
-        layer, cfg = self.layer, self.layer.config
+        candidate's own path continued so already runs into an agent. A refinement follows its
+        candidate to within the corridor and keeps its speeds and continuation, so a continuation
+        that collides for the candidate collides for its refinement too (verified, it fails on
+        COLLIDES_PAST_HORIZON after a whole refinement, 7-14 ms): only the stop is refined where the
+        held speed collides, and nothing where the stop collides too (CONTINUATIONS_COLLIDE). The
+        look costs one screening of the two continuations past the horizon, about 1 ms."""
+        cfg = self.layer.config
         if one.xy.shape[1] - 1 != cfg.steps or self.world.tracks.count == 0:
             return False, True
         mark = time.perf_counter()
-        reference = layer.refiner.reference(one.xy[0], one, False)
-        held_collides = False
-        if not isinstance(reference, str):
-            # only what follows the horizon: over the horizon the candidate passed screening
-            start, stop = cfg.steps, min(len(reference[0]), self.world.tracks.xy.shape[1])
-            xy = reference[0][start:stop]
-            yaw = np.r_[one.yaw[0, start], np.full(len(xy) - 1, np.arctan2(*end_direction(one.xy[0])[::-1]))]
-            zeros = np.zeros((1, len(xy)))
-            held = DenseTrajectories(np.arange(len(xy)) * cfg.dt, xy[None], yaw[None], zeros, zeros, zeros, zeros)
-            held_collides = bool(screen(held, self.world.tracks.window(start, stop), *layer._screen_box, 0.0).collides[0])
+        held, stop = self._continuations_collide(one)
         self.ctx.stage("continuation", mark)
-        return (True,) if held_collides else (False, True)
+        if not held:
+            return False, True
+        return () if stop else (True,)
+
+    def _continuations_collide(self, one: DenseTrajectories) -> tuple[bool, bool]:
+        """Whether the candidate's own path, continued past its horizon as refinement would continue
+        it (holding its end speed; braking to a stop), runs into an agent there (over the horizon the
+        candidate passed screening), both in one screening. The car's own box, without the
+        screening's margins: the refinement's path and speeds stray from the candidate's by
+        centimetres to decimetres, and only a continuation that hits an agent even so is judged to
+        fail for the refinement too (of 84 so judged on 200 bench scenes, one refinement would have
+        verified; with the margins, 4 of 97)."""
+        layer, cfg = self.layer, self.layer.config
+        references = [layer.refiner.reference(one.xy[0], one, stop) for stop in (False, True)]
+        if any(isinstance(r, str) for r in references):  # refinement fails on it too, and says why
+            return False, False
+        start, stop = cfg.steps, min(len(references[0][0]), self.world.tracks.xy.shape[1])
+        xy = np.stack([r[0][start:stop] for r in references])
+        heading = np.arctan2(*end_direction(one.xy[0])[::-1])
+        yaw = np.tile(np.r_[one.yaw[0, start], np.full(xy.shape[1] - 1, heading)], (2, 1))
+        zeros = np.zeros(yaw.shape)
+        paths = DenseTrajectories(np.arange(xy.shape[1]) * cfg.dt, xy, yaw, zeros, zeros, zeros, zeros)
+        hits = screen(paths, self.world.tracks.window(start, stop), layer.vehicle.length, layer.vehicle.width, 0.0).collides
+        return bool(hits[0]), bool(hits[1])
 
     def refine_and_verify(self, local: int):
         """The verified plan of candidate `local`, or None (its failure recorded)."""
@@ -122,9 +141,11 @@ class _Attempts:
         self.tried.append(local)
         clearance = float(self.screening.min_clearance_m[local])
         one = self.dense.take(np.array([local]))
+        continuations = self._continuations(one)
+        why = None if continuations else CONTINUATIONS_COLLIDE
         # the corridor is narrowed by the agents nearer than this; farther ones cannot bind it
-        near = step_clearance(one, self.tracks, *layer._screen_box, within=cfg.comfortable_clearance_m + cfg.corridor_m)
-        why, continuations = None, self._continuations(one)
+        near = step_clearance(one, self.tracks, *layer._screen_box, within=cfg.comfortable_clearance_m + cfg.corridor_m) \
+            if continuations else None
         for stop_past_horizon in continuations:
             refinement = layer.refiner.refine(one, self.ego, clearance, self.ctx, self.road, near, self.ctx.budget_s,
                                               stop_past_horizon)

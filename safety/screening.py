@@ -472,20 +472,28 @@ def _collisions(world: "_FclWorld", flat: _FlatPoses, ego: DenseTrajectories, tr
     rows, when = rows[order], when[order]
     starts = np.flatnonzero(np.r_[True, c[rows][1:] != c[rows][:-1]])
     ends = np.r_[starts[1:], len(rows)]
-    # both boxes of every hit at the middle of its overlap (where it is deepest in time), each at its
-    # middle heading grown by its turn as in swept_overlap, for FCL to confirm
+    # both boxes of a hit at the middle of its overlap (where it is deepest in time), each at its
+    # middle heading grown by its turn as in swept_overlap, for FCL to confirm: built for each
+    # candidate's earliest hit at once, and for a later one only where FCL does not confirm the
+    # earlier (rarely: the swept test is exact for translations)
     middle = 0.5 * (np.maximum(enter[rows], 0.0) + np.minimum(leave[rows], 1.0))
-    boxes = []
-    for side, length, width in (("a", ego_length, ego_width), ("b", tracks.length[t_[rows]], tracks.width[t_[rows]])):
-        y0, y1 = pose[f"y{side}0"][rows], pose[f"y{side}1"][rows]
-        grow = _turn_growth(length, width, y0, y1)
-        centre = pose[f"{side}0"][rows] + (pose[f"{side}1"][rows] - pose[f"{side}0"][rows]) * middle[:, None]
-        boxes.append(list(zip(*(np.broadcast_to(v, len(rows)).tolist() for v in
-                                (centre[:, 0], centre[:, 1], 0.5 * (y0 + y1), length + 2 * grow, width + 2 * grow)))))
-    ego_boxes, agent_boxes = boxes
-    for a, b in zip(starts.tolist(), ends.tolist()):
+
+    def fcl_boxes(at: np.ndarray) -> tuple[list, list]:
+        hits = rows[at]
+        boxes = []
+        for side, length, width in (("a", ego_length, ego_width), ("b", tracks.length[t_[hits]], tracks.width[t_[hits]])):
+            y0, y1 = pose[f"y{side}0"][hits], pose[f"y{side}1"][hits]
+            grow = _turn_growth(length, width, y0, y1)
+            centre = pose[f"{side}0"][hits] + (pose[f"{side}1"][hits] - pose[f"{side}0"][hits]) * middle[at, None]
+            boxes.append(list(zip(*(np.broadcast_to(v, len(hits)).tolist() for v in
+                                    (centre[:, 0], centre[:, 1], 0.5 * (y0 + y1), length + 2 * grow, width + 2 * grow)))))
+        return boxes[0], boxes[1]
+
+    for a, b, ego_box, agent_box in zip(starts.tolist(), ends.tolist(), *fcl_boxes(starts)):
         for j in range(a, b):
-            if world.collide(ego_boxes[j], agent_boxes[j]):
+            if j > a:
+                (ego_box,), (agent_box,) = fcl_boxes(np.array([j]))
+            if world.collide(ego_box, agent_box):
                 cand, track = int(c[rows[j]]), int(t_[rows[j]])
                 first[cand], hit_agent[cand], hit_mode[cand] = float(when[j]), int(tracks.agent[track]), int(tracks.mode[track])
                 collides[cand] = True

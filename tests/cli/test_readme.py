@@ -15,7 +15,7 @@ def test_the_safety_layer_example_runs_and_says_what_it_shows():
     exec(compile(block, "README.md", "exec"), scope)
     traj = scope["traj"]
     assert traj.status.value == "other_candidate"
-    assert [v.verdict for v in traj.verdicts] == ["refine_failed:refined_collides_past_horizon", "selected"]
+    assert [v.verdict for v in traj.verdicts] == ["refine_failed:continuations_collide_past_horizon", "selected"]
 
 
 def test_the_network_example_runs_on_the_shipped_checkpoint():

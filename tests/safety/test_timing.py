@@ -14,7 +14,7 @@ from cogad.safety.scoring import route_adherence, route_progress, score_candidat
 from cogad.safety.screening import ScreeningResult
 from cogad.safety.types import Candidates, EgoState, PredictedAgents
 
-from tests.safety.scenes import left_turn, overlap_at_any_instant, straight_candidates
+from tests.safety.scenes import car, left_turn, overlap_at_any_instant, straight_candidates
 
 LAYER = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
 VEHICLE = LAYER.vehicle
@@ -134,6 +134,50 @@ def test_the_stop_is_refined_at_once_where_the_candidates_own_continuation_colli
     assert plan.status == PlanStatus.REFINED_NOMINAL and "stop_past_horizon" not in plan.reasons
     assert continuations == [False]
 
+
+
+def test_a_candidate_whose_continuations_both_run_into_an_agent_is_not_refined(monkeypatch):
+    # a parked car 80 m ahead: the straight candidate ends at 60 m at 3 s, and past it holding 20 m/s
+    # and braking to a stop both reach the car, so no refinement of it could verify; the lane change
+    # beside it is refined alone and handed off
+    layer = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
+    refine, refined = layer.refiner.refine, []
+
+    def recorded(one, *args, **kwargs):
+        refined.append(float(one.xy[0, -1, 1]))
+        return refine(one, *args, **kwargs)
+
+    monkeypatch.setattr(layer.refiner, "refine", recorded)
+    paths = np.stack([straight_candidates([20.0])[0], np.stack([20.0 * T, 0.6 * T], -1)])
+    plan = layer.plan(Candidates(paths, np.array([0.7, 0.3]), np.arange(2), np.zeros(2, int)), EgoState(20.0), car(80.0))
+    assert plan.status == PlanStatus.OTHER_CANDIDATE
+    assert [v.verdict for v in plan.verdicts] == ["refine_failed:continuations_collide_past_horizon", "selected"]
+    assert "nominal_rejected:continuations_collide_past_horizon" in plan.reasons
+    assert len(refined) == 1 and refined[0] > 1.0  # the lane change only
+
+
+def test_a_stop_that_clears_an_agent_by_less_than_the_margins_is_still_refined(monkeypatch):
+    # the judgement that a continuation collides uses the car's own box: a stop that ends 0.25 m short
+    # of a parked car clears the car but not the screening's 0.5 m margin, and refinement, which may
+    # end a little shorter, is left to find out
+    layer = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
+    cfg, veh = layer.config, layer.vehicle
+    waypoints = straight_candidates([20.0])[0]
+    one = within_speed_limits(densify(waypoints[None], 0.5, 20.0, cfg.dt, cfg.horizon_s), 0.0, veh.max_accel,
+                              veh.max_brake, veh.max_jerk, veh.max_lateral_accel)
+    stop_end = float(layer.refiner.reference(one.xy[0], one, True)[0][-1, 0])
+    refine, continuations = layer.refiner.refine, []
+
+    def recorded(*args, **kwargs):
+        continuations.append(args[-1])
+        return refine(*args, **kwargs)
+
+    monkeypatch.setattr(layer.refiner, "refine", recorded)
+    parked = car(stop_end + 0.5 * veh.length + 0.25 + 0.5 * 4.5)
+    plan = layer.plan(_one(waypoints), EgoState(20.0), parked)
+    assert continuations == [True]  # held collides; the stop is refined and verified
+    assert plan.verdicts[0].verdict != "refine_failed:continuations_collide_past_horizon"
+    assert plan.status is not PlanStatus.REFINED_NOMINAL or overlap_at_any_instant(plan, parked) is None
 
 ROUTE_ALONG_X = np.stack([np.arange(0.0, 81.0, 2.0), np.zeros(41)], -1)  # a route lane straight along x
 
