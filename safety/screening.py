@@ -263,10 +263,12 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
                        ego_lo[..., 1].ravel()[ego_row] - track_hi[..., 1].ravel()[track_row]))
         flat = _FlatPoses(ego, tracks, ego_length, ego_width)
         touch = np.flatnonzero(gap <= SAT_SLACK_M)
-        touch = touch[_interval_gap(flat, ci[touch], ti[touch], ki[touch]) <= SAT_SLACK_M]
+        interval_gap, end_separation = _interval_gap(flat, ci[touch], ti[touch], ki[touch])
+        near_enough = interval_gap <= SAT_SLACK_M
+        touch = touch[near_enough]
         # 3-4. the separating-axis test over the interval, then FCL confirms
-        _collisions(world, flat, ego, tracks, ci[touch], ti[touch], ki[touch], ego_length, ego_width, collides, first,
-                    hit_agent, hit_mode, risk)
+        _collisions(world, flat, ego, tracks, ci[touch], ti[touch], ki[touch], end_separation[near_enough], ego_length,
+                    ego_width, collides, first, hit_agent, hit_mode, risk)
         # clearance of the collision-free candidates at each interval's end sample, branch and bound
         # on lower bounds only: the exact distance of each candidate's pair with the least bound is
         # an upper bound of its clearance, and only the pairs whose bound is below it can be nearer.
@@ -357,13 +359,15 @@ class _FlatPoses:
                                     self.half_width[ti], lateral_only)
 
 
-def _interval_gap(flat: _FlatPoses, ci, ti, ki) -> np.ndarray:
-    """A lower bound (P,) [m] of the boxes' distance over each interval: the separating-axis gap at
+def _interval_gap(flat: _FlatPoses, ci, ti, ki) -> tuple[np.ndarray, np.ndarray]:
+    """(gap, end_separation), each (P,) [m]. gap: a lower bound of the boxes' distance over each interval: the separating-axis gap at
     either end, less the relative displacement of the centres over the interval and the most a
     corner moves by turning (R |dyaw| for each box). Between the ends every relative pose lies
     within those distances of both end poses. The gap is exact for boxes side by side, so a car in
     the next lane is told apart from one in the way. The ego's lateral axis alone is tried first: a
-    lower bound too, it already separates most such pairs, and the four axes run on the rest."""
+    lower bound too, it already separates most such pairs, and the four axes run on the rest.
+    end_separation: the separating-axis gap at the interval's end sample, where the four axes ran
+    (every pair whose gap is within SAT_SLACK_M), inf elsewhere; _collisions reads it."""
     e0, t0 = flat.rows(ci, ti, ki)
     moved = np.hypot((flat.tx[t0 + 1] - flat.tx[t0]) - (flat.ex[e0 + 1] - flat.ex[e0]),
                      (flat.ty[t0 + 1] - flat.ty[t0]) - (flat.ey[e0 + 1] - flat.ey[e0]))
@@ -373,8 +377,10 @@ def _interval_gap(flat: _FlatPoses, ci, ti, ki) -> np.ndarray:
     gap = np.maximum(flat.separation(e0, t0, ti, True), flat.separation(e0 + 1, t0 + 1, ti, True)) - loss
     rest = np.flatnonzero(gap <= SAT_SLACK_M)
     e, t, tr = e0[rest], t0[rest], ti[rest]
-    gap[rest] = np.maximum(flat.separation(e, t, tr), flat.separation(e + 1, t + 1, tr)) - loss[rest]
-    return gap
+    end_separation = np.full(len(gap), np.inf)
+    end_separation[rest] = flat.separation(e + 1, t + 1, tr)
+    gap[rest] = np.maximum(flat.separation(e, t, tr), end_separation[rest]) - loss[rest]
+    return gap, end_separation
 
 
 def _parts(ci, ti, ki, ego: DenseTrajectories, tracks: AgentTracks, ego_r: float, agent_r: np.ndarray):
@@ -428,18 +434,19 @@ def swept_overlap(a0, a1, yaw_a0, yaw_a1, length_a, width_a, b0, b1, yaw_b0, yaw
 
 
 def _collisions(world: "_FclWorld", flat: _FlatPoses, ego: DenseTrajectories, tracks: AgentTracks, ci, ti, ki,
-                ego_length: float, ego_width: float, collides, first, hit_agent, hit_mode, risk) -> None:
+                end_separation, ego_length: float, ego_width: float, collides, first, hit_agent, hit_mode, risk) -> None:
     """Stages 3 and 4 on the (candidate, track, interval) triples that stages 1-2 could not separate.
 
     A (candidate, track) that overlaps at a sample collides there already; only the intervals up to
     its first such sample can hold an earlier contact, so the swept test runs on those alone (a car
     parked ahead is not swept interval after interval). The swept separating-axis test then gives
     every colliding (candidate, track) and its first contact; FCL confirms each candidate's earliest
-    hit (the next one where it does not), and the risk sums the hit modes of each agent."""
+    hit (the next one where it does not), and the risk sums the hit modes of each agent.
+    end_separation: the separating-axis gap of each triple at its interval's end sample (_interval_gap)."""
     if len(ci) == 0:
         return
     m = tracks.count
-    at_end = flat.separation(*flat.rows(ci, ti, ki + 1), ti) <= SAT_SLACK_M
+    at_end = end_separation <= SAT_SLACK_M
     pair_id = ci * m + ti
     first_end = np.full(len(collides) * m, np.iinfo(np.int64).max)
     np.minimum.at(first_end, pair_id[at_end], ki[at_end] + 1)
@@ -510,24 +517,47 @@ def _collisions(world: "_FclWorld", flat: _FlatPoses, ego: DenseTrajectories, tr
 
 def step_clearance(one: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_width: float,
                    within: float = 5.0) -> np.ndarray:
-    """(S,) the exact distance [m] from one trajectory's box at each sample 1..S to the nearest track,
-    where one is nearer than `within` (inf elsewhere and without tracks): where along the candidate
-    the agents are near."""
+    """(S,) the distance [m] from one trajectory's box at each sample 1..S to the nearest track: exact
+    where it is less than `within`; elsewhere at least `within` (inf where no track's circumscribed
+    circle comes within it). Where along the candidate the agents are near: refinement narrows its
+    corridor there, and a corridor is never wider than `within` less the clearance it keeps."""
     steps = one.xy.shape[1] - 1
     if tracks.count == 0 or steps < 1:
         return np.full(max(steps, 0), np.inf)
-    k = np.arange(1, steps + 1)
-    # the exact distance only for the tracks whose circumscribed circles come within `within` of the
-    # trajectory's at some sample
-    centre_gap = (np.linalg.norm(tracks.xy[:, k] - one.xy[0, k][None], axis=-1)
-                  - 0.5 * np.hypot(ego_length, ego_width) - 0.5 * np.hypot(tracks.length, tracks.width)[:, None])
-    near = np.flatnonzero(centre_gap.min(axis=1) < within)
-    if len(near) == 0:
-        return np.full(steps, np.inf)
-    distance = box_distance(one.xy[0, k][:, None], one.yaw[0, k][:, None], ego_length, ego_width,
-                            tracks.xy[near][:, k].transpose(1, 0, 2), tracks.yaw[near][:, k].T, tracks.length[near][None],
-                            tracks.width[near][None])
-    return np.where(centre_gap[near].min(axis=0) < within, distance.min(axis=1), np.inf)
+    # the exact distance only for the (track, sample) pairs whose circumscribed circles come within
+    # `within`, and of those, first the pair of each sample with the least gap: the circles' gap is a
+    # lower bound of the boxes' distance, so only the pairs whose gap is below that pair's distance
+    # can be nearer
+    ex, ey = one.xy[0, 1:, 0], one.xy[0, 1:, 1]
+    tx, ty = tracks.xy[:, 1:steps + 1, 0], tracks.xy[:, 1:steps + 1, 1]
+    radius = 0.5 * np.hypot(ego_length, ego_width) + 0.5 * np.hypot(tracks.length, tracks.width)
+    gap = np.hypot(tx - ex, ty - ey) - radius[:, None]
+    ti, si = np.nonzero(gap < within)
+    out = np.full(steps, np.inf)
+    if len(ti) == 0:
+        return out
+    gap = gap[ti, si]
+    cos_t, sin_t = (v[:, 1:steps + 1] for v in tracks.heading_cos_sin)
+    ca, sa = np.cos(one.yaw[0, 1:]), np.sin(one.yaw[0, 1:])
+    half_ego = (0.5 * ego_length, 0.5 * ego_width)
+
+    def exact(rows):
+        t, k = ti[rows], si[rows]
+        hl, hw = 0.5 * tracks.length[t], 0.5 * tracks.width[t]
+        d = corner_distance(ex[k], ey[k], ca[k], sa[k], *half_ego, tx[t, k], ty[t, k], cos_t[t, k], sin_t[t, k], hl, hw)
+        apart = separation_of_offset(tx[t, k] - ex[k], ty[t, k] - ey[k], ca[k], sa[k], *half_ego, cos_t[t, k], sin_t[t, k],
+                                     hl, hw) > 0.0
+        return np.where(apart, d, 0.0)
+
+    order = np.lexsort((gap, si))
+    best = order[np.r_[True, si[order][1:] != si[order][:-1]]]
+    out[si[best]] = exact(best)
+    keep = gap < out[si]
+    keep[best] = False
+    rest = np.flatnonzero(keep)
+    if len(rest):
+        np.minimum.at(out, si[rest], exact(rest))
+    return out
 
 
 def corner_distance(xa, ya, ca, sa, half_length_a, half_width_a, xb, yb, cb, sb, half_length_b, half_width_b):

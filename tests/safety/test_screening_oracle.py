@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from shapely.geometry import Polygon
 
-from cogad.safety.screening import ROTATION_TOLERANCE_M, box_distance, screen, swept_bounds, swept_overlap
+from cogad.safety.screening import (ROTATION_TOLERANCE_M, box_distance, screen, step_clearance, swept_bounds,
+                                     swept_overlap)
 
 from tests.safety.scenes import dense_from_poses, tracks_from_poses
 
@@ -78,6 +79,28 @@ def test_the_long_agent_beside_the_path_is_as_close_as_it_really_is():
     assert result.min_clearance_m[0] == pytest.approx(min(gaps), abs=1e-9)
     assert min(gaps) < gaps[14] - 0.1  # the step of the circles' closest approach is not the nearest
 
+
+
+def test_the_clearance_at_each_step_is_shapelys_wherever_an_agent_is_within_reach():
+    # one path weaving through 12 agents of every size and heading: at each sample the distance to
+    # the nearest agent is shapely's exact one wherever it is below `within`, at least `within`
+    # elsewhere (refinement's corridor reads only what is below)
+    rng = np.random.default_rng(7)
+    t = np.arange(31) * 0.1
+    ego_xy = np.stack([12 * t, 1.5 * np.sin(t)], -1)[None]
+    ego_yaw = np.arctan2(1.5 * np.cos(t), 12.0)[None]
+    m = 12
+    xy = np.stack([rng.uniform(-5, 45, m), rng.uniform(-10, 10, m)], -1)[:, None] + rng.uniform(-1, 1, (m, 1, 2)) * t[None, :, None]
+    yaw = rng.uniform(-np.pi, np.pi, m)[:, None] + 0.1 * t[None]
+    length, width = rng.uniform(0.3, 16, m), rng.uniform(0.3, 3, m)
+    within = 3.0
+    ours = step_clearance(dense_from_poses(ego_xy, ego_yaw), tracks_from_poses(xy, yaw, length, width), 5.0, 2.0, within)
+    truth = np.array([min(_polygon(*ego_xy[0, k], ego_yaw[0, k], 5.0, 2.0).distance(_polygon(*xy[j, k], yaw[j, k], length[j], width[j]))
+                          for j in range(m)) for k in range(1, 31)])
+    assert 5 < (truth < within).sum() < 30  # both kinds of step are in the sample
+    near = truth < within
+    assert ours[near] == pytest.approx(truth[near], abs=1e-9)
+    assert np.all(ours[~near] >= within)
 
 def _interpolate(xy, yaw, s, j):
     """Pose at sample s + j / SUBSTEPS (linear, as the hand-off and the forecasts move)."""
