@@ -49,6 +49,9 @@ class MpcWeights:
 BOUND_SHARE = 0.97
 OVERSTEP_TOLERANCE = 1e-6  # a control bound broken by more than this marks a QP stopped unconverged
 FULL_SOLVE_S = 0.04  # the full solve's p99 and a little: a tick with less left takes the quick one
+# the thorough solve's QP iterations over the full one's (below): what it can cost over the full
+# solve's own time, so that it starts only where the tick has that much left
+THOROUGH_SHARE = 2.5
 GRID_STEPS = 1  # steps of dt per step of the optimisation's grid (the module's docstring)
 
 
@@ -142,13 +145,19 @@ class BicycleMpc:
         # unconverged): 2.5x the QP iterations, which on the recorded roundabout exit converged in 4
         # SQP iterations where the full solve stopped at its 5 (every solve pays 1 ms more at the
         # median with this cap, so only such a solve takes it)
-        self._thorough = compiled("bicycle_mpc_thorough", max(qp_options["max_iter"] * 5 // 2, 1))
+        self._thorough = compiled("bicycle_mpc_thorough", max(int(qp_options["max_iter"] * THOROUGH_SHARE), 1))
 
     def solve(self, speed0: float, accel0: float, steer0: float, reference_xy: np.ndarray,
-              reference_speed: np.ndarray, quick: bool = False) -> SolverResult:
+              reference_speed: np.ndarray, quick: bool = False, time_left_s: float = math.inf) -> SolverResult:
         """reference_xy (N, 2), reference_speed (N,) at dt..N dt; the ego starts at the origin, yaw 0.
         Returns states (N+1, 4) [x, y, yaw, v] and controls (N, 2) [a, delta] at dt. quick: the
-        solve with half the QP iterations, for a tick that has less than FULL_SOLVE_S left."""
+        solve with half the QP iterations, for a tick that has less than FULL_SOLVE_S left.
+        time_left_s: what the tick has left for this solve; the thorough solve after a full one whose
+        controls broke their bounds starts only where THOROUGH_SHARE times the full solve's time is
+        left after it (on hard references the full solve took 30 ms and the thorough one 60-70 ms
+        more, most of them failing even so: with a 60 ms budget such a tick took 140 ms). Without
+        it, what is handed off is the full solve's controls held to their bounds
+        (rollout_within_limits), verified as every plan is."""
         started = time.perf_counter()
         x0 = np.array([0.0, 0.0, 0.0, max(speed0, 0.0)])
         ref = np.vstack([reference_xy.T, reference_speed[None]])
@@ -163,7 +172,9 @@ class BicycleMpc:
         try:
             X, U = (self._quick if quick else self._function)(x0, np.array([accel0, steer0]), ref, x_init, u_init)
             X, U = np.asarray(X), np.asarray(U)
-            if not quick and self.control_overstep(U, accel0, steer0, self.grid_dt) > OVERSTEP_TOLERANCE:
+            spent = time.perf_counter() - started
+            if (not quick and self.control_overstep(U, accel0, steer0, self.grid_dt) > OVERSTEP_TOLERANCE
+                    and time_left_s - spent >= THOROUGH_SHARE * spent):
                 X, U = (np.asarray(v) for v in self._thorough(x0, np.array([accel0, steer0]), ref, x_init, u_init))
         except Exception as exc:
             return SolverResult("casadi", SolverStatus.FAILED, reason=f"{type(exc).__name__}: {exc}",

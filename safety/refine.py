@@ -101,7 +101,8 @@ class Refiner:
         the room between the candidate and the nearest road boundary point (road.room), so that
         smoothing a path that stays on the road through a narrow junction does not cut it off.
         budget_s: the tick's wall-clock budget; where less than the MPC's full solve is left of it, the
-        MPC solves quickly (BicycleMpc.solve), so that one attempt does not run far past it.
+        MPC solves quickly, and its thorough solve starts only where the budget has room for it
+        (BicycleMpc.solve), so that one attempt does not run far past it.
         stop_past_horizon: past the candidate's horizon the hand-off brakes to a stop at the
         comfortable limits instead of holding the candidate's end speed."""
         cfg = self.config
@@ -143,9 +144,9 @@ class Refiner:
             states = np.stack([ref_xy[:, 0], ref_xy[:, 1], dense.yaw[0], ref_v], -1)
             controls = np.stack([dense.accel[0], steer], -1)
             return Refinement(RefinedPlan(t, states, controls))
-        quick = budget_s - ctx.elapsed() < FULL_SOLVE_S
+        left = budget_s - ctx.elapsed()
         result = self.mpc.solve(ego.speed, ego.accel, ego.steering_angle(self.vehicle.wheelbase), ref_xy[1:], ref_v[1:],
-                                quick)
+                                left < FULL_SOLVE_S, left)
         ctx.stage("refine_mpc", mark)
         if not result.ok:
             return Refinement(None, f"mpc_{result.status.value}")

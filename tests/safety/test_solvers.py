@@ -158,7 +158,7 @@ def test_a_tick_short_of_time_gets_the_quick_mpc_solve_and_one_with_time_the_ful
     refiner = Refiner(vehicle, config)
     asked = []
     solve = refiner.mpc.solve
-    monkeypatch.setattr(refiner.mpc, "solve", lambda *args: asked.append(args[-1]) or solve(*args))
+    monkeypatch.setattr(refiner.mpc, "solve", lambda *args: asked.append(args[5]) or solve(*args))  # quick
     one = densify(np.stack([20.0 * np.arange(1, 7) * 0.5, np.zeros(6)], -1)[None], 0.5, 20.0, config.dt, config.horizon_s)
     for budget in (float("inf"), FULL_SOLVE_S / 2):
         assert refiner.refine(one, EgoState(20.0), float("inf"), TickContext(), budget_s=budget).ok
@@ -229,6 +229,24 @@ def test_an_mpc_solve_that_broke_its_bounds_is_solved_again_and_hands_off_what_i
     assert np.allclose(states[0], [0.0, 0.0, 0.0, speed0])
     assert np.abs(states[:, :2] - np.vstack([np.zeros(2), case["ref_xy"]])).max() < 1.0  # still on the reference
 
+
+
+def test_the_thorough_mpc_solve_starts_only_where_the_tick_has_time_for_it(monkeypatch):
+    # the same recorded problem: its full solve breaks the bounds, and the thorough solve (2.5x the
+    # QP iterations) is asked for only where what is left of the tick after the full solve holds
+    # THOROUGH_SHARE times the full solve's time; without it the full solve's controls are held
+    # to their bounds, and the plan still keeps every limit
+    case = np.load(Path(__file__).parent / "data" / "mpc_unconverged_out_of_a_roundabout.npz")
+    args = (float(case["speed0"]), float(case["accel0"]), float(case["steer0"]), case["ref_xy"], case["ref_v"])
+    mpc = BicycleMpc(len(case["ref_v"]), DT, HIGHWAY_ENV_CAR)
+    thorough, asked = mpc._thorough, []
+    monkeypatch.setattr(mpc, "_thorough", lambda *a: asked.append(True) or thorough(*a))
+    assert mpc.solve(*args).ok and asked == [True]
+    asked.clear()
+    short = mpc.solve(*args, time_left_s=0.002)
+    assert asked == []
+    assert short.ok, short.reason
+    assert limit_violation(_plan_of(short), HIGHWAY_ENV_CAR, DT, float(case["accel0"])) is None
 
 def test_the_mpc_on_its_coarser_grid_tracks_a_tight_turn_it_speeds_up_through_as_the_fine_grid_does():
     # recorded in the closed loop (highway-env intersection, the network through the layer): a left
