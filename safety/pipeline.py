@@ -371,8 +371,8 @@ class SafetyLayer:
 
     def _stop_check(self, world: ScreenedWorld):
         def check(stop: Trajectory) -> StopCheck:
-            result = screen(stop.dense(self._fallback_times()), world.tracks, *self._screen_box,
-                            self.config.near_distance_m)
+            # whether it collides, when and with what: no clearance (a near distance of 0 skips it)
+            result = screen(stop.dense(self._fallback_times()), world.tracks, *self._screen_box, 0.0)
             if not result.collides[0]:
                 return StopCheck(False)
             # screening names the validated agent (not the row of its mode): the caller's index of it
@@ -383,7 +383,7 @@ class SafetyLayer:
     def _last_resort(self, ctx: TickContext, ego: EgoState, world: ScreenedWorld, verdicts: tuple,
                      previous: Trajectory | None, lane: np.ndarray | None) -> Trajectory:
         def collides(dense: DenseTrajectories) -> bool:
-            return bool(screen(dense, world.tracks, *self._screen_box, self.config.near_distance_m).collides[0])
+            return bool(screen(dense, world.tracks, *self._screen_box, 0.0).collides[0])
 
         if previous is not None:
             mark = time.perf_counter()
