@@ -38,7 +38,9 @@ class SafetyConfig:
     max_refine_attempts: how many candidates refinement may try before the fallback.
     escape_attempts: how many more of the candidates that passed screening refinement may try when
     every stop would collide too (a stop is no refuge from a car that drives into it: a verified
-    collision-free candidate is then the safer hand-off).
+    collision-free candidate is then the safer hand-off). A candidate whose own continuations past
+    its horizon both collide is passed over without a refinement and counts in neither; a tick looks
+    at max_refine_attempts + escape_attempts candidates at most.
     time_budget_s: the whole tick's budget; when spent, the best verified result so far is returned; 0
     sets no wall-clock budget (max_refine_attempts still bounds the work), which makes a run
     reproducible whatever the machine's load.

@@ -79,6 +79,7 @@ class _Attempts:
         self.layer, self.ctx, self.dense, self.tracks, self.world, self.road = layer, ctx, dense, tracks, world, road
         self.screening, self.ego = screening, ego
         self.tried: list[int] = []
+        self.refined = 0  # of the tried candidates, those refined (the others' continuations collide)
         self.failures: dict[int, str] = {}
         self.stopping_past_horizon: set[int] = set()  # the candidates verified with the continuation that stops
         recent = [seconds for tick, seconds in layer._attempt_s if layer._ticks - tick < ATTEMPT_MEMORY_TICKS]
@@ -146,6 +147,7 @@ class _Attempts:
         # the corridor is narrowed by the agents nearer than this; farther ones cannot bind it
         near = step_clearance(one, self.tracks, *layer._screen_box, within=cfg.comfortable_clearance_m + cfg.corridor_m) \
             if continuations else None
+        self.refined += bool(continuations)
         for stop_past_horizon in continuations:
             refinement = layer.refiner.refine(one, self.ego, clearance, self.ctx, self.road, near, self.ctx.budget_s,
                                               stop_past_horizon)
@@ -308,11 +310,15 @@ class SafetyLayer:
         scores = score_candidates(dense, val.candidates.probabilities, screening, crossing, cfg.weights,
                                   cfg.comfortable_clearance_m, lane)
         ctx.stage("score", mark)
-        # 5 refine and 6 verify, best first, a bounded number of attempts
+        # 5 refine and 6 verify, best first, a bounded number of refinements: a candidate whose
+        # continuations both collide is looked at (about 1 ms) and passed over without one, and the
+        # next is looked at in its place, up to max_refine_attempts + escape_attempts candidates in
+        # all this tick (the escapes of 7b included)
         gated = [int(i) for i in scores.ranking if scores.score[i] > 0]
         attempts = _Attempts(self, ctx, dense, tracks, world, road, screening, ego)
-        for local in gated[:cfg.max_refine_attempts]:
-            if not attempts.fits_budget():
+        looks = cfg.max_refine_attempts + cfg.escape_attempts
+        for local in gated[:looks]:
+            if attempts.refined >= cfg.max_refine_attempts or not attempts.fits_budget():
                 break
             plan = attempts.refine_and_verify(local)
             if plan is not None:
@@ -323,15 +329,15 @@ class SafetyLayer:
             ctx.reasons.append("refinement_failed_for_all_attempts")
         verdicts = candidate_verdicts(candidates, val, screening, scores, crossing, attempts.failures)
         stop = self._last_resort(ctx, ego, world, verdicts, previous, lane)
-        escapes = [local for local in gated if local not in attempts.tried][:cfg.escape_attempts]
+        escapes = [local for local in gated if local not in attempts.tried][:looks - len(attempts.tried)]
         if stop.status is not PlanStatus.FALLBACK or not stop_collides(stop) or not escapes:
             return stop
         # 7b every stop collides: a candidate that passed screening but was not tried may still be
         # verified collision-free, and driving on along it is safer than braking into the collision
         hit = next(reason for reason in stop.reasons if reason.startswith(STOP_COLLIDES))
-        tried = len(attempts.tried)
+        tried, refined = len(attempts.tried), attempts.refined
         for local in escapes:
-            if not attempts.fits_budget():
+            if attempts.refined - refined >= cfg.escape_attempts or not attempts.fits_budget():
                 break
             plan = attempts.refine_and_verify(local)
             if plan is not None:
