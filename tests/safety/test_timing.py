@@ -156,6 +156,21 @@ def test_a_candidate_whose_continuations_both_run_into_an_agent_is_not_refined(m
     assert len(refined) == 1 and refined[0] > 1.0  # the lane change only
 
 
+
+def test_candidates_passed_over_on_their_continuations_leave_the_refinements_to_the_next_ones():
+    # the parked car 80 m ahead, three straight candidates ranked first (each one's continuations
+    # reach the car) and a lane change fourth: the straight ones are passed over without a refinement
+    # each, so the lane change is still refined within the three attempts and handed off, where the
+    # tick would otherwise have fallen back to a stop behind the car
+    layer = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
+    straight = straight_candidates([20.0, 19.5, 20.5])
+    paths = np.concatenate([straight, np.stack([20.0 * T, 0.6 * T], -1)[None]])
+    candidates = Candidates(paths, np.array([0.4, 0.3, 0.2, 0.1]), np.arange(4), np.zeros(4, int))
+    plan = layer.plan(candidates, EgoState(20.0), car(80.0))
+    assert plan.status == PlanStatus.OTHER_CANDIDATE, plan.reasons
+    assert plan.selected == 3
+    assert [v.verdict for v in plan.verdicts[:3]] == ["refine_failed:continuations_collide_past_horizon"] * 3
+
 def test_a_stop_that_clears_an_agent_by_less_than_the_margins_is_still_refined(monkeypatch):
     # the judgement that a continuation collides uses the car's own box: a stop that ends 0.25 m short
     # of a parked car clears the car but not the screening's 0.5 m margin, and refinement, which may
