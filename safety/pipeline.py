@@ -8,7 +8,8 @@ can be tested alone; this module only runs them in order, keeps time, and never 
     4 score and select (scoring)   5 refine (refine: smoothing, profiles, mpc)   6 verify (verify);
        where the hand-off collides only past the candidate's horizon, refined and verified again with
        the continuation that brakes to a stop there (at once, where the candidate's own path
-       continued at its end speed runs into an agent)
+       continued at its end speed runs into an agent; not at all, and the next candidate looked at
+       in its place, where the stop runs into one too)
     6b when nothing new passes: the last verified plan, stitched into this tick and verified again
        (stitching)
     7 fall back: a stop in the lane, or along the current path (fallback, stop_path)
