@@ -75,7 +75,10 @@ def test_files_that_are_not_our_exports_are_refused(tmp_path):
     foreign = tmp_path / "foreign.onnx"
     x = helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])
     y = helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])
-    onnx.save(helper.make_model(helper.make_graph([helper.make_node("Identity", ["x"], ["y"])], "g", [x], [y])), foreign)
+    # stamped with an opset onnxruntime runs (onnx's newest can be ahead of it: onnx 1.24 stamps 29,
+    # onnxruntime 1.32 runs up to 28), so that the graph loads and is refused for not being ours
+    graph = helper.make_graph([helper.make_node("Identity", ["x"], ["y"])], "g", [x], [y])
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), foreign)
     with pytest.raises(CheckpointError, match="cogad export onnx"):
         OnnxNetwork(foreign)
     with pytest.raises(CheckpointError, match="no such ONNX file"):
