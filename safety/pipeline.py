@@ -124,7 +124,7 @@ class _Attempts:
         fail for the refinement too (of 84 so judged on 200 bench scenes, one refinement would have
         verified; with the margins, 4 of 97)."""
         layer, cfg = self.layer, self.layer.config
-        references = [layer.refiner.reference(one.xy[0], one, stop) for stop in (False, True)]
+        references = [layer.refiner.reference(one.xy[0], one, stopping) for stopping in (False, True)]
         if any(isinstance(r, str) for r in references):  # refinement fails on it too, and says why
             return False, False
         start, stop = cfg.steps, min(len(references[0][0]), self.world.tracks.xy.shape[1])

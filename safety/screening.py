@@ -360,9 +360,9 @@ class _FlatPoses:
 
 
 def _interval_gap(flat: _FlatPoses, ci, ti, ki) -> tuple[np.ndarray, np.ndarray]:
-    """(gap, end_separation), each (P,) [m]. gap: a lower bound of the boxes' distance over each interval: the separating-axis gap at
-    either end, less the relative displacement of the centres over the interval and the most a
-    corner moves by turning (R |dyaw| for each box). Between the ends every relative pose lies
+    """(gap, end_separation), each (P,) [m]. gap: a lower bound of the boxes' distance over each
+    interval: the separating-axis gap at either end, less the relative displacement of the centres
+    over the interval and the most a corner moves by turning (R |dyaw| for each box). Between the ends every relative pose lies
     within those distances of both end poses. The gap is exact for boxes side by side, so a car in
     the next lane is told apart from one in the way. The ego's lateral axis alone is tried first: a
     lower bound too, it already separates most such pairs, and the four axes run on the rest.

@@ -80,7 +80,6 @@ def test_the_long_agent_beside_the_path_is_as_close_as_it_really_is():
     assert min(gaps) < gaps[14] - 0.1  # the step of the circles' closest approach is not the nearest
 
 
-
 def test_the_clearance_at_each_step_is_shapelys_wherever_an_agent_is_within_reach():
     # one path weaving through 12 agents of every size and heading: at each sample the distance to
     # the nearest agent is shapely's exact one wherever it is below `within`, at least `within`
@@ -101,6 +100,7 @@ def test_the_clearance_at_each_step_is_shapelys_wherever_an_agent_is_within_reac
     near = truth < within
     assert ours[near] == pytest.approx(truth[near], abs=1e-9)
     assert np.all(ours[~near] >= within)
+
 
 def _interpolate(xy, yaw, s, j):
     """Pose at sample s + j / SUBSTEPS (linear, as the hand-off and the forecasts move)."""

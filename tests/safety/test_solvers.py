@@ -230,7 +230,6 @@ def test_an_mpc_solve_that_broke_its_bounds_is_solved_again_and_hands_off_what_i
     assert np.abs(states[:, :2] - np.vstack([np.zeros(2), case["ref_xy"]])).max() < 1.0  # still on the reference
 
 
-
 def test_the_thorough_mpc_solve_starts_only_where_the_tick_has_time_for_it(monkeypatch):
     # the same recorded problem: its full solve breaks the bounds, and the thorough solve (2.5x the
     # QP iterations) is asked for only where what is left of the tick after the full solve holds
@@ -247,6 +246,7 @@ def test_the_thorough_mpc_solve_starts_only_where_the_tick_has_time_for_it(monke
     assert asked == []
     assert short.ok, short.reason
     assert limit_violation(_plan_of(short), HIGHWAY_ENV_CAR, DT, float(case["accel0"])) is None
+
 
 def test_the_mpc_on_its_coarser_grid_tracks_a_tight_turn_it_speeds_up_through_as_the_fine_grid_does():
     # recorded in the closed loop (highway-env intersection, the network through the layer): a left

@@ -135,7 +135,6 @@ def test_the_stop_is_refined_at_once_where_the_candidates_own_continuation_colli
     assert continuations == [False]
 
 
-
 def test_a_candidate_whose_continuations_both_run_into_an_agent_is_not_refined(monkeypatch):
     # a parked car 80 m ahead: the straight candidate ends at 60 m at 3 s, and past it holding 20 m/s
     # and braking to a stop both reach the car, so no refinement of it could verify; the lane change
@@ -156,7 +155,6 @@ def test_a_candidate_whose_continuations_both_run_into_an_agent_is_not_refined(m
     assert len(refined) == 1 and refined[0] > 1.0  # the lane change only
 
 
-
 def test_candidates_passed_over_on_their_continuations_leave_the_refinements_to_the_next_ones():
     # the parked car 80 m ahead, three straight candidates ranked first (each one's continuations
     # reach the car) and a lane change fourth: the straight ones are passed over without a refinement
@@ -170,6 +168,7 @@ def test_candidates_passed_over_on_their_continuations_leave_the_refinements_to_
     assert plan.status == PlanStatus.OTHER_CANDIDATE, plan.reasons
     assert plan.selected == 3
     assert [v.verdict for v in plan.verdicts[:3]] == ["refine_failed:continuations_collide_past_horizon"] * 3
+
 
 def test_a_stop_that_clears_an_agent_by_less_than_the_margins_is_still_refined(monkeypatch):
     # the judgement that a continuation collides uses the car's own box: a stop that ends 0.25 m short
