@@ -242,7 +242,7 @@ def test_the_thorough_mpc_solve_starts_only_where_the_tick_has_time_for_it(monke
     monkeypatch.setattr(mpc, "_thorough", lambda *a: asked.append(True) or thorough(*a))
     assert mpc.solve(*args).ok and asked == [True]
     asked.clear()
-    short = mpc.solve(*args, time_left_s=0.002)
+    short = mpc.solve(*args, time_left_s=0.0)  # no time left after the full solve, on any machine
     assert asked == []
     assert short.ok, short.reason
     assert limit_violation(_plan_of(short), HIGHWAY_ENV_CAR, DT, float(case["accel0"])) is None
