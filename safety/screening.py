@@ -67,7 +67,7 @@ class AgentTracks:
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """swept_bounds of every track, (M, S, 2) each: computed once, since a tick screens the same
         tracks again and again (the candidates, each verification, each stop)."""
-        return swept_bounds(self.xy, self.yaw, self.length[:, None], self.width[:, None])
+        return swept_bounds(self.xy, self.yaw, self.length[:, None], self.width[:, None], self.heading_cos_sin)
 
     @functools.cached_property
     def agent_bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -239,7 +239,8 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
     # the near distance, so near pairs survive too) against the one that holds all screened modes of
     # one agent; tracks are grouped by agent
     starts, counts, lo, hi = tracks.agent_bounds  # lo, hi: (G, S, 2)
-    ego_lo, ego_hi = swept_bounds(ego.xy, ego.yaw, ego_length, ego_width)  # (N, S, 2)
+    ego_cos_sin = np.cos(ego.yaw), np.sin(ego.yaw)  # once, for the bounds and the pair tests
+    ego_lo, ego_hi = swept_bounds(ego.xy, ego.yaw, ego_length, ego_width, ego_cos_sin)  # (N, S, 2)
     track_lo, track_hi = tracks.bounds
     near_lo, near_hi = ego_lo - reach, ego_hi + reach
     # first per interval against the box around all candidates, which drops most (interval, agent) pairs
@@ -261,7 +262,7 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
                        ego_lo[..., 0].ravel()[ego_row] - track_hi[..., 0].ravel()[track_row]),
             np.maximum(track_lo[..., 1].ravel()[track_row] - ego_hi[..., 1].ravel()[ego_row],
                        ego_lo[..., 1].ravel()[ego_row] - track_hi[..., 1].ravel()[track_row]))
-        flat = _FlatPoses(ego, tracks, ego_length, ego_width)
+        flat = _FlatPoses(ego, tracks, ego_length, ego_width, ego_cos_sin)
         touch = np.flatnonzero(gap <= SAT_SLACK_M)
         interval_gap, end_separation = _interval_gap(flat, ci[touch], ti[touch], ki[touch])
         near_enough = interval_gap <= SAT_SLACK_M
@@ -306,15 +307,17 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
                            time.perf_counter() - started)
 
 
-def swept_bounds(xy: np.ndarray, yaw: np.ndarray, length, width) -> tuple[np.ndarray, np.ndarray]:
+def swept_bounds(xy: np.ndarray, yaw: np.ndarray, length, width,
+                 cos_sin: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi), each (..., S, 2): per interval between samples (xy (..., S+1, 2), yaw (..., S+1)) the
     axis-aligned box that holds the oriented box (length, width broadcast against yaw) at every
     instant of the interval, its centre and heading moving linearly. The box's half extent along x,
     a |cos| + b |sin| of its heading, changes by at most its half diagonal R per radian, and every
     heading of the interval lies within |dyaw| / 2 of one of its ends: the larger end extent plus
-    R |dyaw| / 2 holds it throughout."""
+    R |dyaw| / 2 holds it throughout. cos_sin: the headings' cosine and sine, where the caller has
+    them already (the trigonometry is a third of the work here)."""
     half_length, half_width = 0.5 * np.asarray(length, float), 0.5 * np.asarray(width, float)
-    c, s = np.abs(np.cos(yaw)), np.abs(np.sin(yaw))
+    c, s = (np.abs(v) for v in (cos_sin if cos_sin is not None else (np.cos(yaw), np.sin(yaw))))
     half_x, half_y = half_length * c + half_width * s, half_length * s + half_width * c
     turn = np.hypot(half_length, half_width) * 0.5 * np.abs(np.diff(yaw, axis=-1))
     half = np.stack([np.maximum(half_x[..., :-1], half_x[..., 1:]) + turn,
@@ -331,11 +334,12 @@ class _FlatPoses:
     triples, and per-triple (P, 2) gathers and trigonometry cost more than the tests themselves.
     Sample k of candidate c is row c * S1 + k, of track t row t * S1 + k."""
 
-    def __init__(self, ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_width: float):
+    def __init__(self, ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_width: float,
+                 ego_cos_sin: tuple[np.ndarray, np.ndarray]):
         self.s1 = ego.xy.shape[1]
         self.ex, self.ey, self.eyaw = ego.xy[..., 0].ravel(), ego.xy[..., 1].ravel(), ego.yaw.ravel()
         self.tx, self.ty, self.tyaw = tracks.xy[..., 0].ravel(), tracks.xy[..., 1].ravel(), tracks.yaw.ravel()
-        self.ec, self.es = np.cos(self.eyaw), np.sin(self.eyaw)
+        self.ec, self.es = (v.ravel() for v in ego_cos_sin)
         self.tc, self.ts = (v.ravel() for v in tracks.heading_cos_sin)
         self.half_ego = (0.5 * ego_length, 0.5 * ego_width)
         self.half_length, self.half_width = 0.5 * tracks.length, 0.5 * tracks.width
