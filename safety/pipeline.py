@@ -144,11 +144,12 @@ class _Attempts:
         clearance = float(self.screening.min_clearance_m[local])
         one = self.dense.take(np.array([local]))
         continuations = self._continuations(one)
-        why = None if continuations else CONTINUATIONS_COLLIDE
+        if not continuations:
+            self.failures[local] = CONTINUATIONS_COLLIDE
+            return None
+        self.refined += 1
         # the corridor is narrowed by the agents nearer than this; farther ones cannot bind it
-        near = step_clearance(one, self.tracks, *layer._screen_box, within=cfg.comfortable_clearance_m + cfg.corridor_m) \
-            if continuations else None
-        self.refined += bool(continuations)
+        near = step_clearance(one, self.tracks, *layer._screen_box, within=cfg.comfortable_clearance_m + cfg.corridor_m)
         for stop_past_horizon in continuations:
             refinement = layer.refiner.refine(one, self.ego, clearance, self.ctx, self.road, near, self.ctx.budget_s,
                                               stop_past_horizon)
