@@ -521,47 +521,24 @@ def _collisions(world: "_FclWorld", flat: _FlatPoses, ego: DenseTrajectories, tr
 
 def step_clearance(one: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_width: float,
                    within: float = 5.0) -> np.ndarray:
-    """(S,) the distance [m] from one trajectory's box at each sample 1..S to the nearest track: exact
-    where it is less than `within`; elsewhere at least `within` (inf where no track's circumscribed
-    circle comes within it). Where along the candidate the agents are near: refinement narrows its
-    corridor there, and a corridor is never wider than `within` less the clearance it keeps."""
+    """(S,) the exact distance [m] from one trajectory's box at each sample 1..S to the nearest track,
+    where one is nearer than `within` (inf elsewhere and without tracks): where along the candidate
+    the agents are near."""
     steps = one.xy.shape[1] - 1
     if tracks.count == 0 or steps < 1:
         return np.full(max(steps, 0), np.inf)
-    # the exact distance only for the (track, sample) pairs whose circumscribed circles come within
-    # `within`, and of those, first the pair of each sample with the least gap: the circles' gap is a
-    # lower bound of the boxes' distance, so only the pairs whose gap is below that pair's distance
-    # can be nearer
-    ex, ey = one.xy[0, 1:, 0], one.xy[0, 1:, 1]
-    tx, ty = tracks.xy[:, 1:steps + 1, 0], tracks.xy[:, 1:steps + 1, 1]
-    radius = 0.5 * np.hypot(ego_length, ego_width) + 0.5 * np.hypot(tracks.length, tracks.width)
-    gap = np.hypot(tx - ex, ty - ey) - radius[:, None]
-    ti, si = np.nonzero(gap < within)
-    out = np.full(steps, np.inf)
-    if len(ti) == 0:
-        return out
-    gap = gap[ti, si]
-    cos_t, sin_t = (v[:, 1:steps + 1] for v in tracks.heading_cos_sin)
-    ca, sa = np.cos(one.yaw[0, 1:]), np.sin(one.yaw[0, 1:])
-    half_ego = (0.5 * ego_length, 0.5 * ego_width)
-
-    def exact(rows):
-        t, k = ti[rows], si[rows]
-        hl, hw = 0.5 * tracks.length[t], 0.5 * tracks.width[t]
-        d = corner_distance(ex[k], ey[k], ca[k], sa[k], *half_ego, tx[t, k], ty[t, k], cos_t[t, k], sin_t[t, k], hl, hw)
-        apart = separation_of_offset(tx[t, k] - ex[k], ty[t, k] - ey[k], ca[k], sa[k], *half_ego, cos_t[t, k], sin_t[t, k],
-                                     hl, hw) > 0.0
-        return np.where(apart, d, 0.0)
-
-    order = np.lexsort((gap, si))
-    best = order[np.r_[True, si[order][1:] != si[order][:-1]]]
-    out[si[best]] = exact(best)
-    keep = gap < out[si]
-    keep[best] = False
-    rest = np.flatnonzero(keep)
-    if len(rest):
-        np.minimum.at(out, si[rest], exact(rest))
-    return out
+    k = np.arange(1, steps + 1)
+    # the exact distance only for the tracks whose circumscribed circles come within `within` of the
+    # trajectory's at some sample
+    centre_gap = (np.linalg.norm(tracks.xy[:, k] - one.xy[0, k][None], axis=-1)
+                  - 0.5 * np.hypot(ego_length, ego_width) - 0.5 * np.hypot(tracks.length, tracks.width)[:, None])
+    near = np.flatnonzero(centre_gap.min(axis=1) < within)
+    if len(near) == 0:
+        return np.full(steps, np.inf)
+    distance = box_distance(one.xy[0, k][:, None], one.yaw[0, k][:, None], ego_length, ego_width,
+                            tracks.xy[near][:, k].transpose(1, 0, 2), tracks.yaw[near][:, k].T, tracks.length[near][None],
+                            tracks.width[near][None])
+    return np.where(centre_gap[near].min(axis=0) < within, distance.min(axis=1), np.inf)
 
 
 def corner_distance(xa, ya, ca, sa, half_length_a, half_width_a, xb, yb, cb, sb, half_length_b, half_width_b):
