@@ -19,7 +19,7 @@ import numpy as np
 from cogad.safety.geometry import wrap_angle
 from cogad.sim.frames import from_highway_env, world_to_ego
 from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
-from cogad.sim.road_map import clip_polyline_runs, drivable_edges, extract_road_map
+from cogad.sim.road_map import MapClass, clip_polyline_runs, drivable_edges, extract_road_map
 from cogad.sim.commands import Command, route_command, route_point
 from cogad.sim.scenes import FIRST_KEYFRAME_S, SIM_DT_S, make_scene, scene_spec
 from cogad.safety.types import EgoState, PredictedAgents, RoadBoundaries, VehicleParams
@@ -55,7 +55,9 @@ class Observation:
     (what a lane-keeping baseline follows, and where a fallback stops); time_s since the episode
     start; pose: the ego's world pose (odometry, to carry a plan from one tick into the next);
     expert_plan: called, the expert's own plan from this state (its 0.5 s waypoints over 3 s, ego
-    frame), for planners that filter the expert (costly: a rollout of the road)."""
+    frame), for planners that filter the expert (costly: a rollout of the road); lanes: every lane's
+    centre near the ego, each (P, 2) [m] in its direction of travel (the map's lanes, along which the
+    sensor's agents are forecast: cogad.stack.lane_following)."""
 
     raster: np.ndarray
     command: int
@@ -66,6 +68,7 @@ class Observation:
     time_s: float
     pose: EgoPose
     expert_plan: Callable[[], np.ndarray] | None = None
+    lanes: tuple[np.ndarray, ...] = ()
 
 
 class HighwayEnvSimulator:
@@ -85,6 +88,8 @@ class HighwayEnvSimulator:
         self.road_map = extract_road_map(self.road, (x0 - reach, y0 - reach, x0 + reach, y0 + reach))
         self.renderer = BevRenderer(spec, self.road_map)
         self._edges = drivable_edges(self.road_map)  # the safety layer's boundaries: static, cut once
+        self._centrelines = [line for line, kind in zip(self.road_map.lines, self.road_map.line_classes)
+                             if kind == MapClass.CENTRELINE]
         self.ego = expert
         self._expert = expert  # its route and settings, for the expert's rollouts
         self._record()
@@ -174,7 +179,7 @@ class HighwayEnvSimulator:
             yaw_rate = float(wrap_angle(frames[-1].ego_yaw - frames[-2].ego_yaw)) / SIM_DT_S
         ego = EgoState.from_yaw_rate(max(pose.speed, 0.0), self._accel, yaw_rate, self._steering)
         return Observation(raster, int(self.command()), ego, self.truth_agents(), self.boundaries(), self.centreline(),
-                           self.time_s, pose, self.expert_rollout)
+                           self.time_s, pose, self.expert_rollout, self.lanes())
 
     def expert_rollout(self, steps: int = 6, dt: float = 0.5) -> np.ndarray:
         """(steps, 2) [m] ego frame: where the expert would drive from the ego's state now, at dt
@@ -232,6 +237,17 @@ class HighwayEnvSimulator:
             return PredictedAgents.empty(1, steps, dt)
         a = len(boxes)
         return PredictedAgents(np.array(boxes), np.ones(a), np.zeros(a, int), np.array(futures), np.ones((a, 1)), dt)
+
+    def lanes(self) -> tuple[np.ndarray, ...]:
+        """Every lane's centre near the ego (the parts within the BEV's reach), in its direction of
+        travel, ego frame."""
+        pose = self.pose()
+        origin = np.array([pose.x, pose.y])
+        out = []
+        for line in self._centrelines:
+            near = np.linalg.norm(line - origin, axis=1) < self.spec.radius + 20
+            out.extend(world_to_ego(run, origin, pose.yaw) for run in clip_polyline_runs(line, near))
+        return tuple(out)
 
     def boundaries(self) -> RoadBoundaries:
         """The road's edges near the ego, in its frame: the map's boundary lines cut where lanes join

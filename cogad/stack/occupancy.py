@@ -24,6 +24,7 @@ from scipy import ndimage
 from cogad.sim.raster import BevSpec
 from cogad.safety.geometry import along_paths, wrap_angle
 from cogad.safety.types import BoxColumn, PredictedAgents
+from cogad.stack.lane_following import LaneGraph, along_path
 
 MAX_STEP_MATCH_M = 3.5  # a blob moves less than this relative to the ego between consecutive frames (0.1 s)
 SPEED_UNCERTAINTY = 1.5  # [m/s] the spread of the slower and faster modes
@@ -40,6 +41,9 @@ AGENT_MAX_ACCEL = 5.0  # [m/s^2]
 # a blob measured at least this fast moves for certain (twice the fit's quantisation error): its
 # direction of travel overrules a forecast mode that heads the other way
 MEASURED_MOTION_MPS = 2 * SPEED_UNCERTAINTY
+# the lanes a blob on the map's lanes may take, at most (a junction's straight, left and right)
+LANE_PATHS = 3
+DISTINCT_PATH_M = 1.0  # two lane forecasts ending closer than this are one
 
 
 def _blobs(channel: np.ndarray, centres: np.ndarray) -> list[tuple[np.ndarray, bool]]:
@@ -54,8 +58,42 @@ def _blobs(channel: np.ndarray, centres: np.ndarray) -> list[tuple[np.ndarray, b
     return out
 
 
-def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps: int = 6, dt: float = 0.5) -> PredictedAgents:
-    """PredictedAgents (three constant-velocity modes, confidence 1) from a raster (C, H, W)."""
+def _blob_pose(pts: np.ndarray, spec: BevSpec) -> tuple[np.ndarray, float, float, float]:
+    """(centre (2,), yaw of the long axis [rad], length, width [m]) of a blob's pixel centres."""
+    centre = pts.mean(0)
+    # principal axes of the pixel centres, and their spread along each plus a pixel's footprint.
+    # The renderer outlines every box (each pixel its edge passes through is marked), so the spread
+    # alone is already 0.2-0.35 m over the car's size and the footprint makes it 0.7-1.2 m over
+    # (600 rendered cars read back): kept as a margin, since with the spread alone cogad-safe
+    # collided in 6 of 75 held-out episodes against 4 (docs/benchmarks.md)
+    rx, ry = spec.resolution
+    cov = np.cov((pts - centre).T)
+    axis = np.linalg.eigh(cov)[1][:, -1]
+    yaw = float(np.arctan2(axis[1], axis[0]))
+    rot = np.array([[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]])
+    local = (pts - centre) @ rot.T
+    length = float(np.ptp(local[:, 0]) + rx * abs(np.cos(yaw)) + ry * abs(np.sin(yaw)))  # pixels: rx x ry
+    width = float(np.ptp(local[:, 1]) + rx * abs(np.sin(yaw)) + ry * abs(np.cos(yaw)))
+    return centre, yaw, length, width
+
+
+def _turned_back(points: np.ndarray, tau: float, ego_speed: float, ego_yaw_rate: float) -> np.ndarray:
+    """Points (N, 2) of the frame drawn at time tau (< 0) [s], in the ego frame of now less the ego's
+    straight travel (the forward travel is added back to the fitted velocity): the ego turned by
+    ego_yaw_rate * tau since and drove an arc, not a line. Unturned, a standing car 20 m to the side
+    of an ego in a roundabout (0.4 rad/s) seemed to move at 8 m/s."""
+    if ego_yaw_rate == 0.0:
+        return points
+    turn = ego_yaw_rate * tau
+    c, s = np.cos(turn), np.sin(turn)
+    arc = ego_speed * np.array([np.sin(turn), 1.0 - c]) / ego_yaw_rate  # the ego's position at tau, now's frame
+    return points @ np.array([[c, s], [-s, c]]) + arc - np.array([ego_speed * tau, 0.0])
+
+
+def blob_motions(raster: np.ndarray, spec: BevSpec, ego_speed: float, ego_yaw_rate: float = 0.0) -> list[dict]:
+    """Every blob of the newest agent channel: its box (centre, yaw, length, width), whether it is
+    elongated, and its velocity (2,) [m/s] over the ground, ego frame (the ego's motion, ego_speed
+    [m/s] along an arc at ego_yaw_rate [rad/s], taken out)."""
     raster = np.asarray(raster)
     if raster.shape != (spec.num_channels, spec.height, spec.width):
         raise ValueError(f"occupancy_agents: raster of shape {raster.shape} does not match the BEV spec "
@@ -65,24 +103,11 @@ def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps:
     times = -np.asarray(spec.history_s, float)
     centres = spec.pixel_centres()
     now = _blobs(raster[channels[-1]] > 0.5, centres)
-    history = [[(b.mean(0), edge) for b, edge in _blobs(raster[c] > 0.5, centres)] for c in channels[:-1]]
-    rx, ry = spec.resolution
-    boxes, futures = [], []
-    t = np.arange(1, steps + 1) * dt
+    history = [[(_turned_back(b.mean(0)[None], tau, ego_speed, ego_yaw_rate)[0], edge)
+                for b, edge in _blobs(raster[c] > 0.5, centres)] for c, tau in zip(channels[:-1], times[:-1])]
+    out = []
     for pts, _ in now:
-        centre = pts.mean(0)
-        # principal axes of the pixel centres, and their spread along each plus a pixel's footprint.
-        # The renderer outlines every box (each pixel its edge passes through is marked), so the spread
-        # alone is already 0.2-0.35 m over the car's size and the footprint makes it 0.7-1.2 m over
-        # (600 rendered cars read back): kept as a margin, since with the spread alone cogad-safe
-        # collided in 6 of 75 held-out episodes against 4 (docs/benchmarks.md)
-        cov = np.cov((pts - centre).T)
-        axis = np.linalg.eigh(cov)[1][:, -1]
-        yaw = float(np.arctan2(axis[1], axis[0]))
-        rot = np.array([[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]])
-        local = (pts - centre) @ rot.T
-        length = float(np.ptp(local[:, 0]) + rx * abs(np.cos(yaw)) + ry * abs(np.sin(yaw)))  # pixels: rx x ry
-        width = float(np.ptp(local[:, 1]) + rx * abs(np.sin(yaw)) + ry * abs(np.cos(yaw)))
+        centre, yaw, length, width = _blob_pose(pts, spec)
         # the blob's centroids back in time; a blob cut by the raster's edge has a biased centroid,
         # so it links the chain but does not enter the fit
         track_t, track_xy, last = [times[-1]], [centre], centre
@@ -99,29 +124,60 @@ def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps:
                 track_xy.append(last)
         velocity = np.polyfit(track_t, np.array(track_xy), 1)[0] if len(track_t) > 1 else np.zeros(2)
         velocity = velocity + np.array([ego_speed, 0.0])
+        elongated = length > SQUARE_RATIO * width or width > SQUARE_RATIO * length
+        out.append(dict(centre=centre, yaw=yaw, length=length, width=width, velocity=velocity, elongated=elongated))
+    return out
+
+
+def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps: int = 6, dt: float = 0.5,
+                     lanes: LaneGraph | None = None, ego_yaw_rate: float = 0.0) -> PredictedAgents:
+    """PredictedAgents (confidence 1) from a raster (C, H, W): three constant-velocity modes, the
+    measured speed and that speed plus and minus SPEED_UNCERTAINTY. With the map's lanes, a moving
+    blob on a lane is driven along it instead (cogad.stack.lane_following), at the same three
+    speeds, and along each further lane it may take at the measured speed: 2 + LANE_PATHS modes,
+    those a blob does not take carried with probability 0."""
+    boxes, futures, probabilities = [], [], []
+    t = np.arange(1, steps + 1) * dt
+    modes_count = 3 if lanes is None else 2 + LANE_PATHS
+    for blob in blob_motions(raster, spec, ego_speed, ego_yaw_rate):
+        centre, yaw, length, width = blob["centre"], blob["yaw"], blob["length"], blob["width"]
+        velocity = blob["velocity"]
         speed = float(np.linalg.norm(velocity))
         # a blob that does not move spreads its speed along its long axis, when it has one; a blob
         # about as long as wide (a post, a barrier) has no axis to trust, and its spread lies along
         # the ego's travel, the direction of the largest error of the fit (the ego's own motion added
         # back): an axis read off a square blob can point anywhere, across the ego's lane included
-        elongated = length > SQUARE_RATIO * width or width > SQUARE_RATIO * length
-        resting = np.array([np.cos(yaw), np.sin(yaw)]) if elongated else np.array([1.0, 0.0])
+        resting = np.array([np.cos(yaw), np.sin(yaw)]) if blob["elongated"] else np.array([1.0, 0.0])
         direction = velocity / speed if speed > 1.0 else resting
+        paths = []
         if speed > 1.0:  # a moving blob points where it goes
             heading = float(np.arctan2(direction[1], direction[0]))
             if abs(wrap_angle(heading - yaw)) > np.pi / 2:
                 yaw = float(wrap_angle(yaw + np.pi))
+            if lanes is not None and lanes.count:
+                paths = lanes.paths(centre, heading, (speed + SPEED_UNCERTAINTY) * t[-1] + 1.0, LANE_PATHS)
         modes = []
         for spread in (0.0, -SPEED_UNCERTAINTY, SPEED_UNCERTAINTY):
+            if paths:
+                modes.append(along_path(paths[0], centre, max(speed + spread, 0.0) * t, t))
+                continue
             v = velocity + spread * direction if speed + spread > 0 else np.zeros(2)
             modes.append(np.c_[centre[None] + t[:, None] * v, np.full(steps, yaw)])
+        for path in paths[1:]:
+            mode = along_path(path, centre, speed * t, t)
+            # two matched lanes that lead the same way (a lane and the turn it runs into) are one mode
+            if min(np.linalg.norm(m[-1, :2] - mode[-1, :2]) for m in modes) > DISTINCT_PATH_M:
+                modes.append(mode)
+        probability = np.r_[np.full(len(modes), 1.0 / len(modes)), np.zeros(modes_count - len(modes))]
+        modes += [modes[0]] * (modes_count - len(modes))
         boxes.append([centre[0], centre[1], yaw, max(length, width), min(length, width)])
         futures.append(np.stack(modes))
+        probabilities.append(probability)
     if not boxes:
-        return PredictedAgents.empty(3, steps, dt)
+        return PredictedAgents.empty(modes_count, steps, dt)
     a = len(boxes)
     return PredictedAgents(np.array(boxes, float), np.ones(a), np.full(a, OCCUPANCY_CLASS, int), np.array(futures, float),
-                           np.full((a, 3), 1.0 / 3.0), dt)
+                           np.array(probabilities, float), dt)
 
 
 def supported(agents: PredictedAgents, raster: np.ndarray, spec: BevSpec, margin_m: float = SUPPORT_MARGIN_M) -> np.ndarray:

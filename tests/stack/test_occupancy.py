@@ -219,3 +219,25 @@ def test_cars_are_read_off_the_raster_where_they_are_and_never_smaller_than_they
     assert np.percentile(np.linalg.norm(errors[:, :2], axis=1), 95) < 0.35
     assert (0.5 < errors[:, 2:].mean(axis=0)).all() and (errors[:, 2:].mean(axis=0) < 1.4).all()  # a pixel larger
     assert np.percentile(errors[:, 2:], 1, axis=0).min() > 0.0
+
+
+def test_a_standing_car_seen_from_a_turning_ego_stands_still():
+    """Each history frame is drawn in the ego frame of its own time: an ego turning at 0.4 rad/s (a
+    roundabout) sees a standing car 20 m to its side sweep across its frames. With only the ego's
+    forward travel added back the car moved at about 8 m/s; with the ego's arc taken out, it stands."""
+    spec = BevSpec()
+    renderer = BevRenderer(spec, RoadMap((), np.zeros(0, np.int8), np.zeros((0, 4, 2)), np.zeros((0, 2, 2))))
+    speed, yaw_rate = 8.0, 0.4
+    car = np.array([[5.0, 20.0, 0.3, 5.0, 2.0]])
+    frames = []
+    for h in spec.history_s:  # oldest first; the ego at -h on its arc, now at the origin heading +x
+        turn = -yaw_rate * h
+        xy = speed * np.array([np.sin(turn), 1.0 - np.cos(turn)]) / yaw_rate
+        frames.append(SensorFrame(xy, turn, car))
+    raster = renderer.render(frames).astype(np.float32)
+    turned = occupancy_agents(raster, spec, speed, ego_yaw_rate=yaw_rate)
+    unturned = occupancy_agents(raster, spec, speed)
+    assert turned.count == unturned.count == 1
+    moved = lambda occ: np.linalg.norm(occ.futures[0, 0, 0, :2] - occ.boxes[0, :2]) / occ.dt  # noqa: E731
+    assert moved(unturned) > 5.0
+    assert moved(turned) < 1.0

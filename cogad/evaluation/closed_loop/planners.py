@@ -31,6 +31,7 @@ from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.types import Candidates
 from cogad.model.network import PlanOutput
 from cogad.stack.inputs import PLAN_DT_S, densify_plan
+from cogad.stack.lane_following import LaneGraph
 from cogad.stack.occupancy import occupancy_agents
 from cogad.stack.planner import NetworkPlanner, stack_safety_layer
 
@@ -188,7 +189,8 @@ class SafetyFilteredPlanner:
         start = time.perf_counter()
         waypoints = self.waypoints(obs)
         candidates = Candidates(waypoints[None], np.ones(1), np.zeros(1, int), np.zeros(1, int), PLAN_DT_S)
-        agents = occupancy_agents(obs.raster, self.bev_spec, obs.ego.speed)
+        agents = occupancy_agents(obs.raster, self.bev_spec, obs.ego.speed, lanes=LaneGraph.from_centrelines(obs.lanes),
+                                  ego_yaw_rate=obs.ego.speed * obs.ego.curvature)
         mark = time.perf_counter()
         handoff = self.safety.plan(candidates, obs.ego, agents, obs.boundaries, self.memory.previous(obs), obs.centreline)
         timings = dict(handoff.timings_s, safety_inputs=mark - start)
@@ -261,7 +263,7 @@ class CogadSafePlanner:
     def plan(self, obs: Observation) -> PlannerStep:
         result = self.network.plan(obs.raster, obs.command, obs.ego, obs.boundaries if self.use_boundaries else None,
                                    obs.truth_agents if self.truth_agents else None, self.memory.previous(obs),
-                                   obs.centreline)
+                                   obs.centreline, LaneGraph.from_centrelines(obs.lanes))
         return self.memory.step(result.handoff, obs, result.raw, result.output)
 
 

@@ -1,0 +1,152 @@
+"""Forecasts along the map's lanes, for the agents read off the sensor's occupancy.
+
+A car on a lane follows it: through a junction turn, round a roundabout, along a curved ramp. A
+straight constant-velocity forecast of a car in a turn cuts across the lanes beside its own, and the
+safety layer then brakes for a car that will pass (measured in highway-env's junctions: a car
+turning into the opposing lane 27 m ahead was forecast across the ego's lane, and the ego stopped
+25 m before the junction, again and again). This is the lane-following constant-velocity predictor of
+motion-forecasting baselines: a car whose position and direction of travel match a lane's centre is
+driven along that lane, and on along each lane that continues it (a junction's straight, left and
+right turns are each a mode of their own, up to `max_paths`), at its measured speed. A car that
+matches no lane (changing lanes, crossing the road, off the map) keeps its straight forecast.
+
+The map's lanes are directed centrelines in the ego frame (`Observation.lanes`): a lane continues
+another where its first point lies within JOIN_M of the other's last, heading the same way.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cogad.safety.geometry import wrap_angle
+
+JOIN_M = 0.5  # a lane's first point this close to another's last continues it
+JOIN_RAD = 0.5  # ... and heading within this of the other's end
+MATCH_M = 1.0  # a car's centre within this of a lane's centre is on that lane
+MATCH_RAD = 0.45  # ... with its direction of travel within this of the lane's (about 25 degrees)
+MIN_PATH_M = 1.0  # a car at a lane's end, with nothing to continue it, has no lane to follow
+HANDOVER_S = 2.0  # a car off its lane's centre by less than MATCH_M joins it linearly over this time
+
+
+@dataclass(frozen=True)
+class LaneGraph:
+    """Directed lane centrelines (each (P_i >= 2, 2) [m], ego frame) and which lanes continue each."""
+
+    lines: tuple[np.ndarray, ...]
+    successors: tuple[tuple[int, ...], ...]
+
+    @classmethod
+    def from_centrelines(cls, lines) -> "LaneGraph":
+        kept = []
+        for line in lines:
+            line = np.asarray(line, float)
+            if line.ndim != 2 or line.shape[1] != 2 or len(line) < 2 or not np.isfinite(line).all():
+                raise ValueError(f"LaneGraph: each lane must be a finite (P >= 2, 2) polyline, got shape {line.shape}")
+            keep = np.r_[True, np.linalg.norm(np.diff(line, axis=0), axis=1) > 1e-6]  # repeated points have no direction
+            if keep.sum() >= 2:
+                kept.append(line[keep])
+        if not kept:
+            return cls((), ())
+        starts = np.array([line[0] for line in kept])
+        start_heading = np.array([_heading(line[1] - line[0]) for line in kept])
+        successors = []
+        for i, line in enumerate(kept):
+            end_heading = _heading(line[-1] - line[-2])
+            near = np.linalg.norm(starts - line[-1], axis=1) <= JOIN_M
+            turn = np.abs(wrap_angle(start_heading - end_heading)) <= JOIN_RAD
+            successors.append(tuple(int(j) for j in np.flatnonzero(near & turn) if j != i))
+        return cls(tuple(kept), tuple(successors))
+
+    @property
+    def count(self) -> int:
+        return len(self.lines)
+
+    def match(self, position: np.ndarray, heading: float) -> list[tuple[int, int, float]]:
+        """The lanes a car at position (2,) heading `heading` [rad] is on: (lane, segment, fraction
+        along it), the best first (lateral distance and heading difference, each relative to its
+        tolerance), one segment per lane."""
+        if not self.lines:
+            return []
+        a, d, lane, index = self._segments
+        u = np.clip(np.einsum("ij,ij->i", position - a, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
+        gap = np.linalg.norm(a + u[:, None] * d - position, axis=1)
+        turn = np.abs(wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - heading))
+        ok = np.flatnonzero((gap <= MATCH_M) & (turn <= MATCH_RAD))
+        score = gap[ok] / MATCH_M + turn[ok] / MATCH_RAD
+        found, lanes = [], set()
+        for s in ok[np.argsort(score, kind="stable")]:
+            if lane[s] not in lanes:
+                lanes.add(int(lane[s]))
+                found.append((int(lane[s]), int(index[s]), float(u[s])))
+        return found
+
+    @property
+    def _segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every lane's segments at once: (starts (S, 2), vectors (S, 2), lane (S,), index in lane (S,))."""
+        cached = self.__dict__.get("_segments_cache")
+        if cached is None:
+            a = np.concatenate([line[:-1] for line in self.lines])
+            d = np.concatenate([np.diff(line, axis=0) for line in self.lines])
+            lane = np.concatenate([np.full(len(line) - 1, i) for i, line in enumerate(self.lines)])
+            index = np.concatenate([np.arange(len(line) - 1) for line in self.lines])
+            cached = (a, d, lane, index)
+            object.__setattr__(self, "_segments_cache", cached)  # frozen: the cache is derived, not state
+        return cached
+
+    def paths(self, position: np.ndarray, heading: float, reach_m: float, max_paths: int = 3) -> list[np.ndarray]:
+        """Up to max_paths polylines (P, 2) from the car's point on each lane it is on, along that lane
+        and on along the lanes that continue it, each at least reach_m long where the map goes that
+        far (a path whose lanes end is extended straight by the caller). Branches that share a
+        start are separate paths."""
+        out: list[np.ndarray] = []
+        seen: set[tuple[int, ...]] = set()
+        for i, k, u in self.match(position, heading):
+            line = self.lines[i]
+            start = line[k] + u * (line[k + 1] - line[k])
+            rest = line[k + 1:] if u < 1.0 else line[k + 2:]  # a start on a point is not repeated
+            first = np.vstack([start[None], rest])
+            stack = [((i,), first, _length(first))]
+            while stack and len(out) < max_paths:
+                lanes, path, length = stack.pop()
+                nxt = [j for j in self.successors[lanes[-1]] if j not in lanes]
+                if length >= reach_m or not nxt:
+                    if lanes not in seen and length >= MIN_PATH_M:  # a lane's very end points nowhere
+                        seen.add(lanes)
+                        out.append(path)
+                    continue
+                for j in reversed(nxt):  # the first successor is explored first
+                    extra = self.lines[j][1:] if np.linalg.norm(self.lines[j][0] - path[-1]) < 1e-6 else self.lines[j]
+                    stack.append((lanes + (j,), np.vstack([path, extra]), length + _length(np.vstack([path[-1:], extra]))))
+            if len(out) >= max_paths:
+                break
+        return out
+
+
+def _heading(d: np.ndarray) -> float:
+    return float(np.arctan2(d[1], d[0]))
+
+
+def _length(path: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if len(path) > 1 else 0.0
+
+
+def along_path(path: np.ndarray, position: np.ndarray, distances: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """(T, 3) [x, y, yaw]: the points at `distances` (T,) [m] along path (P, 2) (straight on past its
+    end), shifted by the car's offset from the path's start (position - path[0]), which fades out
+    linearly over HANDOVER_S (`times` (T,) [s])."""
+    if len(path) < 2:
+        raise ValueError("along_path: the path needs at least two points")
+    seg = np.diff(path, axis=0)
+    seg_len = np.linalg.norm(seg, axis=1)
+    keep = seg_len > 1e-9
+    seg, seg_len = seg[keep], seg_len[keep]
+    starts = path[:-1][keep]
+    arc = np.r_[0.0, np.cumsum(seg_len)]
+    k = np.clip(np.searchsorted(arc, distances, side="right") - 1, 0, len(seg) - 1)
+    along = distances - arc[k]  # past the end: the last segment, extended
+    direction = seg[k] / seg_len[k, None]
+    xy = starts[k] + along[:, None] * direction
+    fade = np.clip(1.0 - np.asarray(times, float) / HANDOVER_S, 0.0, 1.0)
+    xy = xy + fade[:, None] * (np.asarray(position, float) - path[0])[None]
+    return np.c_[xy, np.arctan2(direction[:, 1], direction[:, 0])]

@@ -1,0 +1,135 @@
+"""Forecasts along the map's lanes for the agents read off the sensor's occupancy."""
+import numpy as np
+import pytest
+
+from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
+from cogad.sim.road_map import RoadMap
+from cogad.sim.simulator import HighwayEnvSimulator
+from cogad.stack.lane_following import LaneGraph, along_path
+from cogad.stack.occupancy import LANE_PATHS, blob_motions, occupancy_agents
+
+RADIUS = 12.0  # a junction turn's radius [m]
+CENTRE = np.array([30.0, RADIUS])  # a left turn that starts at (30, 0) heading +x
+
+
+def _arc(start: float, end: float) -> np.ndarray:
+    a = np.linspace(start, end, 40)
+    return CENTRE + RADIUS * np.c_[np.sin(a), -np.cos(a)]
+
+
+def _junction() -> LaneGraph:
+    """An approach lane along +x to (30, 0), and on from it straight, a left turn and a right turn."""
+    approach = np.c_[np.linspace(0.0, 30.0, 31), np.zeros(31)]
+    straight = np.c_[np.linspace(30.0, 70.0, 41), np.zeros(41)]
+    left = _arc(0.0, np.pi / 2)
+    right = np.array([30.0, -RADIUS]) + RADIUS * np.c_[np.sin(np.linspace(0, np.pi / 2, 40)),
+                                                       np.cos(np.linspace(0, np.pi / 2, 40))]
+    left_exit = np.c_[np.full(20, CENTRE[0] + RADIUS), np.linspace(RADIUS, RADIUS + 38.0, 20)]
+    return LaneGraph.from_centrelines([approach, straight, left, right, left_exit])
+
+
+def _raster_of(boxes_by_time: list[np.ndarray]) -> np.ndarray:
+    """The raster of a standing ego at the origin that saw these agent boxes (oldest first)."""
+    spec = BevSpec()
+    renderer = BevRenderer(spec, RoadMap((), np.zeros(0, np.int8), np.zeros((0, 4, 2)), np.zeros((0, 2, 2))))
+    frames = [SensorFrame(np.zeros(2), 0.0, boxes[None]) for boxes in boxes_by_time]
+    return renderer.render(frames).astype(np.float32)
+
+
+def _turning_car(speed: float, angle_now: float) -> list[np.ndarray]:
+    """A 5 x 2 m car driving the left turn at `speed`, at angle_now into it at t = 0, over the BEV's history."""
+    boxes = []
+    for h in BevSpec().history_s:  # oldest first
+        a = angle_now - speed * h / RADIUS
+        xy = CENTRE + RADIUS * np.array([np.sin(a), -np.cos(a)])
+        boxes.append(np.array([xy[0], xy[1], a, 5.0, 2.0]))
+    return boxes
+
+
+def test_the_lanes_join_where_one_ends_and_the_next_starts_heading_on():
+    graph = _junction()
+    assert graph.successors[0] == (1, 2, 3)  # the approach goes on straight, left and right
+    assert graph.successors[2] == (4,)  # the left turn runs into its exit
+    assert graph.successors[1] == () and graph.successors[4] == ()
+    with pytest.raises(ValueError, match="polyline"):
+        LaneGraph.from_centrelines([np.zeros((3, 3))])
+    with pytest.raises(ValueError, match="finite"):
+        LaneGraph.from_centrelines([np.array([[0.0, 0.0], [np.nan, 1.0]])])
+    assert LaneGraph.from_centrelines([]).paths(np.zeros(2), 0.0, 30.0) == []
+
+
+def test_a_car_in_a_turn_is_forecast_along_its_lane_not_across_the_next_one():
+    """A car 30 degrees into a 12 m left turn at 8 m/s: the straight forecast leaves the turn by metres
+    within 3 s (into the lanes beside it), the lane forecast follows the turn and its exit."""
+    speed, angle = 8.0, np.radians(30.0)
+    raster = _raster_of(_turning_car(speed, angle))
+    spec = BevSpec()
+    straight = occupancy_agents(raster, spec, 0.0)
+    along = occupancy_agents(raster, spec, 0.0, lanes=_junction())
+    assert straight.count == along.count == 1
+    assert along.futures.shape[1] == 2 + LANE_PATHS
+
+    def off_the_turn(xy: np.ndarray) -> np.ndarray:
+        """Distance [m] from the turn and its exit."""
+        on_arc = np.abs(np.linalg.norm(xy - CENTRE, axis=-1) - RADIUS)
+        on_exit = np.where(xy[..., 1] > RADIUS, np.abs(xy[..., 0] - CENTRE[0] - RADIUS), np.inf)
+        return np.minimum(on_arc, on_exit)
+
+    assert off_the_turn(straight.futures[0, 0, -1, :2]) > 5.0
+    kept = along.mode_probs[0] > 0
+    assert np.isclose(along.mode_probs[0].sum(), 1.0) and kept[:3].all()
+    assert off_the_turn(along.futures[0, kept, :, :2]).max() < 0.6
+    # it goes at the measured speed, along the lane (the middle mode's path length at 3 s)
+    measured = np.linalg.norm(blob_motions(raster, spec, 0.0)[0]["velocity"])
+    travelled = np.linalg.norm(np.diff(np.vstack([along.boxes[0, :2], along.futures[0, 0, :, :2]]), axis=0), axis=1).sum()
+    assert travelled == pytest.approx(measured * 3.0, abs=0.5)
+    # the heading follows the lane: at 3 s the car is out of the turn, heading +y
+    assert along.futures[0, 0, -1, 2] == pytest.approx(np.pi / 2, abs=0.1)
+
+
+def test_a_car_before_a_junction_is_forecast_along_every_way_on():
+    graph = _junction()
+    paths = graph.paths(np.array([20.0, 0.3]), 0.02, 30.0)
+    assert len(paths) == 3
+    ends = np.array([along_path(p, np.array([20.0, 0.3]), np.array([30.0]), np.array([3.0]))[0, :2] for p in paths])
+    assert ends[:, 1].max() > 8.0 and ends[:, 1].min() < -8.0 and (np.abs(ends[:, 1]) < 0.1).any()
+
+
+def test_a_car_that_matches_no_lane_keeps_its_straight_forecast():
+    """A car crossing the lanes (heading across them) and one on a lane heading against it match none."""
+    spec = BevSpec()
+    graph = _junction()
+    for yaw in (np.pi / 2, np.pi):
+        boxes = [np.array([10.0 + 6.0 * np.cos(yaw) * -h, 0.0 + 6.0 * np.sin(yaw) * -h, yaw, 5.0, 2.0])
+                 for h in spec.history_s]
+        raster = _raster_of(boxes)
+        straight = occupancy_agents(raster, spec, 0.0)
+        along = occupancy_agents(raster, spec, 0.0, lanes=graph)
+        np.testing.assert_allclose(along.futures[:, :3], straight.futures)
+        np.testing.assert_allclose(along.mode_probs[:, :3], straight.mode_probs)
+        assert (along.mode_probs[:, 3:] == 0).all()
+
+
+def test_along_path_fades_the_cars_offset_and_runs_on_past_the_end():
+    path = np.array([[0.0, 0.0], [10.0, 0.0]])
+    out = along_path(path, np.array([0.0, 0.8]), np.array([5.0, 20.0]), np.array([1.0, 3.0]))
+    np.testing.assert_allclose(out[0], [5.0, 0.4, 0.0])  # half the offset left at 1 s of 2
+    np.testing.assert_allclose(out[1], [20.0, 0.0, 0.0])  # past the end, straight on, offset gone
+
+
+def test_the_simulator_hands_the_lanes_in_their_direction_of_travel():
+    obs = HighwayEnvSimulator("intersection", 2_000_003).observe()
+    graph = LaneGraph.from_centrelines(obs.lanes)
+    assert graph.count > 10
+    on = graph.match(np.zeros(2), 0.0)  # the ego is on its lane, heading along it
+    assert on
+    assert not graph.match(np.zeros(2), np.pi)  # nothing runs the other way through the ego
+
+
+def test_a_car_at_the_very_end_of_a_lane_with_nothing_beyond_has_no_lane_to_follow():
+    """A car on a lane's last point (where the map is cut) matched it with a path of no length, whose
+    direction is undefined (it raised in the closed loop); a car on a point mid-lane goes on along it."""
+    graph = LaneGraph.from_centrelines([np.c_[np.linspace(0.0, 10.0, 11), np.zeros(11)]])
+    assert graph.paths(np.array([10.0, 0.0]), 0.0, 20.0) == []
+    (path,) = graph.paths(np.array([4.0, 0.0]), 0.0, 20.0)
+    np.testing.assert_allclose(path[:2], [[4.0, 0.0], [5.0, 0.0]])
