@@ -57,7 +57,9 @@ class Observation:
     expert_plan: called, the expert's own plan from this state (its 0.5 s waypoints over 3 s, ego
     frame), for planners that filter the expert (costly: a rollout of the road); lanes: every lane's
     centre near the ego, each (P, 2) [m] in its direction of travel (the map's lanes, along which the
-    sensor's agents are forecast: cogad.stack.lane_following)."""
+    sensor's agents are forecast: cogad.stack.lane_following); ego_history (H, 3) [x, y, yaw]: the
+    ego's pose at each of the raster's history frames (oldest first), ego frame now (odometry, with
+    which the sensor's agents' motion is told from the ego's own)."""
 
     raster: np.ndarray
     command: int
@@ -69,6 +71,7 @@ class Observation:
     pose: EgoPose
     expert_plan: Callable[[], np.ndarray] | None = None
     lanes: tuple[np.ndarray, ...] = ()
+    ego_history: np.ndarray | None = None
 
 
 class HighwayEnvSimulator:
@@ -178,8 +181,11 @@ class HighwayEnvSimulator:
         if len(frames) >= 2:
             yaw_rate = float(wrap_angle(frames[-1].ego_yaw - frames[-2].ego_yaw)) / SIM_DT_S
         ego = EgoState.from_yaw_rate(max(pose.speed, 0.0), self._accel, yaw_rate, self._steering)
+        now = frames[-1]
+        ego_history = np.array([[*world_to_ego(f.ego_xy[None], now.ego_xy, now.ego_yaw)[0],
+                                 wrap_angle(f.ego_yaw - now.ego_yaw)] for f in frames])
         return Observation(raster, int(self.command()), ego, self.truth_agents(), self.boundaries(), self.centreline(),
-                           self.time_s, pose, self.expert_rollout, self.lanes())
+                           self.time_s, pose, self.expert_rollout, self.lanes(), ego_history)
 
     def expert_rollout(self, steps: int = 6, dt: float = 0.5) -> np.ndarray:
         """(steps, 2) [m] ego frame: where the expert would drive from the ego's state now, at dt

@@ -77,23 +77,32 @@ def _blob_pose(pts: np.ndarray, spec: BevSpec) -> tuple[np.ndarray, float, float
     return centre, yaw, length, width
 
 
-def _turned_back(points: np.ndarray, tau: float, ego_speed: float, ego_yaw_rate: float) -> np.ndarray:
-    """Points (N, 2) of the frame drawn at time tau (< 0) [s], in the ego frame of now less the ego's
-    straight travel (the forward travel is added back to the fitted velocity): the ego turned by
-    ego_yaw_rate * tau since and drove an arc, not a line. Unturned, a standing car 20 m to the side
-    of an ego in a roundabout (0.4 rad/s) seemed to move at 8 m/s."""
-    if ego_yaw_rate == 0.0:
-        return points
+def ego_arc_history(history_s, ego_speed: float, ego_yaw_rate: float) -> np.ndarray:
+    """(H, 3) [x, y, yaw] of the ego at each history time (history_s [s] before now, oldest first),
+    in the ego frame of now, had it driven at ego_speed [m/s] on an arc at ego_yaw_rate [rad/s]: the
+    ego's past where no odometry gives it."""
+    tau = -np.asarray(history_s, float)
     turn = ego_yaw_rate * tau
-    c, s = np.cos(turn), np.sin(turn)
-    arc = ego_speed * np.array([np.sin(turn), 1.0 - c]) / ego_yaw_rate  # the ego's position at tau, now's frame
-    return points @ np.array([[c, s], [-s, c]]) + arc - np.array([ego_speed * tau, 0.0])
+    if ego_yaw_rate == 0.0:
+        return np.c_[ego_speed * tau, np.zeros_like(tau), np.zeros_like(tau)]
+    return np.c_[ego_speed * np.sin(turn) / ego_yaw_rate, ego_speed * (1.0 - np.cos(turn)) / ego_yaw_rate, turn]
 
 
-def blob_motions(raster: np.ndarray, spec: BevSpec, ego_speed: float, ego_yaw_rate: float = 0.0) -> list[dict]:
+def _seen_from_now(points: np.ndarray, then: np.ndarray, tau: float, ego_speed: float) -> np.ndarray:
+    """Points (N, 2) of the frame drawn at time tau (< 0) [s], when the ego stood at `then` (3,)
+    [x, y, yaw] in the ego frame of now: in that frame, less the straight travel at ego_speed (the
+    forward travel is added back to the fitted velocity). Seen only as drawn, with the forward
+    travel added back, a standing car 20 m to the side of an ego turning at 0.4 rad/s (a
+    roundabout) moved at 8 m/s."""
+    c, s = np.cos(then[2]), np.sin(then[2])
+    return points @ np.array([[c, s], [-s, c]]) + then[:2] - np.array([ego_speed * tau, 0.0])
+
+
+def blob_motions(raster: np.ndarray, spec: BevSpec, ego_speed: float, ego_history: np.ndarray | None = None) -> list[dict]:
     """Every blob of the newest agent channel: its box (centre, yaw, length, width), whether it is
-    elongated, and its velocity (2,) [m/s] over the ground, ego frame (the ego's motion, ego_speed
-    [m/s] along an arc at ego_yaw_rate [rad/s], taken out)."""
+    elongated, and its velocity (2,) [m/s] over the ground, ego frame. ego_history (H, 3): the ego's
+    pose [x, y, yaw] at each history frame's time in the ego frame of now (odometry, or
+    ego_arc_history); None: the ego drove straight on at ego_speed."""
     raster = np.asarray(raster)
     if raster.shape != (spec.num_channels, spec.height, spec.width):
         raise ValueError(f"occupancy_agents: raster of shape {raster.shape} does not match the BEV spec "
@@ -103,8 +112,17 @@ def blob_motions(raster: np.ndarray, spec: BevSpec, ego_speed: float, ego_yaw_ra
     times = -np.asarray(spec.history_s, float)
     centres = spec.pixel_centres()
     now = _blobs(raster[channels[-1]] > 0.5, centres)
-    history = [[(_turned_back(b.mean(0)[None], tau, ego_speed, ego_yaw_rate)[0], edge)
-                for b, edge in _blobs(raster[c] > 0.5, centres)] for c, tau in zip(channels[:-1], times[:-1])]
+    if ego_history is not None:
+        ego_history = np.asarray(ego_history, float)
+        if ego_history.shape != (len(times), 3) or not np.isfinite(ego_history).all():
+            raise ValueError(f"occupancy_agents: ego_history must be finite poses ({len(times)}, 3), one per "
+                             f"history frame, got shape {ego_history.shape}")
+
+    def seen(points: np.ndarray, k: int) -> np.ndarray:
+        return points if ego_history is None else _seen_from_now(points, ego_history[k], times[k], ego_speed)
+
+    history = [[(seen(b.mean(0)[None], k)[0], edge) for b, edge in _blobs(raster[c] > 0.5, centres)]
+               for k, c in enumerate(channels[:-1])]
     out = []
     for pts, _ in now:
         centre, yaw, length, width = _blob_pose(pts, spec)
@@ -130,16 +148,16 @@ def blob_motions(raster: np.ndarray, spec: BevSpec, ego_speed: float, ego_yaw_ra
 
 
 def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps: int = 6, dt: float = 0.5,
-                     lanes: LaneGraph | None = None, ego_yaw_rate: float = 0.0) -> PredictedAgents:
+                     lanes: LaneGraph | None = None, ego_history: np.ndarray | None = None) -> PredictedAgents:
     """PredictedAgents (confidence 1) from a raster (C, H, W): three constant-velocity modes, the
     measured speed and that speed plus and minus SPEED_UNCERTAINTY. With the map's lanes, a moving
     blob on a lane is driven along it instead (cogad.stack.lane_following), at the same three
     speeds, and along each further lane it may take at the measured speed: 2 + LANE_PATHS modes,
-    those a blob does not take carried with probability 0."""
+    those a blob does not take carried with probability 0. ego_history: see blob_motions."""
     boxes, futures, probabilities = [], [], []
     t = np.arange(1, steps + 1) * dt
     modes_count = 3 if lanes is None else 2 + LANE_PATHS
-    for blob in blob_motions(raster, spec, ego_speed, ego_yaw_rate):
+    for blob in blob_motions(raster, spec, ego_speed, ego_history):
         centre, yaw, length, width = blob["centre"], blob["yaw"], blob["length"], blob["width"]
         velocity = blob["velocity"]
         speed = float(np.linalg.norm(velocity))

@@ -26,22 +26,22 @@ from cogad.sim.raster import BevSpec
 from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE
 from cogad.stack.inputs import to_safety_inputs
 from cogad.stack.lane_following import LaneGraph
-from cogad.stack.occupancy import anchored, merged, occupancy_agents, supported
+from cogad.stack.occupancy import anchored, ego_arc_history, merged, occupancy_agents, supported
 
 def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpec, ego_speed: float,
                     sensor_occupancy: bool = True, lanes: LaneGraph | None = None,
-                    ego_yaw_rate: float = 0.0) -> PredictedAgents:
+                    ego_history: np.ndarray | None = None) -> PredictedAgents:
     """What the safety layer screens. With sensor_occupancy (the default): the network's predicted
     agents that the raster's own occupancy supports (a detection over empty road is dropped), each
     moved onto the occupancy's measurement of its car (cogad.stack.occupancy.anchored; inside the
     raster, a detection that is not its blob's match is dropped), and the agents read straight off
     that occupancy, which the learned detector may have missed, forecast along the map's lanes
     where they are given (cogad.stack.lane_following), their velocities measured with the ego's own
-    motion (ego_speed [m/s] on an arc at ego_yaw_rate [rad/s]) taken out. Without it: the network's
-    predicted agents as they are."""
+    motion taken out (ego_history: its poses at the raster's history frames,
+    cogad.stack.occupancy.blob_motions). Without it: the network's predicted agents as they are."""
     if not sensor_occupancy:
         return predicted
-    occupancy = occupancy_agents(raster, spec, ego_speed, predicted.futures.shape[2], predicted.dt, lanes, ego_yaw_rate)
+    occupancy = occupancy_agents(raster, spec, ego_speed, predicted.futures.shape[2], predicted.dt, lanes, ego_history)
     confirmed = anchored(predicted.take(supported(predicted, raster, spec)), occupancy, spec, drop_unmatched=True)
     return merged(confirmed, occupancy)
 
@@ -72,17 +72,21 @@ def safe_handoff(safety: SafetyLayer, out: PlanOutput, raster: np.ndarray, ego: 
                  sensor_occupancy: bool = True, index: int = 0, boundaries: RoadBoundaries | None = None,
                  agents: PredictedAgents | None = None, previous: Trajectory | None = None,
                  lane: np.ndarray | None = None, deadline: float | None = None,
-                 lanes: LaneGraph | None = None) -> SafeTick:
+                 lanes: LaneGraph | None = None, ego_history: np.ndarray | None = None) -> SafeTick:
     """Sample `index` of a PlanOutput through the safety layer. agents: screen these (e.g. the
     simulator's ground truth, for diagnosis) instead of the network's predictions and the sensor
     occupancy; previous, lane: see SafetyLayer.plan; lanes: the map's lanes, along which the sensor's
-    agents are forecast (screened_agents); deadline: time.perf_counter() by which the
+    agents are forecast, and ego_history: the ego's poses at the raster's history frames, with which
+    their motion is told from the ego's (odometry; None: the arc of the ego's speed and curvature now;
+    both screened_agents); deadline: time.perf_counter() by which the
     layer is to be done, when it has a wall-clock budget (its budget is then the lesser of its own
     and what is left until the deadline)."""
     mark = time.perf_counter()
     candidates, predicted = to_safety_inputs(out, index)
     if agents is None:
-        agents = screened_agents(predicted, raster, spec, ego.speed, sensor_occupancy, lanes, ego.speed * ego.curvature)
+        if ego_history is None:
+            ego_history = ego_arc_history(spec.history_s, ego.speed, ego.speed * ego.curvature)
+        agents = screened_agents(predicted, raster, spec, ego.speed, sensor_occupancy, lanes, ego_history)
     now = time.perf_counter()
     inputs_s = now - mark
     budget = None
@@ -202,15 +206,17 @@ class NetworkPlanner:
 
     def plan(self, raster: np.ndarray, command: int, ego: EgoState, boundaries: RoadBoundaries | None = None,
              agents: PredictedAgents | None = None, previous: Trajectory | None = None,
-             lane: np.ndarray | None = None, lanes: LaneGraph | None = None) -> SafePlan:
-        """One tick: propose, then safe_handoff (see there for agents, previous, lane and lanes). Where the
-        safety layer has a wall-clock budget, the tick is held to tick_s: the layer's budget is what
-        the network and the input conversion left of tick_s - TICK_MARGIN_S, at most its own."""
+             lane: np.ndarray | None = None, lanes: LaneGraph | None = None,
+             ego_history: np.ndarray | None = None) -> SafePlan:
+        """One tick: propose, then safe_handoff (see there for agents, previous, lane, lanes and
+        ego_history). Where the safety layer has a wall-clock budget, the tick is held to tick_s: the
+        layer's budget is what the network and the input conversion left of tick_s - TICK_MARGIN_S,
+        at most its own."""
         deadline = None if self.tick_s is None else time.perf_counter() + self.tick_s - TICK_MARGIN_S
         proposal = self.propose(raster, command, ego)
         tick = safe_handoff(self.safety, proposal.output, raster, ego, self.bev_spec, self.sensor_occupancy,
                             boundaries=boundaries, agents=agents, previous=previous, lane=lane, deadline=deadline,
-                            lanes=lanes)
+                            lanes=lanes, ego_history=ego_history)
         timings = {**tick.handoff.timings_s, "network": proposal.network_s, "safety_inputs": tick.inputs_s}
         handoff = replace(tick.handoff, timings_s=timings)
         return SafePlan(proposal.raw, proposal.intent, proposal.mode, handoff, proposal.network_s, proposal.output)

@@ -5,7 +5,7 @@ import pytest
 from cogad.sim.simulator import HighwayEnvSimulator
 from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
 from cogad.sim.road_map import RoadMap
-from cogad.stack.occupancy import AGENT_MAX_BRAKE, anchored, drivable_forecasts, merged, occupancy_agents, supported
+from cogad.stack.occupancy import AGENT_MAX_BRAKE, ego_arc_history, anchored, drivable_forecasts, merged, occupancy_agents, supported
 from cogad.safety.types import PredictedAgents
 
 
@@ -235,9 +235,24 @@ def test_a_standing_car_seen_from_a_turning_ego_stands_still():
         xy = speed * np.array([np.sin(turn), 1.0 - np.cos(turn)]) / yaw_rate
         frames.append(SensorFrame(xy, turn, car))
     raster = renderer.render(frames).astype(np.float32)
-    turned = occupancy_agents(raster, spec, speed, ego_yaw_rate=yaw_rate)
+    turned = occupancy_agents(raster, spec, speed, ego_history=ego_arc_history(spec.history_s, speed, yaw_rate))
     unturned = occupancy_agents(raster, spec, speed)
     assert turned.count == unturned.count == 1
     moved = lambda occ: np.linalg.norm(occ.futures[0, 0, 0, :2] - occ.boxes[0, :2]) / occ.dt  # noqa: E731
     assert moved(unturned) > 5.0
     assert moved(turned) < 1.0
+
+
+def test_the_simulators_odometry_is_the_pose_each_history_frame_was_drawn_from():
+    """Observation.ego_history: the ego's pose at each of the raster's frames, in the ego frame now;
+    with it a standing car seen from the ego in a roundabout's ring stands still."""
+    sim = HighwayEnvSimulator("roundabout", 2_000_004)
+    for _ in range(25):
+        sim.step(0.0, 0.3)  # steering left, the ego drives a circle
+    obs = sim.observe()
+    history = obs.ego_history
+    assert history.shape == (len(BevSpec().history_s), 3)
+    np.testing.assert_allclose(history[-1], 0.0, atol=1e-9)  # now is the origin
+    assert history[0, 0] < -1.0 and history[0, 2] < -0.05  # 0.3 s ago: behind, heading further right
+    with pytest.raises(ValueError, match="ego_history"):
+        occupancy_agents(obs.raster, BevSpec(), obs.ego.speed, ego_history=history[:2])

@@ -190,7 +190,7 @@ class SafetyFilteredPlanner:
         waypoints = self.waypoints(obs)
         candidates = Candidates(waypoints[None], np.ones(1), np.zeros(1, int), np.zeros(1, int), PLAN_DT_S)
         agents = occupancy_agents(obs.raster, self.bev_spec, obs.ego.speed, lanes=LaneGraph.from_centrelines(obs.lanes),
-                                  ego_yaw_rate=obs.ego.speed * obs.ego.curvature)
+                                  ego_history=obs.ego_history)
         mark = time.perf_counter()
         handoff = self.safety.plan(candidates, obs.ego, agents, obs.boundaries, self.memory.previous(obs), obs.centreline)
         timings = dict(handoff.timings_s, safety_inputs=mark - start)
@@ -263,7 +263,7 @@ class CogadSafePlanner:
     def plan(self, obs: Observation) -> PlannerStep:
         result = self.network.plan(obs.raster, obs.command, obs.ego, obs.boundaries if self.use_boundaries else None,
                                    obs.truth_agents if self.truth_agents else None, self.memory.previous(obs),
-                                   obs.centreline, LaneGraph.from_centrelines(obs.lanes))
+                                   obs.centreline, LaneGraph.from_centrelines(obs.lanes), obs.ego_history)
         return self.memory.step(result.handoff, obs, result.raw, result.output)
 
 
