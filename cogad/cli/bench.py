@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from cogad.cli.common import (DEVICE_HELP, EXIT_OK, UsageError, add_command, add_network_arguments, non_negative_float,
-                              output_file, positive_int, scene_list)
+                              output_file, positive_int, scene_list, seed_range)
 from cogad.safety.config import REAL_TIME_BUDGET_S
 
 
@@ -36,6 +36,17 @@ def run_stack(args) -> int:
                          "which no checkpoint was trained or validated on")
 
     run(args.checkpoint, args.scenes, args.seed, args.max_ticks, args.time_budget, markdown=args.out, device=args.device)
+    return EXIT_OK
+
+
+def run_occupancy(args) -> int:
+    from cogad.benchmarks.bench_occupancy import run
+    from cogad.dataset.generate import SPLIT_SEED_BASE
+
+    if min(args.seeds) < SPLIT_SEED_BASE["test"]:
+        raise UsageError(f"--seeds holds {min(args.seeds)}, not a test seed: benchmark on seeds from "
+                         f"{SPLIT_SEED_BASE['test']}, which no checkpoint was trained or validated on")
+    run(args.scenes, tuple(args.seeds), args.stride, args.max_ticks, markdown=args.out)
     return EXIT_OK
 
 
@@ -76,3 +87,13 @@ def add_arguments(subparsers) -> None:
                              "conversion and a margin for the refinement attempt under way")
     add_out(bstack)
     bstack.set_defaults(func=run_stack)
+
+    bocc = add_command(bench, "occupancy", "the sensor's agents against where the simulator's cars went: velocity "
+                                           "error, minADE/minFDE, miss rate, straight against along the lanes")
+    bocc.add_argument("--scenes", type=scene_list, default="highway,merge,roundabout,intersection,exit",
+                      help="comma-separated scene names")
+    bocc.add_argument("--seeds", type=seed_range, default="2000000-2000001", help="test seeds (>= 2000000), e.g. 2000000-2000004")
+    bocc.add_argument("--stride", type=positive_int, default=5, help="forecast every this many ticks")
+    bocc.add_argument("--max-ticks", type=positive_int, default=100, help="ticks per episode forecast from, at most")
+    add_out(bocc)
+    bocc.set_defaults(func=run_occupancy)

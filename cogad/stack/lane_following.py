@@ -43,20 +43,23 @@ class LaneGraph:
             line = np.asarray(line, float)
             if line.ndim != 2 or line.shape[1] != 2 or len(line) < 2 or not np.isfinite(line).all():
                 raise ValueError(f"LaneGraph: each lane must be a finite (P >= 2, 2) polyline, got shape {line.shape}")
-            keep = np.r_[True, np.linalg.norm(np.diff(line, axis=0), axis=1) > 1e-6]  # repeated points have no direction
+            step = np.diff(line, axis=0)
+            keep = np.ones(len(line), bool)
+            keep[1:] = np.einsum("ij,ij->i", step, step) > 1e-12  # repeated points have no direction
             if keep.sum() >= 2:
-                kept.append(line[keep])
+                kept.append(line if keep.all() else line[keep])
         if not kept:
             return cls((), ())
         starts = np.array([line[0] for line in kept])
-        start_heading = np.array([_heading(line[1] - line[0]) for line in kept])
-        successors = []
-        for i, line in enumerate(kept):
-            end_heading = _heading(line[-1] - line[-2])
-            near = np.linalg.norm(starts - line[-1], axis=1) <= JOIN_M
-            turn = np.abs(wrap_angle(start_heading - end_heading)) <= JOIN_RAD
-            successors.append(tuple(int(j) for j in np.flatnonzero(near & turn) if j != i))
-        return cls(tuple(kept), tuple(successors))
+        ends = np.array([line[-1] for line in kept])
+        start_dir = np.array([line[1] - line[0] for line in kept])
+        end_dir = np.array([line[-1] - line[-2] for line in kept])
+        near = np.linalg.norm(starts[None] - ends[:, None], axis=-1) <= JOIN_M  # (from, to)
+        turn = np.abs(wrap_angle(np.arctan2(start_dir[:, 1], start_dir[:, 0])[None]
+                                 - np.arctan2(end_dir[:, 1], end_dir[:, 0])[:, None])) <= JOIN_RAD
+        joins = near & turn
+        np.fill_diagonal(joins, False)
+        return cls(tuple(kept), tuple(tuple(int(j) for j in np.flatnonzero(row)) for row in joins))
 
     @property
     def count(self) -> int:
@@ -105,7 +108,7 @@ class LaneGraph:
             line = self.lines[i]
             start = line[k] + u * (line[k + 1] - line[k])
             rest = line[k + 1:] if u < 1.0 else line[k + 2:]  # a start on a point is not repeated
-            first = np.vstack([start[None], rest])
+            first = _cut(np.vstack([start[None], rest]), reach_m)
             stack = [((i,), first, _length(first))]
             while stack and len(out) < max_paths:
                 lanes, path, length = stack.pop()
@@ -117,14 +120,19 @@ class LaneGraph:
                     continue
                 for j in reversed(nxt):  # the first successor is explored first
                     extra = self.lines[j][1:] if np.linalg.norm(self.lines[j][0] - path[-1]) < 1e-6 else self.lines[j]
-                    stack.append((lanes + (j,), np.vstack([path, extra]), length + _length(np.vstack([path[-1:], extra]))))
+                    extra = _cut(np.vstack([path[-1:], extra]), reach_m - length)
+                    stack.append((lanes + (j,), np.vstack([path, extra[1:]]), length + _length(extra)))
             if len(out) >= max_paths:
                 break
         return out
 
 
-def _heading(d: np.ndarray) -> float:
-    return float(np.arctan2(d[1], d[0]))
+def _cut(path: np.ndarray, reach_m: float) -> np.ndarray:
+    """The shortest start of path (P, 2) at least reach_m long (all of it where it is shorter): a
+    highway's lane runs on for hundreds of metres past where a forecast can reach."""
+    steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    enough = np.flatnonzero(np.cumsum(steps) >= reach_m)
+    return path[: enough[0] + 2] if len(enough) else path
 
 
 def _length(path: np.ndarray) -> float:
@@ -132,21 +140,24 @@ def _length(path: np.ndarray) -> float:
 
 
 def along_path(path: np.ndarray, position: np.ndarray, distances: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """(T, 3) [x, y, yaw]: the points at `distances` (T,) [m] along path (P, 2) (straight on past its
-    end), shifted by the car's offset from the path's start (position - path[0]), which fades out
-    linearly over HANDOVER_S (`times` (T,) [s])."""
+    """(..., T, 3) [x, y, yaw]: the points at `distances` (..., T) [m] along path (P, 2) (straight on
+    past its end), shifted by the car's offset from the path's start (position - path[0]), which
+    fades out linearly over HANDOVER_S (`times` (T,) [s])."""
     if len(path) < 2:
         raise ValueError("along_path: the path needs at least two points")
     seg = np.diff(path, axis=0)
     seg_len = np.linalg.norm(seg, axis=1)
     keep = seg_len > 1e-9
     seg, seg_len = seg[keep], seg_len[keep]
+    if not len(seg):
+        raise ValueError("along_path: the path has no length")
     starts = path[:-1][keep]
-    arc = np.r_[0.0, np.cumsum(seg_len)]
+    arc = np.concatenate([[0.0], np.cumsum(seg_len)])
+    distances = np.asarray(distances, float)
     k = np.clip(np.searchsorted(arc, distances, side="right") - 1, 0, len(seg) - 1)
     along = distances - arc[k]  # past the end: the last segment, extended
-    direction = seg[k] / seg_len[k, None]
-    xy = starts[k] + along[:, None] * direction
+    direction = seg[k] / seg_len[k][..., None]
+    xy = starts[k] + along[..., None] * direction
     fade = np.clip(1.0 - np.asarray(times, float) / HANDOVER_S, 0.0, 1.0)
-    xy = xy + fade[:, None] * (np.asarray(position, float) - path[0])[None]
-    return np.c_[xy, np.arctan2(direction[:, 1], direction[:, 0])]
+    xy = xy + fade[:, None] * (np.asarray(position, float) - path[0])
+    return np.concatenate([xy, np.arctan2(direction[..., 1], direction[..., 0])[..., None]], axis=-1)

@@ -174,13 +174,15 @@ def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps:
                 yaw = float(wrap_angle(yaw + np.pi))
             if lanes is not None and lanes.count:
                 paths = lanes.paths(centre, heading, (speed + SPEED_UNCERTAINTY) * t[-1] + 1.0, LANE_PATHS)
-        modes = []
-        for spread in (0.0, -SPEED_UNCERTAINTY, SPEED_UNCERTAINTY):
-            if paths:
-                modes.append(along_path(paths[0], centre, max(speed + spread, 0.0) * t, t))
-                continue
-            v = velocity + spread * direction if speed + spread > 0 else np.zeros(2)
-            modes.append(np.c_[centre[None] + t[:, None] * v, np.full(steps, yaw)])
+        spreads = (0.0, -SPEED_UNCERTAINTY, SPEED_UNCERTAINTY)
+        if paths:
+            distances = np.maximum(speed + np.array(spreads), 0.0)[:, None] * t  # (3, T)
+            modes = list(along_path(paths[0], centre, distances, t))
+        else:
+            modes = []
+            for spread in spreads:
+                v = velocity + spread * direction if speed + spread > 0 else np.zeros(2)
+                modes.append(np.c_[centre[None] + t[:, None] * v, np.full(steps, yaw)])
         for path in paths[1:]:
             mode = along_path(path, centre, speed * t, t)
             # two matched lanes that lead the same way (a lane and the turn it runs into) are one mode
