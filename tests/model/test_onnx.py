@@ -14,7 +14,7 @@ from cogad.model.checkpoint import CheckpointError, load_model
 from cogad.model.network import ego_motion_of
 from cogad.model.onnx import OUTPUT_NAMES, TOLERANCE, OnnxNetwork, example_inputs, flatten_output, output_scale
 from cogad.safety.types import EgoState
-from cogad.stack.planner import NetworkPlanner
+from cogad.stack.planner import NetworkPlanner, stack_safety_layer
 
 
 @pytest.fixture(scope="module", params=["small", "small-ego-motion"])
@@ -56,8 +56,9 @@ def test_the_stack_plans_with_the_export_as_with_torch(exported, tiny_dataset):
     folder, path = exported
     sample = ShardReader(tiny_dataset, "test")[3]
     ego = EgoState.from_yaw_rate(*(float(v) for v in sample.ego_state[:3]))
-    plans = [NetworkPlanner.from_checkpoint(source, device="cpu").plan(sample.raster, int(sample.command), ego)
-             for source in (folder, path)]
+    # no wall-clock budget: under load a budgeted layer may fall back in one run and not the other
+    plans = [NetworkPlanner.from_checkpoint(source, device="cpu", safety=stack_safety_layer(0.0), tick_s=None)
+             .plan(sample.raster, int(sample.command), ego) for source in (folder, path)]
     assert np.allclose(plans[0].raw, plans[1].raw, atol=1e-3)
     assert plans[0].intent == plans[1].intent and plans[0].handoff.status == plans[1].handoff.status
     # the closed loop's cache tells the two apart: an export computes within tolerance, not bit for bit
