@@ -119,6 +119,12 @@ class Trajectory:
                           reasons=self.reasons, selected=self.selected, verdicts=(), timings_s={},
                           age_s=self.age_s + elapsed_s, emergency=self.emergency, **values)
 
+    def rotated(self, angle: float) -> "Trajectory":
+        """This trajectory in a frame turned by -angle [rad] about the origin (its points and
+        headings turned by +angle); everything else is the same."""
+        c, s = np.cos(angle), np.sin(angle)
+        return replace(self, x=c * self.x - s * self.y, y=s * self.x + c * self.y, yaw=self.yaw + angle)
+
     def feed(self, controller_dt: float | None = None):
         """Iterate the points a controller polls, one per tick of controller_dt (default: the
         trajectory's own rate)."""

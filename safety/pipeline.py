@@ -236,7 +236,20 @@ class SafetyLayer:
         ctx = TickContext(self._tick_budget(budget_s))
         self._ticks += 1
         try:
-            return self._plan(candidates, ego, agents, boundaries, previous, lane, ctx)
+            # the layer's models move the ego frame's origin along its heading; a car whose origin
+            # slips (VehicleParams.slip_arm_m) is planned for in the frame of its course, and handed
+            # off in its own. Planned along the heading, highway-env's car (11 degrees of slip at
+            # 0.37 rad of steering) got hand-offs outside its true course in every bend, followed
+            # them outward and left the road in a 9 m right turn
+            turn = self.vehicle.course_angle(getattr(ego, "curvature", 0.0))
+            if turn:
+                try:
+                    inputs = _turned((candidates, agents, boundaries, previous, lane), -turn)
+                except Exception:  # inputs that cannot be turned are validated, and refused, unturned
+                    turn, inputs = 0.0, (candidates, agents, boundaries, previous, lane)
+                candidates, agents, boundaries, previous, lane = inputs
+            handoff = self._plan(candidates, ego, agents, boundaries, previous, lane, ctx)
+            return handoff.rotated(turn) if turn else handoff
         except Exception as exc:  # the control loop must get a trajectory, whatever happened
             return self._after_error(exc, ego, agents, lane, ctx)
 
@@ -407,3 +420,33 @@ class SafetyLayer:
     def _fallback_times(self) -> np.ndarray:
         """A stop is checked over the whole hand-off, at the screening step."""
         return np.arange(int(round(self.config.handoff_horizon_s / self.config.dt)) + 1) * self.config.dt
+
+
+def _turned(inputs: tuple, angle: float) -> tuple:
+    """(candidates, agents, boundaries, previous, lane) in a frame turned by -angle [rad] about the
+    origin: every point and heading turned by +angle. Raises on inputs whose shapes are not
+    theirs (the caller then plans them unturned, and validation refuses them)."""
+    candidates, agents, boundaries, previous, lane = inputs
+    c, s = np.cos(angle), np.sin(angle)
+    turn = np.array([[c, s], [-s, c]])  # row vectors: p @ turn is p turned by +angle
+
+    def points(p):
+        p = np.asarray(p, float)
+        if p.shape[-1] != 2:
+            raise ValueError("not (..., 2) points")
+        return p @ turn
+
+    candidates = replace(candidates, waypoints=points(candidates.waypoints))
+    if agents is not None and agents.count:
+        boxes, futures = np.array(agents.boxes, float), np.array(agents.futures, float)
+        boxes[:, :2], futures[..., :2] = points(boxes[:, :2]), points(futures[..., :2])
+        boxes[:, 2] += angle
+        futures[..., 2] += angle
+        agents = replace(agents, boxes=boxes, futures=futures)
+    if boundaries is not None:
+        boundaries = replace(boundaries, points=points(boundaries.points))
+    if previous is not None:
+        previous = previous.rotated(angle)
+    if lane is not None:
+        lane = points(lane)
+    return candidates, agents, boundaries, previous, lane

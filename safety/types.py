@@ -50,6 +50,11 @@ class VehicleParams:
     max_steer_rate: float = 0.8  # [rad/s]
     max_lateral_accel: float = MAX_LAT_ACCEL  # [m/s^2] nuPlan bound
     max_curvature: float = 0.2  # [1/m] (minimum turning radius 5 m)
+    # [m] how far ahead of the rear axle the ego frame's origin lies. A kinematic bicycle's point there
+    # moves at the slip angle beta off the heading, sin(beta) = curvature * slip_arm_m, and the layer
+    # plans from that course (0: the origin is on the rear axle, whose path runs along the heading).
+    # highway-env's car is such a bicycle with its length as the wheelbase, its centre the origin: 2.5
+    slip_arm_m: float = 0.0
 
     @property
     def steering_limit(self) -> float:
@@ -60,8 +65,18 @@ class VehicleParams:
 
     def validate(self) -> None:
         for name, value in self.__dict__.items():
-            if not (np.isfinite(value) and value > 0):
+            if name == "slip_arm_m":
+                if not (np.isfinite(value) and value >= 0):
+                    raise ValueError(f"VehicleParams.slip_arm_m must be finite and >= 0, got {value}")
+            elif not (np.isfinite(value) and value > 0):
                 raise ValueError(f"VehicleParams.{name} must be finite and > 0, got {value}")
+
+    def course_angle(self, curvature: float) -> float:
+        """The angle [rad] between the heading and the way the ego frame's origin moves on a path of
+        this curvature [1/m] (the slip angle; 0 where slip_arm_m is 0 or the curvature is no number)."""
+        if not self.slip_arm_m or not np.isfinite(curvature):
+            return 0.0
+        return float(np.arcsin(np.clip(curvature * self.slip_arm_m, -1.0, 1.0)))
 
 
 @dataclass(frozen=True)

@@ -33,8 +33,10 @@ HANDOVER_MAX_STEERING_STEP = 0.05
 HANDOVER_LATEST_S = 4.0
 MAX_ACCEL = 5.0  # [m/s^2] highway-env's continuous-action range
 # highway-env's car (5 x 2 m, its Vehicle.LENGTH and WIDTH), braking at most at MAX_ACCEL: an emergency
-# stop planned harder would be longer than planned
-HIGHWAY_ENV_VEHICLE = VehicleParams(length=5.0, width=2.0, emergency_brake=MAX_ACCEL)
+# stop planned harder would be longer than planned. It is a kinematic bicycle with its length as the
+# wheelbase and its centre as the reference point: the centre slips off the heading, with
+# sin(beta) = curvature * 2.5 m
+HIGHWAY_ENV_VEHICLE = VehicleParams(length=5.0, width=2.0, emergency_brake=MAX_ACCEL, slip_arm_m=2.5)
 
 
 @dataclass(frozen=True)

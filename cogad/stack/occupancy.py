@@ -5,12 +5,14 @@ of screening raw sensor occupancy, as Autoware's obstacle stop does with its poi
 Each connected blob of the newest agent channel becomes a box (its principal axes and extent). Its
 velocity is a least-squares line through its centroids in every history frame (each frame's blob
 nearest to the one matched in the next newer frame): the frames are drawn in the ego frame of their
-own time, so a blob's displacement is the agent's motion minus the ego's, and the ego's forward
-travel is added back. The future is constant velocity in three modes, the fitted speed and that
-speed plus and minus the quantisation error of the fit (pixels of 0.6 m over 0.3 s: ~1.5 m/s), so
-that screening covers what the raster cannot resolve; a blob that does not move spreads them along
-its long axis, or along the ego's travel when it is about as long as wide. Blobs of two touching cars
-merge into one larger box, which errs on the safe side.
+own time, so each frame's centroids are first seen from the ego's pose now, by the ego's odometry
+at that frame (or the arc of its speed and yaw rate), and the ego's forward travel is added back.
+The future is constant velocity in three modes, the fitted speed and that speed plus and minus the
+quantisation error of the fit (pixels of 0.6 m over 0.3 s: ~1.5 m/s), so that screening covers what
+the raster cannot resolve; a blob that does not move spreads them along its long axis, or along the
+ego's travel when it is about as long as wide. Given the map's lanes, a moving blob on a lane is
+driven along it, and along each lane it may take on (cogad.stack.lane_following). Blobs of two
+touching cars merge into one larger box, which errs on the safe side.
 
 The network's detections are checked against the blobs (`supported`), moved onto the blob of their
 car (`anchored`), and their forecasts retimed to start from the speed the blob measures and to
