@@ -35,7 +35,7 @@ from cogad.safety.geometry import end_direction
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory, handoff_from_plan
 from cogad.safety.lane_twins import FOLLOWING_TWIN, TWIN_OF, with_lane_twins
 from cogad.safety.refine import Refiner
-from cogad.safety.road import RoadCheck
+from cogad.safety.road import RoadCheck, boundary_problems
 from cogad.safety.scoring import score_candidates
 from cogad.safety.screening import step_clearance, AgentTracks, agent_tracks, screen
 from cogad.safety.stitching import extended, previous_problem
@@ -307,6 +307,15 @@ class SafetyLayer:
             dense = within_speed_limits(dense, ego.accel, veh.max_accel, veh.max_brake, veh.max_jerk,
                                         veh.max_lateral_accel)
         mark = ctx.stage("densify", mark)
+        road_problems = boundary_problems(boundaries)
+        ctx.reasons += road_problems
+        if any(p.startswith("boundaries_unusable") for p in road_problems):
+            # road edges were given and none can be read: the road cannot be checked, which is not a
+            # road without edges. The stop is still checked against the agents
+            road = RoadCheck.of(None, cfg.road_check, veh.length, veh.width)
+            verdicts = candidate_verdicts(candidates, val, None, None, None, {})
+            return self.fallbacks.safe_stop(ego, tuple(ctx.reasons), verdicts, ctx.timings, lane,
+                                            self._stop_check(self._world(val.agents, val.agent_index, road)))
         road = RoadCheck.of(boundaries, cfg.road_check, veh.length, veh.width)
         if dense is None or dense.count == 0:
             verdicts = candidate_verdicts(candidates, val, None, None, None, {})

@@ -41,6 +41,30 @@ def _segments(points: np.ndarray, starts: np.ndarray) -> np.ndarray:
     return np.stack([points[starts], points[starts + 1]], 1) if len(starts) else np.zeros((0, 2, 2))
 
 
+def boundary_problems(boundaries: RoadBoundaries | None) -> tuple[str, ...]:
+    """What is wrong with road boundaries that were given: `boundaries_unusable:<why>` where not one
+    finite segment is left (the road cannot be checked, which is not an empty road),
+    `boundaries_repaired:<n>_segments_not_finite_dropped` where some were dropped; () for None or
+    boundaries that are whole. Cheap: one pass over the points."""
+    if boundaries is None:
+        return ()
+    try:
+        lines = [np.asarray(line, float) for line in boundaries.valid_points()]
+    except (TypeError, ValueError):
+        return ("boundaries_unusable:not_numbers",)
+    if not lines:
+        return ()  # every line masked out: no road was given
+    bad = [line.shape for line in lines if line.ndim != 2 or line.shape[-1] != 2 or len(line) < 2]
+    if bad:
+        return (f"boundaries_unusable:polylines_of_shape_{bad[0]}_not_(P>=2,2)",)
+    finite = [np.isfinite(line).all(axis=1) for line in lines]
+    segments = sum(len(line) - 1 for line in lines)
+    kept = sum(int((ok[:-1] & ok[1:]).sum()) for ok in finite)
+    if kept == 0:
+        return ("boundaries_unusable:no_finite_segment",)
+    return (f"boundaries_repaired:{segments - kept}_segments_not_finite_dropped",) if kept < segments else ()
+
+
 def _resampled(boundaries: RoadBoundaries | None) -> tuple[np.ndarray, np.ndarray]:
     """(P, 2) points every SPACING_M along the polylines, and the indices of the points that start a
     segment (the next point continues the same line)."""

@@ -10,7 +10,7 @@ import pytest
 from cogad.safety.handoff import PlanStatus
 from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.config import SafetyConfig
-from cogad.safety.types import Candidates, EgoState, PredictedAgents, VehicleParams
+from cogad.safety.types import Candidates, EgoState, PredictedAgents, RoadBoundaries, VehicleParams
 
 from tests.safety.scenes import car, overlap_at_any_instant, straight_candidates
 
@@ -103,6 +103,32 @@ def test_agents_of_the_wrong_shape_stop_the_car():
     plan = LAYER.plan(_straight(15.0), EgoState(15.0), agents)
     assert plan.status == PlanStatus.FALLBACK
     assert any(r.startswith("world_unusable:agents_bad_shape") for r in plan.reasons)
+
+
+@pytest.mark.parametrize("points, why", [
+    (np.zeros((2, 5, 3)), "boundaries_unusable:polylines_of_shape"),
+    (np.full((2, 5, 2), np.nan), "boundaries_unusable:no_finite_segment"),
+    ([["left", "edge"]], "boundaries_unusable:not_numbers"),
+])
+def test_road_edges_that_cannot_be_read_stop_the_car_rather_than_leave_the_road_unchecked(points, why):
+    """Edges given and none readable were taken as a road without edges: every candidate passed the
+    road check, and the plan was nominal with no reason."""
+    plan = LAYER.plan(_straight(15.0), EgoState(15.0), None, RoadBoundaries(points))
+    assert plan.status == PlanStatus.FALLBACK
+    assert any(r.startswith(why) for r in plan.reasons)
+    assert _ends_before(plan, 1e9) and plan.speed[-1] == 0.0
+
+
+def test_road_edges_with_some_points_not_finite_are_checked_on_the_rest_and_said_so():
+    """An edge 3 m to the left with one NaN point: its other segments still refuse a lane change into
+    it, the lane keep is handed off, and the reason names what was dropped."""
+    edge = np.array([[[0.0, 3.0], [25.0, 3.0], [50.0, 3.0], [np.nan, 3.0], [100.0, 3.0]]])
+    keep, left = straight_candidates([15.0])[0], straight_candidates([15.0])[0] + np.c_[np.zeros(6), np.linspace(0.7, 4.0, 6)]
+    candidates = Candidates(np.stack([left, keep]), np.array([0.6, 0.4]), np.arange(2), np.zeros(2, int))
+    plan = LAYER.plan(candidates, EgoState(15.0), None, RoadBoundaries(edge))
+    assert plan.status == PlanStatus.REFINED_NOMINAL and plan.selected == 1
+    assert plan.verdicts[0].verdict == "off_road"
+    assert "boundaries_repaired:2_segments_not_finite_dropped" in plan.reasons
 
 
 @pytest.mark.parametrize("dt", [-0.5, 0.0, float("nan")])
