@@ -242,13 +242,16 @@ class SafetyLayer:
             # 0.37 rad of steering) got hand-offs outside its true course in every bend, followed
             # them outward and left the road in a 9 m right turn
             turn = self.vehicle.course_angle(getattr(ego, "curvature", 0.0))
+            inputs = (candidates, agents, boundaries, previous, lane)
             if turn:
                 try:
-                    inputs = _turned((candidates, agents, boundaries, previous, lane), -turn)
+                    inputs = _turned(inputs, -turn)
                 except Exception:  # inputs that cannot be turned are validated, and refused, unturned
-                    turn, inputs = 0.0, (candidates, agents, boundaries, previous, lane)
-                candidates, agents, boundaries, previous, lane = inputs
-            handoff = self._plan(candidates, ego, agents, boundaries, previous, lane, ctx)
+                    turn = 0.0
+            turned_candidates, turned_agents, turned_boundaries, turned_previous, turned_lane = inputs
+            handoff = self._plan(turned_candidates, ego, turned_agents, turned_boundaries, turned_previous, turned_lane,
+                                 ctx)
+            # after an internal error the stop is planned from the inputs as given, in the car's frame
             return handoff.rotated(turn) if turn else handoff
         except Exception as exc:  # the control loop must get a trajectory, whatever happened
             return self._after_error(exc, ego, agents, lane, ctx)

@@ -73,7 +73,12 @@ class VehicleParams:
 
     def course_angle(self, curvature: float) -> float:
         """The angle [rad] between the heading and the way the ego frame's origin moves on a path of
-        this curvature [1/m] (the slip angle; 0 where slip_arm_m is 0 or the curvature is no number)."""
+        this curvature [1/m] (the slip angle; 0 where slip_arm_m is 0 or the curvature is no number:
+        such an ego is refused by its own validation, in the car's frame)."""
+        try:
+            curvature = float(curvature)
+        except (TypeError, ValueError):  # the ego's own validation reports it
+            return 0.0
         if not self.slip_arm_m or not np.isfinite(curvature):
             return 0.0
         return float(np.arcsin(np.clip(curvature * self.slip_arm_m, -1.0, 1.0)))

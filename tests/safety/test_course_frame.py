@@ -65,3 +65,23 @@ def test_the_slip_arm_is_validated():
         VehicleParams(slip_arm_m=float("nan")).validate()
     assert VehicleParams(slip_arm_m=ARM).course_angle(float("nan")) == 0.0
     assert VehicleParams().course_angle(0.1) == 0.0
+
+
+def test_after_an_internal_error_a_slipping_car_stops_along_the_lane_as_given(monkeypatch):
+    """The stop after an error is planned from the inputs as they came, in the car's own frame: the
+    same stop as a car that does not slip, not one along the lane turned into the course's frame."""
+    waypoints, _ = _bend_as_driven()
+    candidates = Candidates(waypoints[None], np.ones(1), np.zeros(1, int), np.zeros(1, int), 0.5)
+    lane = np.c_[np.linspace(0.0, 60.0, 31), np.zeros(31)]
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("a bug")
+
+    stops = []
+    for arm in (ARM, 0.0):
+        layer = SafetyLayer(VehicleParams(slip_arm_m=arm), SafetyConfig(time_budget_s=0.0))
+        monkeypatch.setattr(layer, "_plan", broken)
+        stops.append(layer.plan(candidates, EgoState(SPEED, 0.0, CURVATURE, 0.5), lane=lane))
+    slipping, still = stops
+    assert slipping.status == PlanStatus.FALLBACK and any(r.startswith("internal_error") for r in slipping.reasons)
+    np.testing.assert_allclose(np.c_[slipping.x, slipping.y], np.c_[still.x, still.y], atol=1e-9)
