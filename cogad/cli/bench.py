@@ -1,4 +1,4 @@
-"""`cogad bench`: speed and memory measurements (cogad.benchmarks), each beside its reference."""
+"""`cogad bench`: speed, memory and forecast measurements (cogad.benchmarks), each beside its reference."""
 from __future__ import annotations
 
 from cogad.cli.common import (DEVICE_HELP, EXIT_OK, UsageError, add_command, add_network_arguments, non_negative_float,
