@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from cogad.sim.frames import from_highway_env
+from cogad.sim.frames import ego_to_world, from_highway_env
 from cogad.sim.raster import BevSpec
 from cogad.sim.simulator import HighwayEnvSimulator
 from cogad.stack.lane_following import LaneGraph
@@ -29,11 +29,6 @@ MATCH_M = 1.0  # a blob's centre this close to a car's is that car
 MISS_M = 2.0  # minFDE over this is a miss (Argoverse's miss rate)
 STEPS, DT = 6, 0.5
 TICK_S = 0.1
-
-
-def _world(points: np.ndarray, pose) -> np.ndarray:
-    c, s = np.cos(pose.yaw), np.sin(pose.yaw)
-    return np.stack([pose.x + c * points[..., 0] - s * points[..., 1], pose.y + s * points[..., 0] + c * points[..., 1]], -1)
 
 
 def _episode(scene: str, seed: int, stride: int, max_ticks: int, rows: dict, timings: dict) -> None:
@@ -64,14 +59,15 @@ def _episode(scene: str, seed: int, stride: int, max_ticks: int, rows: dict, tim
                 gaps = np.linalg.norm(truth.boxes[:, :2] - centre, axis=1) if truth.count else np.array([np.inf])
                 if gaps.min() > MATCH_M:
                     continue
-                world_centre = _world(centre, obs.pose)
+                origin = (obs.pose.x, obs.pose.y)
+                world_centre = ego_to_world(centre, origin, obs.pose.yaw)
                 car = min(cars, key=lambda v: np.linalg.norm(tracks[id(v)][tick] - world_centre))
                 if np.linalg.norm(tracks[id(car)][tick] - world_centre) > MATCH_M:
                     continue
                 truth_velocity = (truth.futures[int(np.argmin(gaps)), 0, 0, :2] - truth.boxes[int(np.argmin(gaps)), :2]) / truth.dt
                 entry = {}
                 for name, (agents, blobs) in settings.items():
-                    entry[name] = (_world(agents.futures[k, :, :, :2], obs.pose), agents.mode_probs[k],
+                    entry[name] = (ego_to_world(agents.futures[k, :, :, :2], origin, obs.pose.yaw), agents.mode_probs[k],
                                    float(np.linalg.norm(blobs[k]["velocity"] - truth_velocity)))
                 pending.append((tick, id(car), entry))
         sim.step(0.0, 0.0)

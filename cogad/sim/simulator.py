@@ -249,23 +249,23 @@ class HighwayEnvSimulator:
     def lanes(self) -> tuple[np.ndarray, ...]:
         """Every lane's centre near the ego (the parts within the BEV's reach), in its direction of
         travel, ego frame."""
+        return tuple(self._near_runs(self._centrelines))
+
+    def _near_runs(self, lines) -> list[np.ndarray]:
+        """The runs of each world-frame polyline within the BEV's reach of the ego (points that are
+        no number, such as an edge's gaps, lie outside it), each in the ego frame."""
         pose = self.pose()
         origin = np.array([pose.x, pose.y])
         out = []
-        for line in self._centrelines:
-            near = np.linalg.norm(line - origin, axis=1) < self.spec.radius + 20
+        for line in lines:
+            near = np.linalg.norm(line - origin, axis=1) < self.spec.radius + 20  # NaN: False
             out.extend(world_to_ego(run, origin, pose.yaw) for run in clip_polyline_runs(line, near))
-        return tuple(out)
+        return out
 
     def boundaries(self) -> RoadBoundaries:
         """The road's edges near the ego, in its frame: the map's boundary lines cut where lanes join
         across them (road_map.drivable_edges), each run of edge a polyline of its own."""
-        pose = self.pose()
-        origin = np.array([pose.x, pose.y])
-        lines = []
-        for line in self._edges:
-            near = np.linalg.norm(line - origin, axis=1) < self.spec.radius + 20  # NaN (not an edge): False
-            lines.extend(world_to_ego(run, origin, pose.yaw) for run in clip_polyline_runs(line, near))
+        lines = self._near_runs(self._edges)
         if not lines:
             return RoadBoundaries(np.zeros((0, 2, 2)), np.zeros(0, bool))
         length = max(len(l) for l in lines)

@@ -15,6 +15,7 @@ another where its first point lies within JOIN_M of the other's last, heading th
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,18 +85,15 @@ class LaneGraph:
                 found.append((int(lane[s]), int(index[s]), float(u[s])))
         return found
 
-    @property
+    @functools.cached_property
     def _segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Every lane's segments at once: (starts (S, 2), vectors (S, 2), lane (S,), index in lane (S,))."""
-        cached = self.__dict__.get("_segments_cache")
-        if cached is None:
-            a = np.concatenate([line[:-1] for line in self.lines])
-            d = np.concatenate([np.diff(line, axis=0) for line in self.lines])
-            lane = np.concatenate([np.full(len(line) - 1, i) for i, line in enumerate(self.lines)])
-            index = np.concatenate([np.arange(len(line) - 1) for line in self.lines])
-            cached = (a, d, lane, index)
-            object.__setattr__(self, "_segments_cache", cached)  # frozen: the cache is derived, not state
-        return cached
+        """Every lane's segments at once: (starts (S, 2), vectors (S, 2), lane (S,), index in lane (S,)),
+        built on the first match and kept (the graph is matched against every blob of a tick)."""
+        a = np.concatenate([line[:-1] for line in self.lines])
+        d = np.concatenate([np.diff(line, axis=0) for line in self.lines])
+        lane = np.concatenate([np.full(len(line) - 1, i) for i, line in enumerate(self.lines)])
+        index = np.concatenate([np.arange(len(line) - 1) for line in self.lines])
+        return a, d, lane, index
 
     def paths(self, position: np.ndarray, heading: float, reach_m: float, max_paths: int = 3) -> list[np.ndarray]:
         """Up to max_paths polylines (P, 2) from the car's point on each lane it is on, along that lane
