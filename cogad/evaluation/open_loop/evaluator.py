@@ -7,7 +7,9 @@ shift by a non-learned estimator (`raster_speed`; the fair baseline of the paper
 network sees only the raster).
 Both are scored under the ST-P3/VAD and the UniAD protocols (`metrics`), with intent top-1/top-3
 accuracy against the nearest-anchor label, and the perception heads' matching-based scores
-(`perception_scores`).
+(`perception_scores`). The planners' ST-P3 scores and the intent accuracy are also given per scene
+(`per_scene`): the split's average hides where a network fails (a roundabout's turns, a highway's
+speed).
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ from tqdm import tqdm
 from cogad.dataset.loader import DrivingDataset, collate_samples
 from cogad.dataset.sample import EgoStateColumn
 from cogad.sim.road_map import MapClass
+from cogad.sim.scenes import SCENES
 from cogad.evaluation.open_loop.intent import IntentAccuracy
 from cogad.evaluation.open_loop.metrics import OpenLoopInputs, open_loop_metrics
 from cogad.evaluation.open_loop.raster_speed import estimate_speeds
@@ -40,7 +43,7 @@ from cogad.safety.screening import agent_tracks, screen
 from cogad.safety.types import EgoState
 
 SAMPLE_DT = 0.1  # raw and refined plans are compared at these samples [s]
-SCHEMA = "cogad.open_loop/3"  # the layout docs/schemas.md describes
+SCHEMA = "cogad.open_loop/4"  # the layout docs/schemas.md describes
 
 
 def constant_velocity_plan(speed: np.ndarray, steps: int, dt: float) -> np.ndarray:
@@ -110,7 +113,9 @@ def evaluate(model: Network, data_root: str | Path, split: str = "test", mode: s
     indices = list(range(len(dataset) if not max_samples else min(max_samples, len(dataset))))
     loader = DataLoader(Subset(dataset, indices), batch_size=batch_size, collate_fn=collate_samples)
     generator = torch.Generator().manual_seed(seed)
-    plans, truth = [], {k: [] for k in ("ego_future", "ego_future_mask", "agents", "agent_future", "agent_future_mask", "speed")}
+    plans, truth = [], {k: [] for k in ("ego_future", "ego_future_mask", "agents", "agent_future", "agent_future_mask", "speed",
+                                        "scene")}
+    intent_top1, has_future = [], []
     raster_speeds, raster_speed_found = [], []
     intent = IntentAccuracy()
     det_ap = ApAccumulator(DET_THRESHOLDS_M, nuscenes_average_precision)
@@ -134,8 +139,10 @@ def evaluate(model: Network, data_root: str | Path, split: str = "test", mode: s
         raster_speed_found.append(found)
         for key in truth:
             truth[key].append((batch.ego_state[:, EgoStateColumn.SPEED] if key == "speed" else getattr(batch, key)).numpy())
-        intent.add(out.intent_logits, nearest_anchor(out.anchors, batch.ego_future[..., :2], batch.ego_future_mask),
-                   batch.ego_future_mask.any(-1))
+        labels = nearest_anchor(out.anchors, batch.ego_future[..., :2], batch.ego_future_mask)
+        intent.add(out.intent_logits, labels, batch.ego_future_mask.any(-1))
+        intent_top1.append((out.intent_logits.argmax(-1) == labels).numpy())
+        has_future.append(batch.ego_future_mask.any(-1).numpy())
         det_scores, boxes = out.detections.scores.numpy(), out.detections.boxes.numpy()
         map_probs = out.map.logits.softmax(-1).numpy()
         map_pts = out.map.points.numpy()
@@ -164,15 +171,55 @@ def evaluate(model: Network, data_root: str | Path, split: str = "test", mode: s
         result["refinement"] = refined.summary()
     result["network_ms_per_sample_batched"] = float(np.median(network_ms))
     for name, p in planners:
-        result["planners"][name] = open_loop_metrics(OpenLoopInputs(p, arrays["ego_future"], arrays["ego_future_mask"],
-                                                                    arrays["agents"], arrays["agent_future"],
-                                                                    arrays["agent_future_mask"]))
+        result["planners"][name] = open_loop_metrics(_inputs(p, arrays))
+    result["per_scene"] = per_scene_scores(planners, arrays, np.concatenate(intent_top1), np.concatenate(has_future))
     result["intent"] = intent.result()
     result["detection"] = det_ap.result()
     per_class = {cls.name.lower(): map_ap[cls].result() for cls in MapClass}
     result["map"] = {"per_class": per_class,
                      "mAP": float(np.nanmean([v["mAP"] for v in per_class.values()]))}
     return result
+
+
+def _inputs(plan: np.ndarray, arrays: dict, keep: np.ndarray | None = None) -> OpenLoopInputs:
+    """The metrics' inputs of a plan (N, T, 2) against the split's ground truth (its samples `keep`)."""
+    keep = slice(None) if keep is None else keep
+    return OpenLoopInputs(plan[keep], arrays["ego_future"][keep], arrays["ego_future_mask"][keep], arrays["agents"][keep],
+                          arrays["agent_future"][keep], arrays["agent_future_mask"][keep])
+
+
+def per_scene_scores(planners: list[tuple[str, np.ndarray]], arrays: dict, intent_top1: np.ndarray,
+                     has_future: np.ndarray) -> dict:
+    """{scene: {samples, intent_top1, planners: {name: ST-P3 scores}}} for every scene of the split, with
+    the same metrics as the split's own (samples without any future count for no intent)."""
+    names = list(SCENES)
+    out = {}
+    for index in np.unique(arrays["scene"]):
+        keep = arrays["scene"] == index
+        counted = keep & has_future
+        out[names[int(index)]] = {
+            "samples": int(keep.sum()),
+            "intent_top1": float(intent_top1[counted].mean()) if counted.any() else float("nan"),
+            "planners": {name: open_loop_metrics(_inputs(plan, arrays, keep))["stp3"] for name, plan in planners}}
+    return out
+
+
+def format_per_scene(result: dict) -> list[str]:
+    """The per-scene table: L2 at 3 s (ST-P3) of each planner, the network's ratio to constant velocity
+    at the true speed, and the intent accuracy."""
+    scenes = result.get("per_scene", {})
+    if not scenes:
+        return []
+    names = list(next(iter(scenes.values()))["planners"])
+    lines = ["per scene (ST-P3/VAD protocol, L2 at 3 s [m])", "",
+             "| scene | samples | " + " | ".join(names) + " | cogad / constant_velocity | intent top-1 |",
+             "|---" * (len(names) + 4) + "|"]
+    for scene, r in scenes.items():
+        l2 = {name: r["planners"][name]["l2_m"]["3s"] for name in names}
+        ratio = l2["cogad"] / l2["constant_velocity"] if l2.get("constant_velocity") else float("nan")
+        lines.append(f"| {scene} | {r['samples']} | " + " | ".join(cell(l2[n], ".3f") for n in names)
+                     + f" | {cell(ratio, '.2f')} | {cell(r['intent_top1'], '.3f')} |")
+    return lines + [""]
 
 
 def format_table(result: dict) -> str:
@@ -188,6 +235,7 @@ def format_table(result: dict) -> str:
             lines.append(f"| {name} | " + " | ".join(cell(l2[k], ".3f") for k in ("1s", "2s", "3s", "avg")) + " | "
                          + " | ".join(cell(col[k]) for k in ("1s", "2s", "3s", "avg")) + " |")
         lines.append("")
+    lines += format_per_scene(result)
     if "refinement" in result:
         r = result["refinement"]
         screened = "the network's predicted agents" + (" and the sensor occupancy" if r.get("sensor_occupancy") else "")

@@ -1,9 +1,11 @@
 """The open-loop evaluator end to end on a tiny dataset (raw, refined and baseline), and the report."""
 import json
 
+import numpy as np
+
 from cogad.model.checkpoint import save_checkpoint
 from cogad.cli import EXIT_OK, main
-from cogad.evaluation.open_loop.evaluator import evaluate, format_table
+from cogad.evaluation.open_loop.evaluator import evaluate, format_per_scene, format_table, per_scene_scores
 from cogad.model.network import CogAD
 from cogad.safety.config import SafetyConfig
 from cogad.safety.pipeline import SafetyLayer
@@ -23,6 +25,8 @@ def test_open_loop_with_refinement_and_the_report(tiny_dataset, tmp_path, capsys
     assert sum(refinement["statuses"].values()) == result["samples"] == 8
     assert 0.0 <= refinement["feasibility"]["refined"]["within_bounds"] <= 1.0
     assert "cogad_refined" in format_table(result)
+    assert sum(r["samples"] for r in result["per_scene"].values()) == 8
+    assert "per scene" in format_table(result)
 
     ckpt = tmp_path / "ckpt"
     save_checkpoint(ckpt, model)
@@ -41,6 +45,29 @@ def test_open_loop_with_refinement_and_the_report(tiny_dataset, tmp_path, capsys
     _assert_renders(text, tmp_path / "report")
     assert main(["report", "--out", str(tmp_path / "r2")]) == 2
     capsys.readouterr()
+
+
+def test_each_scene_is_scored_on_its_own_samples():
+    """Two scenes, one planned exactly and one 2 m to the side: the per-scene L2 tells them apart
+    where the split's average (1 m) would hide both, and each scene's intent accuracy is its own."""
+    steps = 6
+    t = np.arange(1, steps + 1) * 0.5
+    truth = np.zeros((4, steps, 3))
+    truth[..., 0] = 10.0 * t
+    plan = truth[..., :2].copy()
+    plan[2:, :, 1] += 2.0  # the last two samples (scene 3, intersection) are off by 2 m
+    arrays = {"ego_future": truth, "ego_future_mask": np.ones((4, steps), bool),
+              "agents": np.zeros((4, 1, 7)), "agent_future": np.zeros((4, 1, steps, 3)),
+              "agent_future_mask": np.zeros((4, 1, steps), bool), "scene": np.array([0, 0, 3, 3])}
+    scores = per_scene_scores([("cogad", plan), ("constant_velocity", truth[..., :2])], arrays,
+                              np.array([True, True, False, True]), np.ones(4, bool))
+    assert list(scores) == ["highway", "intersection"]
+    assert scores["highway"]["planners"]["cogad"]["l2_m"]["3s"] == 0.0
+    assert abs(scores["intersection"]["planners"]["cogad"]["l2_m"]["3s"] - 2.0) < 1e-9
+    assert scores["highway"]["intent_top1"] == 1.0 and scores["intersection"]["intent_top1"] == 0.5
+    assert scores["intersection"]["samples"] == 2
+    table = format_per_scene({"per_scene": scores})
+    assert any(line.startswith("| intersection | 2 | 2.000 | 0.000 |") for line in table)
 
 
 def _closed_loop_run(folder):
