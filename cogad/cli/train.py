@@ -4,8 +4,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from cogad.cli.common import (ALLOW_INCOMPLETE_HELP, DEVICE_HELP, EXIT_OK, add_command, non_negative_int, output_folder,
-                              positive_int)
+from cogad.cli.common import (ALLOW_INCOMPLETE_HELP, DEVICE_HELP, EXIT_OK, add_command, non_negative_float,
+                              non_negative_int, output_folder, positive_int)
 
 ABLATIONS = ("bev_interaction", "instance_interaction", "intent_uncertainty", "trajectory_uncertainty", "bev_adapter",
              "mode_sharing", "bidirectional")
@@ -42,7 +42,8 @@ def run(args) -> int:
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                          num_workers=args.loader_workers, max_samples_per_epoch=args.max_samples_per_epoch,
                          max_val_samples=args.max_val_samples, threads=args.threads,
-                         save_every_steps=args.save_every, validate_every_steps=args.validate_every)
+                         save_every_steps=args.save_every, validate_every_steps=args.validate_every,
+                         ego_motion_noise=args.ego_motion_noise)
     ablations = tuple(name for name in ABLATIONS if getattr(args, f"no_{name}"))
     if args.init_from:
         from cogad.model.checkpoint import read_config
@@ -73,6 +74,11 @@ def add_arguments(subparsers) -> None:
     tr.add_argument("--ego-motion", action="store_true",
                     help="feed the CAN-bus speed, acceleration and yaw rate into the BEV as BEVFormer does (the "
                          "paper's setting feeds no ego state)")
+    tr.add_argument("--ego-motion-noise", type=non_negative_float, default=0.0, metavar="SCALE",
+                    help="with a network that reads the ego motion: perturb the CAN-bus signals it is fed in "
+                         "training by Gaussian noise of SCALE times their typical magnitudes (10 m/s, 2 m/s^2, "
+                         "0.2 rad/s), so that it cannot just extrapolate its speed (validation feeds the true "
+                         "ones; 0: none)")
     tr.add_argument("--init-from", default=None, metavar="CHECKPOINT",
                     help="fine-tune: start from this checkpoint's weights, anchors and model config, with a fresh "
                          "optimiser and learning-rate schedule")
@@ -86,7 +92,7 @@ def add_arguments(subparsers) -> None:
     tr.add_argument("--max-val-samples", type=non_negative_int, default=0, help="cap on validation samples (0: all)")
     tr.add_argument("--save-every", type=positive_int, default=200, help="steps between resumable checkpoints")
     tr.add_argument("--validate-every", type=non_negative_int, default=0,
-                    help="also validate every N steps inside an epoch, for a finer learning curve (0: per epoch only)")
+                    help="also validate every N steps of each epoch, for a finer learning curve (0: per epoch only)")
     tr.add_argument("--device", default="auto", help=DEVICE_HELP)
     tr.add_argument("--allow-incomplete", action="store_true", help=ALLOW_INCOMPLETE_HELP)
     tr.add_argument("--restart", action="store_true", help="ignore out/last and start afresh")

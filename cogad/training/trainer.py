@@ -29,6 +29,7 @@ from cogad.figures.training import plot_learning_curves
 from cogad.evaluation.open_loop.metrics import HORIZONS_S, STEPS_PER_S
 from cogad.model.losses import LossWeights, compute_losses
 from cogad.model.network import CogAD
+from cogad.perception.ego_motion import EGO_MOTION_SCALE
 
 LAST = "last"
 
@@ -40,7 +41,13 @@ class TrainConfig:
     take ~10^5 steps to travel the tens of metres between futures. grad_clip: max norm of the network's
     gradients (VAD's 35). save_every_steps: a mid-epoch checkpoint for resuming. validate_every_steps: also
 validate (and checkpoint) inside epochs, for a finer learning curve. max_samples_per_epoch /
-    max_val_samples cap the epoch for quick runs (0 = all)."""
+    max_val_samples cap the epoch for quick runs (0 = all). ego_motion_noise: for a network that reads
+    the ego motion, the CAN-bus signals it is fed in training are perturbed by Gaussian noise of this
+    many times their typical magnitudes (EGO_MOTION_SCALE: 10 m/s, 2 m/s^2, 0.2 rad/s), its losses
+    still scored against the true future. A network handed its exact speed learns to extrapolate it
+    (the copycat problem: ChauffeurNet's past-motion dropout, and the ego-status shortcut of open-loop
+    nuScenes planners); with the signals made unreliable it has to read the scene as well.
+    Validation always feeds the true signals. 0: none (the default)."""
 
     epochs: int = 8
     batch_size: int = 32
@@ -57,6 +64,7 @@ validate (and checkpoint) inside epochs, for a finer learning curve. max_samples
     max_samples_per_epoch: int = 0
     max_val_samples: int = 0
     threads: int = 0  # torch intra-op threads (0 = torch's default)
+    ego_motion_noise: float = 0.0
 
     def validate(self) -> None:
         for name in ("epochs", "batch_size", "save_every_steps", "reseed_every_steps"):
@@ -66,7 +74,7 @@ validate (and checkpoint) inside epochs, for a finer learning curve. max_samples
             if not getattr(self, name) > 0:
                 raise ConfigError(f"TrainConfig.{name} must be > 0, got {getattr(self, name)}")
         for name in ("weight_decay", "warmup_steps", "grad_clip", "num_workers", "max_samples_per_epoch",
-                     "max_val_samples", "threads", "validate_every_steps"):
+                     "max_val_samples", "threads", "validate_every_steps", "ego_motion_noise"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)}")
 
@@ -113,6 +121,17 @@ def lr_factor(step: int, total: int, warmup: int) -> float:
         return (step + 1) / warmup
     progress = (step - warmup) / max(total - warmup, 1)
     return 0.5 * (1.0 + math.cos(math.pi * min(progress, 1.0)))
+
+
+def noisy_ego_motion(motion: torch.Tensor | None, scale: float, seed: int, step: int) -> torch.Tensor | None:
+    """The ego motion (B, 3) a training step feeds the network: perturbed by Gaussian noise of `scale`
+    times each signal's typical magnitude (TrainConfig.ego_motion_noise), drawn from (seed, step) so
+    that a resumed run feeds the very same; None or scale 0: as it is."""
+    if motion is None or not scale:
+        return motion
+    generator = torch.Generator().manual_seed(seed * 1_000_003 + step)
+    noise = torch.randn(motion.shape, generator=generator) * torch.tensor(EGO_MOTION_SCALE) * scale
+    return motion + noise.to(motion.device, motion.dtype)
 
 
 @torch.no_grad()
@@ -263,16 +282,21 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
                    initial=0, dynamic_ncols=True)
         started, seen = time.perf_counter(), 0
         for batch in bar:
-            due = step and config.validate_every_steps and step % config.validate_every_steps == 0
-            # not at an epoch's end (validated there anyway), nor again right after a resume
-            if info.is_main and due and step % batches_per_epoch and not (history and history[-1]["step"] == step):
+            # every validate_every_steps counted from the epoch's start, so that the points keep their
+            # place in every epoch (counted over the run, 281 steps in 561-step epochs validated at
+            # step 562, one step after the epoch's end); not at the epoch's start (its end was just
+            # validated), nor again right after a resume
+            in_epoch = step - epoch * batches_per_epoch
+            due = in_epoch and config.validate_every_steps and in_epoch % config.validate_every_steps == 0
+            if info.is_main and due and not (history and history[-1]["step"] == step):
                 record_validation(epoch + (step - epoch * batches_per_epoch) / batches_per_epoch, started, seen)
                 save_checkpoint(last, model, meta(), trainer_state(epoch))
             batch = batch.to(dev)
             factor = lr_factor(step, total_steps, config.warmup_steps)
             for group in optimizer.param_groups:
                 group["lr"] = group["base_lr"] * factor
-            out = wrapped(batch.raster, batch.command, model.ego_motion_of(batch))  # through DDP, not model.run
+            motion = noisy_ego_motion(model.ego_motion_of(batch), config.ego_motion_noise, config.seed, step)
+            out = wrapped(batch.raster, batch.command, motion)  # through DDP, not model.run
             terms = compute_losses(model, out, batch, weights)
             optimizer.zero_grad(set_to_none=True)
             terms.total.backward()

@@ -13,6 +13,7 @@ import cogad.training.trainer as training
 from cogad.dataset.loader import DrivingDataset
 from cogad.model.checkpoint import load_model
 from cogad.model.config import ConfigError
+from cogad.model.network import CogAD
 from cogad.training.trainer import TrainConfig, train
 
 from tests.model.batches import tiny_config
@@ -57,9 +58,12 @@ def test_mid_epoch_validation_draws_the_learning_curves_and_resumes_without_repe
     train(tiny_dataset, tmp_path / "run", tiny_config(ego_motion_input=True), quick, progress=False)
     meta = json.loads((tmp_path / "run" / "final" / "config.json").read_text())["meta"]
     history = meta["history"]
-    # 3 steps an epoch: a mid-epoch row at step 2 and 4, an epoch row at 3 and 6
-    assert [h["step"] for h in history] == [2, 3, 4, 6]
+    # 3 steps an epoch, every 2 steps counted from each epoch's start: a mid-epoch row at step 2 and
+    # 5, an epoch row at 3 and 6 (counted over the run, the second mid-epoch row fell at step 4, one
+    # step after the first epoch's end)
+    assert [h["step"] for h in history] == [2, 3, 5, 6]
     assert history[0]["epoch"] == pytest.approx(2 / 3) and history[1]["epoch"] == 1.0
+    assert history[2]["epoch"] == pytest.approx(5 / 3)
     assert all(h["train_total"] > 0 and "lr" in h for h in history)
     png = tmp_path / "run" / "learning_curves.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -112,3 +116,46 @@ def test_ddp_with_two_gloo_processes(tiny_dataset, tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
     meta = json.loads((tmp_path / "ddp" / "final" / "config.json").read_text())["meta"]
     assert meta["world_size"] == 2 and meta["step"] == 2  # 8 samples, 2 processes x batch 2
+
+
+def test_ego_motion_noise_perturbs_what_the_network_is_fed_and_nothing_else(tiny_dataset, tmp_path, monkeypatch):
+    """With ego_motion_noise the network is fed the CAN-bus signals plus noise of the configured
+    scale, the same draw on a resumed step; the losses still see the batch's true ego state, and
+    without the option the network is fed exactly that."""
+    torch.manual_seed(0)
+    true = torch.tensor([[20.0, 0.5, 0.01]]).repeat(4000, 1)
+    fed = training.noisy_ego_motion(true, 0.2, seed=3, step=7)
+    spread = (fed - true).std(0)
+    assert torch.allclose(spread, torch.tensor([2.0, 0.4, 0.04]), rtol=0.08), spread
+    assert torch.equal(fed, training.noisy_ego_motion(true, 0.2, seed=3, step=7))
+    assert not torch.equal(fed, training.noisy_ego_motion(true, 0.2, seed=3, step=8))
+    assert training.noisy_ego_motion(true, 0.0, 3, 7) is true and training.noisy_ego_motion(None, 0.2, 3, 7) is None
+
+    seen = []
+    real_losses = training.compute_losses
+
+    def recording_losses(model, out, batch, weights):
+        seen.append(batch.ego_state[:, :3].clone())
+        return real_losses(model, out, batch, weights)
+
+    fed_to_network = []
+    real_forward = CogAD.forward
+
+    def recording_forward(self, raster, command, ego_motion=None):
+        if self.training:
+            fed_to_network.append(ego_motion.clone())
+        return real_forward(self, raster, command, ego_motion)
+
+    monkeypatch.setattr(training, "compute_losses", recording_losses)
+    monkeypatch.setattr(CogAD, "forward", recording_forward)
+    one_epoch = {**QUICK, "epochs": 1}
+    train(tiny_dataset, tmp_path / "noisy", tiny_config(ego_motion_input=True),
+          TrainConfig(**one_epoch, ego_motion_noise=0.5), progress=False)
+    assert seen and len(seen) == len(fed_to_network)
+    assert all(not torch.allclose(f, s) for f, s in zip(fed_to_network, seen))
+    seen.clear()
+    fed_to_network.clear()
+    train(tiny_dataset, tmp_path / "clean", tiny_config(ego_motion_input=True), TrainConfig(**one_epoch), progress=False)
+    assert all(torch.equal(f, s) for f, s in zip(fed_to_network, seen))
+    with pytest.raises(ConfigError, match="ego_motion_noise"):
+        TrainConfig(ego_motion_noise=-0.1).validate()
