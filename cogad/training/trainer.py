@@ -187,6 +187,9 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
     equal model_config. A run that resumes from out_dir/last ignores it."""
     config.validate()
     model_config.validate()
+    if config.ego_motion_noise and not model_config.ego_motion_input:
+        raise ConfigError("ego_motion_noise perturbs the CAN-bus signals of a network that reads them; this one is "
+                          "the paper's setting (ego_motion_input false): drop the noise or train with --ego-motion")
     info = init_distributed()
     if config.threads:
         torch.set_num_threads(config.threads)
@@ -289,7 +292,7 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
             in_epoch = step - epoch * batches_per_epoch
             due = in_epoch and config.validate_every_steps and in_epoch % config.validate_every_steps == 0
             if info.is_main and due and not (history and history[-1]["step"] == step):
-                record_validation(epoch + (step - epoch * batches_per_epoch) / batches_per_epoch, started, seen)
+                record_validation(epoch + in_epoch / batches_per_epoch, started, seen)
                 save_checkpoint(last, model, meta(), trainer_state(epoch))
             batch = batch.to(dev)
             factor = lr_factor(step, total_steps, config.warmup_steps)

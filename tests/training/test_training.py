@@ -156,6 +156,10 @@ def test_ego_motion_noise_perturbs_what_the_network_is_fed_and_nothing_else(tiny
     seen.clear()
     fed_to_network.clear()
     train(tiny_dataset, tmp_path / "clean", tiny_config(ego_motion_input=True), TrainConfig(**one_epoch), progress=False)
+    assert seen and len(seen) == len(fed_to_network)
     assert all(torch.equal(f, s) for f, s in zip(fed_to_network, seen))
     with pytest.raises(ConfigError, match="ego_motion_noise"):
         TrainConfig(ego_motion_noise=-0.1).validate()
+    with pytest.raises(ConfigError, match="paper's setting"):  # a network that reads no ego motion
+        train(tiny_dataset, tmp_path / "paper", tiny_config(), TrainConfig(**one_epoch, ego_motion_noise=0.2),
+              progress=False)
