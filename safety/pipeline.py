@@ -303,13 +303,6 @@ class SafetyLayer:
         val = with_lane_twins(val, lane, cfg.lane_twins, (ego, veh, cfg.min_confidence, cfg.min_mode_prob)
                               if cfg.following_twin else None)
         mark = ctx.stage("lane_twins", mark)
-        # 2 densify
-        dense = densify(val.candidates.waypoints, val.candidates.dt, ego.speed, cfg.dt, cfg.horizon_s) \
-            if val.candidates.count else None
-        if dense is not None:
-            dense = within_speed_limits(dense, ego.accel, veh.max_accel, veh.max_brake, veh.max_jerk,
-                                        veh.max_lateral_accel)
-        mark = ctx.stage("densify", mark)
         road_problems = boundary_problems(boundaries)
         ctx.reasons += road_problems
         if any(p.startswith("boundaries_unusable") for p in road_problems):
@@ -319,6 +312,13 @@ class SafetyLayer:
             verdicts = candidate_verdicts(candidates, val, None, None, None, {})
             return self.fallbacks.safe_stop(ego, tuple(ctx.reasons), verdicts, ctx.timings, lane,
                                             self._stop_check(self._world(val.agents, val.agent_index, road)))
+        # 2 densify
+        dense = densify(val.candidates.waypoints, val.candidates.dt, ego.speed, cfg.dt, cfg.horizon_s) \
+            if val.candidates.count else None
+        if dense is not None:
+            dense = within_speed_limits(dense, ego.accel, veh.max_accel, veh.max_brake, veh.max_jerk,
+                                        veh.max_lateral_accel)
+        mark = ctx.stage("densify", mark)
         road = RoadCheck.of(boundaries, cfg.road_check, veh.length, veh.width)
         if dense is None or dense.count == 0:
             verdicts = candidate_verdicts(candidates, val, None, None, None, {})

@@ -140,9 +140,9 @@ def evaluate(model: Network, data_root: str | Path, split: str = "test", mode: s
         for key in truth:
             truth[key].append((batch.ego_state[:, EgoStateColumn.SPEED] if key == "speed" else getattr(batch, key)).numpy())
         labels = nearest_anchor(out.anchors, batch.ego_future[..., :2], batch.ego_future_mask)
-        intent.add(out.intent_logits, labels, batch.ego_future_mask.any(-1))
-        intent_top1.append((out.intent_logits.argmax(-1) == labels).numpy())
-        has_future.append(batch.ego_future_mask.any(-1).numpy())
+        future = batch.ego_future_mask.any(-1)
+        intent_top1.append(intent.add(out.intent_logits, labels, future).numpy())
+        has_future.append(future.numpy())
         det_scores, boxes = out.detections.scores.numpy(), out.detections.boxes.numpy()
         map_probs = out.map.logits.softmax(-1).numpy()
         map_pts = out.map.points.numpy()
@@ -200,7 +200,8 @@ def per_scene_scores(planners: list[tuple[str, np.ndarray]], arrays: dict, inten
         out[names[int(index)]] = {
             "samples": int(keep.sum()),
             "intent_top1": float(intent_top1[counted].mean()) if counted.any() else float("nan"),
-            "planners": {name: open_loop_metrics(_inputs(plan, arrays, keep))["stp3"] for name, plan in planners}}
+            "planners": {name: open_loop_metrics(_inputs(plan, arrays, keep), ("stp3",))["stp3"]
+                         for name, plan in planners}}
     return out
 
 

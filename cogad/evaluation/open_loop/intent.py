@@ -10,12 +10,15 @@ class IntentAccuracy:
         self.top1 = self.top3 = self.samples = 0
 
     @torch.no_grad()
-    def add(self, intent_logits: torch.Tensor, labels: torch.Tensor, has_future: torch.Tensor) -> None:
-        """intent_logits (B, I); labels (B,) nearest-anchor index; has_future (B,) bool."""
+    def add(self, intent_logits: torch.Tensor, labels: torch.Tensor, has_future: torch.Tensor) -> torch.Tensor:
+        """intent_logits (B, I); labels (B,) nearest-anchor index; has_future (B,) bool. Returns each
+        sample's top-1 hit (B,) bool, for scores over a part of the samples."""
         ranked = intent_logits.argsort(-1, descending=True)
-        self.top1 += int((ranked[:, 0] == labels)[has_future].sum())
+        top1 = ranked[:, 0] == labels
+        self.top1 += int(top1[has_future].sum())
         self.top3 += int((ranked[:, :3] == labels[:, None]).any(-1)[has_future].sum())
         self.samples += int(has_future.sum())
+        return top1
 
     def result(self) -> dict[str, float]:
         n = max(self.samples, 1)

@@ -95,12 +95,12 @@ class OpenLoopInputs:
     agent_future_mask: np.ndarray
 
 
-def open_loop_metrics(x: OpenLoopInputs) -> dict[str, dict[str, dict[str, float]]]:
-    """{protocol: {'l2_m': {...}, 'collision_pct': {...}}} for both protocols."""
+def open_loop_metrics(x: OpenLoopInputs, protocols: tuple[str, ...] = PROTOCOLS) -> dict[str, dict[str, dict[str, float]]]:
+    """{protocol: {'l2_m': {...}, 'collision_pct': {...}}} for each of `protocols` (both by default)."""
     truth = x.ego_future[..., :2]
     l2 = l2_per_step(x.plan, truth)
     result = {}
-    for protocol in PROTOCOLS:
+    for protocol in protocols:
         present = x.agent_future_mask
         if protocol == "uniad":  # UniAD's occupancy holds vehicles only
             present = present & (x.agents[..., AgentColumn.CLASS] == 0)[..., None]
