@@ -54,7 +54,10 @@ class SafetyConfig:
     own distances travelled (lane_twins.py); only when a lane is given; 0: none.
     following_twin: the likeliest candidate is also tried along the route lane at the speed that
     follows the lane's leader by the intelligent driver model (lane_twins.following_twin); only when
-    a lane is given."""
+    a lane is given.
+    failsafe_period_s: the control loop's period [s], a whole number of dt: a verified plan is
+    handed off only where the emergency stop branching off it this long from now runs into no agent
+    the car follows (failsafe.py); 0: no such check."""
 
     dt: float = 0.1
     horizon_s: float = 3.0
@@ -77,6 +80,7 @@ class SafetyConfig:
     road_check: str = "footprint"
     lane_twins: int = 0
     following_twin: bool = False
+    failsafe_period_s: float = 0.1
     weights: ScoreWeights = ScoreWeights()
 
     @property
@@ -94,6 +98,10 @@ class SafetyConfig:
             raise ValueError("SafetyConfig.handoff_horizon_s must be >= horizon_s")
         if self.road_check not in ROAD_RULES:
             raise ValueError(f"SafetyConfig.road_check must be one of {ROAD_RULES}, got {self.road_check!r}")
+        periods = self.failsafe_period_s / self.dt
+        if abs(periods - round(periods)) > 1e-6 or self.failsafe_period_s >= self.handoff_horizon_s:
+            raise ValueError(f"SafetyConfig.failsafe_period_s must be a whole number of dt ({self.dt} s) below "
+                             f"handoff_horizon_s, got {self.failsafe_period_s}: set it to the control loop's period")
         if self.max_plan_reuse_s > self.handoff_horizon_s - self.horizon_s:
             raise ValueError("SafetyConfig.max_plan_reuse_s must leave a whole horizon_s of the reused plan: "
                              "keep it <= handoff_horizon_s - horizon_s")

@@ -5,13 +5,15 @@ can be tested alone; this module only runs them in order, keeps time, and never 
        lane's leader, where a lane is given (lane_twins)
     2 densify (densify: splined, then retimed to what the car can drive)
     3 screen (screening: FCL; road: boundaries, timed as its own stage "road")
-    4 score and select (scoring)   5 refine (refine: smoothing, profiles, mpc)   6 verify (verify);
+    4 score and select (scoring)   5 refine (refine: smoothing, profiles, mpc)   6 verify (verify),
+       then 6a the fail-safe check: an emergency stop branching off the plan one control period
+       from now runs into no agent the car follows (failsafe; waived where the stop from now does);
        where the hand-off collides only past the candidate's horizon, refined and verified again with
        the continuation that brakes to a stop there (at once, where the candidate's own path
        continued at its end speed runs into an agent; not at all, and the next candidate looked at
        in its place, where the stop runs into one too)
     6b when nothing new passes: the last verified plan, stitched into this tick and verified again
-       (stitching)
+       (stitching), with the fail-safe check
     7 fall back: a stop in the lane, or along the current path (fallback, stop_path)
     7b when every stop collides too: the candidates that passed screening but were not tried, refined
        and verified in turn (a verified one is handed off instead of the stop)
@@ -30,6 +32,7 @@ import numpy as np
 from cogad.safety.config import SafetyConfig
 from cogad.safety.context import TickContext
 from cogad.safety.densify import DenseTrajectories, densify, within_speed_limits
+from cogad.safety.failsafe import FailSafe
 from cogad.safety.fallback import STOP_COLLIDES, Fallback, StopCheck, stop_collides
 from cogad.safety.geometry import end_direction
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory, handoff_from_plan
@@ -73,12 +76,15 @@ class _Attempts:
     attempts of the last ATTEMPT_MEMORY_TICKS ticks, or the longest of this tick) still fits the
     budget, so that a tick ends near its budget rather than one attempt past it; an attempt is timed
     to its first verification (a second refinement starts only where the first one's time is left).
-    tried: the candidates attempted, in order; failures: why each failed."""
+    tried: the candidates attempted, in order; failures: why each failed; a verified plan passes
+    the fail-safe check too while require_failsafe (the escapes of 7b, where every stop collides,
+    need not)."""
 
     def __init__(self, layer: "SafetyLayer", ctx: TickContext, dense: DenseTrajectories, tracks: AgentTracks,
-                 world: ScreenedWorld, road: RoadCheck, screening, ego: EgoState):
+                 world: ScreenedWorld, road: RoadCheck, screening, ego: EgoState, failsafe: FailSafe):
         self.layer, self.ctx, self.dense, self.tracks, self.world, self.road = layer, ctx, dense, tracks, world, road
-        self.screening, self.ego = screening, ego
+        self.screening, self.ego, self.failsafe = screening, ego, failsafe
+        self.require_failsafe = True
         self.tried: list[int] = []
         self.refined = 0  # of the tried candidates, those refined (the others' continuations collide)
         self.failures: dict[int, str] = {}
@@ -157,6 +163,8 @@ class _Attempts:
             if refinement.ok:
                 why = layer.verifier.problem(refinement.plan, self.world.tracks, self.road, clearance, self.ctx,
                                              self.ego.accel)
+                if why is None and self.require_failsafe:
+                    why = self.failsafe.plan_problem(refinement.plan.states, refinement.plan.controls)
             if stop_past_horizon == continuations[0]:  # an attempt is timed to its first verification
                 layer._attempt_s.append((layer._ticks, time.perf_counter() - start))
                 self.expected = max(self.expected, layer._attempt_s[-1][1])
@@ -320,12 +328,14 @@ class SafetyLayer:
                                         veh.max_lateral_accel)
         mark = ctx.stage("densify", mark)
         road = RoadCheck.of(boundaries, cfg.road_check, veh.length, veh.width)
+        # the agents are resampled once, over the whole hand-off, for verification and the stops
+        world = self._world(val.agents, val.agent_index, road)
+        failsafe = FailSafe(self.fallbacks, cfg, self._screen_box, world.tracks, lane, ego, ctx)
         if dense is None or dense.count == 0:
             verdicts = candidate_verdicts(candidates, val, None, None, None, {})
             ctx.reasons.append("no_valid_candidates")
-            return self._last_resort(ctx, ego, self._world(val.agents, val.agent_index, road), verdicts, previous, lane)
-        # 3 screen (the agents are resampled once, over the whole hand-off, for verification and the stop)
-        world = self._world(val.agents, val.agent_index, road)
+            return self._last_resort(ctx, ego, world, verdicts, previous, lane, failsafe)
+        # 3 screen
         tracks = world.tracks.first(len(dense.t))
         screening = screen(dense, tracks, *self._screen_box, cfg.near_distance_m)
         mark = ctx.stage("screen", mark)
@@ -342,7 +352,7 @@ class SafetyLayer:
         # next is looked at in its place, up to max_refine_attempts + escape_attempts candidates in
         # all this tick (the escapes of 7b included)
         gated = [int(i) for i in scores.ranking if scores.score[i] > 0]
-        attempts = _Attempts(self, ctx, dense, tracks, world, road, screening, ego)
+        attempts = _Attempts(self, ctx, dense, tracks, world, road, screening, ego, failsafe)
         looks = cfg.max_refine_attempts + cfg.escape_attempts
         for local in gated[:looks]:
             if attempts.refined >= cfg.max_refine_attempts or not attempts.fits_budget():
@@ -355,14 +365,16 @@ class SafetyLayer:
         elif "time_budget_exceeded" not in ctx.reasons:
             ctx.reasons.append("refinement_failed_for_all_attempts")
         verdicts = candidate_verdicts(candidates, val, screening, scores, crossing, attempts.failures)
-        stop = self._last_resort(ctx, ego, world, verdicts, previous, lane)
+        stop = self._last_resort(ctx, ego, world, verdicts, previous, lane, failsafe)
         escapes = [local for local in gated if local not in attempts.tried][:looks - len(attempts.tried)]
         if stop.status is not PlanStatus.FALLBACK or not stop_collides(stop) or not escapes:
             return stop
         # 7b every stop collides: a candidate that passed screening but was not tried may still be
         # verified collision-free, and driving on along it is safer than braking into the collision
+        # (no stop being left, it needs none to branch off it)
         hit = next(reason for reason in stop.reasons if reason.startswith(STOP_COLLIDES))
         tried, refined = len(attempts.tried), attempts.refined
+        attempts.require_failsafe = False
         for local in escapes:
             if attempts.refined - refined >= cfg.escape_attempts or not attempts.fits_budget():
                 break
@@ -414,7 +426,7 @@ class SafetyLayer:
         return check
 
     def _last_resort(self, ctx: TickContext, ego: EgoState, world: ScreenedWorld, verdicts: tuple,
-                     previous: Trajectory | None, lane: np.ndarray | None) -> Trajectory:
+                     previous: Trajectory | None, lane: np.ndarray | None, failsafe: FailSafe | None = None) -> Trajectory:
         def collides(dense: DenseTrajectories) -> bool:
             return bool(screen(dense, world.tracks, *self._screen_box, 0.0).collides[0])
 
@@ -423,6 +435,8 @@ class SafetyLayer:
             why = previous_problem(previous, ego, self.config, self.vehicle, collides, world.road,
                                    self._fallback_times())
             ctx.stage("previous_plan", mark)
+            if why is None and failsafe is not None:
+                why = failsafe.trajectory_problem(previous)
             if why is None:
                 return extended(previous, self.config.handoff_horizon_s, self.config.handoff_dt, PlanStatus.PREVIOUS_PLAN,
                                 tuple(ctx.reasons), ctx.finish(), self.vehicle, tuple(verdicts))
