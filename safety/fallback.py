@@ -20,7 +20,6 @@ from typing import Callable
 import numpy as np
 
 from cogad.safety.config import SafetyConfig
-from cogad.safety.geometry import wrap_angle
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory
 from cogad.safety.profiles import ProfileLimits, speed_profile
 from cogad.safety.stop_path import arc_path, lane_path
@@ -138,7 +137,7 @@ class Fallback:
             y[k] = y[k - 1] + math.sin(heading) * ds
             yaw[k] = yaw[k - 1] + kappa * ds
             lateral = -math.sin(ryaw[k]) * (rx[k] - x[k]) + math.cos(ryaw[k]) * (ry[k] - y[k])
-            heading_error = float(wrap_angle(ryaw[k] - yaw[k]))
+            heading_error = (ryaw[k] - yaw[k] + math.pi) % (2.0 * math.pi) - math.pi  # wrap_angle's, on floats
             wanted = rkappa[k] + k_lateral * lateral + k_heading * heading_error
             wanted = min(max(math.atan(wheelbase * wanted), -max_steer), max_steer)
             steer[k] = min(max(wanted, steer[k - 1] - rate), steer[k - 1] + rate)
