@@ -18,6 +18,7 @@ verification judged it.
 """
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
@@ -33,16 +34,22 @@ from cogad.safety.types import EgoState
 FOLLOWED_HEADING_RAD = np.pi / 3  # (60 deg) an agent heading farther from the ego's is not followed
 FAILSAFE_FAILS = "failsafe_stop_collides"  # a verified plan's branch stop runs into a followed agent
 FAILSAFE_WAIVED = "failsafe_waived:stop_collides_now"  # no stop from now is free either
+NEAR_CHUNK = 10  # samples per stretch of time in which an agent must come near the stop to be screened
 
 
-def followed(tracks: AgentTracks) -> AgentTracks:
-    """The tracks of the agents the ego follows: ahead of it now and heading its way (in the ego
-    frame, at the tracks' first sample)."""
+def followed_rows(tracks: AgentTracks) -> np.ndarray:
+    """The rows of the agents the ego follows: ahead of it now and heading its way (in the ego frame,
+    at the tracks' first sample)."""
     if tracks.count == 0:
-        return tracks
+        return np.zeros(0, int)
     keep = (tracks.xy[:, 0, 0] > 0.0) & (np.abs(wrap_angle(tracks.yaw[:, 0])) < FOLLOWED_HEADING_RAD)
-    return AgentTracks(tracks.xy[keep], tracks.yaw[keep], tracks.length[keep], tracks.width[keep],
-                       tracks.agent[keep], tracks.mode[keep], tracks.weight[keep])
+    return np.flatnonzero(keep)
+
+
+def rows_of(tracks: AgentTracks, rows: np.ndarray, start: int = 0) -> AgentTracks:
+    """Those rows of the tracks, from sample `start` on."""
+    return AgentTracks(tracks.xy[rows, start:], tracks.yaw[rows, start:], tracks.length[rows], tracks.width[rows],
+                       tracks.agent[rows], tracks.mode[rows], tracks.weight[rows])
 
 
 class FailSafe:
@@ -55,12 +62,17 @@ class FailSafe:
         self.fallbacks, self.config, self.screen_box, self.lane, self.ego, self.ctx = \
             fallbacks, config, screen_box, lane, ego, ctx
         self.steps = int(round(config.failsafe_period_s / config.dt))
-        self.tracks = followed(tracks) if self.steps else tracks
+        self.tracks = tracks
         self._stop_now_collides: bool | None = None
+
+    @functools.cached_property
+    def followed(self) -> np.ndarray:
+        """The followed agents' rows (picked only when a plan is checked)."""
+        return followed_rows(self.tracks)
 
     @property
     def active(self) -> bool:
-        return self.steps > 0 and self.tracks.count > 0
+        return self.steps > 0 and len(self.followed) > 0
 
     def plan_problem(self, states: np.ndarray, controls: np.ndarray) -> str | None:
         """None, or FAILSAFE_FAILS, for a plan at the screening step (states (S+1, 4): x, y, yaw, v;
@@ -88,11 +100,8 @@ class FailSafe:
                 c, s = np.cos(yaw), np.sin(yaw)
                 d = np.asarray(self.lane, float) - (x, y)
                 lane = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
-            stop = self.fallbacks.stop(branch, (), urgent=True, lane=lane).in_map_frame(x, y, yaw)
-            samples = self.tracks.xy.shape[1] - self.steps
-            times = np.arange(samples) * self.config.dt
-            hit = screen(stop.dense(times), self.tracks.window(self.steps, self.steps + samples), *self.screen_box, 0.0)
-            if not hit.collides[0]:
+            stop = self.fallbacks.stop(branch, (), urgent=True, lane=lane, dt=self.config.dt)
+            if not self._collides(stop.in_map_frame(x, y, yaw), self.steps):
                 return None
             if self.stop_now_collides():
                 if FAILSAFE_WAIVED not in self.ctx.reasons:
@@ -105,7 +114,29 @@ class FailSafe:
     def stop_now_collides(self) -> bool:
         """Whether the emergency stop from now runs into a followed agent (computed once)."""
         if self._stop_now_collides is None:
-            stop = self.fallbacks.stop(self.ego, (), urgent=True, lane=self.lane)
-            times = np.arange(self.tracks.xy.shape[1]) * self.config.dt
-            self._stop_now_collides = bool(screen(stop.dense(times), self.tracks, *self.screen_box, 0.0).collides[0])
+            stop = self.fallbacks.stop(self.ego, (), urgent=True, lane=self.lane, dt=self.config.dt)
+            self._stop_now_collides = self._collides(stop, 0)
         return self._stop_now_collides
+
+    def _collides(self, stop: Trajectory, start: int) -> bool:
+        """Whether a stop that starts at the tracks' sample `start` runs into a followed agent. Only the
+        agents whose boxes come near the stop's within the same stretch of time (NEAR_CHUNK samples)
+        are screened: the boxes between two samples lie within their hull, whatever their heading, so
+        none that could touch the stop is left out. The followed agents of a highway are most of them,
+        and their swept bounds over the whole hand-off cost more than the screening itself."""
+        samples = self.tracks.xy.shape[1] - start
+        dense = stop.dense(np.arange(samples) * self.config.dt)
+        rows = self.followed
+        reach = 0.5 * (np.hypot(self.tracks.length[rows], self.tracks.width[rows]) + np.hypot(*self.screen_box))
+        near = np.zeros(len(rows), bool)
+        for first in range(0, max(samples - 1, 1), NEAR_CHUNK):
+            chunk = slice(first, min(first + NEAR_CHUNK + 1, samples))  # the chunks share their end samples
+            ego = dense.xy[0, chunk]
+            overlaps = np.ones(len(rows), bool)
+            for axis in (0, 1):  # a coordinate at a time: numpy reduces (M, S) 20x faster than (M, S, 2) over S
+                along = self.tracks.xy[rows, start + chunk.start:start + chunk.stop, axis]
+                overlaps &= (along.min(1) - reach <= ego[:, axis].max()) & (along.max(1) + reach >= ego[:, axis].min())
+            near |= overlaps
+        if not near.any():
+            return False
+        return bool(screen(dense, rows_of(self.tracks, rows[near], start), *self.screen_box, 0.0).collides[0])

@@ -61,10 +61,14 @@ class Fallback:
         self.vehicle, self.config = vehicle, config
 
     def stop(self, ego: EgoState, reasons: tuple[str, ...], verdicts: tuple[CandidateVerdict, ...] = (),
-             timings: dict | None = None, urgent: bool = False, lane: np.ndarray | None = None) -> Trajectory:
+             timings: dict | None = None, urgent: bool = False, lane: np.ndarray | None = None,
+             dt: float | None = None) -> Trajectory:
         """Brake to a stop with ruckig, under the comfortable limits, or the emergency ones when urgent:
-        in the lane when its centre line is given and the ego is on it, else along the current path."""
+        in the lane when its centre line is given and the ego is on it, else along the current path.
+        dt: its step [s], the hand-off's unless given (a stop that is only screened, as the fail-safe
+        check's, is planned at the screening step: half the points)."""
         veh, cfg = self.vehicle, self.config
+        dt = cfg.handoff_dt if dt is None else dt
         timings = dict(timings or {})
         mark = time.perf_counter()
         brake = veh.emergency_brake if urgent else veh.max_brake
@@ -75,23 +79,23 @@ class Fallback:
         limits = ProfileLimits(veh.max_speed, max(veh.max_accel, accel0), max(brake, -accel0), jerk)
         # long enough to reach the stop, and never shorter than the hand-off horizon
         duration = max(cfg.handoff_horizon_s, ego.speed / brake + limits.max_brake / jerk + max(accel0, 0.0) / jerk + 1.0)
-        t = np.arange(int(round(duration / cfg.handoff_dt)) + 1) * cfg.handoff_dt
+        t = np.arange(int(round(duration / dt)) + 1) * dt
         if standing:
             v, a = np.zeros_like(t), np.zeros_like(t)
             reasons = reasons + (("ego_standing",) if ego.speed > 0 or ego.accel else ())
         else:
-            profile = speed_profile(ego.speed, accel0, 0.0, limits, cfg.handoff_dt, duration)
+            profile = speed_profile(ego.speed, accel0, 0.0, limits, dt, duration)
             if profile.ok:
                 v, a = profile.solution.v.copy(), profile.solution.a.copy()
             else:  # ruckig refused: a constant deceleration stop, still finite and within braking
                 v = np.maximum(ego.speed - brake * t, 0.0)
                 a = np.where(v > 0, -brake, 0.0)
                 reasons = reasons + (f"fallback_profile_{profile.reason}",)
-        s, v, a, j = _monotone_profile(t, v, a, cfg.handoff_dt)
+        s, v, a, j = _monotone_profile(t, v, a, dt)
         reference, why = self._reference(ego, s, lane)
         if why:
             reasons = reasons + (f"fallback_{why}",)
-        x, y, yaw, steer = self._follow(ego, s, reference, cfg.handoff_dt)
+        x, y, yaw, steer = self._follow(ego, s, reference, dt)
         curvature = np.tan(steer) / veh.wheelbase
         timings["fallback"] = time.perf_counter() - mark
         return Trajectory(t, x, y, yaw, v, a, j, curvature, steer, PlanStatus.FALLBACK,

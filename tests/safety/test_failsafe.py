@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cogad.safety.config import SafetyConfig
-from cogad.safety.failsafe import FAILSAFE_FAILS, FAILSAFE_WAIVED, followed
+from cogad.safety.failsafe import FAILSAFE_FAILS, FAILSAFE_WAIVED, followed_rows
 from cogad.safety.fallback import STOP_COLLIDES
 from cogad.safety.handoff import PlanStatus
 from cogad.safety.pipeline import SafetyLayer
@@ -71,7 +71,7 @@ def test_only_agents_ahead_heading_the_ego_s_way_are_followed():
     yaw0 = np.array([0.1, np.pi / 2, np.pi, 0.0])
     xy = np.stack([np.stack([np.full(3, x), np.zeros(3)], -1) for x in x0])
     tracks = tracks_from_poses(xy, np.repeat(yaw0[:, None], 3, 1), np.full(4, 4.5), np.full(4, 2.0))
-    assert followed(tracks).agent.tolist() == [0]
+    assert followed_rows(tracks).tolist() == [0]
 
 
 def test_the_check_needs_a_whole_number_of_screening_steps():
