@@ -95,11 +95,7 @@ class FailSafe:
         try:
             wheelbase = self.fallbacks.vehicle.wheelbase
             branch = EgoState(max(speed, 0.0), accel, float(np.tan(steering)) / wheelbase, steering)
-            lane = None
-            if self.lane is not None:  # the lane seen from the branch's pose
-                c, s = np.cos(yaw), np.sin(yaw)
-                d = np.asarray(self.lane, float) - (x, y)
-                lane = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
+            lane = self._lane_seen_from(x, y, yaw)
             stop = self.fallbacks.stop(branch, (), urgent=True, lane=lane, dt=self.config.dt)
             if not self._collides(stop.in_map_frame(x, y, yaw), self.steps):
                 return None
@@ -110,6 +106,18 @@ class FailSafe:
             return FAILSAFE_FAILS
         finally:
             self.ctx.stage("failsafe", mark)
+
+    def _lane_seen_from(self, x: float, y: float, yaw: float) -> np.ndarray | None:
+        """The lane in the frame of the pose (x, y, yaw); a lane that is not (K, 2) points is handed on
+        as it is, for the stop to refuse with its own reason, as the fallback's does."""
+        try:
+            d = np.asarray(self.lane, float) - (x, y)
+        except (TypeError, ValueError):
+            return self.lane
+        if d.ndim != 2 or d.shape[1] != 2:
+            return self.lane
+        c, s = np.cos(yaw), np.sin(yaw)
+        return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
 
     def stop_now_collides(self) -> bool:
         """Whether the emergency stop from now runs into a followed agent (computed once)."""

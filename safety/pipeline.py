@@ -43,7 +43,7 @@ from cogad.safety.scoring import score_candidates
 from cogad.safety.screening import step_clearance, AgentTracks, agent_tracks, screen
 from cogad.safety.stitching import extended, previous_problem
 from cogad.safety.types import Candidates, EgoState, PredictedAgents, RoadBoundaries, VehicleParams
-from cogad.safety.validate import validate_agents, validate_inputs
+from cogad.safety.validate import usable_lane, validate_agents, validate_inputs
 from cogad.safety.verdicts import candidate_verdicts
 from cogad.safety.verify import COLLIDES_PAST_HORIZON, Verifier
 
@@ -299,6 +299,8 @@ class SafetyLayer:
         cfg, veh = self.config, self.vehicle
         ego, ego_reasons = ego.sanitised(veh)
         ctx.reasons += ego_reasons
+        lane, lane_reasons = usable_lane(lane)
+        ctx.reasons += lane_reasons
         agents = agents if agents is not None else PredictedAgents.empty()
         # 1 validate
         val = validate_inputs(candidates, agents)

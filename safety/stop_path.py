@@ -26,7 +26,10 @@ def arc_path(s: np.ndarray, curvature: float) -> tuple[np.ndarray, np.ndarray, n
 def lane_path(s: np.ndarray, lane: np.ndarray, speed: float) -> tuple[tuple[np.ndarray, ...] | None, str]:
     """x, y, yaw, curvature at arc lengths s: from the origin onto the lane centre (K, 2), or None
     with the reason the lane cannot be used."""
-    lane = np.asarray(lane, float)
+    try:
+        lane = np.asarray(lane, float)
+    except (TypeError, ValueError):  # ragged or not numbers
+        return None, "lane_unusable"
     if lane.ndim != 2 or lane.shape[1] != 2 or len(lane) < 2 or not np.isfinite(lane).all():
         return None, "lane_unusable"
     seg = np.diff(lane, axis=0)

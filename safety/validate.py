@@ -207,3 +207,21 @@ def validate_inputs(candidates: Candidates, agents: PredictedAgents) -> Validate
     kept_a, keep_a, repaired, world, agent_problems = validate_agents(agents)
     problems = problems + agent_problems + ([f"world_unusable:{world}"] if world else [])
     return ValidatedInputs(kept_c, keep_c, dropped_c, kept_a, keep_a, repaired, world, problems)
+
+
+def usable_lane(lane) -> tuple[np.ndarray | None, list[str]]:
+    """The route lane's centre line as (K >= 2, 2) finite points [m], or None with the reason it cannot
+    be used: the layer then plans as without one (no lane twins, no route terms in the score, stops
+    along the current path) and says so, rather than ignoring it silently."""
+    if lane is None:
+        return None, []
+    try:
+        points = np.asarray(lane, float)
+    except (TypeError, ValueError):
+        return None, ["lane_unusable:not_numbers"]
+    if points.ndim != 2 or points.shape[1] != 2 or len(points) < 2:
+        return None, [f"lane_unusable:shape_{'x'.join(str(n) for n in points.shape)}_not_Kx2"]
+    if not np.isfinite(points).all():
+        return None, ["lane_unusable:not_finite"]
+    return points, []
+

@@ -390,3 +390,16 @@ def test_an_estimate_from_a_slow_spell_expires_and_refinement_resumes(monkeypatc
     statuses = [layer.plan(candidates, ego, agents, budget_s=0.2).status for _ in range(pipeline.ATTEMPT_MEMORY_TICKS)]
     assert statuses[:-1] == [PlanStatus.FALLBACK] * (pipeline.ATTEMPT_MEMORY_TICKS - 1)
     assert statuses[-1] == PlanStatus.REFINED_NOMINAL
+
+
+@pytest.mark.parametrize("lane, reason", [
+    (np.zeros((5, 3)), "lane_unusable:shape_5x3_not_Kx2"),
+    ([[0.0, 0.0], [1.0]], "lane_unusable:not_numbers"),
+    (np.full((4, 2), np.nan), "lane_unusable:not_finite"),
+])
+def test_an_unusable_route_lane_is_named_and_planned_without(lane, reason):
+    # a parked car far ahead: the stops and the fail-safe check, which follow the lane, are run
+    plan = LAYER.plan(_straight(15.0), EgoState(15.0), _car(80.0), lane=lane)
+    without = LAYER.plan(_straight(15.0), EgoState(15.0), _car(80.0))
+    assert reason in plan.reasons and plan.status is without.status
+    assert np.allclose(plan.x, without.x) and np.allclose(plan.y, without.y)
