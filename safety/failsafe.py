@@ -54,7 +54,8 @@ def rows_of(tracks: AgentTracks, rows: np.ndarray, start: int = 0) -> AgentTrack
 
 class FailSafe:
     """The check for one tick. tracks: the agents at the fallback's times (0, dt, ... the hand-off's
-    horizon); lane: the centre line the stops follow (None: the current path); ego: the ego now.
+    horizon); lane: the centre line the stops follow, as validate.usable_lane returns it (None: the
+    current path); ego: the ego now.
     The stop from now is planned and screened once, and only where a branch fails."""
 
     def __init__(self, fallbacks: Fallback, config: SafetyConfig, screen_box: tuple[float, float],
@@ -108,14 +109,11 @@ class FailSafe:
             self.ctx.stage("failsafe", mark)
 
     def _lane_seen_from(self, x: float, y: float, yaw: float) -> np.ndarray | None:
-        """The lane in the frame of the pose (x, y, yaw); a lane that is not (K, 2) points is handed on
-        as it is, for the stop to refuse with its own reason, as the fallback's does."""
-        try:
-            d = np.asarray(self.lane, float) - (x, y)
-        except (TypeError, ValueError):
-            return self.lane
-        if d.ndim != 2 or d.shape[1] != 2:
-            return self.lane
+        """The lane (validated by the pipeline: (K, 2) finite points, or None) in the frame of the pose
+        (x, y, yaw)."""
+        if self.lane is None:
+            return None
+        d = self.lane - (x, y)
         c, s = np.cos(yaw), np.sin(yaw)
         return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
 

@@ -224,4 +224,3 @@ def usable_lane(lane) -> tuple[np.ndarray | None, list[str]]:
     if not np.isfinite(points).all():
         return None, ["lane_unusable:not_finite"]
     return points, []
-
