@@ -200,6 +200,12 @@ class SafetyLayer:
         self._attempt_s.clear()  # the warm-up's first solves are 10-100x slower than what follows
         self._budget_s = config.time_budget_s or float("inf")  # 0: no wall-clock budget (deterministic)
 
+
+    @property
+    def screen_box(self) -> tuple[float, float]:
+        """(length, width) [m] of the box the layer screens for the ego: the car and its margins."""
+        return self._screen_box
+
     def _warm_up(self) -> None:
         """One tick through every stage, so that the first real tick does not pay for imports, FCL's and
         casadi's first calls and solver set-up (10-100x a warm call) inside its time budget."""

@@ -322,6 +322,32 @@ def drivable_forecasts(now: np.ndarray, futures: np.ndarray, speed: float, dt: f
     return out
 
 
+def forecast_steps(horizon_s: float, dt: float) -> int:
+    """The forecast steps of dt that reach horizon_s (0 for no horizon)."""
+    return int(np.ceil(horizon_s / dt - 1e-9)) if horizon_s > 0 else 0
+
+
+def lengthened(agents: PredictedAgents, steps: int) -> PredictedAgents:
+    """The agents with their forecasts run on to `steps` steps (when shorter) as the safety layer's
+    screening runs them on past a forecast's end: at the velocity of the last step, along the last
+    heading. Their steps are then those of the sensor's agents forecast to the same horizon, which
+    follow their lanes all the way (a car forecast through a turn for 3 s and run on straight along
+    the chord of its last step cuts the corner: measured at a junction, a car turning left into the
+    opposing lane was run on straight across the ego's lane and into the waiting ego at 4.2 s, which
+    kept it waiting)."""
+    have = agents.futures.shape[2]
+    if steps <= have or agents.count == 0:
+        return agents if agents.count or steps <= have else PredictedAgents.empty(agents.futures.shape[1], steps, agents.dt)
+    futures = np.asarray(agents.futures, float)
+    last = futures[:, :, -1]
+    before = futures[:, :, -2] if have > 1 else np.broadcast_to(agents.boxes[:, None, :3], last.shape)
+    k = np.arange(1, steps - have + 1)[None, None, :, None]
+    run_on = np.concatenate([last[:, :, None, :2] + k * (last - before)[:, :, None, :2],
+                             np.broadcast_to(last[:, :, None, 2:], (*last.shape[:2], len(k[0, 0]), 1))], axis=-1)
+    return PredictedAgents(agents.boxes, agents.confidence, agents.classes, np.concatenate([futures, run_on], axis=2),
+                           agents.mode_probs, agents.dt)
+
+
 def merged(first: PredictedAgents, second: PredictedAgents) -> PredictedAgents:
     """Both sets of agents in one container; modes are padded with zero-probability copies of the
     first mode so that the counts agree."""

@@ -24,13 +24,15 @@ from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.types import EgoState, PredictedAgents, RoadBoundaries
 from cogad.sim.raster import BevSpec
 from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE
+from cogad.stack.yielding import yielding_agents
 from cogad.stack.inputs import to_safety_inputs
 from cogad.stack.lane_following import LaneGraph
-from cogad.stack.occupancy import anchored, ego_arc_history, merged, occupancy_agents, supported
+from cogad.stack.occupancy import anchored, ego_arc_history, forecast_steps, lengthened, merged, occupancy_agents, supported
 
 def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpec, ego_speed: float,
                     sensor_occupancy: bool = True, lanes: LaneGraph | None = None,
-                    ego_history: np.ndarray | None = None) -> PredictedAgents:
+                    ego_history: np.ndarray | None = None, horizon_s: float = 0.0,
+                    ego_box: tuple[float, float] | None = None) -> PredictedAgents:
     """What the safety layer screens. With sensor_occupancy (the default): the network's predicted
     agents that the raster's own occupancy supports (a detection over empty road is dropped), each
     moved onto the occupancy's measurement of its car (cogad.stack.occupancy.anchored; inside the
@@ -38,12 +40,19 @@ def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpe
     that occupancy, which the learned detector may have missed, forecast along the map's lanes
     where they are given (cogad.stack.lane_following), their velocities measured with the ego's own
     motion taken out (ego_history: its poses at the raster's history frames,
-    cogad.stack.occupancy.blob_motions). Without it: the network's predicted agents as they are."""
+    cogad.stack.occupancy.blob_motions). horizon_s: how far ahead the layer screens (its hand-off
+    horizon); the sensor's agents are forecast that far, the network's run on to it
+    (cogad.stack.occupancy.lengthened). ego_box: the (length, width) the layer screens for the ego;
+    given, the cars that would drive into it where it stands are forecast to stop short of it where
+    they can (cogad.stack.yielding). Without sensor_occupancy: the network's predicted agents as
+    they are."""
     if not sensor_occupancy:
         return predicted
+    predicted = lengthened(predicted, forecast_steps(horizon_s, predicted.dt))
     occupancy = occupancy_agents(raster, spec, ego_speed, predicted.futures.shape[2], predicted.dt, lanes, ego_history)
     confirmed = anchored(predicted.take(supported(predicted, raster, spec)), occupancy, spec, drop_unmatched=True)
-    return merged(confirmed, occupancy)
+    agents = merged(confirmed, occupancy)
+    return agents if ego_box is None else yielding_agents(agents, *ego_box)
 
 
 @dataclass(frozen=True)
@@ -86,7 +95,8 @@ def safe_handoff(safety: SafetyLayer, out: PlanOutput, raster: np.ndarray, ego: 
     if agents is None:
         if ego_history is None:
             ego_history = ego_arc_history(spec.history_s, ego.speed, ego.speed * ego.curvature)
-        agents = screened_agents(predicted, raster, spec, ego.speed, sensor_occupancy, lanes, ego_history)
+        agents = screened_agents(predicted, raster, spec, ego.speed, sensor_occupancy, lanes, ego_history,
+                                 safety.config.handoff_horizon_s, safety.screen_box)
     now = time.perf_counter()
     inputs_s = now - mark
     budget = None

@@ -133,3 +133,47 @@ def test_a_car_at_the_very_end_of_a_lane_with_nothing_beyond_has_no_lane_to_foll
     assert graph.paths(np.array([10.0, 0.0]), 0.0, 20.0) == []
     (path,) = graph.paths(np.array([4.0, 0.0]), 0.0, 20.0)
     np.testing.assert_allclose(path[:2], [[4.0, 0.0], [5.0, 0.0]])
+
+
+def test_the_sensors_agents_follow_their_lanes_to_the_layers_horizon():
+    """Forecast to the hand-off's 5 s, a turning car stays on its turn and exit throughout; forecast
+    for 3 s and run on straight from there, as the screening runs a forecast on, it leaves them."""
+    from cogad.safety.types import PredictedAgents
+    from cogad.stack.occupancy import lengthened
+    from cogad.stack.planner import screened_agents
+
+    raster = _raster_of(_turning_car(4.0, np.radians(10.0)))  # mid-turn at 3 s
+    spec, graph = BevSpec(), _junction()
+    full = screened_agents(PredictedAgents.empty(), raster, spec, 0.0, lanes=graph, horizon_s=5.0)
+    short = lengthened(screened_agents(PredictedAgents.empty(), raster, spec, 0.0, lanes=graph), 10)
+    assert full.count == short.count == 1 and full.futures.shape[2] == short.futures.shape[2] == 10
+
+    def off_the_turn(xy: np.ndarray) -> np.ndarray:
+        """Distance [m] from the turn and its exit."""
+        on_arc = np.abs(np.linalg.norm(xy - CENTRE, axis=-1) - RADIUS)
+        on_exit = np.where(xy[..., 1] > RADIUS, np.abs(xy[..., 0] - CENTRE[0] - RADIUS), np.inf)
+        return np.minimum(on_arc, on_exit)
+
+    turning = 0  # the mode at the measured speed along the first lane: the turn
+    assert off_the_turn(full.futures[0, turning, :, :2]).max() < 0.6
+    assert off_the_turn(short.futures[0, turning, :, :2]).max() > 2.0
+
+
+def test_a_forecast_is_run_on_as_the_screening_runs_it_on():
+    from cogad.safety.screening import agent_tracks
+    from cogad.safety.types import PredictedAgents
+    from cogad.stack.occupancy import lengthened
+
+    rng = np.random.default_rng(3)
+    futures = np.cumsum(rng.normal(1.0, 0.5, (4, 2, 6, 3)), axis=2)
+    agents = PredictedAgents(rng.normal(0, 1, (4, 5)) + [0, 0, 0, 5, 2], np.ones(4), np.zeros(4, int), futures,
+                             np.full((4, 2), 0.5))
+    long = lengthened(agents, 10)
+    assert long.futures.shape == (4, 2, 10, 3)
+    np.testing.assert_array_equal(long.futures[:, :, :6], futures)
+    t = np.arange(0.0, 5.0 + 1e-9, 0.05)
+    ours, theirs = agent_tracks(long, t, 0.0, 0.0), agent_tracks(agents, t, 0.0, 0.0)
+    np.testing.assert_allclose(ours.xy, theirs.xy, atol=1e-9)
+    np.testing.assert_allclose(ours.yaw, theirs.yaw, atol=1e-9)
+    assert lengthened(agents, 6) is agents
+    assert lengthened(PredictedAgents.empty(), 10).futures.shape == (0, 6, 10, 3)
