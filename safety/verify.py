@@ -64,6 +64,27 @@ class Verifier:
             ctx.stage("verify", mark)
 
 
+STANDSTILL_MPS = 1e-3  # a planned speed this low is standing
+
+
+def coming_to_rest(v: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """(len(a) - 1,) bool: the changes of acceleration (a[k + 1] - a[k]) that the car's coming to rest
+    makes, into and out of the control that brings the planned speed v to a standstill, where each
+    eases the braking towards zero and not past it. A car braking harder than it can ease off at the
+    jerk limit before it stops (from v0 under a0^2 / (2 jerk): 1.8 m/s at -4.2 m/s^2) cannot stop
+    without that step, whatever it plans; held to the limit there, every refinement out of a
+    fallback's braking failed (`limit:jerk`) until the car stood, and at a junction it stopped short
+    of where its candidates drove on (measured in closed loop). The jerk anywhere else is held to
+    the limit as ever."""
+    da = np.diff(a)
+    rest = np.flatnonzero((v[:-1] > STANDSTILL_MPS) & (v[1:] <= STANDSTILL_MPS))  # control k brings it to rest
+    easing = (da * a[:-1] <= 0.0) & (np.abs(da) <= np.abs(a[:-1]) + 1e-9)
+    at_rest = np.zeros(len(da), bool)
+    at_rest[rest[rest >= 1] - 1] = True  # into the control that stops it
+    at_rest[rest[rest < len(da)]] = True  # out of it, to standing
+    return at_rest & easing
+
+
 def limit_violation(plan: RefinedPlan, vehicle: VehicleParams, dt: float, measured_accel: float = 0.0) -> str | None:
     """'limit:<name>' of the first kinematic limit the plan breaks (beyond LIMIT_TOLERANCE), else None.
     measured_accel: the acceleration the plan starts from; only beyond the comfort bounds does it
@@ -78,7 +99,7 @@ def limit_violation(plan: RefinedPlan, vehicle: VehicleParams, dt: float, measur
         # (the refinement starts there: its first control is one step of the jerk limit from it)
         "accel": bool(np.all(a <= np.maximum(veh.max_accel, measured_accel - veh.max_jerk * (t + dt)) * tol)
                       and np.all(a >= np.minimum(-veh.max_brake, measured_accel + veh.max_jerk * (t + dt)) * tol)),
-        "jerk": np.abs(np.diff(a)).max(initial=0.0) / dt <= veh.max_jerk * tol,
+        "jerk": bool(np.all((np.abs(np.diff(a)) / dt <= veh.max_jerk * tol) | coming_to_rest(v, a))),
         "steering": np.abs(steer).max() <= veh.max_steer * tol,
         "steering_rate": np.abs(np.diff(steer)).max(initial=0.0) / dt <= veh.max_steer_rate * tol,
         "curvature": np.abs(curvature).max() <= veh.max_curvature * tol,

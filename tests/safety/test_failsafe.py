@@ -18,7 +18,8 @@ LANE = np.stack([np.linspace(-20.0, 200.0, 111), np.zeros(111)], -1)
 
 @pytest.fixture(scope="module")
 def layers():
-    return {period: SafetyLayer(CAR, SafetyConfig(failsafe_period_s=period)) for period in (0.0, 0.1)}
+    # no wall-clock budget: the verdicts, not the machine's load, decide what is handed off
+    return {period: SafetyLayer(CAR, SafetyConfig(failsafe_period_s=period, time_budget_s=0.0)) for period in (0.0, 0.1)}
 
 
 def overtaking(gap: float, decel: float = 3.0, speed: float = 19.0, lead_speed: float = 13.8):

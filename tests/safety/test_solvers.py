@@ -277,3 +277,29 @@ def test_the_rollout_holds_every_control_bound_whatever_it_is_given():
         assert np.abs(np.diff(np.r_[0.0, steer])).max() <= vehicle.max_steer_rate * DT + 1e-9
         assert np.abs(steer).max() <= vehicle.steering_limit + 1e-12
         assert mpc.dynamics_residual(states, controls) < 1e-9
+
+
+def test_a_car_braking_too_hard_to_ease_off_before_it_stops_may_come_to_rest():
+    """Recorded in closed loop (a junction approach, out of a fallback's braking): 1.76 m/s at
+    -4.24 m/s^2, which the jerk limit cannot ease to zero before the car stops (that takes 2.2 m/s).
+    The MPC's plan eases off at the limit and comes to rest with one larger step; held to the limit
+    there, every refinement failed until the car stood. A jump anywhere else still fails."""
+    case, _, result = _solve_recorded("mpc_coming_to_rest_out_of_braking.npz")
+    vehicle, accel0 = HIGHWAY_ENV_CAR, float(case["accel0"])
+    assert float(case["speed0"]) < accel0 ** 2 / (2 * vehicle.max_jerk)  # it cannot ease off before it stops
+    assert result.ok, result.reason
+    plan = _plan_of(result)
+    v, a = plan.states[:, 3], plan.controls[:, 0]
+    assert np.abs(np.diff(a)).max() / DT > 1.5 * vehicle.max_jerk  # the step into standing
+    assert v.min() < 1e-3 and limit_violation(plan, vehicle, DT, accel0) is None  # it stands, then drives on
+
+    def with_accel(values):
+        return RefinedPlan(plan.t, plan.states, np.c_[values, plan.controls[:, 1]])
+
+    moving = a.copy()
+    moving[2] = moving[1] + 0.9  # a jump while the car still rolls
+    assert limit_violation(with_accel(moving), vehicle, DT, accel0) == "limit:jerk"
+    stop = int(np.flatnonzero(v[1:] <= 1e-3)[0])  # the control that brings it to rest
+    harder = a.copy()
+    harder[stop] = a[stop - 1] - 1.0  # into the stop braking harder, not easing off
+    assert limit_violation(with_accel(harder), vehicle, DT, accel0) == "limit:jerk"
