@@ -200,7 +200,6 @@ class SafetyLayer:
         self._attempt_s.clear()  # the warm-up's first solves are 10-100x slower than what follows
         self._budget_s = config.time_budget_s or float("inf")  # 0: no wall-clock budget (deterministic)
 
-
     @property
     def screen_box(self) -> tuple[float, float]:
         """(length, width) [m] of the box the layer screens for the ego: the car and its margins."""

@@ -24,10 +24,10 @@ from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.types import EgoState, PredictedAgents, RoadBoundaries
 from cogad.sim.raster import BevSpec
 from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE
-from cogad.stack.yielding import yielding_agents
 from cogad.stack.inputs import to_safety_inputs
 from cogad.stack.lane_following import LaneGraph
 from cogad.stack.occupancy import anchored, ego_arc_history, forecast_steps, lengthened, merged, occupancy_agents, supported
+from cogad.stack.yielding import yielding_agents
 
 def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpec, ego_speed: float,
                     sensor_occupancy: bool = True, lanes: LaneGraph | None = None,

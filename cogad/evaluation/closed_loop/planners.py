@@ -32,9 +32,9 @@ from cogad.safety.types import Candidates
 from cogad.model.network import PlanOutput
 from cogad.stack.inputs import PLAN_DT_S, densify_plan
 from cogad.stack.lane_following import LaneGraph
-from cogad.stack.yielding import yielding_agents
 from cogad.stack.occupancy import forecast_steps, occupancy_agents
 from cogad.stack.planner import NetworkPlanner, stack_safety_layer
+from cogad.stack.yielding import yielding_agents
 
 HANDOFF_DT = 0.05
 OCCUPANCY_DT_S = 0.5  # the forecast step of the sensor's agents, the network's own
