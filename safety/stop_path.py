@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from cogad.safety.geometry import along_polyline, arc_length, wrap_angle
+from cogad.safety.validate import usable_lane
 
 MAX_LANE_OFFSET_M = 3.0  # farther from the lane centre than this, the lane is not the ego's
 MAX_LANE_HEADING_RAD = 0.6  # (34 deg) a lane heading farther from the car's heading is not the one it is in
@@ -26,11 +27,8 @@ def arc_path(s: np.ndarray, curvature: float) -> tuple[np.ndarray, np.ndarray, n
 def lane_path(s: np.ndarray, lane: np.ndarray, speed: float) -> tuple[tuple[np.ndarray, ...] | None, str]:
     """x, y, yaw, curvature at arc lengths s: from the origin onto the lane centre (K, 2), or None
     with the reason the lane cannot be used."""
-    try:
-        lane = np.asarray(lane, float)
-    except (TypeError, ValueError):  # ragged or not numbers
-        return None, "lane_unusable"
-    if lane.ndim != 2 or lane.shape[1] != 2 or len(lane) < 2 or not np.isfinite(lane).all():
+    lane, _ = usable_lane(lane)  # the pipeline's own check, for a caller of the fallback alone
+    if lane is None:
         return None, "lane_unusable"
     seg = np.diff(lane, axis=0)
     seg_len = np.linalg.norm(seg, axis=-1)

@@ -28,16 +28,13 @@ from cogad.safety.handoff import Trajectory
 from cogad.sim.raster import BevSpec
 from cogad.sim.simulator import Observation
 from cogad.safety.pipeline import SafetyLayer
-from cogad.safety.types import Candidates
+from cogad.safety.types import Candidates, PredictedAgents
 from cogad.model.network import PlanOutput
 from cogad.stack.inputs import PLAN_DT_S, densify_plan
 from cogad.stack.lane_following import LaneGraph
-from cogad.stack.occupancy import forecast_steps, occupancy_agents
-from cogad.stack.planner import NetworkPlanner, stack_safety_layer
-from cogad.stack.yielding import yielding_agents
+from cogad.stack.planner import NetworkPlanner, screened_agents, stack_safety_layer
 
 HANDOFF_DT = 0.05
-OCCUPANCY_DT_S = 0.5  # the forecast step of the sensor's agents, the network's own
 HANDOFF_S = 5.0
 
 
@@ -191,13 +188,10 @@ class SafetyFilteredPlanner:
         start = time.perf_counter()
         waypoints = self.waypoints(obs)
         candidates = Candidates(waypoints[None], np.ones(1), np.zeros(1, int), np.zeros(1, int), PLAN_DT_S)
-        # forecast as far as the layer screens, the cars that would drive into the ego where it stands
-        # stopping short of it where they can
-        # (as the network planners' sensor agents are: cogad.stack.planner.screened_agents)
-        steps = forecast_steps(self.safety.config.handoff_horizon_s, OCCUPANCY_DT_S)
-        agents = yielding_agents(occupancy_agents(obs.raster, self.bev_spec, obs.ego.speed, steps, OCCUPANCY_DT_S,
-                                                     lanes=LaneGraph.from_centrelines(obs.lanes),
-                                                     ego_history=obs.ego_history), *self.safety.screen_box)
+        # the sensor's agents as the network planners screen them, with no detections of a network
+        agents = screened_agents(PredictedAgents.empty(dt=PLAN_DT_S), obs.raster, self.bev_spec, obs.ego.speed,
+                                 lanes=LaneGraph.from_centrelines(obs.lanes), ego_history=obs.ego_history,
+                                 horizon_s=self.safety.config.handoff_horizon_s, ego_box=self.safety.screen_box)
         mark = time.perf_counter()
         handoff = self.safety.plan(candidates, obs.ego, agents, obs.boundaries, self.memory.previous(obs), obs.centreline)
         timings = dict(handoff.timings_s, safety_inputs=mark - start)
