@@ -88,8 +88,10 @@ class VehicleParams:
 class EgoState:
     """The ego now. Its pose is the origin of the ego frame by definition, so only the motion is
     given: speed [m/s] (>= 0), longitudinal acceleration [m/s^2], curvature [1/m] of the current
-    path, steering angle [rad] of the front wheels (None when not measured: the fallback then starts
-    from the steering that holds the curvature)."""
+    path, steering angle [rad] of the front wheels in the layer's own bicycle (VehicleParams: curvature
+    = tan(angle) / wheelbase; a car whose steering geometry differs hands the angle that bicycle
+    needs for the curvature the car drives; None when not measured: the fallback and the MPC then
+    start from the steering that holds the curvature)."""
 
     speed: float
     accel: float = 0.0

@@ -39,6 +39,29 @@ MAX_ACCEL = 5.0  # [m/s^2] highway-env's continuous-action range
 HIGHWAY_ENV_VEHICLE = VehicleParams(length=5.0, width=2.0, emergency_brake=MAX_ACCEL, slip_arm_m=2.5)
 
 
+def highway_env_curvature(steering: float) -> float:
+    """The heading's curvature [1/m] highway-env's car drives at a front-wheel angle [rad]: its
+    bicycle has the car's length as the wheelbase and the centre as the reference point, so
+    beta = atan(tan(delta) / 2) and yaw rate = v sin(beta) / (length / 2)."""
+    return float(np.sin(np.arctan(0.5 * np.tan(steering))) / (0.5 * HIGHWAY_ENV_VEHICLE.length))
+
+
+def highway_env_steering(curvature: float) -> float:
+    """The front-wheel angle [rad] at which highway-env's car drives a heading curvature [1/m]
+    (highway_env_curvature's inverse; past the bicycle's reach, its largest angle)."""
+    beta = np.arcsin(np.clip(curvature * 0.5 * HIGHWAY_ENV_VEHICLE.length, -1.0, 1.0))
+    return float(np.arctan(2.0 * np.tan(beta)))
+
+
+def planning_steering(steering: float, vehicle: VehicleParams = HIGHWAY_ENV_VEHICLE) -> float:
+    """highway-env's front-wheel angle [rad] as the angle of the safety layer's bicycle (curvature =
+    tan(angle) / wheelbase) that drives the same curvature. The two bicycles differ: handed
+    highway-env's own angle, the layer read a car holding 0.12 1/m on a right turn (0.58 rad) as
+    one at 0.22 1/m, past its curvature limit, so that every refinement failed and the fallback,
+    starting there, turned the car off the road at the turn's exit."""
+    return float(np.arctan(vehicle.wheelbase * highway_env_curvature(steering)))
+
+
 @dataclass(frozen=True)
 class EgoPose:
     """Right-handed world pose and motion of the ego: x, y [m], yaw [rad], speed [m/s]."""
@@ -182,7 +205,8 @@ class HighwayEnvSimulator:
         yaw_rate = 0.0
         if len(frames) >= 2:
             yaw_rate = float(wrap_angle(frames[-1].ego_yaw - frames[-2].ego_yaw)) / SIM_DT_S
-        ego = EgoState.from_yaw_rate(max(pose.speed, 0.0), self._accel, yaw_rate, self._steering)
+        ego = EgoState.from_yaw_rate(max(pose.speed, 0.0), self._accel, yaw_rate, (
+            None if self._steering is None else planning_steering(self._steering)))
         now = frames[-1]
         ego_history = np.array([[*world_to_ego(f.ego_xy[None], now.ego_xy, now.ego_yaw)[0],
                                  wrap_angle(f.ego_yaw - now.ego_yaw)] for f in frames])

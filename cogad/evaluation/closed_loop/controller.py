@@ -21,6 +21,7 @@ import numpy as np
 from cogad.safety.comfort import LON_ACCEL_BOUNDS
 from cogad.safety.geometry import arc_length
 from cogad.safety.types import EgoState, VehicleParams
+from cogad.sim.simulator import highway_env_steering
 
 
 @dataclass(frozen=True)
@@ -73,8 +74,7 @@ class PurePursuit:
         # yaw rate = v * curvature may change by at most max_yaw_accel per second
         step = self.max_yaw_accel * self.control_dt / max(speed, 1.0)
         curvature = float(np.clip(curvature, ego.curvature - step, ego.curvature + step))
-        beta = np.arcsin(np.clip(curvature * half, -1.0, 1.0))
-        steering = float(np.arctan(2.0 * np.tan(beta)))
+        steering = highway_env_steering(curvature)
 
         accel = (float(np.interp(self.speed_horizon_s, path.t, path.speed)) - speed) / self.speed_horizon_s
         soon = path.t <= 0.5 + 1e-9

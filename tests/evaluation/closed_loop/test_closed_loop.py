@@ -13,7 +13,8 @@ from cogad.evaluation.closed_loop.metrics import EpisodeTrace, comfort_share, ep
 from cogad.evaluation.closed_loop.runner import (METRICS, EpisodeSpec, driving_score_interval, format_summary, run_episode,
                                                  summarise)
 from cogad.sim.raster import bev_preset
-from cogad.sim.simulator import HighwayEnvSimulator
+from cogad.sim.simulator import (HIGHWAY_ENV_VEHICLE, HighwayEnvSimulator, highway_env_curvature, highway_env_steering,
+                                 planning_steering)
 from cogad.sim.commands import Command
 from cogad.safety.types import EgoState
 
@@ -185,6 +186,23 @@ def test_simulator_command_follows_the_route():
     speed = obs.ego.speed
     sim.step(2.0, 0.0)
     assert sim.ego.speed == pytest.approx(speed + 0.2, abs=1e-6)
+    sim.close()
+
+
+def test_the_measured_steering_is_handed_over_in_the_safety_layers_own_bicycle():
+    # highway-env's car (a 5 m bicycle referenced at its centre) needs 0.58 rad for 0.12 1/m, the
+    # layer's (curvature = tan(angle) / wheelbase) 0.35 rad: handed the first, it read the car as
+    # turning at 0.22 1/m, past its curvature limit
+    assert highway_env_steering(highway_env_curvature(0.58)) == pytest.approx(0.58)
+    assert highway_env_curvature(0.58) == pytest.approx(0.124, abs=1e-3)
+    sim = HighwayEnvSimulator("highway", 2_000_100)
+    wheelbase = HIGHWAY_ENV_VEHICLE.wheelbase
+    for _ in range(3):  # a steady turn: the curvature of the last step is the steering's
+        sim.step(0.0, 0.3)
+    ego = sim.observe().ego
+    assert ego.steering == pytest.approx(planning_steering(0.3))
+    assert np.tan(ego.steering) / wheelbase == pytest.approx(ego.curvature, rel=0.02)
+    assert np.tan(ego.steering) / wheelbase == pytest.approx(highway_env_curvature(0.3), rel=1e-9)
     sim.close()
 
 
