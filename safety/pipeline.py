@@ -13,7 +13,9 @@ can be tested alone; this module only runs them in order, keeps time, and never 
        continued at its end speed runs into an agent; not at all, and the next candidate looked at
        in its place, where the stop runs into one too)
     6b when nothing new passes: the last verified plan, stitched into this tick and verified again
-       (stitching), with the fail-safe check
+       (stitching), with the fail-safe check; then the best-ranked refinement refused only for being
+       less clear than its candidate (collision-free over the hand-off, on the road, within every
+       limit, with its fail-safe stop), rather than a stop
     7 fall back: a stop in the lane, or along the current path (fallback, stop_path)
     7b when every stop collides too: the candidates that passed screening but were not tried, refined
        and verified in turn (a verified one is handed off instead of the stop)
@@ -26,6 +28,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import dataclass, replace
+from typing import Callable
 
 import numpy as np
 
@@ -45,7 +48,7 @@ from cogad.safety.stitching import extended, previous_problem
 from cogad.safety.types import Candidates, EgoState, PredictedAgents, RoadBoundaries, VehicleParams
 from cogad.safety.validate import usable_lane, validate_agents, validate_inputs
 from cogad.safety.verdicts import candidate_verdicts
-from cogad.safety.verify import COLLIDES_PAST_HORIZON, Verifier
+from cogad.safety.verify import COLLIDES_PAST_HORIZON, LESS_CLEAR, Verifier
 
 # the reason a hand-off carries when past its candidate's horizon it brakes to a stop (holding the
 # candidate's end speed there would have run into an agent)
@@ -58,6 +61,12 @@ ATTEMPT_MEMORY_TICKS = 50
 # the failure of a candidate whose own path, continued past its horizon either way (holding its end
 # speed, braking to a stop), runs into an agent: none of its refinements could pass verification
 CONTINUATIONS_COLLIDE = "continuations_collide_past_horizon"
+# the reason of a hand-off that is a refinement refused only for being less clear than its candidate,
+# taken because nothing else verified and the previous plan could not be kept: it is as collision-
+# free as a stop by the layer's own checks, and keeps the car moving where a stop had the car behind
+# run into it (on a highway at 19 m/s, every refinement of a braking candidate was 0.1 m less clear
+# than the candidate, which no car can drive: it brakes harder than the limits)
+LESS_CLEAR_TAKEN = "less_clear_refinement_over_stop"
 
 
 @dataclass(frozen=True)
@@ -78,7 +87,8 @@ class _Attempts:
     to its first verification (a second refinement starts only where the first one's time is left).
     tried: the candidates attempted, in order; failures: why each failed; a verified plan passes
     the fail-safe check too while require_failsafe (the escapes of 7b, where every stop collides,
-    need not)."""
+    need not); reserve: (candidate, plan, stops past the horizon) of the first refinement refused
+    only for being less clear than its candidate, with the fail-safe check passed, or None."""
 
     def __init__(self, layer: "SafetyLayer", ctx: TickContext, dense: DenseTrajectories, tracks: AgentTracks,
                  world: ScreenedWorld, road: RoadCheck, screening, ego: EgoState, failsafe: FailSafe):
@@ -89,6 +99,7 @@ class _Attempts:
         self.refined = 0  # of the tried candidates, those refined (the others' continuations collide)
         self.failures: dict[int, str] = {}
         self.stopping_past_horizon: set[int] = set()  # the candidates verified with the continuation that stops
+        self.reserve: tuple[int, object, bool] | None = None
         recent = [seconds for tick, seconds in layer._attempt_s if layer._ticks - tick < ATTEMPT_MEMORY_TICKS]
         self.expected = float(np.percentile(recent, 90)) if recent else 0.0
 
@@ -177,8 +188,24 @@ class _Attempts:
             if stop_past_horizon:
                 self.stopping_past_horizon.add(local)
             return refinement.plan
+        if why == LESS_CLEAR and self.reserve is None and (
+                not self.require_failsafe
+                or self.failsafe.plan_problem(refinement.plan.states, refinement.plan.controls) is None):
+            self.reserve = (local, refinement.plan, stop_past_horizon)
         self.failures[local] = why
         return None
+
+    def take_reserve(self) -> tuple[int, object] | None:
+        """(candidate, plan) of the reserve, now handed off (its failure no longer counts), or None."""
+        if self.reserve is None:
+            return None
+        local, plan, stop_past_horizon = self.reserve
+        self.reserve = None
+        del self.failures[local]
+        if stop_past_horizon:
+            self.stopping_past_horizon.add(local)
+        self.ctx.reasons.append(LESS_CLEAR_TAKEN)
+        return local, plan
 
 
 class SafetyLayer:
@@ -372,7 +399,13 @@ class SafetyLayer:
         elif "time_budget_exceeded" not in ctx.reasons:
             ctx.reasons.append("refinement_failed_for_all_attempts")
         verdicts = candidate_verdicts(candidates, val, screening, scores, crossing, attempts.failures)
-        stop = self._last_resort(ctx, ego, world, verdicts, previous, lane, failsafe)
+
+        def reserve() -> Trajectory | None:
+            taken = attempts.take_reserve()
+            return None if taken is None else self._handoff(taken[1], taken[0], attempts, candidates, val, screening,
+                                                            scores, crossing)
+
+        stop = self._last_resort(ctx, ego, world, verdicts, previous, lane, failsafe, reserve=reserve)
         escapes = [local for local in gated if local not in attempts.tried][:looks - len(attempts.tried)]
         if stop.status is not PlanStatus.FALLBACK or not stop_collides(stop) or not escapes:
             return stop
@@ -433,7 +466,10 @@ class SafetyLayer:
         return check
 
     def _last_resort(self, ctx: TickContext, ego: EgoState, world: ScreenedWorld, verdicts: tuple,
-                     previous: Trajectory | None, lane: np.ndarray | None, failsafe: FailSafe | None = None) -> Trajectory:
+                     previous: Trajectory | None, lane: np.ndarray | None, failsafe: FailSafe | None = None,
+                     reserve: Callable[[], Trajectory | None] | None = None) -> Trajectory:
+        """6b the previous plan, stitched and verified again; then the reserve (a hand-off of this
+        tick's, or None); else 7 the stop."""
         def collides(dense: DenseTrajectories) -> bool:
             return bool(screen(dense, world.tracks, *self._screen_box, 0.0).collides[0])
 
@@ -448,6 +484,9 @@ class SafetyLayer:
                 return extended(previous, self.config.handoff_horizon_s, self.config.handoff_dt, PlanStatus.PREVIOUS_PLAN,
                                 tuple(ctx.reasons), ctx.finish(), self.vehicle, tuple(verdicts))
             ctx.reasons.append(f"previous_plan_rejected:{why}")
+        kept = reserve() if reserve is not None else None
+        if kept is not None:
+            return kept
         return self.fallbacks.safe_stop(ego, tuple(ctx.reasons), verdicts, ctx.timings, lane, self._stop_check(world))
 
     def _fallback_times(self) -> np.ndarray:

@@ -20,6 +20,9 @@ LIMIT_TOLERANCE = 1.02  # 2 % over a limit is discretisation, not a violation
 # a collision only past the candidate's horizon, where the hand-off is the layer's own continuation
 # (refinement may then try the continuation that brakes to a stop)
 COLLIDES_PAST_HORIZON = "refined_collides_past_horizon"
+# collision-free over the whole hand-off, on the road and within every limit, but nearer an agent over
+# the candidate's horizon than the candidate it came from
+LESS_CLEAR = "refined_less_clear_than_candidate"
 
 
 class Verifier:
@@ -49,17 +52,19 @@ class Verifier:
             # near somewhere is screened again over the horizon alone
             k = min(cfg.steps + 1, n)
             needed = min(candidate_clearance, cfg.comfortable_clearance_m) - CLEARANCE_TOLERANCE_M
+            less_clear = False
             if again.min_clearance_m[0] < needed:
                 near = screen(dense.take_samples(k), tracks.first(k), *self.screen_box, cfg.near_distance_m)
-                if near.min_clearance_m[0] < needed:
-                    return "refined_less_clear_than_candidate"
+                less_clear = bool(near.min_clearance_m[0] < needed)
             # the road over what was planned (the candidates' horizon); past it the hand-off runs on
             # straight along its last heading, an extrapolation the next tick replaces, which on a
             # curve leaves any road: it is screened against the agents, not against the road
             planned = dense.take_samples(k)
             if np.isfinite(road.first_exit(planned)[0]):
                 return "refined_leaves_road"
-            return limit_violation(plan, veh, cfg.dt, measured_accel)
+            # last, so that a plan refused only for being less clear than its candidate is known to
+            # pass everything else: the layer may still prefer it to a stop (LESS_CLEAR)
+            return limit_violation(plan, veh, cfg.dt, measured_accel) or (LESS_CLEAR if less_clear else None)
         finally:
             ctx.stage("verify", mark)
 

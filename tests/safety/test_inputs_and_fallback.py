@@ -2,6 +2,7 @@
 reverses, and says when even the emergency stop collides."""
 import json
 import time
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -403,3 +404,58 @@ def test_an_unusable_route_lane_is_named_and_planned_without(lane, reason):
     without = LAYER.plan(_straight(15.0), EgoState(15.0), _car(80.0))
     assert reason in plan.reasons and plan.status is without.status
     assert np.allclose(plan.x, without.x) and np.allclose(plan.y, without.y)
+
+
+def _recorded_scene(name: str):
+    """A tick of highway-env's closed loop recorded as the layer's inputs (tests/safety/data)."""
+    case = np.load(Path(__file__).parent / "data" / name)
+    candidates = Candidates(case["waypoints"], case["probabilities"], case["intent_ids"], case["mode_ids"],
+                            float(case["candidate_dt"]))
+    speed, accel, curvature, steering = case["ego"]
+    agents = PredictedAgents(case["boxes"], case["confidence"], case["classes"], case["futures"], case["mode_probs"],
+                             float(case["agent_dt"]))
+    return candidates, EgoState(speed, accel, curvature, steering), agents, \
+        RoadBoundaries(case["boundary_points"], case["boundary_mask"]), case["lane"]
+
+
+def test_a_refinement_only_less_clear_than_its_candidate_is_handed_off_rather_than_a_stop(monkeypatch):
+    # the ego-motion network at the hand-over on the exit scene, 19 m/s with a car 10 m ahead at
+    # 13.6 m/s: its candidates brake to 13 m/s within 0.5 s, harder than any car can, so each
+    # refinement (within the limits) comes out nearer the car than its candidate. Refusing all three,
+    # the layer braked to a stop on the highway and the car behind ran into it
+    candidates, ego, agents, boundaries, lane = _recorded_scene("pipeline_every_refinement_less_clear_at_19mps.npz")
+    car = VehicleParams(length=5.0, width=2.0, emergency_brake=5.0, slip_arm_m=2.5)  # highway-env's
+    layer = SafetyLayer(car, SafetyConfig(time_budget_s=0.0, road_check="centre", lane_twins=6))
+    plan = layer.plan(candidates, ego, agents, boundaries, None, lane)
+    assert plan.status == PlanStatus.REFINED_NOMINAL and not plan.emergency
+    assert "refinement_failed_for_all_attempts" in plan.reasons and "less_clear_refinement_over_stop" in plan.reasons
+    assert plan.verdicts[plan.selected].verdict == "selected"
+    assert overlap_at_any_instant(plan, agents, vehicle=car) is None
+    assert plan.speed.min() > 10.0  # it brakes towards the leader's speed, not to a stop
+    # the same tick with the rule as it was (every less clear refinement refused) stops the car
+    from cogad.safety import pipeline
+    monkeypatch.setattr(pipeline._Attempts, "take_reserve", lambda self: None)
+    stop = layer.plan(candidates, ego, agents, boundaries, None, lane)
+    assert stop.status == PlanStatus.FALLBACK and stop.reasons == ("refinement_failed_for_all_attempts",)
+
+
+def test_a_stitched_previous_plan_comes_before_a_less_clear_refinement(monkeypatch):
+    # every refinement that verifies is taken as less clear than its candidate: the previous plan,
+    # still valid, is kept; without one, the first-ranked refinement is handed off
+    layer = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
+    verify = layer.verifier.problem
+
+    def less_clear(*args, **kwargs):
+        return verify(*args, **kwargs) or "refined_less_clear_than_candidate"
+
+    first = layer.plan(_straight(10.0, 3), EgoState(10.0), _car(80.0, speed=10.0))
+    assert first.status == PlanStatus.REFINED_NOMINAL
+    monkeypatch.setattr(layer.verifier, "problem", less_clear)
+    k = int(round(0.1 / 0.05))
+    previous = first.moved(first.x[k], first.y[k], first.yaw[k], 0.1)
+    ego = EgoState(float(first.speed[k]), float(first.accel[k]))
+    kept = layer.plan(_straight(10.0, 3), ego, _car(80.0 - first.x[k] + 1.0, speed=10.0), previous=previous)
+    assert kept.status == PlanStatus.PREVIOUS_PLAN and "less_clear_refinement_over_stop" not in kept.reasons
+    taken = layer.plan(_straight(10.0, 3), EgoState(10.0), _car(80.0, speed=10.0))
+    assert taken.status == PlanStatus.REFINED_NOMINAL and "less_clear_refinement_over_stop" in taken.reasons
+    assert [v.verdict for v in taken.verdicts].count("selected") == 1
