@@ -87,8 +87,9 @@ class _Attempts:
     to its first verification (a second refinement starts only where the first one's time is left).
     tried: the candidates attempted, in order; failures: why each failed; a verified plan passes
     the fail-safe check too while require_failsafe (the escapes of 7b, where every stop collides,
-    need not); reserve: (candidate, plan, stops past the horizon) of the first refinement refused
-    only for being less clear than its candidate, with the fail-safe check passed, or None."""
+    need not); reserves: (candidate, plan, stops past the horizon) of each refinement refused only
+    for being less clear than its candidate, best-ranked first (their fail-safe check waits until
+    one is needed: it costs about 2 ms, and nearly every tick needs none)."""
 
     def __init__(self, layer: "SafetyLayer", ctx: TickContext, dense: DenseTrajectories, tracks: AgentTracks,
                  world: ScreenedWorld, road: RoadCheck, screening, ego: EgoState, failsafe: FailSafe):
@@ -99,7 +100,7 @@ class _Attempts:
         self.refined = 0  # of the tried candidates, those refined (the others' continuations collide)
         self.failures: dict[int, str] = {}
         self.stopping_past_horizon: set[int] = set()  # the candidates verified with the continuation that stops
-        self.reserve: tuple[int, object, bool] | None = None
+        self.reserves: list[tuple[int, object, bool]] = []
         recent = [seconds for tick, seconds in layer._attempt_s if layer._ticks - tick < ATTEMPT_MEMORY_TICKS]
         self.expected = float(np.percentile(recent, 90)) if recent else 0.0
 
@@ -188,24 +189,26 @@ class _Attempts:
             if stop_past_horizon:
                 self.stopping_past_horizon.add(local)
             return refinement.plan
-        if why == LESS_CLEAR and self.reserve is None and (
-                not self.require_failsafe
-                or self.failsafe.plan_problem(refinement.plan.states, refinement.plan.controls) is None):
-            self.reserve = (local, refinement.plan, stop_past_horizon)
+        if why == LESS_CLEAR:
+            self.reserves.append((local, refinement.plan, stop_past_horizon))
         self.failures[local] = why
         return None
 
     def take_reserve(self) -> tuple[int, object] | None:
-        """(candidate, plan) of the reserve, now handed off (its failure no longer counts), or None."""
-        if self.reserve is None:
-            return None
-        local, plan, stop_past_horizon = self.reserve
-        self.reserve = None
-        del self.failures[local]
-        if stop_past_horizon:
-            self.stopping_past_horizon.add(local)
-        self.ctx.reasons.append(LESS_CLEAR_TAKEN)
-        return local, plan
+        """(candidate, plan) of the best-ranked reserve that passes the fail-safe check, now handed
+        off (its failure no longer counts), or None."""
+        for local, plan, stop_past_horizon in self.reserves:
+            if self.require_failsafe:
+                why = self.failsafe.plan_problem(plan.states, plan.controls)
+                if why is not None:
+                    self.failures[local] = why
+                    continue
+            del self.failures[local]
+            if stop_past_horizon:
+                self.stopping_past_horizon.add(local)
+            self.ctx.reasons.append(LESS_CLEAR_TAKEN)
+            return local, plan
+        return None
 
 
 class SafetyLayer:
