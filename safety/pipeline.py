@@ -196,8 +196,11 @@ class _Attempts:
 
     def take_reserve(self) -> tuple[int, object] | None:
         """(candidate, plan) of the best-ranked reserve that passes the fail-safe check, now handed
-        off (its failure no longer counts), or None."""
+        off (its failure no longer counts), or None; None too where the budget has no room for an
+        attempt as long as the recent ones (the tick then ends on its stop, as ever)."""
         for local, plan, stop_past_horizon in self.reserves:
+            if not self.fits_budget():
+                return None
             if self.require_failsafe:
                 why = self.failsafe.plan_problem(plan.states, plan.controls)
                 if why is not None:
