@@ -40,7 +40,7 @@ from cogad.safety.fallback import STOP_COLLIDES, Fallback, StopCheck, stop_colli
 from cogad.safety.geometry import end_direction
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory, handoff_from_plan
 from cogad.safety.lane_twins import FOLLOWING_TWIN, TWIN_OF, with_lane_twins
-from cogad.safety.refine import Refiner
+from cogad.safety.refine import RefinedPlan, Refiner
 from cogad.safety.road import RoadCheck, boundary_problems
 from cogad.safety.scoring import score_candidates
 from cogad.safety.screening import step_clearance, AgentTracks, agent_tracks, screen
@@ -100,7 +100,7 @@ class _Attempts:
         self.refined = 0  # of the tried candidates, those refined (the others' continuations collide)
         self.failures: dict[int, str] = {}
         self.stopping_past_horizon: set[int] = set()  # the candidates verified with the continuation that stops
-        self.reserves: list[tuple[int, object, bool]] = []
+        self.reserves: list[tuple[int, RefinedPlan, bool]] = []
         recent = [seconds for tick, seconds in layer._attempt_s if layer._ticks - tick < ATTEMPT_MEMORY_TICKS]
         self.expected = float(np.percentile(recent, 90)) if recent else 0.0
 
@@ -194,7 +194,7 @@ class _Attempts:
         self.failures[local] = why
         return None
 
-    def take_reserve(self) -> tuple[int, object] | None:
+    def take_reserve(self) -> tuple[int, RefinedPlan] | None:
         """(candidate, plan) of the best-ranked reserve that passes the fail-safe check, now handed
         off (its failure no longer counts), or None; None too where the budget has no room for an
         attempt as long as the recent ones (the tick then ends on its stop, as ever)."""
