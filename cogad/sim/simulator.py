@@ -39,17 +39,17 @@ MAX_ACCEL = 5.0  # [m/s^2] highway-env's continuous-action range
 HIGHWAY_ENV_VEHICLE = VehicleParams(length=5.0, width=2.0, emergency_brake=MAX_ACCEL, slip_arm_m=2.5)
 
 
-def highway_env_curvature(steering: float) -> float:
-    """The heading's curvature [1/m] highway-env's car drives at a front-wheel angle [rad]: its
-    bicycle has the car's length as the wheelbase and the centre as the reference point, so
-    beta = atan(tan(delta) / 2) and yaw rate = v sin(beta) / (length / 2)."""
-    return float(np.sin(np.arctan(0.5 * np.tan(steering))) / (0.5 * HIGHWAY_ENV_VEHICLE.length))
+def highway_env_curvature(steering: float, length: float = HIGHWAY_ENV_VEHICLE.length) -> float:
+    """The heading's curvature [1/m] highway-env's car (of this length [m]) drives at a front-wheel
+    angle [rad]: its bicycle has the car's length as the wheelbase and the centre as the reference
+    point, so beta = atan(tan(delta) / 2) and yaw rate = v sin(beta) / (length / 2)."""
+    return float(np.sin(np.arctan(0.5 * np.tan(steering))) / (0.5 * length))
 
 
-def highway_env_steering(curvature: float) -> float:
-    """The front-wheel angle [rad] at which highway-env's car drives a heading curvature [1/m]
-    (highway_env_curvature's inverse; past the bicycle's reach, its largest angle)."""
-    beta = np.arcsin(np.clip(curvature * 0.5 * HIGHWAY_ENV_VEHICLE.length, -1.0, 1.0))
+def highway_env_steering(curvature: float, length: float = HIGHWAY_ENV_VEHICLE.length) -> float:
+    """The front-wheel angle [rad] at which highway-env's car (of this length [m]) drives a heading
+    curvature [1/m] (highway_env_curvature's inverse; past the bicycle's reach, its largest angle)."""
+    beta = np.arcsin(np.clip(curvature * 0.5 * length, -1.0, 1.0))
     return float(np.arctan(2.0 * np.tan(beta)))
 
 

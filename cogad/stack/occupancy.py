@@ -336,8 +336,10 @@ def lengthened(agents: PredictedAgents, steps: int) -> PredictedAgents:
     opposing lane was run on straight across the ego's lane and into the waiting ego at 4.2 s, which
     kept it waiting)."""
     have = agents.futures.shape[2]
-    if steps <= have or agents.count == 0:
-        return agents if agents.count or steps <= have else PredictedAgents.empty(agents.futures.shape[1], steps, agents.dt)
+    if steps <= have:
+        return agents
+    if agents.count == 0:
+        return PredictedAgents.empty(agents.futures.shape[1], steps, agents.dt)
     futures = np.asarray(agents.futures, float)
     last = futures[:, :, -1]
     before = futures[:, :, -2] if have > 1 else np.broadcast_to(agents.boxes[:, None, :3], last.shape)

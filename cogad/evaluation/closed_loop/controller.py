@@ -74,7 +74,7 @@ class PurePursuit:
         # yaw rate = v * curvature may change by at most max_yaw_accel per second
         step = self.max_yaw_accel * self.control_dt / max(speed, 1.0)
         curvature = float(np.clip(curvature, ego.curvature - step, ego.curvature + step))
-        steering = highway_env_steering(curvature)
+        steering = highway_env_steering(curvature, self.vehicle_length)
 
         accel = (float(np.interp(self.speed_horizon_s, path.t, path.speed)) - speed) / self.speed_horizon_s
         soon = path.t <= 0.5 + 1e-9
