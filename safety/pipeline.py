@@ -43,6 +43,7 @@ from cogad.safety.lane_twins import FOLLOWING_TWIN, TWIN_OF, with_lane_twins
 from cogad.safety.refine import RefinedPlan, Refiner
 from cogad.safety.road import RoadCheck, boundary_problems
 from cogad.safety.scoring import score_candidates
+from cogad.safety import screening_kernels
 from cogad.safety.screening import step_clearance, AgentTracks, agent_tracks, screen
 from cogad.safety.stitching import extended, previous_problem
 from cogad.safety.types import Candidates, EgoState, PredictedAgents, RoadBoundaries, VehicleParams
@@ -240,7 +241,10 @@ class SafetyLayer:
 
     def _warm_up(self) -> None:
         """One tick through every stage, so that the first real tick does not pay for imports, FCL's and
-        casadi's first calls and solver set-up (10-100x a warm call) inside its time budget."""
+        casadi's first calls and solver set-up (10-100x a warm call) and the screening's compiled code
+        (loaded from numba's cache, or compiled on the first run after an install) inside its time
+        budget."""
+        screening_kernels.warm_up()
         t = np.arange(1, 7) * 0.5
         way = np.stack([np.stack([10.0 * t, np.zeros(6)], -1), np.stack([10.0 * t, 0.5 * t], -1)])
         box = np.array([[25.0, 3.5, 0.0, 4.5, 2.0]])

@@ -35,8 +35,9 @@ from dataclasses import dataclass
 import fcl
 import numpy as np
 
+from cogad.safety import screening_kernels as kernels
 from cogad.safety.densify import DenseTrajectories
-from cogad.safety.geometry import boxes_may_touch, even_parts, separation_of_offset
+from cogad.safety.geometry import boxes_may_touch
 from cogad.safety.types import BoxColumn, PredictedAgents
 
 BOX_HEIGHT = 1.0
@@ -82,6 +83,15 @@ class AgentTracks:
         return starts, counts, np.minimum.reduceat(lo, starts, axis=0), np.maximum.reduceat(hi, starts, axis=0)
 
     @functools.cached_property
+    def interval_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(tracks, agents): the bounds of every track and of every agent's tracks together as
+        (S, M, 4) and (S, G, 4) arrays of x low, y low, x high, y high, interval first (the layout
+        the compiled screening reads in order), computed once (see bounds)."""
+        lo, hi = self.bounds
+        _, _, group_lo, group_hi = self.agent_bounds
+        return _interval_first(lo, hi), _interval_first(group_lo, group_hi)
+
+    @functools.cached_property
     def heading_cos_sin(self) -> tuple[np.ndarray, np.ndarray]:
         """The cosine and sine (M, S+1) of every heading, computed once (see bounds)."""
         return np.cos(self.yaw), np.sin(self.yaw)
@@ -101,7 +111,13 @@ class AgentTracks:
         part.__dict__["heading_cos_sin"] = tuple(v[:, start:stop] for v in self.heading_cos_sin)
         starts, counts, lo, hi = self.agent_bounds
         part.__dict__["agent_bounds"] = (starts, counts, lo[:, intervals], hi[:, intervals])
+        part.__dict__["interval_bounds"] = tuple(b[intervals] for b in self.interval_bounds)
         return part
+
+
+def _interval_first(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Bounds lo, hi (X, S, 2) as one C-ordered (S, X, 4) array: x low, y low, x high, y high."""
+    return np.ascontiguousarray(np.concatenate([lo, hi], axis=-1).transpose(1, 0, 2))
 
 
 def screened_modes(agents: PredictedAgents, min_confidence: float, min_mode_prob: float) -> tuple[np.ndarray, np.ndarray]:
@@ -234,74 +250,29 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
         return ScreeningResult(collides, first, hit_agent, hit_mode, risk, clearance, first.copy(), 0,
                                time.perf_counter() - started)
     reach = near_distance  # pairs this close are kept for the clearance
-
-    # 1. per interval, the axis-aligned box that holds each candidate's box throughout it (grown by
+    # 1-2. per interval, the axis-aligned box that holds each candidate's box throughout it (grown by
     # the near distance, so near pairs survive too) against the one that holds all screened modes of
-    # one agent; tracks are grouped by agent
-    starts, counts, lo, hi = tracks.agent_bounds  # lo, hi: (G, S, 2)
+    # one agent, then against each of its modes, then the interval gap (_interval_gap): compiled
+    # (screening_kernels.pair_triples), every triple tested once and dropped at its first separation
+    starts, counts, _, _ = tracks.agent_bounds
+    track_bounds, agent_bounds = tracks.interval_bounds
     ego_cos_sin = np.cos(ego.yaw), np.sin(ego.yaw)  # once, for the bounds and the pair tests
-    ego_lo, ego_hi = swept_bounds(ego.xy, ego.yaw, ego_length, ego_width, ego_cos_sin)  # (N, S, 2)
-    track_lo, track_hi = tracks.bounds
-    near_lo, near_hi = ego_lo - reach, ego_hi + reach
-    # first per interval against the box around all candidates, which drops most (interval, agent) pairs
-    live_k, live_g = np.nonzero(((near_lo.min(0)[None] <= hi) & (lo <= near_hi.max(0)[None])).all(-1).T)
-    overlap = ((near_lo[:, live_k] <= hi[live_g, live_k][None]) & (lo[live_g, live_k][None] <= near_hi[:, live_k])).all(-1)
-    ci, li = np.nonzero(overlap)  # (candidate, live pair)
+    ego_bounds = _interval_first(*swept_bounds(ego.xy, ego.yaw, ego_length, ego_width, ego_cos_sin))  # (S, N, 4)
+    flat = _FlatPoses(ego, tracks, ego_length, ego_width, ego_cos_sin)
+    near_c, near_t, near_k, gap, touch, end_separation = kernels.pair_triples(
+        ego_bounds, track_bounds, starts, counts, agent_bounds, flat.ex, flat.ey, flat.eyaw, flat.ec, flat.es,
+        flat.tx, flat.ty, flat.tyaw, flat.tc, flat.ts, *flat.half_ego, flat.half_length, flat.half_width, reach,
+        SAT_SLACK_M)
     world = _FclWorld()
-    if len(ci):
-        ki, gi = live_k[li], live_g[li]
-        reps = counts[gi]
-        ti = np.repeat(starts[gi], reps) + (np.arange(reps.sum()) - np.repeat(np.cumsum(reps) - reps, reps))
-        ci, ki = np.repeat(ci, reps), np.repeat(ki, reps)
-        # 2. the gap between the two swept boxes of each (candidate, track, interval), a lower bound of
-        # the boxes' distance throughout the interval and so at its end sample (x and y as flat
-        # columns: this runs on every surviving triple, and (P, 2) gathers cost twice as much)
-        ego_row, track_row = ci * steps + ki, ti * steps + ki
-        gap = np.maximum(
-            np.maximum(track_lo[..., 0].ravel()[track_row] - ego_hi[..., 0].ravel()[ego_row],
-                       ego_lo[..., 0].ravel()[ego_row] - track_hi[..., 0].ravel()[track_row]),
-            np.maximum(track_lo[..., 1].ravel()[track_row] - ego_hi[..., 1].ravel()[ego_row],
-                       ego_lo[..., 1].ravel()[ego_row] - track_hi[..., 1].ravel()[track_row]))
-        flat = _FlatPoses(ego, tracks, ego_length, ego_width, ego_cos_sin)
-        touch = np.flatnonzero(gap <= SAT_SLACK_M)
-        interval_gap, end_separation = _interval_gap(flat, ci[touch], ti[touch], ki[touch])
-        near_enough = interval_gap <= SAT_SLACK_M
-        touch = touch[near_enough]
+    if len(near_c):
         # 3-4. the separating-axis test over the interval, then FCL confirms
-        _collisions(world, flat, ego, tracks, ci[touch], ti[touch], ki[touch], end_separation[near_enough], ego_length,
-                    ego_width, collides, first, hit_agent, hit_mode, risk)
+        ci, ti, ki = near_c[touch], near_t[touch], near_k[touch]
+        _collisions(world, flat, ego, tracks, ci, ti, ki, end_separation, ego_length, ego_width, collides, first,
+                    hit_agent, hit_mode, risk)
         # clearance of the collision-free candidates at each interval's end sample, branch and bound
-        # on lower bounds only: the exact distance of each candidate's pair with the least bound is
-        # an upper bound of its clearance, and only the pairs whose bound is below it can be nearer.
-        # The swept boxes' gap (known already) prunes first, then the separating-axis gap at the
-        # sample, tighter, on the pairs that are left
-        near = np.flatnonzero((gap < reach) & ~collides[ci])
-        if len(near):
-            c, t_, k = ci[near], ti[near], ki[near] + 1
-
-            def exact(rows):
-                return flat.distance(*flat.rows(c[rows], t_[rows], k[rows]), t_[rows])
-
-            upper = np.full(n, np.inf)
-            rows = np.arange(len(c))
-            for bound in (gap[near], None):
-                if len(rows) == 0:
-                    break
-                if bound is None:  # the separating-axis gap of the pairs still in
-                    bound = np.maximum(flat.separation(*flat.rows(c[rows], t_[rows], k[rows]), t_[rows]), 0.0)
-                # the rows come candidate by candidate: each candidate's least bound is the first
-                # row of its run that holds the run's minimum
-                cr = c[rows]
-                run = np.flatnonzero(np.r_[True, cr[1:] != cr[:-1]])
-                least = np.repeat(np.minimum.reduceat(bound, run), np.diff(np.r_[run, len(cr)]))
-                at_least = np.flatnonzero(bound == least)
-                best = at_least[np.r_[True, cr[at_least][1:] != cr[at_least][:-1]]]
-                upper[cr[best]] = np.minimum(upper[cr[best]], exact(rows[best]))
-                keep = bound < upper[cr]
-                keep[best] = False
-                rows = rows[keep]
-            np.minimum.at(upper, c[rows], exact(rows))
-            clearance = np.minimum(clearance, upper)
+        # on lower bounds only (screening_kernels.clearances), so it is exact
+        clearance = kernels.clearances(near_c, near_t, near_k, gap, collides, flat.ex, flat.ey, flat.ec, flat.es, flat.tx, flat.ty,
+                                       flat.tc, flat.ts, *flat.half_ego, flat.half_length, flat.half_width, flat.s1, n)
     clearance[collides] = 0.0
     return ScreeningResult(collides, first, hit_agent, hit_mode, risk, clearance, first.copy(), world.calls,
                            time.perf_counter() - started)
@@ -330,9 +301,9 @@ _CORNER_SIGNS = np.array([[1.0, -1.0, -1.0, 1.0], [1.0, 1.0, -1.0, -1.0]])  # a 
 
 class _FlatPoses:
     """The candidates' and the tracks' poses as flat columns, with each pose's cosine and sine
-    computed once: the pair tests below run on hundreds of thousands of (candidate, track, sample)
-    triples, and per-triple (P, 2) gathers and trigonometry cost more than the tests themselves.
-    Sample k of candidate c is row c * S1 + k, of track t row t * S1 + k."""
+    computed once, as the compiled pair tests (screening_kernels) take them: they run on hundreds of
+    thousands of (candidate, track, sample) triples, and trigonometry per triple would cost more than
+    the tests themselves. Sample k of candidate c is row c * S1 + k, of track t row t * S1 + k."""
 
     def __init__(self, ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_width: float,
                  ego_cos_sin: tuple[np.ndarray, np.ndarray]):
@@ -343,56 +314,6 @@ class _FlatPoses:
         self.tc, self.ts = (v.ravel() for v in tracks.heading_cos_sin)
         self.half_ego = (0.5 * ego_length, 0.5 * ego_width)
         self.half_length, self.half_width = 0.5 * tracks.length, 0.5 * tracks.width
-
-    def rows(self, ci, ti, k) -> tuple[np.ndarray, np.ndarray]:
-        return ci * self.s1 + k, ti * self.s1 + k
-
-    def distance(self, e, t, ti) -> np.ndarray:
-        """box_distance of the ego rows e and the track rows t (of tracks ti), from the cosines and
-        sines computed once per pose: the least distance from a corner of either box to the other
-        box, 0 where the separating-axis test finds no gap."""
-        ex, ey, ec, es, tx, ty, tc, ts = (v[r] for v, r in ((self.ex, e), (self.ey, e), (self.ec, e), (self.es, e),
-                                                              (self.tx, t), (self.ty, t), (self.tc, t), (self.ts, t)))
-        d = corner_distance(ex, ey, ec, es, *self.half_ego, tx, ty, tc, ts, self.half_length[ti], self.half_width[ti])
-        return np.where(self.separation(e, t, ti) <= 0.0, 0.0, d)
-
-    def separation(self, e, t, ti, lateral_only: bool = False) -> np.ndarray:
-        """box_separation of the ego rows e and the track rows t (of tracks ti)."""
-        return separation_of_offset(self.tx[t] - self.ex[e], self.ty[t] - self.ey[e], self.ec[e], self.es[e],
-                                    *self.half_ego, self.tc[t], self.ts[t], self.half_length[ti],
-                                    self.half_width[ti], lateral_only)
-
-
-def _interval_gap(flat: _FlatPoses, ci, ti, ki) -> tuple[np.ndarray, np.ndarray]:
-    """(gap, end_separation), each (P,) [m]. gap: a lower bound of the boxes' distance over each
-    interval: the separating-axis gap at either end, less the relative displacement of the centres
-    over the interval and the most a corner moves by turning (R |dyaw| for each box). Between the ends every relative pose lies
-    within those distances of both end poses. The gap is exact for boxes side by side, so a car in
-    the next lane is told apart from one in the way. The ego's lateral axis alone is tried first: a
-    lower bound too, it already separates most such pairs, and the four axes run on the rest.
-    end_separation: the separating-axis gap at the interval's end sample, where the four axes ran
-    (every pair whose gap is within SAT_SLACK_M), inf elsewhere; _collisions reads it."""
-    e0, t0 = flat.rows(ci, ti, ki)
-    moved = np.hypot((flat.tx[t0 + 1] - flat.tx[t0]) - (flat.ex[e0 + 1] - flat.ex[e0]),
-                     (flat.ty[t0 + 1] - flat.ty[t0]) - (flat.ey[e0 + 1] - flat.ey[e0]))
-    turned = (np.hypot(*flat.half_ego) * np.abs(flat.eyaw[e0 + 1] - flat.eyaw[e0])
-              + np.hypot(flat.half_length[ti], flat.half_width[ti]) * np.abs(flat.tyaw[t0 + 1] - flat.tyaw[t0]))
-    loss = moved + turned
-    gap = np.maximum(flat.separation(e0, t0, ti, True), flat.separation(e0 + 1, t0 + 1, ti, True)) - loss
-    rest = np.flatnonzero(gap <= SAT_SLACK_M)
-    e, t, tr = e0[rest], t0[rest], ti[rest]
-    end_separation = np.full(len(gap), np.inf)
-    end_separation[rest] = flat.separation(e + 1, t + 1, tr)
-    gap[rest] = np.maximum(flat.separation(e, t, tr), end_separation[rest]) - loss[rest]
-    return gap, end_separation
-
-
-def _parts(ci, ti, ki, ego: DenseTrajectories, tracks: AgentTracks, ego_r: float, agent_r: np.ndarray):
-    """Each (candidate, track, interval) cut into parts whose rotation growth is under the tolerance:
-    (pair index, part start and end as fractions of the interval)."""
-    turn = np.maximum(ego_r * np.abs(ego.yaw[ci, ki + 1] - ego.yaw[ci, ki]),
-                      agent_r[ti] * np.abs(tracks.yaw[ti, ki + 1] - tracks.yaw[ti, ki])) / 2
-    return even_parts(np.maximum(np.ceil(turn / ROTATION_TOLERANCE_M), 1).astype(int))
 
 
 def _turn_growth(length, width, yaw0, yaw1):
@@ -444,77 +365,38 @@ def _collisions(world: "_FclWorld", flat: _FlatPoses, ego: DenseTrajectories, tr
     A (candidate, track) that overlaps at a sample collides there already; only the intervals up to
     its first such sample can hold an earlier contact, so the swept test runs on those alone (a car
     parked ahead is not swept interval after interval). The swept separating-axis test then gives
-    every colliding (candidate, track) and its first contact; FCL confirms each candidate's earliest
-    hit (the next one where it does not), and the risk sums the hit modes of each agent.
-    end_separation: the separating-axis gap of each triple at its interval's end sample (_interval_gap)."""
+    every colliding (candidate, track) and its first contact (screening_kernels.swept_hits); FCL
+    confirms each candidate's earliest hit (the next one where it does not: rarely, the swept test
+    is exact for translations), and the risk sums the hit modes of each agent.
+    end_separation: the separating-axis gap of each triple at its interval's end sample."""
     if len(ci) == 0:
         return
-    m = tracks.count
-    at_end = end_separation <= SAT_SLACK_M
-    pair_id = ci * m + ti
-    first_end = np.full(len(collides) * m, np.iinfo(np.int64).max)
-    np.minimum.at(first_end, pair_id[at_end], ki[at_end] + 1)
-    keep = np.flatnonzero(ki + 1 <= first_end[pair_id])
-    ci, ti, ki = ci[keep], ti[keep], ki[keep]
-    ego_r = 0.5 * np.hypot(ego_length, ego_width)
-    agent_r = 0.5 * np.hypot(tracks.length, tracks.width)
-    pair, f0, f1 = _parts(ci, ti, ki, ego, tracks, ego_r, agent_r)
-    c, t_, k = ci[pair], ti[pair], ki[pair]
-    pose = {}
-    for name, frac in (("0", f0), ("1", f1)):
-        pose["a" + name] = ego.xy[c, k] + (ego.xy[c, k + 1] - ego.xy[c, k]) * frac[:, None]
-        pose["ya" + name] = ego.yaw[c, k] + (ego.yaw[c, k + 1] - ego.yaw[c, k]) * frac
-        pose["b" + name] = tracks.xy[t_, k] + (tracks.xy[t_, k + 1] - tracks.xy[t_, k]) * frac[:, None]
-        pose["yb" + name] = tracks.yaw[t_, k] + (tracks.yaw[t_, k + 1] - tracks.yaw[t_, k]) * frac
-    hit, enter, leave = swept_overlap(pose["a0"], pose["a1"], pose["ya0"], pose["ya1"], ego_length, ego_width,
-                                      pose["b0"], pose["b1"], pose["yb0"], pose["yb1"], tracks.length[t_],
-                                      tracks.width[t_], slack=SAT_SLACK_M)
-    rows = np.flatnonzero(hit)
-    if len(rows) == 0:
-        return
     dt = float(ego.t[1] - ego.t[0])
-    when = (k[rows] + f0[rows] + (f1[rows] - f0[rows]) * np.maximum(enter[rows], 0.0)) * dt
-    # each (candidate, track) once, at its first contact, candidates' hits in time order
-    order = np.lexsort((when, t_[rows], c[rows]))
-    rows, when = rows[order], when[order]
-    firsts = np.r_[True, (c[rows][1:] != c[rows][:-1]) | (t_[rows][1:] != t_[rows][:-1])]
-    rows, when = rows[firsts], when[firsts]
-    order = np.lexsort((when, c[rows]))
-    rows, when = rows[order], when[order]
-    starts = np.flatnonzero(np.r_[True, c[rows][1:] != c[rows][:-1]])
-    ends = np.r_[starts[1:], len(rows)]
-    # both boxes of a hit at the middle of its overlap (where it is deepest in time), each at its
-    # middle heading grown by its turn as in swept_overlap, for FCL to confirm: built for each
-    # candidate's earliest hit at once, and for a later one only where FCL does not confirm the
-    # earlier (rarely: the swept test is exact for translations)
-    middle = 0.5 * (np.maximum(enter[rows], 0.0) + np.minimum(leave[rows], 1.0))
-
-    def fcl_boxes(at: np.ndarray) -> tuple[list, list]:
-        hits = rows[at]
-        boxes = []
-        for side, length, width in (("a", ego_length, ego_width), ("b", tracks.length[t_[hits]], tracks.width[t_[hits]])):
-            y0, y1 = pose[f"y{side}0"][hits], pose[f"y{side}1"][hits]
-            grow = _turn_growth(length, width, y0, y1)
-            centre = pose[f"{side}0"][hits] + (pose[f"{side}1"][hits] - pose[f"{side}0"][hits]) * middle[at, None]
-            boxes.append(list(zip(*(np.broadcast_to(v, len(hits)).tolist() for v in
-                                    (centre[:, 0], centre[:, 1], 0.5 * (y0 + y1), length + 2 * grow, width + 2 * grow)))))
-        return boxes[0], boxes[1]
-
-    for a, b, ego_box, agent_box in zip(starts.tolist(), ends.tolist(), *fcl_boxes(starts)):
-        for j in range(a, b):
-            if j > a:
-                (ego_box,), (agent_box,) = fcl_boxes(np.array([j]))
-            if world.collide(ego_box, agent_box):
-                cand, track = int(c[rows[j]]), int(t_[rows[j]])
-                first[cand], hit_agent[cand], hit_mode[cand] = float(when[j]), int(tracks.agent[track]), int(tracks.mode[track])
+    c, t_, when, ego_boxes, agent_boxes = kernels.swept_hits(
+        ci, ti, ki, end_separation, flat.ex, flat.ey, flat.eyaw, flat.tx, flat.ty, flat.tyaw, ego_length, ego_width,
+        tracks.length, tracks.width, flat.s1, dt, tracks.count, SAT_SLACK_M, ROTATION_TOLERANCE_M)
+    if len(c) == 0:
+        return
+    # both boxes of each hit as Python floats: FCL takes them one call at a time
+    candidates, hit_tracks, times = c.tolist(), t_.tolist(), when.tolist()
+    ego_list, agent_list = ego_boxes.tolist(), agent_boxes.tolist()
+    j = 0
+    while j < len(candidates):
+        cand = candidates[j]
+        while j < len(candidates) and candidates[j] == cand:
+            if world.collide(ego_list[j], agent_list[j]):
+                first[cand], hit_agent[cand], hit_mode[cand] = times[j], int(tracks.agent[hit_tracks[j]]), int(tracks.mode[hit_tracks[j]])
                 collides[cand] = True
+                while j < len(candidates) and candidates[j] == cand:
+                    j += 1
                 break
+            j += 1
     # the risk of each colliding candidate: 1 - prod over agents (1 - the summed weight of its hit modes)
-    hit_rows = rows[collides[c[rows]]]
-    if len(hit_rows):
+    hit = collides[c]
+    if hit.any():
         agents = int(tracks.agent.max()) + 1
         per_agent = np.zeros((len(collides), agents))
-        np.add.at(per_agent, (c[hit_rows], tracks.agent[t_[hit_rows]]), tracks.weight[t_[hit_rows]])
+        np.add.at(per_agent, (c[hit], tracks.agent[t_[hit]]), tracks.weight[t_[hit]])
         colliding = np.flatnonzero(collides)
         risk[colliding] = 1.0 - np.prod(1.0 - np.minimum(per_agent[colliding], 1.0), axis=1)
 
