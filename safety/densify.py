@@ -11,9 +11,11 @@ the car can be.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.interpolate import CubicSpline
 
 from cogad.safety.geometry import along_paths, arc_length, interp_rows
@@ -197,7 +199,7 @@ def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: floa
         return dense
     dt = float(dense.t[1] - dense.t[0])
     arc = arc_length(dense.xy)
-    wanted = np.ascontiguousarray(dense.speed.T)  # (S+1, N): one contiguous row per step
+    wanted = np.ascontiguousarray(dense.speed.T, np.float64)  # (S+1, N): one contiguous row per step
     bends = np.zeros(0, int)
     if max_lateral_accel is not None:
         bound = CURVE_LATERAL_SHARE * max_lateral_accel
@@ -208,44 +210,18 @@ def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: floa
         binds = (dense.speed[maybe] > cap + 1e-6).any(axis=1)  # the rows whose own timing turns too hard
         bends, cap = maybe[binds], cap[binds]
         bend_arc = arc[bends]
-    speed, accel = np.empty_like(wanted), np.empty_like(wanted)
-    speed[0] = wanted[0]
-    accel[0] = min(max(float(accel0), -max_brake), max_accel)
-    jerk_step = max_jerk * dt
-    at = np.zeros(len(bends))  # the bending rows' arc length reached so far
+    accel0 = min(max(float(accel0), -max_brake), max_accel)
     if len(bends):
-        # np.interp row by row, as one search of the rows laid end to end: each row's arc lengths
-        # shifted past the row before's (and the car's distance kept within its row's span), flat
-        # gathers after it (this loop's cost is numpy's per-call overhead, step after step)
-        rows = np.arange(len(bends))
+        # each bending row's arc lengths shifted past the row before's, laid end to end (the follower
+        # looks up the cap where the car is about to be in its own row's stretch of them)
         last = bend_arc[:, -1]
-        shift = rows * (float(last.max()) + 2.0)
+        shift = np.arange(len(bends)) * (float(last.max()) + 2.0)
         keys, flat_arc, flat_cap = (bend_arc + shift[:, None]).ravel(), bend_arc.ravel(), cap.ravel()
-        first_after, last_after = rows * s1 + 1, rows * s1 + s1 - 1
-    for k in range(1, s1):
-        if len(bends):
-            before = speed[k - 1, bends]
-            # the cap where the car is about to be (past the path's end it runs on straight: no cap)
-            ahead = at + before * dt
-            after = np.clip(np.searchsorted(keys, np.minimum(ahead, last + 1.0) + shift, side="right"), first_after,
-                            last_after)
-            lo_arc, hi_arc = flat_arc[after - 1], flat_arc[after]
-            w = np.where(hi_arc > lo_arc, (ahead - lo_arc) / np.maximum(hi_arc - lo_arc, 1e-12), 0.0)
-            lo_cap = flat_cap[after - 1]
-            limit = lo_cap + (flat_cap[after] - lo_cap) * w
-            wanted[k, bends] = np.minimum(wanted[k, bends], np.where(ahead < last, limit, np.inf))
-        gap = wanted[k] - speed[k - 1]
-        # the acceleration that closes the gap in one step, no larger than one that can still ramp
-        # to zero at the jerk limit before the speed overshoots, then within the jerk limit of the
-        # last one and within the limits
-        reach = np.sqrt(2 * max_jerk * np.abs(gap))
-        a = np.minimum(np.maximum(gap / dt, -reach), reach)
-        a = np.minimum(np.maximum(a, np.maximum(accel[k - 1] - jerk_step, -max_brake)),
-                       np.minimum(accel[k - 1] + jerk_step, max_accel))
-        accel[k] = a
-        speed[k] = np.maximum(speed[k - 1] + 0.5 * dt * (accel[k - 1] + a), 0.0)
-        if len(bends):
-            at = at + 0.5 * (before + speed[k, bends]) * dt
+    else:
+        last = shift = keys = flat_arc = flat_cap = np.zeros(0)
+    speed, accel = _follow(wanted, accel0, float(max_accel), float(max_brake), float(max_jerk), dt,
+                           bends.astype(np.int64), np.ascontiguousarray(keys), np.ascontiguousarray(flat_arc),
+                           np.ascontiguousarray(flat_cap), shift, np.ascontiguousarray(last))
     speed, accel = speed.T, accel.T
     travelled = np.concatenate([np.zeros((n, 1)), np.cumsum(0.5 * (speed[:, 1:] + speed[:, :-1]) * dt, axis=1)], 1)
     retime = np.flatnonzero(np.abs(travelled - arc).max(axis=1) > tolerance_m)
@@ -260,3 +236,46 @@ def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: floa
     v[r], along[r] = speed[r], accel[r]
     jerk[r] = np.gradient(accel[r], dt, axis=1)
     return DenseTrajectories(dense.t, xy, yaw, v, along, jerk, curvature)
+
+
+@njit(cache=True)
+def _follow(wanted, accel0, max_accel, max_brake, max_jerk, dt, bends, keys, flat_arc, flat_cap, shift, last):
+    """within_speed_limits' jerk-limited follower, step by step (a loop of 30-50 steps over a few
+    hundred rows, compiled: in numpy its cost was the per-call overhead of each step's twenty array
+    operations). wanted (S+1, N): the speeds wanted, lowered in place where a bend caps them;
+    bends (B,): the rows with a cap, whose arc lengths (shifted past the row before's), own arc
+    lengths and caps lie in keys, flat_arc, flat_cap (B (S+1),), shift (B,) and last (B,) their
+    shifts and path lengths. Returns (speed, accel), each (S+1, N)."""
+    s1, n = wanted.shape
+    speed, accel = np.empty_like(wanted), np.empty_like(wanted)
+    speed[0] = wanted[0]
+    accel[0] = accel0
+    jerk_step = max_jerk * dt
+    at = np.zeros(bends.shape[0])  # the bending rows' arc length reached so far
+    for k in range(1, s1):
+        for i in range(bends.shape[0]):
+            b = bends[i]
+            before = speed[k - 1, b]
+            # the cap where the car is about to be (past the path's end it runs on straight: no cap)
+            ahead = at[i] + before * dt
+            row = i * s1
+            after = row + np.searchsorted(keys[row:row + s1], min(ahead, last[i] + 1.0) + shift[i], side="right")
+            after = min(max(after, row + 1), row + s1 - 1)
+            lo_arc, hi_arc = flat_arc[after - 1], flat_arc[after]
+            w = (ahead - lo_arc) / max(hi_arc - lo_arc, 1e-12) if hi_arc > lo_arc else 0.0
+            lo_cap = flat_cap[after - 1]
+            limit = lo_cap + (flat_cap[after] - lo_cap) * w
+            wanted[k, b] = min(wanted[k, b], limit if ahead < last[i] else np.inf)
+        for j in range(n):
+            gap = wanted[k, j] - speed[k - 1, j]
+            # the acceleration that closes the gap in one step, no larger than one that can still
+            # ramp to zero at the jerk limit before the speed overshoots, then within the jerk limit
+            # of the last one and within the limits
+            reach = math.sqrt(2 * max_jerk * abs(gap))
+            a = min(max(gap / dt, -reach), reach)
+            a = min(max(a, max(accel[k - 1, j] - jerk_step, -max_brake)), min(accel[k - 1, j] + jerk_step, max_accel))
+            accel[k, j] = a
+            speed[k, j] = max(speed[k - 1, j] + 0.5 * dt * (accel[k - 1, j] + a), 0.0)
+        for i in range(bends.shape[0]):
+            at[i] = at[i] + 0.5 * (speed[k - 1, bends[i]] + speed[k, bends[i]]) * dt
+    return speed, accel
