@@ -65,31 +65,20 @@ class AgentTracks:
         return int(self.xy.shape[0])
 
     @functools.cached_property
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """swept_bounds of every track, (M, S, 2) each: computed once, since a tick screens the same
-        tracks again and again (the candidates, each verification, each stop)."""
-        return swept_bounds(self.xy, self.yaw, self.length[:, None], self.width[:, None], self.heading_cos_sin)
-
-    @functools.cached_property
-    def agent_bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(starts, counts, lo, hi): the tracks grouped by agent (the first row and the number of
-        rows of each; the rows come agent by agent) and the bounds (G, S, 2) that hold all of an
-        agent's modes, computed once (see bounds)."""
+    def groups(self) -> tuple[np.ndarray, np.ndarray]:
+        """(starts, counts): the tracks grouped by agent, the first row and the number of rows of
+        each (the rows come agent by agent)."""
         starts = np.flatnonzero(np.r_[True, self.agent[1:] != self.agent[:-1]]) if self.count else np.zeros(0, int)
-        counts = np.diff(np.r_[starts, self.count])
-        lo, hi = self.bounds
-        if self.count == 0:
-            return starts, counts, lo, hi
-        return starts, counts, np.minimum.reduceat(lo, starts, axis=0), np.maximum.reduceat(hi, starts, axis=0)
+        return starts, np.diff(np.r_[starts, self.count])
 
     @functools.cached_property
     def interval_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """(tracks, agents): the bounds of every track and of every agent's tracks together as
-        (S, M, 4) and (S, G, 4) arrays of x low, y low, x high, y high, interval first (the layout
-        the compiled screening reads in order), computed once (see bounds)."""
-        lo, hi = self.bounds
-        _, _, group_lo, group_hi = self.agent_bounds
-        return _interval_first(lo, hi), _interval_first(group_lo, group_hi)
+        """(tracks, agents): swept_bounds of every track, (S, M, 4), and the bounds that hold all of
+        each agent's tracks, (S, G, 4), each as x low, y low, x high, y high, interval first (the
+        layout the compiled screening reads in order): computed once, since a tick screens the same
+        tracks again and again (the candidates, each verification, each stop)."""
+        c, s = self.heading_cos_sin
+        return kernels.interval_bounds(self.xy, self.yaw, c, s, 0.5 * self.length, 0.5 * self.width, *self.groups)
 
     @functools.cached_property
     def heading_cos_sin(self) -> tuple[np.ndarray, np.ndarray]:
@@ -107,17 +96,10 @@ class AgentTracks:
         # a frozen dataclass keeps cached properties in its __dict__, which is where they are set
         samples = part.xy.shape[1]
         intervals = slice(start, start + max(samples - 1, 0))
-        part.__dict__["bounds"] = tuple(b[:, intervals] for b in self.bounds)
         part.__dict__["heading_cos_sin"] = tuple(v[:, start:stop] for v in self.heading_cos_sin)
-        starts, counts, lo, hi = self.agent_bounds
-        part.__dict__["agent_bounds"] = (starts, counts, lo[:, intervals], hi[:, intervals])
+        part.__dict__["groups"] = self.groups
         part.__dict__["interval_bounds"] = tuple(b[intervals] for b in self.interval_bounds)
         return part
-
-
-def _interval_first(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Bounds lo, hi (X, S, 2) as one C-ordered (S, X, 4) array: x low, y low, x high, y high."""
-    return np.ascontiguousarray(np.concatenate([lo, hi], axis=-1).transpose(1, 0, 2))
 
 
 def screened_modes(agents: PredictedAgents, min_confidence: float, min_mode_prob: float) -> tuple[np.ndarray, np.ndarray]:
@@ -254,10 +236,11 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
     # the near distance, so near pairs survive too) against the one that holds all screened modes of
     # one agent, then against each of its modes, then the interval gap (_interval_gap): compiled
     # (screening_kernels.pair_triples), every triple tested once and dropped at its first separation
-    starts, counts, _, _ = tracks.agent_bounds
+    starts, counts = tracks.groups
     track_bounds, agent_bounds = tracks.interval_bounds
     ego_cos_sin = np.cos(ego.yaw), np.sin(ego.yaw)  # once, for the bounds and the pair tests
-    ego_bounds = _interval_first(*swept_bounds(ego.xy, ego.yaw, ego_length, ego_width, ego_cos_sin))  # (S, N, 4)
+    ego_bounds, _ = kernels.interval_bounds(ego.xy, ego.yaw, *ego_cos_sin, np.full(n, 0.5 * ego_length),
+                                            np.full(n, 0.5 * ego_width))  # (S, N, 4)
     flat = _FlatPoses(ego, tracks, ego_length, ego_width, ego_cos_sin)
     near_c, near_t, near_k, gap, touch, end_separation = kernels.pair_triples(
         ego_bounds, track_bounds, starts, counts, agent_bounds, flat.ex, flat.ey, flat.eyaw, flat.ec, flat.es,
@@ -278,22 +261,23 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
                            time.perf_counter() - started)
 
 
-def swept_bounds(xy: np.ndarray, yaw: np.ndarray, length, width,
-                 cos_sin: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi), each (..., S, 2): per interval between samples (xy (..., S+1, 2), yaw (..., S+1)) the
-    axis-aligned box that holds the oriented box (length, width broadcast against yaw) at every
-    instant of the interval, its centre and heading moving linearly. The box's half extent along x,
-    a |cos| + b |sin| of its heading, changes by at most its half diagonal R per radian, and every
-    heading of the interval lies within |dyaw| / 2 of one of its ends: the larger end extent plus
-    R |dyaw| / 2 holds it throughout. cos_sin: the headings' cosine and sine, where the caller has
-    them already (the trigonometry is a third of the work here)."""
-    half_length, half_width = 0.5 * np.asarray(length, float), 0.5 * np.asarray(width, float)
-    c, s = (np.abs(v) for v in (cos_sin if cos_sin is not None else (np.cos(yaw), np.sin(yaw))))
-    half_x, half_y = half_length * c + half_width * s, half_length * s + half_width * c
-    turn = np.hypot(half_length, half_width) * 0.5 * np.abs(np.diff(yaw, axis=-1))
-    half = np.stack([np.maximum(half_x[..., :-1], half_x[..., 1:]) + turn,
-                     np.maximum(half_y[..., :-1], half_y[..., 1:]) + turn], -1)
-    return np.minimum(xy[..., :-1, :], xy[..., 1:, :]) - half, np.maximum(xy[..., :-1, :], xy[..., 1:, :]) + half
+def swept_bounds(xy: np.ndarray, yaw: np.ndarray, length, width) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi), each (X, S, 2): per interval between samples (xy (X, S+1, 2), yaw (X, S+1)) the
+    axis-aligned box that holds the oriented box (length, width: one per row, (X,) or (X, 1), or one
+    for all) at every instant of the interval, its centre and heading moving linearly. The box's half
+    extent along x, a |cos| + b |sin| of its heading, changes by at most its half diagonal R per
+    radian, and every heading of the interval lies within |dyaw| / 2 of one of its ends: the larger
+    end extent plus R |dyaw| / 2 holds it throughout (screening_kernels.interval_bounds, which the
+    screening reads interval first)."""
+    rows = len(xy)
+
+    def per_row(size) -> np.ndarray:
+        size = np.asarray(size, float)
+        return np.broadcast_to(size[:, 0] if size.ndim == 2 else size, (rows,))
+
+    bounds, _ = kernels.interval_bounds(xy, yaw, np.cos(yaw), np.sin(yaw), 0.5 * per_row(length), 0.5 * per_row(width))
+    bounds = bounds.transpose(1, 0, 2)
+    return bounds[..., :2], bounds[..., 2:]
 
 
 _CORNER_SIGNS = np.array([[1.0, -1.0, -1.0, 1.0], [1.0, 1.0, -1.0, -1.0]])  # a box's corners, in half sizes

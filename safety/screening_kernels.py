@@ -72,6 +72,47 @@ def distance(xa, ya, ca, sa, la, wa, xb, yb, cb, sb, lb, wb):
 
 
 @njit(cache=_CACHE)
+def _interval_bounds(xy, yaw, cos, sin, half_length, half_width, group_start, group_count):
+    rows, steps = xy.shape[0], xy.shape[1] - 1
+    bounds = np.empty((steps, rows, 4))
+    for r in range(rows):
+        hl, hw = half_length[r], half_width[r]
+        radius = math.hypot(hl, hw)
+        for k in range(steps):
+            c0, s0, c1, s1 = abs(cos[r, k]), abs(sin[r, k]), abs(cos[r, k + 1]), abs(sin[r, k + 1])
+            turn = radius * 0.5 * abs(yaw[r, k + 1] - yaw[r, k])
+            half_x = max(hl * c0 + hw * s0, hl * c1 + hw * s1) + turn
+            half_y = max(hl * s0 + hw * c0, hl * s1 + hw * c1) + turn
+            x0, y0, x1, y1 = xy[r, k, 0], xy[r, k, 1], xy[r, k + 1, 0], xy[r, k + 1, 1]
+            bounds[k, r, 0], bounds[k, r, 1] = min(x0, x1) - half_x, min(y0, y1) - half_y
+            bounds[k, r, 2], bounds[k, r, 3] = max(x0, x1) + half_x, max(y0, y1) + half_y
+    groups = group_start.shape[0]
+    together = np.empty((steps, groups, 4))
+    for g in range(groups):
+        first = group_start[g]
+        for k in range(steps):
+            for j in range(4):
+                together[k, g, j] = bounds[k, first, j]
+            for r in range(first + 1, first + group_count[g]):
+                together[k, g, 0] = min(together[k, g, 0], bounds[k, r, 0])
+                together[k, g, 1] = min(together[k, g, 1], bounds[k, r, 1])
+                together[k, g, 2] = max(together[k, g, 2], bounds[k, r, 2])
+                together[k, g, 3] = max(together[k, g, 3], bounds[k, r, 3])
+    return bounds, together
+
+
+def interval_bounds(xy, yaw, cos, sin, half_length, half_width, group_start=None, group_count=None):
+    """(bounds (S, R, 4), together (S, G, 4)): screening.swept_bounds of R boxes (centres xy
+    (R, S+1, 2), headings yaw (R, S+1) with their cosines and sines, half sizes (R,)) as x low,
+    y low, x high, y high, interval first, and the bounds that hold each group of rows (group_start,
+    group_count; none without them) together."""
+    if group_start is None:
+        group_start = group_count = np.zeros(0, np.int64)
+    return _interval_bounds(_floats(xy), _floats(yaw), _floats(cos), _floats(sin), _floats(half_length),
+                            _floats(half_width), _ints(group_start), _ints(group_count))
+
+
+@njit(cache=_CACHE)
 def _pair_triples(ego_bounds, track_bounds, group_start, group_count, group_bounds,
                   ex, ey, eyaw, ec, es, tx, ty, tyaw, tc, ts, half_ego_length, half_ego_width, half_length,
                   half_width, reach, slack, near_c, near_t, near_k, gaps, touch, end_separation):
@@ -380,6 +421,8 @@ def _ints(values) -> np.ndarray:
 
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel, on a one-candidate, one-track scene."""
+    interval_bounds(np.zeros((1, 2, 2)), np.zeros((1, 2)), np.ones((1, 2)), np.zeros((1, 2)), np.ones(1), np.ones(1),
+                    np.zeros(1, np.int64), np.ones(1, np.int64))
     bounds = np.array([[[0.0, 0.0, 1.0, 1.0]]])
     zeros, ones, index = np.zeros(2), np.ones(2), np.zeros(1, np.int64)
     near_c, near_t, near_k, gaps, _, _ = pair_triples(bounds, bounds, index, index + 1, bounds, zeros, zeros, zeros, ones,
