@@ -21,14 +21,14 @@ from numba import njit
 _CACHE = True
 
 
-@njit(cache=_CACHE, inline="always")
+@njit(cache=_CACHE)
 def _lateral_separation(dx, dy, ca, sa, wa, lb, wb, cb, sb):
     c = abs(ca * cb + sa * sb)
     s = abs(sa * cb - ca * sb)
     return abs(-dx * sa + dy * ca) - (wa + lb * s + wb * c)
 
 
-@njit(cache=_CACHE, inline="always")
+@njit(cache=_CACHE)
 def separation(dx, dy, ca, sa, la, wa, cb, sb, lb, wb):
     """geometry.separation_of_offset of one pair: the separating-axis gap, B's centre offset (dx, dy)
     from A's, headings as cosine and sine, half sizes."""
@@ -44,7 +44,7 @@ _SIGN_X = (1.0, -1.0, -1.0, 1.0)
 _SIGN_Y = (1.0, 1.0, -1.0, -1.0)
 
 
-@njit(cache=_CACHE, inline="always")
+@njit(cache=_CACHE)
 def _corners_to_box(x, y, c, s, half_length, half_width, xq, yq, cq, sq, half_length_q, half_width_q):
     cos_rel, sin_rel = c * cq + s * sq, s * cq - c * sq
     dx, dy = x - xq, y - yq
@@ -60,7 +60,7 @@ def _corners_to_box(x, y, c, s, half_length, half_width, xq, yq, cq, sq, half_le
     return least
 
 
-@njit(cache=_CACHE, inline="always")
+@njit(cache=_CACHE)
 def distance(xa, ya, ca, sa, la, wa, xb, yb, cb, sb, lb, wb):
     """screening.box_distance of one pair (half sizes, headings as cosine and sine): 0 where the
     separating-axis test finds no gap, else the least distance from a corner of either box to the
@@ -269,7 +269,7 @@ def _clearances(near_c, near_t, near_k, gaps, excluded, ex, ey, ec, es, tx, ty, 
     return best
 
 
-@njit(cache=_CACHE, inline="always")
+@njit(cache=_CACHE)
 def _swept_overlap(a0x, a0y, a1x, a1y, ya0, ya1, length_a, width_a, b0x, b0y, b1x, b1y, yb0, yb1, length_b, width_b,
                    slack):
     """screening.swept_overlap of one pair: (first, last), the fractions of the motion between
