@@ -8,13 +8,16 @@ Two rules (SafetyConfig.road_check):
   centre     the car's centre never crosses a road edge between two steps: exact segment
              intersection. What a simulator that judges the road by the car's centre on a lane
              (highway-env) calls leaving the road.
-A k-d tree keeps each test to the boundary near the car.
+A k-d tree (footprint) or a grid of the segments (centre, compiled) keeps each test to the boundary
+near the car.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 from cogad.safety.config import ROAD_RULES
@@ -135,71 +138,120 @@ def first_boundary_crossing(ego: DenseTrajectories, points: np.ndarray, length: 
 
 
 CENTRE_PIECE_M = 0.5  # the centre path is cut into pieces this long, so that each looks only nearby
-NEAREST_SEGMENTS = 16
 
 
-def first_centre_crossing(ego: DenseTrajectories, segments: np.ndarray, tree: cKDTree | None = None) -> np.ndarray:
+def first_centre_crossing(ego: DenseTrajectories, segments: np.ndarray, cells: "SegmentCells | None" = None) -> np.ndarray:
     """(N,) time [s] of the first step whose centre path (from the previous sample) meets a boundary
-    segment (M, 2, 2), touching included (inf if none). tree: a k-d tree of the segments' midpoints,
-    when one is at hand.
+    segment (M, 2, 2), touching included (inf if none). cells: the segments' SegmentCells, when at
+    hand.
 
-    Each step is cut into pieces of at most CENTRE_PIECE_M, so that a piece meets only segments whose
-    midpoints lie within half a piece and half a segment of its own: the nearest NEAREST_SEGMENTS
-    of them, looked up at once for every piece (a ball query of its own for the rare piece that has
-    more that near). A wild candidate with steps of tens of metres costs pieces, not a search of
-    half the map per step."""
+    Each step is cut into pieces of at most CENTRE_PIECE_M, and each piece is tested against the
+    segments filed under the grid cells its bounding box covers: a segment that meets the piece
+    shares a point with it, and that point's cell is under both boxes. A wild candidate with steps
+    of tens of metres costs pieces, not a search of half the map per step. Compiled
+    (_first_centre_crossing): in numpy, with k-d tree queries per piece, this stage took 4.6 ms a
+    stack tick at the median and 11 ms at p99."""
     n, s1 = ego.xy.shape[:2]
-    first = np.full(n, np.inf)
     if len(segments) == 0 or n == 0 or s1 < 2:
-        return first
-    start, end = ego.xy[:, :-1].reshape(-1, 2), ego.xy[:, 1:].reshape(-1, 2)
-    c, d = segments[:, 0], segments[:, 1]
-    tree = cKDTree(0.5 * (c + d)) if tree is None else tree
-    # a step can meet only segments whose midpoints lie within half the step and half a segment of
-    # its own midpoint: the steps with none that near (most) are done
-    length = np.linalg.norm(end - start, axis=-1)
-    seg_half = 0.5 * float(np.linalg.norm(d - c, axis=-1).max())
-    bound = 0.5 * length + seg_half + 1e-6
-    # bounded, the search gives up on far steps early (unbounded it cost 4.5 ms per 5 400 steps)
-    nearest, _ = tree.query(0.5 * (start + end), k=1, distance_upper_bound=float(bound.max()))
-    live = np.flatnonzero(nearest <= bound)
-    if len(live) == 0:
-        return first
-    local, lo, hi = even_parts(np.maximum(np.ceil(length[live] / CENTRE_PIECE_M).astype(int), 1))
-    step = live[local]
-    start, vector = start[step], (end - start)[step]
-    a, b = start + vector * lo[:, None], start + vector * hi[:, None]
-    reach = 0.5 * float(np.linalg.norm(b - a, axis=-1).max()) + seg_half + 1e-6
-    # most pieces have no segment that near: one nearest-neighbour pass finds the others
-    middle = 0.5 * (a + b)
-    nearest, _ = tree.query(middle, k=1, distance_upper_bound=reach)
-    close = np.flatnonzero(np.isfinite(nearest))
-    if len(close) == 0:
-        return first
-    k = min(NEAREST_SEGMENTS, len(segments))
-    distance, index = tree.query(middle[close], k=k, distance_upper_bound=reach)
-    distance, index = distance.reshape(len(close), k), index.reshape(len(close), k)
-    found = np.isfinite(distance)
-    rows, cols = np.nonzero(found)
-    i, j = close[rows], index[rows, cols]
-    crowded = close[found[:, -1]] if k == NEAREST_SEGMENTS else np.zeros(0, int)
-    if len(crowded):  # more segments that near than the k looked up: every one of them
-        more = tree.query_ball_point(middle[crowded], reach)
-        extra = np.repeat(crowded, [len(m) for m in more])
-        i, j = np.r_[i, extra], np.r_[j, np.fromiter((x for m in more for x in m), int, len(extra))]
+        return np.full(n, np.inf)
+    cells = SegmentCells.of(segments) if cells is None else cells
+    return _first_centre_crossing(np.ascontiguousarray(ego.xy, np.float64), cells.segments, cells.keys, cells.items,
+                                  cells.origin[0], cells.origin[1], CELL_M, CENTRE_PIECE_M, float(ego.t[1] - ego.t[0]))
 
-    def cross(u, v):
-        return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
 
-    ai, bi, cj, dj = a[i], b[i], c[j], d[j]
-    meets = ((cross(dj - cj, ai - cj) * cross(dj - cj, bi - cj) <= 0)
-             & (cross(bi - ai, cj - ai) * cross(bi - ai, dj - ai) <= 0))
-    hit = np.zeros(n * (s1 - 1), bool)
-    hit[step[i[meets]]] = True
-    hit = hit.reshape(n, s1 - 1)
-    dt = float(ego.t[1] - ego.t[0])
-    rows = hit.any(1)
-    first[rows] = (hit[rows].argmax(1) + 1) * dt
+CELL_M = 1.0  # the grid cell of SegmentCells: a piece (0.5 m) or a segment (0.25 m) covers at most 2 x 2
+
+
+@dataclass(frozen=True)
+class SegmentCells:
+    """Boundary segments (M, 2, 2) filed under the CELL_M grid cells their bounding boxes cover:
+    keys (P,) the cells in increasing order (column x 2^31 + row, from origin), items (P,) the
+    segment filed under each."""
+
+    segments: np.ndarray
+    origin: tuple[float, float]
+    keys: np.ndarray
+    items: np.ndarray
+
+    @classmethod
+    def of(cls, segments: np.ndarray) -> "SegmentCells":
+        segments = np.ascontiguousarray(segments, np.float64)
+        origin = (float(segments[..., 0].min()) - CELL_M, float(segments[..., 1].min()) - CELL_M)
+        keys, items = _segment_cells(segments, origin[0], origin[1], CELL_M)
+        return cls(segments, origin, keys, items)
+
+
+@njit(cache=True)
+def _cell_range(low: float, high: float, origin: float, cell: float) -> tuple[int, int]:
+    return int(math.floor((low - origin) / cell)), int(math.floor((high - origin) / cell))
+
+
+@njit(cache=True)
+def _segment_cells(segments, origin_x, origin_y, cell):
+    count = 0
+    for j in range(segments.shape[0]):
+        x0, x1 = _cell_range(min(segments[j, 0, 0], segments[j, 1, 0]), max(segments[j, 0, 0], segments[j, 1, 0]),
+                             origin_x, cell)
+        y0, y1 = _cell_range(min(segments[j, 0, 1], segments[j, 1, 1]), max(segments[j, 0, 1], segments[j, 1, 1]),
+                             origin_y, cell)
+        count += (x1 - x0 + 1) * (y1 - y0 + 1)
+    keys = np.empty(count, np.int64)
+    items = np.empty(count, np.int64)
+    at = 0
+    for j in range(segments.shape[0]):
+        x0, x1 = _cell_range(min(segments[j, 0, 0], segments[j, 1, 0]), max(segments[j, 0, 0], segments[j, 1, 0]),
+                             origin_x, cell)
+        y0, y1 = _cell_range(min(segments[j, 0, 1], segments[j, 1, 1]), max(segments[j, 0, 1], segments[j, 1, 1]),
+                             origin_y, cell)
+        for ix in range(x0, x1 + 1):
+            for iy in range(y0, y1 + 1):
+                keys[at], items[at] = ix * 2147483648 + iy, j
+                at += 1
+    order = np.argsort(keys, kind="mergesort")
+    return keys[order], items[order]
+
+
+@njit(cache=True)
+def _cross(ux, uy, vx, vy):
+    return ux * vy - uy * vx
+
+
+@njit(cache=True)
+def _first_centre_crossing(xy, segments, keys, items, origin_x, origin_y, cell, piece_m, dt):
+    n, s1 = xy.shape[0], xy.shape[1]
+    first = np.full(n, np.inf)
+    for c in range(n):
+        for k in range(s1 - 1):
+            sx, sy = xy[c, k, 0], xy[c, k, 1]
+            vx, vy = xy[c, k + 1, 0] - sx, xy[c, k + 1, 1] - sy
+            pieces = int(max(math.ceil(math.sqrt(vx * vx + vy * vy) / piece_m), 1.0))
+            hit = False
+            for index in range(pieces):
+                lo, hi = index / pieces, (index + 1) / pieces
+                ax, ay, bx, by = sx + vx * lo, sy + vy * lo, sx + vx * hi, sy + vy * hi
+                x0, x1 = _cell_range(min(ax, bx), max(ax, bx), origin_x, cell)
+                y0, y1 = _cell_range(min(ay, by), max(ay, by), origin_y, cell)
+                for ix in range(x0, x1 + 1):
+                    for iy in range(y0, y1 + 1):
+                        key = ix * 2147483648 + iy
+                        j = np.searchsorted(keys, key)
+                        while j < keys.shape[0] and keys[j] == key:
+                            seg = items[j]
+                            cx, cy, dx, dy = segments[seg, 0, 0], segments[seg, 0, 1], segments[seg, 1, 0], segments[seg, 1, 1]
+                            if (_cross(dx - cx, dy - cy, ax - cx, ay - cy) * _cross(dx - cx, dy - cy, bx - cx, by - cy) <= 0
+                                    and _cross(bx - ax, by - ay, cx - ax, cy - ay) * _cross(bx - ax, by - ay, dx - ax, dy - ay) <= 0):
+                                hit = True
+                                break
+                            j += 1
+                        if hit:
+                            break
+                    if hit:
+                        break
+                if hit:
+                    break
+            if hit:
+                first[c] = (k + 1) * dt
+                break
     return first
 
 
@@ -214,7 +266,7 @@ class RoadCheck:
     points: np.ndarray
     segments: np.ndarray
     point_tree: cKDTree | None
-    segment_tree: cKDTree | None
+    segment_cells: SegmentCells | None
 
     @classmethod
     def of(cls, boundaries: RoadBoundaries | None, rule: str, length: float, width: float) -> "RoadCheck":
@@ -224,7 +276,7 @@ class RoadCheck:
         segments = _segments(points, starts) if rule == "centre" else np.zeros((0, 2, 2))  # one resampling for both
         return cls(rule, float(length), float(width), points, segments,
                    cKDTree(points) if len(points) else None,
-                   cKDTree(segments.mean(axis=1)) if len(segments) else None)
+                   SegmentCells.of(segments) if len(segments) else None)
 
     def first_exit(self, ego: DenseTrajectories, rows: np.ndarray | None = None) -> np.ndarray:
         """(N,) time [s] of the first step at which each trajectory leaves the road (inf if none).
@@ -236,7 +288,7 @@ class RoadCheck:
                 first[checked] = self.first_exit(ego.take(checked))
             return first
         if self.rule == "centre":
-            return first_centre_crossing(ego, self.segments, self.segment_tree)
+            return first_centre_crossing(ego, self.segments, self.segment_cells)
         return first_boundary_crossing(ego, self.points, self.length, self.width, self.point_tree)
 
     def room(self, xy: np.ndarray) -> np.ndarray:

@@ -152,3 +152,39 @@ def test_the_road_is_checked_on_the_rows_asked_and_only_on_them():
     some = centre.first_exit(both, np.array([True, True, False]))
     assert some[0] == every[0] and np.isinf(some[1]) and np.isinf(some[2])  # the last one is not looked at
     assert np.isinf(centre.first_exit(both, np.zeros(3, bool))).all()
+
+
+def test_the_centre_rule_finds_the_first_crossing_step_shapely_finds_on_random_roads():
+    # random straight, circular and crossing boundaries and random bending paths, many of them
+    # crossing: the compiled grid search finds, for every path, the first step whose centre
+    # segment meets a boundary segment, as shapely does testing every step against every segment
+    from shapely.geometry import LineString, MultiLineString
+
+    rng = np.random.default_rng(5)
+    u = np.linspace(0.0, 1.0, 30)
+    crossing = clear = 0
+    for _ in range(6):
+        lines = []
+        for kind in rng.integers(0, 3, 5):
+            if kind == 0:
+                lines.append(np.stack([-20 + 140 * u, np.full(30, rng.uniform(-12, 12))], -1))
+            elif kind == 1:
+                r, c = rng.uniform(8, 30), rng.uniform(-10, 60, 2)
+                lines.append(np.stack([c[0] + r * np.cos(2 * np.pi * u), c[1] + r * np.sin(2 * np.pi * u)], -1))
+            else:
+                lines.append(np.stack([np.full(30, rng.uniform(5, 80)), -30 + 60 * u], -1))
+        boundaries = RoadBoundaries(np.array(lines))
+        t = np.arange(0.0, 3.0 + 1e-9, 0.1)
+        speed, lateral = rng.uniform(0, 30, 40), rng.uniform(-10, 10, 40)
+        xy = np.stack([speed[:, None] * t, lateral[:, None] * (t / 3) ** 2], -1)
+        first = RoadCheck.of(boundaries, "centre", VEHICLE.length, VEHICLE.width).first_exit(from_positions(t, xy))
+        road = MultiLineString([tuple(map(tuple, s)) for s in boundary_segments(boundaries)])
+        expected = np.full(len(xy), np.inf)
+        for i, path in enumerate(xy):
+            for k in range(len(t) - 1):
+                if LineString([tuple(path[k]), tuple(path[k + 1])]).intersects(road):
+                    expected[i] = t[k + 1]
+                    break
+        np.testing.assert_allclose(first, expected)
+        crossing, clear = crossing + np.isfinite(expected).sum(), clear + np.isinf(expected).sum()
+    assert crossing >= 50 and clear >= 10
