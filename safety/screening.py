@@ -21,9 +21,12 @@ are passed on), so no collision between samples is lost; the oracle tests check 
 shapely at 0.01 s sub-steps on random scenes, and the benchmark against a plain FCL loop.
 
 The minimum clearance is the exact box-to-box distance at every sample of every near pair (a
-vertex of one box to the other box, both ways, in numpy; pruned by the swept boxes' gap and the
+vertex of one box to the other box, both ways; pruned by the swept boxes' gap and the
 separating-axis gap, lower bounds), so it is never over-estimated; the tests check it against
 shapely and FCL.
+
+Stages 1-3 and the clearance run compiled (`screening_kernels`), triple by triple; FCL is called
+from here.
 """
 from __future__ import annotations
 
@@ -234,7 +237,7 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
     reach = near_distance  # pairs this close are kept for the clearance
     # 1-2. per interval, the axis-aligned box that holds each candidate's box throughout it (grown by
     # the near distance, so near pairs survive too) against the one that holds all screened modes of
-    # one agent, then against each of its modes, then the interval gap (_interval_gap): compiled
+    # one agent, then against each of its modes, then the interval gap: compiled
     # (screening_kernels.pair_triples), every triple tested once and dropped at its first separation
     starts, counts = tracks.groups
     track_bounds, agent_bounds = tracks.interval_bounds
@@ -300,45 +303,18 @@ class _FlatPoses:
         self.half_length, self.half_width = 0.5 * tracks.length, 0.5 * tracks.width
 
 
-def _turn_growth(length, width, yaw0, yaw1):
-    """R |yaw1 - yaw0| / 2 [m], R the box's half diagonal: how far a corner strays from the box at
-    the middle heading while the box turns from yaw0 to yaw1."""
-    return 0.25 * np.hypot(length, width) * np.abs(np.asarray(yaw1) - np.asarray(yaw0))
-
-
 def swept_overlap(a0, a1, yaw_a0, yaw_a1, length_a, width_a, b0, b1, yaw_b0, yaw_b1, length_b, width_b,
                   slack: float = 0.0):
     """(hit (P,), first (P,), last (P,)): whether boxes A and B, each moving linearly from pose 0 to
-    pose 1 (centres (P, 2), yaws (P,)), overlap at some instant, and the fractions of the motion
-    between which they do (first > last where they never do). Each box is taken at its middle
-    heading, grown by its half diagonal times half its turn, which covers it at every heading in
-    between (exact for a translation)."""
-    # every point of a box turning about its centre by up to |dyaw| / 2 either side of the middle
-    # heading lies within R |dyaw| / 2 of the same point of the middle-heading box (R: half diagonal)
-    grow_a = _turn_growth(length_a, width_a, yaw_a0, yaw_a1)
-    grow_b = _turn_growth(length_b, width_b, yaw_b0, yaw_b1)
-    la, wa = 0.5 * np.asarray(length_a) + grow_a, 0.5 * np.asarray(width_a) + grow_a
-    lb, wb = 0.5 * np.asarray(length_b) + grow_b, 0.5 * np.asarray(width_b) + grow_b
-    mid_a, mid_b = 0.5 * (yaw_a0 + yaw_a1), 0.5 * (yaw_b0 + yaw_b1)
-    ca, sa, cb, sb = np.cos(mid_a), np.sin(mid_a), np.cos(mid_b), np.sin(mid_b)
-    c, s = np.abs(ca * cb + sa * sb), np.abs(sa * cb - ca * sb)  # of the boxes' relative heading
-    px, py = b0[:, 0] - a0[:, 0], b0[:, 1] - a0[:, 1]  # B's centre relative to A's
-    dx, dy = (b1[:, 0] - a1[:, 0]) - px, (b1[:, 1] - a1[:, 1]) - py
-    first = np.zeros(len(px))
-    last = np.ones(len(px))
-    # the four axes (A's length and width, B's), each with the two boxes' projected half extents
-    for nx, ny, reach in ((ca, sa, la + lb * c + wb * s), (-sa, ca, wa + lb * s + wb * c),
-                          (cb, sb, lb + la * c + wa * s), (-sb, cb, wb + la * s + wa * c)):
-        reach = reach + slack
-        c0, c1 = px * nx + py * ny, dx * nx + dy * ny
-        moving = np.abs(c1) > 1e-12
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_in = np.where(moving, (-reach - c0) / c1, -np.inf)
-            t_out = np.where(moving, (reach - c0) / c1, np.inf)
-        low, high = np.minimum(t_in, t_out), np.maximum(t_in, t_out)
-        static_apart = ~moving & (np.abs(c0) > reach)
-        low, high = np.where(static_apart, np.inf, low), np.where(static_apart, -np.inf, high)
-        first, last = np.maximum(first, low), np.minimum(last, high)
+    pose 1 (centres (P, 2), yaws (P,), sizes (P,) or one for all), overlap at some instant, and the
+    fractions of the motion between which they do (first > last where they never do): stage 3, as
+    the screening runs it (screening_kernels.swept_overlap)."""
+    p = len(np.asarray(a0))
+    first, last = kernels.swept_overlap(
+        *(np.broadcast_to(np.asarray(v, float), (p, 2)) for v in (a0, a1)),
+        *(np.broadcast_to(np.asarray(v, float), (p,)) for v in (yaw_a0, yaw_a1, length_a, width_a)),
+        *(np.broadcast_to(np.asarray(v, float), (p, 2)) for v in (b0, b1)),
+        *(np.broadcast_to(np.asarray(v, float), (p,)) for v in (yaw_b0, yaw_b1, length_b, width_b)), slack)
     return first <= last, first, last
 
 

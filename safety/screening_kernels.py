@@ -175,8 +175,13 @@ def _pair_triples(ego_bounds, track_bounds, group_start, group_count, group_boun
                     used += 1
                     if not gap <= slack:
                         continue
-                    # the interval gap: the separating-axis gap at either end less the relative motion
-                    # in between (screening._interval_gap), the lateral axis alone first
+                    # the interval gap, a lower bound of the boxes' distance over the interval: the
+                    # separating-axis gap at either end, less the relative displacement of the centres
+                    # and the most a corner moves by turning (R |dyaw| for each box); between the ends
+                    # every relative pose lies within those distances of both end poses. It is exact
+                    # for boxes side by side, so a car in the next lane is told apart from one in the
+                    # way. The ego's lateral axis alone first: a lower bound too, it separates most
+                    # such pairs, and the four axes run on the rest
                     e0, t0 = c * s1 + k, t * s1 + k
                     e1, t1 = e0 + 1, t0 + 1
                     moved = math.hypot((tx[t1] - tx[t0]) - (ex[e1] - ex[e0]), (ty[t1] - ty[t0]) - (ey[e1] - ey[e0]))
@@ -272,8 +277,12 @@ def _clearances(near_c, near_t, near_k, gaps, excluded, ex, ey, ec, es, tx, ty, 
 @njit(cache=_CACHE)
 def _swept_overlap(a0x, a0y, a1x, a1y, ya0, ya1, length_a, width_a, b0x, b0y, b1x, b1y, yb0, yb1, length_b, width_b,
                    slack):
-    """screening.swept_overlap of one pair: (first, last), the fractions of the motion between
-    which the boxes overlap (first > last where they never do)."""
+    """Stage 3 for one pair: (first, last), the fractions of the motion between which boxes A and B,
+    each moving linearly from pose 0 to pose 1, overlap (first > last where they never do). Each
+    box is taken at its middle heading, grown by its half diagonal times half its turn, which covers
+    it at every heading in between (exact for a translation); on each of the four box axes the
+    projections overlap during one sub-interval of time, and the boxes overlap exactly where the four
+    sub-intervals meet."""
     grow_a = 0.25 * math.hypot(length_a, width_a) * abs(ya1 - ya0)
     grow_b = 0.25 * math.hypot(length_b, width_b) * abs(yb1 - yb0)
     la, wa = 0.5 * length_a + grow_a, 0.5 * width_a + grow_a
@@ -304,6 +313,23 @@ def _swept_overlap(a0x, a0y, a1x, a1y, ya0, ya1, length_a, width_a, b0x, b0y, b1
             low, high = -np.inf, np.inf
         first, last = max(first, low), min(last, high)
     return first, last
+
+
+@njit(cache=_CACHE)
+def _swept_overlaps(a0, a1, ya0, ya1, length_a, width_a, b0, b1, yb0, yb1, length_b, width_b, slack):
+    p = a0.shape[0]
+    first, last = np.empty(p), np.empty(p)
+    for i in range(p):
+        first[i], last[i] = _swept_overlap(a0[i, 0], a0[i, 1], a1[i, 0], a1[i, 1], ya0[i], ya1[i], length_a[i],
+                                           width_a[i], b0[i, 0], b0[i, 1], b1[i, 0], b1[i, 1], yb0[i], yb1[i],
+                                           length_b[i], width_b[i], slack)
+    return first, last
+
+
+def swept_overlap(a0, a1, ya0, ya1, length_a, width_a, b0, b1, yb0, yb1, length_b, width_b, slack):
+    """_swept_overlap over P pairs (centres (P, 2), the rest (P,)): (first, last), each (P,)."""
+    return _swept_overlaps(*(_floats(v) for v in (a0, a1, ya0, ya1, length_a, width_a, b0, b1, yb0, yb1, length_b,
+                                                   width_b)), float(slack))
 
 
 @njit(cache=_CACHE)
@@ -432,3 +458,5 @@ def warm_up() -> None:
                1.0, 1.0, ones[:1], ones[:1], 2, 1)
     swept_hits(index, index, index, np.zeros(1), zeros, zeros, zeros, zeros, zeros, zeros, 1.0, 1.0, ones[:1], ones[:1],
                2, 0.1, 1, 1e-3, 0.05)
+    swept_overlap(np.zeros((1, 2)), np.ones((1, 2)), *([np.zeros(1)] * 2 + [np.ones(1)] * 2), np.zeros((1, 2)),
+                  np.ones((1, 2)), *([np.zeros(1)] * 2 + [np.ones(1)] * 2), 0.0)
