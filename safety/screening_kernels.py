@@ -4,11 +4,12 @@ A tick screens 10^5 to 10^6 (candidate, agent mode, interval) triples and keeps 
 numpy each of the screening's tests runs as a dozen array passes over every triple that reached it,
 and the gathers of those passes cost more than the arithmetic; here each triple is tested once, in
 order, and dropped at the first test that separates it. The tests are the ones `screening` describes,
-written with the same expressions in the same order, so the verdicts and clearances are the numpy
-formulation's, bit for bit (the tests compare them with shapely and FCL).
+written with the same expressions in the same order as the numpy formulation they replaced, whose
+verdicts, first contacts and clearances they reproduce bit for bit (docs/benchmarks.md; the tests
+check them against shapely and FCL).
 
 `cache=True` keeps the compiled code beside this file, so only the first process after an install
-pays the compilation (a few seconds); the safety layer calls `warm_up` when it is built, so that no
+pays the compilation (about 20 s); the safety layer calls `warm_up` when it is built, so that no
 tick does.
 """
 from __future__ import annotations
