@@ -16,6 +16,8 @@ Only the values of A change between cycles, never its pattern, so OSQP can updat
 """
 from __future__ import annotations
 
+import functools
+
 import time
 from dataclasses import dataclass
 
@@ -45,23 +47,41 @@ class SmoothingLimits:
 
 @dataclass(frozen=True)
 class QPProblem:
-    """min 1/2 z'Pz + q'z s.t. l <= Az <= u, the form OSQP takes; z = [x_1..x_S, y_1..y_S, e_1..e_S]."""
+    """min 1/2 z'Pz + q'z s.t. l <= Az <= u, the form OSQP takes; z = [x_1..x_S, y_1..y_S, e_1..e_S].
+
+    A is given by its nonzeros (values at the smoother's fixed pattern, rows and cols) and built as
+    OSQP's csc matrix only when asked for: the dense solvers take it straight from the values (the
+    sparse construction and its row slicing cost 1.1 ms a solve, five times DAQP's own solve)."""
 
     P: sp.csc_matrix
     q: np.ndarray
-    A: sp.csc_matrix
+    values: np.ndarray
+    rows: np.ndarray
+    cols: np.ndarray
     l: np.ndarray
     u: np.ndarray
+    P_dense: np.ndarray | None = None  # P as an array, when the caller has it (copied for each solve)
+
+    @functools.cached_property
+    def A(self) -> sp.csc_matrix:
+        """The constraint matrix, every entry of the pattern stored (explicit zeros too), so that its
+        data line up with the pattern from one problem to the next (OSQP's update takes them so)."""
+        return sp.csc_matrix(sp.coo_matrix((self.values, (self.rows, self.cols)), shape=(len(self.l), len(self.q))))
 
     def inequality_form(self, sparse: bool) -> tuple:
         """(P, q, G, h) with G z <= h, the qpsolvers form (rows of A stacked as [A; -A]); csc matrices
-        for sparse backends, arrays for dense ones."""
+        for sparse backends, arrays for dense ones (the same arrays the csc form would give, zeros'
+        signs included)."""
         finite_u, finite_l = np.isfinite(self.u), np.isfinite(self.l)
-        g = sp.vstack([self.A[finite_u], -self.A[finite_l]], format="csc")
         h = np.concatenate([self.u[finite_u], -self.l[finite_l]])
         if sparse:
-            return self.P, self.q, g, h
-        return self.P.toarray(), self.q, g.toarray(), h
+            return self.P, self.q, sp.vstack([self.A[finite_u], -self.A[finite_l]], format="csc"), h
+        dense = np.zeros((len(self.l), len(self.q)))
+        dense[self.rows, self.cols] = self.values
+        # + 0.0: the csc form's toarray adds each stored entry to a zero, so its zeros are all +0.0
+        g = np.vstack([dense[finite_u], -dense[finite_l]]) + 0.0
+        # a copy: DAQP takes the array as a writable buffer
+        return (self.P.toarray() if self.P_dense is None else self.P_dense.copy()), self.q, g, h
 
 
 def _difference_maps(steps: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -120,6 +140,7 @@ zero iterates, so that an earlier tick's answer never moves this one.
         self._d2_gram = self._d2_free.T @ self._d2_free
         h = 2 * (w.track * np.eye(steps) + w.accel * self._d2_gram + w.jerk * self._d3_free.T @ self._d3_free)
         self.P = sp.csc_matrix(sp.block_diag([h, h, 2 * slack_weight * np.eye(steps)]))
+        self._P_dense = self.P.toarray()
         self._pattern = self._constraint_pattern()
         self._solver: osqp.OSQP | None = None
 
@@ -190,7 +211,6 @@ zero iterates, so that an earlier tick's answer never moves this one.
         component = direction[np.arange(len(direction)), np.minimum(self._entry_axis, 1)]
         values = self._entry_coeff * np.where(is_slack, 1.0, component)
         rows, cols = self._pattern
-        A = sp.csc_matrix(sp.coo_matrix((values, (rows, cols)), shape=(len(_BLOCKS) * s, 3 * s)))
         ref_n = (normal * reference).sum(-1)
         ref_t = (tangent * reference).sum(-1)
         a_t = (tangent * a_const).sum(-1)
@@ -203,7 +223,7 @@ zero iterates, so that an earlier tick's answer never moves this one.
                                 sa * (-lat_limit - a_n), sj * (-lim.max_jerk - j_t), np.zeros(s)])
         upper = np.concatenate([ref_n + corridor, ref_t + lim.corridor_lon_m, inf, sa * (lim.max_accel - a_t),
                                 sa * (lat_limit - a_n), sj * (lim.max_jerk - j_t), inf])
-        return QPProblem(self.P, q, A, lower, upper)
+        return QPProblem(self.P, q, values, rows, cols, lower, upper, self._P_dense)
 
     def reset(self) -> None:
         """Forget the warm start (the next solve sets OSQP up afresh)."""

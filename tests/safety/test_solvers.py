@@ -82,6 +82,34 @@ def test_osqp_qpsolvers_and_casadi_agree_on_a_smoothing_problem():
     assert along.max() <= LIMITS.max_accel + 1e-3 and along.min() >= -LIMITS.max_brake - 1e-3
 
 
+def test_the_dense_inequality_form_is_the_csc_forms_and_daqp_solves_it():
+    # the dense solvers take A straight from its pattern's values: the same arrays, zeros' signs
+    # included, that the csc form gives, and a fresh writable P each time (DAQP refuses a read-only one;
+    # random problems may be infeasible, which DAQP then proves)
+    import scipy.sparse as sp
+
+    from cogad.safety.solvers import SolverStatus
+
+    rng = np.random.default_rng(3)
+    smoother = TrajectorySmoother(30, 0.1, LIMITS)
+    solved = 0
+    for _ in range(10):
+        t, speed = np.arange(1, 31) * 0.1, rng.uniform(0, 25)
+        reference = np.stack([speed * t, rng.uniform(-0.5, 0.5) * t ** 2], -1)
+        problem = smoother.build(reference, np.full(30, rng.uniform(0.0, 1.0)), speed + rng.uniform(-2, 2),
+                                 rng.uniform(-1, 1), rng.uniform(-0.01, 0.01), np.full(30, speed),
+                                 rng.uniform(-0.1, 0.1, 30))
+        P, q, G, h = problem.inequality_form(sparse=False)
+        upper, lower = np.isfinite(problem.u), np.isfinite(problem.l)
+        expected = sp.vstack([problem.A[upper], -problem.A[lower]], format="csc").toarray()
+        assert np.array_equal(G, expected) and np.array_equal(np.signbit(G), np.signbit(expected))
+        assert np.array_equal(P, problem.P.toarray()) and P.flags.writeable
+        result = solve_with_qpsolvers(problem, 30, "daqp")
+        assert result.status is not SolverStatus.FAILED, result.reason  # taken, solved or proved infeasible
+        solved += result.ok
+    assert solved >= 3
+
+
 def test_warm_start_uses_fewer_iterations_and_unknown_backend_is_reported():
     smoother = TrajectorySmoother(S, DT, LIMITS)
     d = _lane_change()
