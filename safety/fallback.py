@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
+from numba import njit
 
 from cogad.safety.config import SafetyConfig
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory
@@ -125,27 +126,10 @@ class Fallback:
         preview = max(5.0, 0.7 * ego.speed)  # [m] the errors fade over about this distance
         k_lateral, k_heading = 1.0 / preview ** 2, 2.0 / preview
         rate = veh.max_steer_rate * dt
-        n = len(s)
-        # a step-by-step integration: Python floats and the math module, since numpy's per-call cost
-        # on scalars is ten times the arithmetic (the same operations, the same results)
-        wheelbase, max_steer = float(veh.wheelbase), float(veh.max_steer)
-        s_, rx, ry = [float(v) for v in s], [float(v) for v in ref_x], [float(v) for v in ref_y]
-        ryaw, rkappa = [float(v) for v in ref_yaw], [float(v) for v in ref_kappa]
-        x, y, yaw, steer = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
-        steer[0] = min(max(float(ego.steering_angle(veh.wheelbase)), -max_steer), max_steer)
-        for k in range(1, n):
-            ds = s_[k] - s_[k - 1]
-            kappa = math.tan(steer[k - 1]) / wheelbase
-            heading = yaw[k - 1] + 0.5 * kappa * ds
-            x[k] = x[k - 1] + math.cos(heading) * ds
-            y[k] = y[k - 1] + math.sin(heading) * ds
-            yaw[k] = yaw[k - 1] + kappa * ds
-            lateral = -math.sin(ryaw[k]) * (rx[k] - x[k]) + math.cos(ryaw[k]) * (ry[k] - y[k])
-            heading_error = (ryaw[k] - yaw[k] + math.pi) % (2.0 * math.pi) - math.pi  # wrap_angle's, on floats
-            wanted = rkappa[k] + k_lateral * lateral + k_heading * heading_error
-            wanted = min(max(math.atan(wheelbase * wanted), -max_steer), max_steer)
-            steer[k] = min(max(wanted, steer[k - 1] - rate), steer[k - 1] + rate)
-        return np.array(x), np.array(y), np.array(yaw), np.array(steer)
+        steer0 = min(max(float(ego.steering_angle(veh.wheelbase)), -float(veh.max_steer)), float(veh.max_steer))
+        return _follow_reference(*(np.ascontiguousarray(v, np.float64) for v in (s, ref_x, ref_y, ref_yaw, ref_kappa)),
+                                 steer0, float(veh.wheelbase), float(veh.max_steer), float(rate), float(k_lateral),
+                                 float(k_heading))
 
     def safe_stop(self, ego: EgoState, reasons: tuple[str, ...], verdicts: tuple[CandidateVerdict, ...],
                   timings: dict, lane: np.ndarray | None, check: Callable[[Trajectory], StopCheck] | None) -> Trajectory:
@@ -164,3 +148,24 @@ class Fallback:
             stop = replace(stop, reasons=stop.reasons + (f"{STOP_COLLIDES}:t={hit.time_s:.2f}s:agent={hit.agent}",))
         return stop
 
+
+@njit(cache=True)
+def _follow_reference(s, ref_x, ref_y, ref_yaw, ref_kappa, steer0, wheelbase, max_steer, rate, k_lateral, k_heading):
+    """Fallback._follow's step-by-step integration, compiled (in Python floats it cost 0.9 ms a
+    tick, numpy's per-call cost on scalars ten times more): the same operations in the same order."""
+    n = s.shape[0]
+    x, y, yaw, steer = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    steer[0] = steer0
+    for k in range(1, n):
+        ds = s[k] - s[k - 1]
+        kappa = math.tan(steer[k - 1]) / wheelbase
+        heading = yaw[k - 1] + 0.5 * kappa * ds
+        x[k] = x[k - 1] + math.cos(heading) * ds
+        y[k] = y[k - 1] + math.sin(heading) * ds
+        yaw[k] = yaw[k - 1] + kappa * ds
+        lateral = -math.sin(ref_yaw[k]) * (ref_x[k] - x[k]) + math.cos(ref_yaw[k]) * (ref_y[k] - y[k])
+        heading_error = (ref_yaw[k] - yaw[k] + math.pi) % (2.0 * math.pi) - math.pi  # wrap_angle's, on floats
+        wanted = ref_kappa[k] + k_lateral * lateral + k_heading * heading_error
+        wanted = min(max(math.atan(wheelbase * wanted), -max_steer), max_steer)
+        steer[k] = min(max(wanted, steer[k - 1] - rate), steer[k - 1] + rate)
+    return x, y, yaw, steer

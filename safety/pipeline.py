@@ -253,6 +253,7 @@ class SafetyLayer:
         line = np.stack([np.linspace(-10, 60, 30), np.full(30, -5.0)], -1)[None]
         self.plan(Candidates(way, np.array([0.6, 0.4]), np.arange(2), np.zeros(2, int)), EgoState(10.0), agents,
                   RoadBoundaries(line))
+        self.fallbacks.stop(EgoState(10.0), (), (), {})  # its compiled integration, whatever the tick above ran
         mpc = self.refiner.mpc
         if mpc is not None:  # the quick solve too, which a tick short of time takes
             t = np.arange(1, mpc.steps + 1) * mpc.dt
