@@ -156,29 +156,37 @@ def first_centre_crossing(ego: DenseTrajectories, segments: np.ndarray, cells: "
         return np.full(n, np.inf)
     cells = SegmentCells.of(segments) if cells is None else cells
     return _first_centre_crossing(np.ascontiguousarray(ego.xy, np.float64), cells.segments, cells.keys, cells.items,
-                                  cells.origin[0], cells.origin[1], CELL_M, CENTRE_PIECE_M, float(ego.t[1] - ego.t[0]))
+                                  cells.origin[0], cells.origin[1], cells.cell, cells.columns, cells.rows,
+                                  CENTRE_PIECE_M, float(ego.t[1] - ego.t[0]))
 
 
 CELL_M = 1.0  # the grid cell of SegmentCells: a piece (0.5 m) or a segment (0.25 m) covers at most 2 x 2
+MAX_CELLS_PER_AXIS = 1 << 30  # a wider map gets larger cells: a cell's key (column x 2^31 + row) fits 62 bits
 
 
 @dataclass(frozen=True)
 class SegmentCells:
-    """Boundary segments (M, 2, 2) filed under the CELL_M grid cells their bounding boxes cover:
-    keys (P,) the cells in increasing order (column x 2^31 + row, from origin), items (P,) the
-    segment filed under each."""
+    """Boundary segments (M, 2, 2) filed under the grid cells (`cell` wide, CELL_M unless the map is
+    wider than MAX_CELLS_PER_AXIS of them) that their bounding boxes cover: keys (P,) the cells in
+    increasing order (column x 2^31 + row, counted from origin, columns x rows in all), items (P,)
+    the segment filed under each."""
 
     segments: np.ndarray
     origin: tuple[float, float]
+    cell: float
+    columns: int
+    rows: int
     keys: np.ndarray
     items: np.ndarray
 
     @classmethod
     def of(cls, segments: np.ndarray) -> "SegmentCells":
         segments = np.ascontiguousarray(segments, np.float64)
-        origin = (float(segments[..., 0].min()) - CELL_M, float(segments[..., 1].min()) - CELL_M)
-        keys, items = _segment_cells(segments, origin[0], origin[1], CELL_M)
-        return cls(segments, origin, keys, items)
+        low, high = segments.reshape(-1, 2).min(0) - CELL_M, segments.reshape(-1, 2).max(0) + CELL_M
+        cell = max(CELL_M, float((high - low).max()) / MAX_CELLS_PER_AXIS)
+        columns, rows = (int((high - low)[axis] // cell) + 1 for axis in (0, 1))
+        keys, items = _segment_cells(segments, float(low[0]), float(low[1]), cell)
+        return cls(segments, (float(low[0]), float(low[1])), cell, columns, rows, keys, items)
 
 
 @njit(cache=True)
@@ -217,7 +225,7 @@ def _cross(ux, uy, vx, vy):
 
 
 @njit(cache=True)
-def _first_centre_crossing(xy, segments, keys, items, origin_x, origin_y, cell, piece_m, dt):
+def _first_centre_crossing(xy, segments, keys, items, origin_x, origin_y, cell, columns, rows, piece_m, dt):
     n, s1 = xy.shape[0], xy.shape[1]
     first = np.full(n, np.inf)
     for c in range(n):
@@ -229,8 +237,10 @@ def _first_centre_crossing(xy, segments, keys, items, origin_x, origin_y, cell, 
             for index in range(pieces):
                 lo, hi = index / pieces, (index + 1) / pieces
                 ax, ay, bx, by = sx + vx * lo, sy + vy * lo, sx + vx * hi, sy + vy * hi
+                # the cells the piece covers, within the grid (no segment lies outside it)
                 x0, x1 = _cell_range(min(ax, bx), max(ax, bx), origin_x, cell)
                 y0, y1 = _cell_range(min(ay, by), max(ay, by), origin_y, cell)
+                x0, x1, y0, y1 = max(x0, 0), min(x1, columns - 1), max(y0, 0), min(y1, rows - 1)
                 for ix in range(x0, x1 + 1):
                     for iy in range(y0, y1 + 1):
                         key = ix * 2147483648 + iy

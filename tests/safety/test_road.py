@@ -188,3 +188,18 @@ def test_the_centre_rule_finds_the_first_crossing_step_shapely_finds_on_random_r
         np.testing.assert_allclose(first, expected)
         crossing, clear = crossing + np.isfinite(expected).sum(), clear + np.isinf(expected).sum()
     assert crossing >= 50 and clear >= 10
+
+
+def test_a_boundary_far_away_widens_the_grid_cells_and_misses_no_crossing():
+    # one edge across the path and a stray one 5e9 m off: the grid's cells grow so that every key
+    # fits, and the crossing is still found where it is
+    from cogad.safety.road import MAX_CELLS_PER_AXIS, SegmentCells
+
+    near, far = _line(1.0), np.stack([np.full(60, 5e9), np.linspace(0.0, 10.0, 60)], -1)
+    boundaries = RoadBoundaries(np.array([near, far]))
+    check = RoadCheck.of(boundaries, "centre", VEHICLE.length, VEHICLE.width)
+    assert check.segment_cells.cell > 1.0 and check.segment_cells.columns <= MAX_CELLS_PER_AXIS + 1
+    first = check.first_exit(_path(lambda x: 0.05 * x))  # y = 1 at x = 20 m, 2 s at 10 m/s
+    assert first[0] == pytest.approx(2.0, abs=0.1 + 1e-9)
+    assert np.isinf(check.first_exit(_path(lambda x: 0.0 * x)))[0]
+    assert isinstance(check.segment_cells, SegmentCells)
