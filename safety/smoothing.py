@@ -17,7 +17,6 @@ Only the values of A change between cycles, never its pattern, so OSQP can updat
 from __future__ import annotations
 
 import functools
-
 import time
 from dataclasses import dataclass
 
