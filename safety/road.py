@@ -189,31 +189,33 @@ class SegmentCells:
         return cls(segments, (float(low[0]), float(low[1])), cell, columns, rows, keys, items)
 
 
+_ROW_SPAN = 1 << 31  # a cell's key: column x _ROW_SPAN + row
+
+
 @njit(cache=True)
-def _cell_range(low: float, high: float, origin: float, cell: float) -> tuple[int, int]:
-    return int(math.floor((low - origin) / cell)), int(math.floor((high - origin) / cell))
+def _box_cells(ax, ay, bx, by, origin_x, origin_y, cell):
+    """(first column, last column, first row, last row) of the cells the bounding box of the segment
+    from (ax, ay) to (bx, by) covers."""
+    return (int(math.floor((min(ax, bx) - origin_x) / cell)), int(math.floor((max(ax, bx) - origin_x) / cell)),
+            int(math.floor((min(ay, by) - origin_y) / cell)), int(math.floor((max(ay, by) - origin_y) / cell)))
 
 
 @njit(cache=True)
 def _segment_cells(segments, origin_x, origin_y, cell):
     count = 0
     for j in range(segments.shape[0]):
-        x0, x1 = _cell_range(min(segments[j, 0, 0], segments[j, 1, 0]), max(segments[j, 0, 0], segments[j, 1, 0]),
-                             origin_x, cell)
-        y0, y1 = _cell_range(min(segments[j, 0, 1], segments[j, 1, 1]), max(segments[j, 0, 1], segments[j, 1, 1]),
-                             origin_y, cell)
+        x0, x1, y0, y1 = _box_cells(segments[j, 0, 0], segments[j, 0, 1], segments[j, 1, 0], segments[j, 1, 1],
+                                    origin_x, origin_y, cell)
         count += (x1 - x0 + 1) * (y1 - y0 + 1)
     keys = np.empty(count, np.int64)
     items = np.empty(count, np.int64)
     at = 0
     for j in range(segments.shape[0]):
-        x0, x1 = _cell_range(min(segments[j, 0, 0], segments[j, 1, 0]), max(segments[j, 0, 0], segments[j, 1, 0]),
-                             origin_x, cell)
-        y0, y1 = _cell_range(min(segments[j, 0, 1], segments[j, 1, 1]), max(segments[j, 0, 1], segments[j, 1, 1]),
-                             origin_y, cell)
+        x0, x1, y0, y1 = _box_cells(segments[j, 0, 0], segments[j, 0, 1], segments[j, 1, 0], segments[j, 1, 1],
+                                    origin_x, origin_y, cell)
         for ix in range(x0, x1 + 1):
             for iy in range(y0, y1 + 1):
-                keys[at], items[at] = ix * 2147483648 + iy, j
+                keys[at], items[at] = ix * _ROW_SPAN + iy, j
                 at += 1
     order = np.argsort(keys, kind="mergesort")
     return keys[order], items[order]
@@ -225,6 +227,26 @@ def _cross(ux, uy, vx, vy):
 
 
 @njit(cache=True)
+def _piece_meets(ax, ay, bx, by, segments, keys, items, origin_x, origin_y, cell, columns, rows):
+    """Whether the piece from (ax, ay) to (bx, by) meets a segment filed under a cell it covers
+    (touching included)."""
+    x0, x1, y0, y1 = _box_cells(ax, ay, bx, by, origin_x, origin_y, cell)
+    # within the grid: no segment lies outside it
+    for ix in range(max(x0, 0), min(x1, columns - 1) + 1):
+        for iy in range(max(y0, 0), min(y1, rows - 1) + 1):
+            key = ix * _ROW_SPAN + iy
+            j = np.searchsorted(keys, key)
+            while j < keys.shape[0] and keys[j] == key:
+                seg = items[j]
+                cx, cy, dx, dy = segments[seg, 0, 0], segments[seg, 0, 1], segments[seg, 1, 0], segments[seg, 1, 1]
+                if (_cross(dx - cx, dy - cy, ax - cx, ay - cy) * _cross(dx - cx, dy - cy, bx - cx, by - cy) <= 0
+                        and _cross(bx - ax, by - ay, cx - ax, cy - ay) * _cross(bx - ax, by - ay, dx - ax, dy - ay) <= 0):
+                    return True
+                j += 1
+    return False
+
+
+@njit(cache=True)
 def _first_centre_crossing(xy, segments, keys, items, origin_x, origin_y, cell, columns, rows, piece_m, dt):
     n, s1 = xy.shape[0], xy.shape[1]
     first = np.full(n, np.inf)
@@ -233,33 +255,14 @@ def _first_centre_crossing(xy, segments, keys, items, origin_x, origin_y, cell, 
             sx, sy = xy[c, k, 0], xy[c, k, 1]
             vx, vy = xy[c, k + 1, 0] - sx, xy[c, k + 1, 1] - sy
             pieces = int(max(math.ceil(math.sqrt(vx * vx + vy * vy) / piece_m), 1.0))
-            hit = False
+            meets = False
             for index in range(pieces):
                 lo, hi = index / pieces, (index + 1) / pieces
-                ax, ay, bx, by = sx + vx * lo, sy + vy * lo, sx + vx * hi, sy + vy * hi
-                # the cells the piece covers, within the grid (no segment lies outside it)
-                x0, x1 = _cell_range(min(ax, bx), max(ax, bx), origin_x, cell)
-                y0, y1 = _cell_range(min(ay, by), max(ay, by), origin_y, cell)
-                x0, x1, y0, y1 = max(x0, 0), min(x1, columns - 1), max(y0, 0), min(y1, rows - 1)
-                for ix in range(x0, x1 + 1):
-                    for iy in range(y0, y1 + 1):
-                        key = ix * 2147483648 + iy
-                        j = np.searchsorted(keys, key)
-                        while j < keys.shape[0] and keys[j] == key:
-                            seg = items[j]
-                            cx, cy, dx, dy = segments[seg, 0, 0], segments[seg, 0, 1], segments[seg, 1, 0], segments[seg, 1, 1]
-                            if (_cross(dx - cx, dy - cy, ax - cx, ay - cy) * _cross(dx - cx, dy - cy, bx - cx, by - cy) <= 0
-                                    and _cross(bx - ax, by - ay, cx - ax, cy - ay) * _cross(bx - ax, by - ay, dx - ax, dy - ay) <= 0):
-                                hit = True
-                                break
-                            j += 1
-                        if hit:
-                            break
-                    if hit:
-                        break
-                if hit:
+                if _piece_meets(sx + vx * lo, sy + vy * lo, sx + vx * hi, sy + vy * hi, segments, keys, items,
+                                origin_x, origin_y, cell, columns, rows):
+                    meets = True
                     break
-            if hit:
+            if meets:
                 first[c] = (k + 1) * dt
                 break
     return first
