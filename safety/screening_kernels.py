@@ -36,7 +36,7 @@ def separation(dx, dy, ca, sa, la, wa, cb, sb, lb, wb):
     c = abs(ca * cb + sa * sb)  # |cos(b - a)|
     s = abs(sa * cb - ca * sb)  # |sin(b - a)|
     gap = abs(dx * ca + dy * sa) - (la + lb * c + wb * s)
-    gap = max(gap, abs(-dx * sa + dy * ca) - (wa + lb * s + wb * c))
+    gap = max(gap, _lateral_separation(dx, dy, ca, sa, wa, lb, wb, cb, sb))
     gap = max(gap, abs(dx * cb + dy * sb) - (lb + la * c + wa * s))
     return max(gap, abs(-dx * sb + dy * cb) - (wb + la * s + wa * c))
 
@@ -276,6 +276,13 @@ def _clearances(near_c, near_t, near_k, gaps, excluded, ex, ey, ec, es, tx, ty, 
 
 
 @njit(cache=_CACHE)
+def _turn_growth(length, width, yaw0, yaw1):
+    """R |yaw1 - yaw0| / 2 [m], R the box's half diagonal: how far a corner strays from the box at
+    the middle heading while the box turns from yaw0 to yaw1."""
+    return 0.25 * math.hypot(length, width) * abs(yaw1 - yaw0)
+
+
+@njit(cache=_CACHE)
 def _swept_overlap(a0x, a0y, a1x, a1y, ya0, ya1, length_a, width_a, b0x, b0y, b1x, b1y, yb0, yb1, length_b, width_b,
                    slack):
     """Stage 3 for one pair: (first, last), the fractions of the motion between which boxes A and B,
@@ -284,8 +291,8 @@ def _swept_overlap(a0x, a0y, a1x, a1y, ya0, ya1, length_a, width_a, b0x, b0y, b1
     it at every heading in between (exact for a translation); on each of the four box axes the
     projections overlap during one sub-interval of time, and the boxes overlap exactly where the four
     sub-intervals meet."""
-    grow_a = 0.25 * math.hypot(length_a, width_a) * abs(ya1 - ya0)
-    grow_b = 0.25 * math.hypot(length_b, width_b) * abs(yb1 - yb0)
+    grow_a = _turn_growth(length_a, width_a, ya0, ya1)
+    grow_b = _turn_growth(length_b, width_b, yb0, yb1)
     la, wa = 0.5 * length_a + grow_a, 0.5 * width_a + grow_a
     lb, wb = 0.5 * length_b + grow_b, 0.5 * width_b + grow_b
     mid_a, mid_b = 0.5 * (ya0 + ya1), 0.5 * (yb0 + yb1)
@@ -397,8 +404,8 @@ def _swept_hits(ci, ti, ki, end_separation, ex, ey, eyaw, tx, ty, tyaw, ego_leng
                     continue
                 best_when[t] = when
                 middle = 0.5 * (max(enter, 0.0) + min(leave, 1.0))
-                grow_a = 0.25 * math.hypot(ego_length, ego_width) * abs(ya1 - ya0)
-                grow_b = 0.25 * math.hypot(length[t], width[t]) * abs(yb1 - yb0)
+                grow_a = _turn_growth(ego_length, ego_width, ya0, ya1)
+                grow_b = _turn_growth(length[t], width[t], yb0, yb1)
                 box = best_box[t]
                 box[0], box[1] = a0x + (a1x - a0x) * middle, a0y + (a1y - a0y) * middle
                 box[2], box[3], box[4] = 0.5 * (ya0 + ya1), ego_length + 2 * grow_a, ego_width + 2 * grow_a
