@@ -40,7 +40,6 @@ import numpy as np
 
 from cogad.safety import screening_kernels as kernels
 from cogad.safety.densify import DenseTrajectories
-from cogad.safety.geometry import boxes_may_touch
 from cogad.safety.types import BoxColumn, PredictedAgents
 
 BOX_HEIGHT = 1.0
@@ -283,9 +282,6 @@ def swept_bounds(xy: np.ndarray, yaw: np.ndarray, length, width) -> tuple[np.nda
     return bounds[..., :2], bounds[..., 2:]
 
 
-_CORNER_SIGNS = np.array([[1.0, -1.0, -1.0, 1.0], [1.0, 1.0, -1.0, -1.0]])  # a box's corners, in half sizes
-
-
 class _FlatPoses:
     """The candidates' and the tracks' poses as flat columns, with each pose's cosine and sine
     computed once, as the compiled pair tests (screening_kernels) take them: they run on hundreds of
@@ -383,34 +379,16 @@ def step_clearance(one: DenseTrajectories, tracks: AgentTracks, ego_length: floa
     return np.where(centre_gap[near].min(axis=0) < within, distance.min(axis=1), np.inf)
 
 
-def corner_distance(xa, ya, ca, sa, half_length_a, half_width_a, xb, yb, cb, sb, half_length_b, half_width_b):
-    """The least distance [m] from a corner of either oriented box to the other box (broadcast over
-    leading dimensions; centres, headings as cosine and sine, half sizes): the boxes' distance where
-    they are apart (for two separate convex polygons the nearest points are a vertex of one and the
-    other's boundary); the caller sets 0 where they touch."""
-
-    def corners_to_box(x, y, c, s, half_length, half_width, x_q, y_q, c_q, s_q, half_length_q, half_width_q):
-        # the corners of box p relative to box q's centre, in q's frame, then outside q by how much
-        corner_x = _CORNER_SIGNS[0] * np.asarray(half_length)[..., None]
-        corner_y = _CORNER_SIGNS[1] * np.asarray(half_width)[..., None]
-        cos_rel, sin_rel = (c * c_q + s * s_q)[..., None], (s * c_q - c * s_q)[..., None]
-        dx, dy = x - x_q, y - y_q
-        along = cos_rel * corner_x - sin_rel * corner_y + (dx * c_q + dy * s_q)[..., None]
-        across = sin_rel * corner_x + cos_rel * corner_y + (dy * c_q - dx * s_q)[..., None]
-        out_l = np.maximum(np.abs(along) - np.asarray(half_length_q)[..., None], 0.0)
-        out_w = np.maximum(np.abs(across) - np.asarray(half_width_q)[..., None], 0.0)
-        return np.sqrt(out_l * out_l + out_w * out_w).min(-1)
-
-    return np.minimum(corners_to_box(xa, ya, ca, sa, half_length_a, half_width_a, xb, yb, cb, sb, half_length_b, half_width_b),
-                      corners_to_box(xb, yb, cb, sb, half_length_b, half_width_b, xa, ya, ca, sa, half_length_a, half_width_a))
-
-
 def box_distance(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b) -> np.ndarray:
-    """Exact distance (P,) [m] between oriented boxes (0 where they overlap): corner_distance where
-    the separating-axis test finds them apart."""
+    """Exact distance [m] between pairs of oriented boxes, broadcast over leading dimensions (0
+    where the separating-axis test finds them touching, else the least distance from a corner of
+    either box to the other: for two separate convex polygons the nearest points are a vertex of
+    one and the other's boundary), as the screening's clearance measures it
+    (screening_kernels.distance)."""
     xy_a, xy_b = np.asarray(xy_a, float), np.asarray(xy_b, float)
-    d = corner_distance(xy_a[..., 0], xy_a[..., 1], np.cos(yaw_a), np.sin(yaw_a), 0.5 * np.asarray(length_a, float),
-                        0.5 * np.asarray(width_a, float), xy_b[..., 0], xy_b[..., 1], np.cos(yaw_b), np.sin(yaw_b),
-                        0.5 * np.asarray(length_b, float), 0.5 * np.asarray(width_b, float))
-    touching = boxes_may_touch(xy_a, yaw_a, length_a, width_a, xy_b, yaw_b, length_b, width_b)
-    return np.where(touching, 0.0, d)
+    yaw_a, yaw_b = np.asarray(yaw_a, float), np.asarray(yaw_b, float)
+    columns = np.broadcast_arrays(xy_a[..., 0], xy_a[..., 1], np.cos(yaw_a), np.sin(yaw_a),
+                                  0.5 * np.asarray(length_a, float), 0.5 * np.asarray(width_a, float),
+                                  xy_b[..., 0], xy_b[..., 1], np.cos(yaw_b), np.sin(yaw_b),
+                                  0.5 * np.asarray(length_b, float), 0.5 * np.asarray(width_b, float))
+    return kernels.distances(*(c.ravel() for c in columns)).reshape(columns[0].shape)

@@ -63,13 +63,26 @@ def _corners_to_box(x, y, c, s, half_length, half_width, xq, yq, cq, sq, half_le
 
 @njit(cache=_CACHE)
 def distance(xa, ya, ca, sa, la, wa, xb, yb, cb, sb, lb, wb):
-    """screening.box_distance of one pair (half sizes, headings as cosine and sine): 0 where the
+    """The exact distance of one pair of boxes (half sizes, headings as cosine and sine): 0 where the
     separating-axis test finds no gap, else the least distance from a corner of either box to the
     other."""
     if separation(xb - xa, yb - ya, ca, sa, la, wa, cb, sb, lb, wb) <= 0.0:
         return 0.0
     return min(_corners_to_box(xa, ya, ca, sa, la, wa, xb, yb, cb, sb, lb, wb),
                _corners_to_box(xb, yb, cb, sb, lb, wb, xa, ya, ca, sa, la, wa))
+
+
+@njit(cache=_CACHE)
+def _distances(xa, ya, ca, sa, la, wa, xb, yb, cb, sb, lb, wb):
+    out = np.empty(xa.shape[0])
+    for i in range(xa.shape[0]):
+        out[i] = distance(xa[i], ya[i], ca[i], sa[i], la[i], wa[i], xb[i], yb[i], cb[i], sb[i], lb[i], wb[i])
+    return out
+
+
+def distances(*columns):
+    """distance over P pairs, each argument (P,)."""
+    return _distances(*(_floats(c) for c in columns))
 
 
 @njit(cache=_CACHE)
@@ -455,6 +468,7 @@ def _ints(values) -> np.ndarray:
 
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel, on a one-candidate, one-track scene."""
+    distances(*([np.zeros(1)] * 12))
     interval_bounds(np.zeros((1, 2, 2)), np.zeros((1, 2)), np.ones((1, 2)), np.zeros((1, 2)), np.ones(1), np.ones(1),
                     np.zeros(1, np.int64), np.ones(1, np.int64))
     bounds = np.array([[[0.0, 0.0, 1.0, 1.0]]])
