@@ -14,11 +14,12 @@ import numpy as np
 import torch
 
 from cogad.model.config import preset
+from cogad.sim.commands import ROUTE_POINT_DISTANCES_M
 from cogad.sim.raster import bev_preset
 from cogad.dataset.loader import DrivingBatch
 from cogad.model.losses import compute_losses
 from cogad.model.backends import Network, network_device, resolve_device
-from cogad.model.network import CogAD, ego_motion_of
+from cogad.model.network import CogAD, network_inputs
 from cogad.model.onnx import OnnxNetwork, export_model
 from cogad.training.trainer import TrainConfig, _param_groups
 
@@ -34,9 +35,10 @@ def _batch(config, batch: int, seed: int = 0) -> DrivingBatch:
     agents[..., 3:5] = torch.tensor([5.0, 2.0])
     agent_future = agents[:, :, None, :3].repeat(1, 1, t, 1)
     map_points = (torch.rand(batch, 20, 20, 2, generator=gen) - 0.5) * 40
+    straight_ahead = torch.tensor([[d, 0.0] for d in ROUTE_POINT_DISTANCES_M])
     return DrivingBatch(
         raster=(torch.rand(batch, config.raster_channels, *config.raster_hw, generator=gen) > 0.9).float(),
-        command=torch.full((batch,), 2, dtype=torch.long), ego_future=future, ego_future_mask=torch.ones(batch, t, dtype=torch.bool),
+        command=torch.full((batch,), 2, dtype=torch.long), route_points=straight_ahead.repeat(batch, 1, 1), ego_future=future, ego_future_mask=torch.ones(batch, t, dtype=torch.bool),
         ego_state=torch.tensor([[20.0, 0.0, 0.0]]).repeat(batch, 1), agents=agents,
         agents_mask=torch.ones(batch, 8, dtype=torch.bool), agents_nearby_mask=torch.ones(batch, 8, dtype=torch.bool),
         agent_future=agent_future, agent_future_mask=torch.ones(batch, 8, t, dtype=torch.bool), map_points=map_points,
@@ -49,7 +51,7 @@ def _latency(network: Network, repeats: int) -> dict:
     safety layer reads it), as the stack calls it."""
     device = network_device(network)
     batch = _batch(network.config, 1).to(device)
-    inputs = (batch.raster, batch.command, ego_motion_of(network.config, batch))
+    inputs = network_inputs(network.config, batch)
     with torch.inference_mode():
         for _ in range(3):
             network(*inputs).to("cpu")

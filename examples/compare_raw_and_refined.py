@@ -29,7 +29,8 @@ def main(out: str = "raw_vs_refined.png") -> str:
         obs = sim.observe()
         sim.close()
         planner.reset()
-        plan = planner.plan(obs.raster, obs.command, obs.ego, boundaries=obs.boundaries, lane=obs.centreline)
+        plan = planner.plan(obs.raster, obs.command, obs.ego, boundaries=obs.boundaries, lane=obs.centreline,
+                           route_points=obs.route_points)
         raw, handoff = np.vstack([[0.0, 0.0], plan.raw]), plan.handoff
         raw_t = np.arange(len(raw)) * PLAN_DT_S
         label = f"{scene} {seed} ({handoff.status.value})"

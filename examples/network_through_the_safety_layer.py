@@ -16,7 +16,8 @@ def main(scene: str = "merge", seed: int = 2_000_000) -> dict:
     planner = NetworkPlanner.from_checkpoint(shipped_checkpoint())  # the stack's default network and safety layer
     sim = HighwayEnvSimulator(scene, seed, spec=planner.bev_spec)  # renders the raster this network reads
     obs = sim.observe()
-    plan = planner.plan(obs.raster, obs.command, obs.ego, boundaries=obs.boundaries, lane=obs.centreline)
+    plan = planner.plan(obs.raster, obs.command, obs.ego, boundaries=obs.boundaries, lane=obs.centreline,
+                           route_points=obs.route_points)
     sim.close()
     handoff = plan.handoff
     print(f"{scene} seed {seed} at t={obs.time_s:.1f} s, {obs.ego.speed:.1f} m/s")

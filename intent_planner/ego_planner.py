@@ -1,6 +1,7 @@
-"""Intent-level planning: Q_ego = E_ego + E_cmd + E_intent, one ego query per anchor, the Ego
-Transformer over the ego adapter's BEV, and the intent head that scores the anchors after the
-hierarchical perception (after the cross-task instance interaction), as the paper places it."""
+"""Intent-level planning: Q_ego = E_ego + E_cmd + E_intent (+ E_route with the route-points option),
+one ego query per anchor, the Ego Transformer over the ego adapter's BEV, and the intent head that
+scores the anchors after the hierarchical perception (after the cross-task instance interaction), as
+the paper places it."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -16,6 +17,28 @@ from cogad.perception.layers import mlp
 NUM_COMMANDS = 3
 # anchors span up to ~90 m; dividing by this gives the intent encoder O(1) inputs
 ANCHOR_SCALE_M = 30.0
+
+
+class RoutePointsEncoder(nn.Module):
+    """E_route: (B, K, 2) [m] route points, ego frame -> (B, dim), added to every ego query.
+
+    Its last layer starts at zero, so that a network given the option by fine-tuning
+    (`cogad train --init-from ... --route-points`) starts out planning exactly as it did without it."""
+
+    def __init__(self, dim: int, points: int):
+        super().__init__()
+        self.points = points
+        self.mlp = nn.Sequential(nn.Linear(points * 2, dim), nn.GELU(), nn.Linear(dim, dim))
+        nn.init.zeros_(self.mlp[-1].weight)
+        nn.init.zeros_(self.mlp[-1].bias)
+
+    def forward(self, route_points: torch.Tensor) -> torch.Tensor:
+        if route_points.ndim != 3 or tuple(route_points.shape[1:]) != (self.points, 2):
+            raise ValueError(f"route points must be (B, {self.points}, 2) [m], ego frame, got {tuple(route_points.shape)}")
+        # a value-dependent check has no place in a traced graph (ONNX export); eager calls keep it
+        if not torch.compiler.is_compiling() and not torch.isfinite(route_points).all():
+            raise ValueError("route points hold non-finite values")
+        return self.mlp(route_points.flatten(1) / ANCHOR_SCALE_M)
 
 
 @dataclass(frozen=True)
@@ -36,7 +59,7 @@ class IntentPlanner(nn.Module):
     instances (in the cross-task interaction that follows)."""
 
     def __init__(self, dim: int, heads: int, layers: int, num_intents: int, steps: int,
-                 intent_uncertainty: bool = True, bev_interaction: bool = True):
+                 intent_uncertainty: bool = True, bev_interaction: bool = True, route_points: int = 0):
         super().__init__()
         self.intent_uncertainty = intent_uncertainty
         self.bev_interaction = bev_interaction
@@ -45,12 +68,21 @@ class IntentPlanner(nn.Module):
         self.command_embedding = nn.Embedding(NUM_COMMANDS, dim)  # E_cmd
         self.intent_encoder = nn.Sequential(nn.Linear(steps * 2, dim), nn.GELU(), nn.Linear(dim, dim))  # E_intent from anchor points
         self.decoder = QueryBevDecoder(dim, heads, layers) if bev_interaction else None
+        self.route_encoder = RoutePointsEncoder(dim, route_points) if route_points else None  # E_route
 
-    def forward(self, ego_bev_tokens: torch.Tensor, command: torch.Tensor) -> IntentOutput:
-        """ego_bev_tokens (B, N, D); command (B,) long."""
+    def forward(self, ego_bev_tokens: torch.Tensor, command: torch.Tensor,
+                route_points: torch.Tensor | None = None) -> IntentOutput:
+        """ego_bev_tokens (B, N, D); command (B,) long; route_points (B, K, 2) [m], required with the
+        route-points option and refused without."""
         anchors = self.anchors.anchors.detach()
         queries = (self.ego_embedding + self.command_embedding(command)[:, None]
                    + self.intent_encoder(anchors.flatten(1) / ANCHOR_SCALE_M)[None])  # (B, I, D)
+        if self.route_encoder is not None:
+            if route_points is None:
+                raise ValueError("this network reads the route points (route_points_input): pass route_points (B, K, 2)")
+            queries = queries + self.route_encoder(route_points)[:, None]
+        elif route_points is not None:
+            raise ValueError("this network reads the command alone, as the paper's; pass route_points=None")
         ego = self.decoder(queries, ego_bev_tokens) if self.decoder is not None else queries
         return IntentOutput(ego, anchors)
 

@@ -40,7 +40,7 @@ def plan_sample(data: str | Path, split: str = "test", index: int = 0, checkpoin
         road = RoadBoundaries(sample.map_points[keep].astype(float))
     speed, accel, yaw_rate = (float(sample.ego_state[c]) for c in EgoStateColumn)
     ego = EgoState.from_yaw_rate(speed, accel, yaw_rate)
-    result = planner.plan(sample.raster, int(sample.command), ego, road)
+    result = planner.plan(sample.raster, int(sample.command), ego, road, route_points=sample.route_points)
     h = result.handoff
     body = {"schema": "cogad.plan/1", "data": str(data), "split": split, "index": index,
             "scene": int(sample.scene), "seed": int(sample.seed), "time_s": float(sample.time_s),

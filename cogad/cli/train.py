@@ -2,10 +2,12 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 from cogad.cli.common import (ALLOW_INCOMPLETE_HELP, DEVICE_HELP, EXIT_OK, add_command, non_negative_float,
                               non_negative_int, output_folder, positive_int)
+from cogad.sim.commands import ROUTE_POINT_DISTANCES_M
 
 ABLATIONS = ("bev_interaction", "instance_interaction", "intent_uncertainty", "trajectory_uncertainty", "bev_adapter",
              "mode_sharing", "bidirectional")
@@ -13,7 +15,7 @@ PRESETS = ("small", "paper")
 
 
 def model_config(preset: str = "small", model_config_file: str | None = None, ablations: tuple[str, ...] = (),
-                 ego_motion: bool = False, data: str | Path | None = None):
+                 ego_motion: bool = False, data: str | Path | None = None, route_points: bool = False):
     """The ModelConfig of a preset (or a JSON file), with the named ablation switches turned off. A
     preset reads the raster geometry of the dataset `data` when given (a JSON file states its own)."""
     from cogad.model.config import ModelConfig
@@ -31,6 +33,8 @@ def model_config(preset: str = "small", model_config_file: str | None = None, ab
     overrides = {name: False for name in ablations}
     if ego_motion:
         overrides["ego_motion_input"] = True
+    if route_points:
+        overrides["route_points_input"] = True
     return ModelConfig.from_json({**config.to_json(), **overrides})
 
 
@@ -50,10 +54,13 @@ def run(args) -> int:
 
         network_config, _ = read_config(args.init_from)  # a CheckpointError names what is wrong with the folder
         if args.preset != "small" or args.model_config or ablations or args.ego_motion:
-            raise ConfigError("--init-from takes the checkpoint's own model config; drop --preset, --model-config, "
-                              "--ego-motion and the ablation switches")
+            raise ConfigError("--init-from takes the checkpoint's own model config (--route-points may add the route "
+                              "input to it); drop --preset, --model-config, --ego-motion and the ablation switches")
+        if args.route_points:
+            network_config = replace(network_config, route_points_input=True)
     else:
-        network_config = model_config(args.preset, args.model_config, ablations, args.ego_motion, args.data)
+        network_config = model_config(args.preset, args.model_config, ablations, args.ego_motion, args.data,
+                                      args.route_points)
     check_readable(Path(args.data), ("train", "val"), args.allow_incomplete)
     metrics = train(Path(args.data), Path(args.out), network_config, config, resume=not args.restart,
                     device=args.device, progress=not args.quiet, init_from=args.init_from)
@@ -74,6 +81,11 @@ def add_arguments(subparsers) -> None:
     tr.add_argument("--ego-motion", action="store_true",
                     help="feed the CAN-bus speed, acceleration and yaw rate into the BEV as BEVFormer does (the "
                          "paper's setting feeds no ego state)")
+    tr.add_argument("--route-points", action="store_true",
+                    help=f"feed the route's lane centre {', '.join(f'{d:g}' for d in ROUTE_POINT_DISTANCES_M)} m "
+                         "ahead to the ego queries beside the command (TransFuser's target points; the paper's setting gives the command alone); with "
+                         "--init-from, adds the input to the checkpoint's network, which starts out planning as "
+                         "before")
     tr.add_argument("--ego-motion-noise", type=non_negative_float, default=0.0, metavar="SCALE",
                     help="with a network that reads the ego motion: perturb the CAN-bus signals it is fed in "
                          "training by Gaussian noise of SCALE times their typical magnitudes (10 m/s, 2 m/s^2, "

@@ -71,9 +71,9 @@ def map_elements(renderer: BevRenderer, ego_xy: np.ndarray, ego_yaw: float, layo
 
 
 def make_sample(log: EpisodeLog, step: int, renderer: BevRenderer, layout: SampleLayout) -> DrivingSample:
-    if log.commands is None:
-        raise ValueError(f"episode {log.scene}/{log.seed} has no route commands: record it with "
-                         "cogad.sim.recorder.record_episode, or give EpisodeLog.commands")
+    if log.commands is None or log.route_points is None:
+        raise ValueError(f"episode {log.scene}/{log.seed} has no route commands or route points: record it "
+                         "with cogad.sim.recorder.record_episode, or give EpisodeLog.commands and .route_points")
     spec = renderer.spec
     st = log.states
     ego_xy, ego_yaw = st[step, 0, :2], float(st[step, 0, StateColumn.YAW])
@@ -126,6 +126,7 @@ def make_sample(log: EpisodeLog, step: int, renderer: BevRenderer, layout: Sampl
         raster=raster,
         # the route's command, as the closed loop gives it (cogad.sim.commands), not one read off the future
         command=np.asarray(log.commands[step], np.int8),
+        route_points=world_to_ego(log.route_points[step], ego_xy, ego_yaw).astype(np.float32),
         ego_future=ego_future,
         ego_future_mask=ego_future_mask,
         ego_state=np.array([speed[step], acceleration, yaw_rate], np.float32),

@@ -21,6 +21,7 @@ class DrivingBatch:
 
     raster: torch.Tensor
     command: torch.Tensor
+    route_points: torch.Tensor
     ego_future: torch.Tensor
     ego_future_mask: torch.Tensor
     ego_state: torch.Tensor

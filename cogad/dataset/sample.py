@@ -6,6 +6,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from cogad.sim.commands import ROUTE_POINT_DISTANCES_M
+
 
 class PoseColumn(IntEnum):
     """The columns of a pose array (..., 3): ego_future and agent_future."""
@@ -51,6 +53,8 @@ class DrivingSample:
 
     raster: (C, H, W) bool, BEV channels as BevSpec.channel_names.
     command: () int8 cogad.sim.commands.Command.
+    route_points: (K, 2) float32 [m] the route's lane centre at cogad.sim.commands.ROUTE_POINT_DISTANCES_M
+        ahead, as the closed loop hands them over (read by a network only with the route-points option).
     ego_future: (T, 3) float32 [x m, y m, yaw rad] at future_dt_s steps; ego_future_mask: (T,) bool.
     ego_state: (3,) float32 [speed m/s, acceleration m/s^2, yaw rate rad/s], backward differences over the
         last 0.1 s (causal, as the closed loop measures them); the network reads them only with the
@@ -68,6 +72,7 @@ class DrivingSample:
 
     raster: np.ndarray
     command: np.ndarray
+    route_points: np.ndarray
     ego_future: np.ndarray
     ego_future_mask: np.ndarray
     ego_state: np.ndarray
@@ -90,7 +95,7 @@ class DrivingSample:
         expected = {
             "ego_future": (t, 3), "ego_future_mask": (t,), "ego_state": (3,), "agents": (a, 7),
             "agents_mask": (a,), "agents_nearby_mask": (a,), "agent_future": (a, t, 3), "agent_future_mask": (a, t),
-            "map_classes": (m,), "map_mask": (m,), "command": (), "scene": (), "seed": (), "time_s": (),
+            "map_classes": (m,), "map_mask": (m,), "command": (), "route_points": (len(ROUTE_POINT_DISTANCES_M), 2), "scene": (), "seed": (), "time_s": (),
         }
         for name, shape in expected.items():
             if getattr(self, name).shape != shape:
@@ -99,7 +104,7 @@ class DrivingSample:
             raise ValueError("DrivingSample.agents_mask must be a subset of agents_nearby_mask")
         if self.raster.ndim != 3 or self.raster.dtype != np.bool_:
             raise ValueError(f"DrivingSample.raster must be (C, H, W) bool, got {self.raster.shape} {self.raster.dtype}")
-        for name in ("ego_future", "ego_state", "agents", "agent_future", "map_points"):
+        for name in ("route_points", "ego_future", "ego_state", "agents", "agent_future", "map_points"):
             if not np.isfinite(getattr(self, name)).all():
                 raise ValueError(f"DrivingSample.{name} has non-finite values")
 

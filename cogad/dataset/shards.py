@@ -24,7 +24,7 @@ import numpy as np
 from cogad.sim.raster import BevSpec
 from cogad.dataset.sample import SAMPLE_FIELDS, DrivingSample
 
-SCHEMA_VERSION = 3  # 2: agents_nearby_mask, causal ego_state, seed ranges; 3: the route command
+SCHEMA_VERSION = 4  # 2: agents_nearby_mask, causal ego_state, seed ranges; 3: the route command; 4: route points
 MANIFEST_NAME = "manifest.json"
 META_NAME = "meta.json"
 RASTER_FILE = "raster_bits"

@@ -18,12 +18,13 @@ DEVICE_CHOICES = "auto, cpu, cuda or cuda:N"
 
 
 class Network(Protocol):
-    """raster (B, C, H, W) float [0, 1], command (B,) long, ego_motion (B, 3) or None -> PlanOutput."""
+    """raster (B, C, H, W) float [0, 1], command (B,) long, ego_motion (B, 3) or None, route_points
+    (B, K, 2) or None -> PlanOutput."""
 
     config: ModelConfig
 
-    def __call__(self, raster: torch.Tensor, command: torch.Tensor,
-                 ego_motion: torch.Tensor | None = None) -> PlanOutput: ...
+    def __call__(self, raster: torch.Tensor, command: torch.Tensor, ego_motion: torch.Tensor | None = None,
+                 route_points: torch.Tensor | None = None) -> PlanOutput: ...
 
 
 def resolve_device(name: str = "auto") -> torch.device:

@@ -85,9 +85,10 @@ def _config_differences(a: ModelConfig, b: ModelConfig) -> list[str]:
     return [f"{k}: checkpoint {ja[k]!r} vs model {jb[k]!r}" for k in ja if ja[k] != jb[k]]
 
 
-def load_weights(folder: str | Path, model: CogAD) -> None:
+def load_weights(folder: str | Path, model: CogAD, new_tensors: tuple[str, ...] = ()) -> None:
     """Load a checkpoint's weights into model, strictly; a mismatch names the config fields and the
-    tensors that differ."""
+    tensors that differ. new_tensors: prefixes of the model's tensors the checkpoint may lack (an
+    option a fine-tune adds, cogad.model.network.ADDABLE_OPTIONS); they keep their initialisation."""
     folder = Path(folder)
     saved_config, values = _read_config_file(folder)
     weights = folder / WEIGHTS
@@ -103,7 +104,7 @@ def load_weights(folder: str | Path, model: CogAD) -> None:
         raise CheckpointError(f"{weights} cannot be read ({exc}); the file is damaged or not safetensors") from None
     config_diff = _config_differences(saved_config, model.config)
     own = model.state_dict()
-    missing = sorted(set(own) - set(state))
+    missing = sorted(k for k in set(own) - set(state) if not k.startswith(new_tensors))
     unexpected = sorted(set(state) - set(own))
     shapes = [f"{k}: checkpoint {tuple(state[k].shape)} vs model {tuple(own[k].shape)}"
               for k in sorted(set(own) & set(state)) if state[k].shape != own[k].shape]
@@ -119,7 +120,7 @@ def load_weights(folder: str | Path, model: CogAD) -> None:
             lines.append(f"shape mismatches ({len(shapes)}): {shapes[:6]}")
         lines.append("build the model from the checkpoint's own config (load_model) or pick a matching checkpoint")
         raise CheckpointError("\n".join(lines))
-    model.load_state_dict(state, strict=True)
+    model.load_state_dict(state, strict=not new_tensors)
 
 
 def load_model(folder: str | Path, device: str | torch.device = "cpu") -> tuple[CogAD, dict]:

@@ -58,6 +58,11 @@ class ModelConfig:
     # not in the paper, which feeds no ego state: BEVFormer's CAN-bus input (speed, acceleration,
     # yaw rate added to the BEV), an option beside the paper's setting
     ego_motion_input: bool = False
+    # not in the paper, which gives the ego queries the command alone: the route's lane centre at
+    # fixed distances ahead (cogad.sim.commands.ROUTE_POINT_DISTANCES_M; the target points of
+    # TransFuser and TCP), added to every ego query beside E_cmd. It tells a right turn at a
+    # roundabout's entry (into the ring) from the first exit, which the command alone does not.
+    route_points_input: bool = False
 
     @property
     def modes(self) -> int:

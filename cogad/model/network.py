@@ -22,6 +22,7 @@ from cogad.perception.bev_encoder import BevAdapter, RasterBevEncoder, flatten_b
 from cogad.perception.detection import DetTransformer, Detections
 from cogad.perception.ego_motion import EgoMotionEncoder
 from cogad.perception.mapping import MapElements, MapTransformer
+from cogad.sim.commands import ROUTE_POINT_DISTANCES_M
 from cogad.trajectory_planner.heads import MotionHead, TrajectoryHead
 from cogad.trajectory_planner.interaction import CrossTaskInteraction
 
@@ -86,9 +87,26 @@ class PlanOutput:
                 raise ValueError(f"PlanOutput.{name} holds non-finite values")
 
 
+# options a fine-tune may add to a trained network (`cogad train --init-from ... --route-points`), with
+# the prefix of the tensors each adds: they start from their initialisation, which leaves the
+# network's output as it was (the route encoder's last layer is zero)
+ADDABLE_OPTIONS = {"route_points_input": "intent_planner.route_encoder."}
+
+
 def ego_motion_of(config: ModelConfig, batch) -> torch.Tensor | None:
     """A DrivingBatch's CAN-bus signals (B, 3) when a network of this config reads them, else None."""
     return batch.ego_state[:, :3] if config.ego_motion_input else None
+
+
+def route_points_of(config: ModelConfig, batch) -> torch.Tensor | None:
+    """A DrivingBatch's route points (B, K, 2) when a network of this config reads them, else None."""
+    return batch.route_points if config.route_points_input else None
+
+
+def network_inputs(config: ModelConfig, batch) -> tuple[torch.Tensor | None, ...]:
+    """The positional inputs of a network of this config on a DrivingBatch: raster, command, and the
+    ego motion and route points where it reads them (None where not)."""
+    return batch.raster, batch.command, ego_motion_of(config, batch), route_points_of(config, batch)
 
 
 class CogAD(nn.Module):
@@ -107,7 +125,8 @@ class CogAD(nn.Module):
         self.detector = DetTransformer(c.dim, c.heads, c.det_layers, c.agent_queries, c.agent_classes, *extent)
         self.mapper = MapTransformer(c.dim, c.heads, c.map_layers, c.map_elements, c.map_points, c.map_classes, *extent)
         self.intent_planner = IntentPlanner(c.dim, c.heads, c.ego_layers, c.num_intents, c.future_steps,
-                                            c.intent_uncertainty, c.bev_interaction)
+                                            c.intent_uncertainty, c.bev_interaction,
+                                            len(ROUTE_POINT_DISTANCES_M) if c.route_points_input else 0)
         self.interaction = CrossTaskInteraction(c.dim, c.heads, c.modes, c.num_modes, c.mode_sharing,
                                                 c.instance_interaction, c.bidirectional)
         self.intent_head = IntentHead(c.dim, c.intent_uncertainty)
@@ -118,9 +137,12 @@ class CogAD(nn.Module):
     def anchors(self):
         return self.intent_planner.anchors
 
-    def forward(self, raster: torch.Tensor, command: torch.Tensor, ego_motion: torch.Tensor | None = None) -> PlanOutput:
+    def forward(self, raster: torch.Tensor, command: torch.Tensor, ego_motion: torch.Tensor | None = None,
+                route_points: torch.Tensor | None = None) -> PlanOutput:
         """raster (B, C, H, W) float in [0, 1]; command (B,) long Command; ego_motion (B, 3) [speed m/s,
-        acceleration m/s^2, yaw rate rad/s], required with config.ego_motion_input and refused without."""
+        acceleration m/s^2, yaw rate rad/s], required with config.ego_motion_input and refused without;
+        route_points (B, K, 2) [m] ego frame (cogad.sim.commands.ROUTE_POINT_DISTANCES_M ahead along the
+        route), required with config.route_points_input and refused without."""
         c = self.config
         if raster.ndim != 4 or raster.shape[1] != c.raster_channels or tuple(raster.shape[-2:]) != tuple(c.raster_hw):
             raise ValueError(f"CogAD expects a raster (B, {c.raster_channels}, {c.raster_hw[0]}, {c.raster_hw[1]}), "
@@ -135,7 +157,7 @@ class CogAD(nn.Module):
         detections = self.detector(flatten_bev(self.agent_adapter(bev)))
         map_elements = self.mapper(flatten_bev(self.map_adapter(bev)))
         ego_bev = self.ego_adapter(bev) if self.ego_adapter is not None else bev
-        intent = self.intent_planner(flatten_bev(ego_bev), command)
+        intent = self.intent_planner(flatten_bev(ego_bev), command, route_points)
         fused = self.interaction(intent.ego_instances, detections.features, map_elements.features)
         intent_logits = self.intent_head(fused.ego)
         trajectories, mode_logits = self.trajectory_head(fused.ego, intent.anchors)
@@ -148,8 +170,9 @@ class CogAD(nn.Module):
         return ego_motion_of(self.config, batch)
 
     def run(self, batch) -> PlanOutput:
-        """Forward on a DrivingBatch, passing the ego motion only where the config asks for it."""
-        return self(batch.raster, batch.command, self.ego_motion_of(batch))
+        """Forward on a DrivingBatch, passing the ego motion and the route points only where the config
+        asks for them."""
+        return self(*network_inputs(self.config, batch))
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())

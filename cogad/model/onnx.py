@@ -2,13 +2,14 @@
 exporter, and an onnxruntime session that answers with the same PlanOutput as the torch module.
 
 One .onnx file carries everything a runtime needs: the graph, its weights, and in its metadata the
-network's config (the BEV it reads, whether it takes the ego motion), the sha256 of the checkpoint
+network's config (the BEV it reads, whether it takes the ego motion and the route points), the sha256 of the checkpoint
 weights it was exported from and the names of its outputs.
 
 Inputs (the batch dimension is dynamic):
     raster       (B, C, H, W) float32 in [0, 1], the BEV raster
     command      (B,) int64, the navigation Command
     ego_motion   (B, 3) float32 [m/s, m/s^2, rad/s], only for a network trained with ego_motion_input
+    route_points (B, K, 2) float32 [m] ego frame, only for a network trained with route_points_input
 Outputs: OUTPUT_NAMES, the PlanOutput fields in that order (shapes and units as PlanOutput gives).
 """
 from __future__ import annotations
@@ -29,6 +30,7 @@ from cogad.model.config import ConfigError, ModelConfig
 from cogad.model.network import CogAD, PlanOutput
 from cogad.perception.detection import Detections
 from cogad.perception.mapping import MapElements
+from cogad.sim.commands import ROUTE_POINT_DISTANCES_M
 
 OUTPUT_NAMES = ("intent_logits", "anchors", "trajectories", "mode_logits", "det_logits", "det_boxes", "det_heading",
                 "det_speed", "det_features", "forecasts", "forecast_logits", "map_logits", "map_points",
@@ -69,24 +71,32 @@ class _ExportGraph(nn.Module):
         super().__init__()
         self.model = model
 
-    def forward(self, raster: torch.Tensor, command: torch.Tensor, ego_motion: torch.Tensor | None = None):
-        return flatten_output(self.model(raster, command, ego_motion))
+    def forward(self, raster: torch.Tensor, command: torch.Tensor, first: torch.Tensor | None = None,
+                second: torch.Tensor | None = None):
+        # the optional inputs the config asks for, in input_names' order
+        named = dict(zip(input_names(self.model.config)[2:], (first, second)))
+        return flatten_output(self.model(raster, command, named.get("ego_motion"), named.get("route_points")))
 
 
 def input_names(config: ModelConfig) -> tuple[str, ...]:
-    return ("raster", "command", "ego_motion") if config.ego_motion_input else ("raster", "command")
+    return (("raster", "command") + (("ego_motion",) if config.ego_motion_input else ())
+            + (("route_points",) if config.route_points_input else ()))
 
 
 def example_inputs(config: ModelConfig, batch: int = EXAMPLE_BATCH, seed: int = 0) -> tuple[torch.Tensor, ...]:
-    """Well-formed random inputs: a sparse binary raster, random commands, highway-like ego motion."""
+    """Well-formed random inputs: a sparse binary raster, random commands, highway-like ego motion,
+    route points along gentle bends."""
     gen = torch.Generator().manual_seed(seed)
     raster = (torch.rand(batch, config.raster_channels, *config.raster_hw, generator=gen) > 0.9).float()
-    command = torch.randint(0, 3, (batch,), generator=gen)
-    if not config.ego_motion_input:
-        return raster, command
-    motion = torch.stack([torch.rand(batch, generator=gen) * 30, torch.randn(batch, generator=gen),
-                          torch.randn(batch, generator=gen) * 0.1], -1)
-    return raster, command, motion
+    inputs = [raster, torch.randint(0, 3, (batch,), generator=gen)]
+    if config.ego_motion_input:
+        inputs.append(torch.stack([torch.rand(batch, generator=gen) * 30, torch.randn(batch, generator=gen),
+                                   torch.randn(batch, generator=gen) * 0.1], -1))
+    if config.route_points_input:
+        distances = torch.tensor(ROUTE_POINT_DISTANCES_M)
+        bend = 0.01 * torch.randn(batch, 1, generator=gen)
+        inputs.append(torch.stack([distances.repeat(batch, 1), bend * distances ** 2], -1))
+    return tuple(inputs)
 
 
 def export_onnx(checkpoint: str | Path, out: str | Path) -> Path:
@@ -110,7 +120,7 @@ def export_model(model: CogAD, out: str | Path, weights_sha256: str = "", source
     with torch.no_grad(), _quiet_exporter():
         torch.onnx.export(_ExportGraph(model).eval(), example_inputs(config), str(tmp), dynamo=True,
                           input_names=list(names), output_names=list(OUTPUT_NAMES),
-                          dynamic_shapes={name: {0: batch} for name in names}, optimize=True, verbose=False,
+                          dynamic_shapes=tuple({0: batch} for _ in names), optimize=True, verbose=False,
                           external_data=False)
     graph = onnx.load(str(tmp))
     meta = {"cogad.schema": SCHEMA, "cogad.config": json.dumps(config.to_json()),
@@ -182,13 +192,18 @@ class OnnxNetwork:
         if outputs != OUTPUT_NAMES:
             raise CheckpointError(f"{self.path}: outputs {outputs} are not {OUTPUT_NAMES}; export it again")
 
-    def __call__(self, raster: torch.Tensor, command: torch.Tensor, ego_motion: torch.Tensor | None = None) -> PlanOutput:
+    def __call__(self, raster: torch.Tensor, command: torch.Tensor, ego_motion: torch.Tensor | None = None,
+                 route_points: torch.Tensor | None = None) -> PlanOutput:
         if (ego_motion is not None) != self.config.ego_motion_input:
             raise ValueError("this network reads the ego motion: pass ego_motion (B, 3)" if self.config.ego_motion_input
                              else "this network is the paper's setting and reads no ego state; pass ego_motion=None")
+        if (route_points is not None) != self.config.route_points_input:
+            raise ValueError("this network reads the route points: pass route_points (B, K, 2)" if self.config.route_points_input
+                             else "this network reads the command alone, as the paper's; pass route_points=None")
         values = [np.ascontiguousarray(raster, np.float32), np.ascontiguousarray(command, np.int64)]
-        if ego_motion is not None:
-            values.append(np.ascontiguousarray(ego_motion, np.float32))
+        for optional in (ego_motion, route_points):
+            if optional is not None:
+                values.append(np.ascontiguousarray(optional, np.float32))
         outputs = self.session.run(None, dict(zip(self.inputs, values)))
         return unflatten_output(torch.from_numpy(o) for o in outputs)
 

@@ -32,6 +32,10 @@ COMMAND_HORIZON_S = 3.0  # [s] where the route is looked at: the planning horizo
 # look no further than the junction's entry, read "straight" there, and a network told "straight"
 # where its lane turns planned to stand still (5 m had held a car waiting to turn left for 9 s)
 COMMAND_MIN_LOOKAHEAD_M = 15.0
+# [m] along the route's lane centre: the route points a network may read beside the command (the
+# target points of TransFuser and TCP). Fixed distances, not a time ahead: a point at the speed times
+# a horizon would tell a network of the paper's setting, which reads no ego state, its speed.
+ROUTE_POINT_DISTANCES_M = (10.0, 20.0, 40.0, 60.0)
 
 
 def driving_command(future_xy: np.ndarray, mask: np.ndarray) -> Command:
@@ -77,6 +81,13 @@ def route_point(vehicle, route: list, distance: float) -> np.ndarray:
             break
         lane, s = network.get_lane(index), 0.0
     return np.asarray(lane.position(lane.length, 0.0), float)
+
+
+def route_points(vehicle, route: list) -> np.ndarray:
+    """(len(ROUTE_POINT_DISTANCES_M), 2) [m] the route's lane centre at each of those distances ahead
+    of a highway-env vehicle, in the project's world frame (cogad.sim.frames): one source for what
+    the data engine records and what the closed loop hands a planner."""
+    return from_highway_env(np.array([route_point(vehicle, route, d) for d in ROUTE_POINT_DISTANCES_M]))
 
 
 def route_command(vehicle, route: list) -> Command:

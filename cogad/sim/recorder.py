@@ -6,7 +6,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from cogad.sim.commands import route_command
+from cogad.sim.commands import route_command, route_points
 from cogad.sim.frames import from_highway_env
 from cogad.sim.road_map import RoadMap, extract_road_map
 from cogad.sim.scenes import SIM_DT_S, make_scene, scene_spec
@@ -82,7 +82,8 @@ class EpisodeLog:
     perturbed: (T,) bool, the states reached by a step whose steering was perturbed (SteeringNoise).
     commands: (T,) int8 cogad.sim.commands.Command, the route command at each state, as the closed
     loop hands it to a planner (route_command); None for a log built without a road, which keyframes
-    then refuse.
+    then refuse. route_points: (T, K, 2) [m] world frame, the route's lane centre at
+    cogad.sim.commands.ROUTE_POINT_DISTANCES_M ahead at each state (route_points); None with commands.
     """
 
     scene: str
@@ -95,6 +96,7 @@ class EpisodeLog:
     outcome: str
     perturbed: np.ndarray | None = None
     commands: np.ndarray | None = None
+    route_points: np.ndarray | None = None
 
     @property
     def num_steps(self) -> int:
@@ -139,6 +141,7 @@ def record_episode(scene: str, seed: int, density: float = 1.0, duration_s: floa
     classes: list[int] = []
     snaps = [_snapshot(road, expert, tracks, classes)]
     commands = [int(route_command(expert, route))]
+    points = [route_points(expert, route)]
     outcome = "ok"
     for step in range(1, steps + 1):
         road.act()
@@ -156,6 +159,7 @@ def record_episode(scene: str, seed: int, density: float = 1.0, duration_s: floa
             break
         snaps.append(_snapshot(road, expert, tracks, classes))
         commands.append(int(route_command(expert, route)))
+        points.append(route_points(expert, route))
     num_tracks = len(tracks)
     states = np.zeros((len(snaps), num_tracks, len(StateColumn)))
     present = np.zeros((len(snaps), num_tracks), dtype=bool)
@@ -170,4 +174,4 @@ def record_episode(scene: str, seed: int, density: float = 1.0, duration_s: floa
     road_map = extract_road_map(road, region)
     env.close()
     return EpisodeLog(scene, int(seed), float(density), states, present, np.asarray(classes, dtype=np.int8), road_map,
-                      outcome, offsets[:len(snaps)] != 0.0, np.asarray(commands, np.int8))
+                      outcome, offsets[:len(snaps)] != 0.0, np.asarray(commands, np.int8), np.asarray(points))

@@ -20,7 +20,7 @@ from cogad.safety.geometry import wrap_angle
 from cogad.sim.frames import from_highway_env, world_to_ego
 from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
 from cogad.sim.road_map import MapClass, clip_polyline_runs, drivable_edges, extract_road_map
-from cogad.sim.commands import Command, route_command, route_point
+from cogad.sim.commands import Command, route_command, route_point, route_points
 from cogad.sim.scenes import FIRST_KEYFRAME_S, SIM_DT_S, make_scene, scene_spec
 from cogad.safety.types import EgoState, PredictedAgents, RoadBoundaries, VehicleParams
 
@@ -84,7 +84,9 @@ class Observation:
     centre near the ego, each (P, 2) [m] in its direction of travel (the map's lanes, along which the
     sensor's agents are forecast: cogad.stack.lane_following); ego_history (H, 3) [x, y, yaw]: the
     ego's pose at each of the raster's history frames (oldest first), ego frame now (odometry, with
-    which the sensor's agents' motion is told from the ego's own)."""
+    which the sensor's agents' motion is told from the ego's own); route_points (K, 2) [m]: the
+    route's lane centre at cogad.sim.commands.ROUTE_POINT_DISTANCES_M ahead, ego frame, as the data
+    engine records them (what a network with the route-points option reads)."""
 
     raster: np.ndarray
     command: int
@@ -97,6 +99,7 @@ class Observation:
     expert_plan: Callable[[], np.ndarray] | None = None
     lanes: tuple[np.ndarray, ...] = ()
     ego_history: np.ndarray | None = None
+    route_points: np.ndarray | None = None
 
 
 class HighwayEnvSimulator:
@@ -211,7 +214,8 @@ class HighwayEnvSimulator:
         ego_history = np.array([[*world_to_ego(f.ego_xy[None], now.ego_xy, now.ego_yaw)[0],
                                  wrap_angle(f.ego_yaw - now.ego_yaw)] for f in frames])
         return Observation(raster, int(self.command()), ego, self.truth_agents(), self.boundaries(), self.centreline(),
-                           self.time_s, pose, self.expert_rollout, self.lanes(), ego_history)
+                           self.time_s, pose, self.expert_rollout, self.lanes(), ego_history,
+                           world_to_ego(route_points(self.ego, self.route), np.array([pose.x, pose.y]), pose.yaw))
 
     def expert_rollout(self, steps: int = 6, dt: float = 0.5) -> np.ndarray:
         """(steps, 2) [m] ego frame: where the expert would drive from the ego's state now, at dt

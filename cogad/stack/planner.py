@@ -22,6 +22,7 @@ from cogad.safety.handoff import Trajectory
 from cogad.safety.config import SafetyConfig
 from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.types import EgoState, PredictedAgents, RoadBoundaries
+from cogad.sim.commands import ROUTE_POINT_DISTANCES_M
 from cogad.sim.raster import BevSpec
 from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE
 from cogad.stack.inputs import to_safety_inputs
@@ -182,7 +183,8 @@ class NetworkPlanner:
         self.generator = torch.Generator().manual_seed(seed)
         # the first forward pass allocates and picks kernels (~1 s); pay it here, not in the first tick
         c = self.model.config
-        self.network(np.zeros((c.raster_channels, *c.raster_hw), np.float32), 2, EgoState(speed=10.0))
+        self.network(np.zeros((c.raster_channels, *c.raster_hw), np.float32), 2, EgoState(speed=10.0),
+                     np.array([[d, 0.0] for d in ROUTE_POINT_DISTANCES_M]))
 
     def reset(self) -> None:
         """A fresh start (a new episode): the sampling generator reseeded, the safety layer's warm
@@ -197,33 +199,46 @@ class NetworkPlanner:
         return cls(load_network(source, device), **kwargs)
 
     @torch.no_grad()
-    def network(self, raster: np.ndarray, command: int, ego: EgoState) -> PlanOutput:
+    def network(self, raster: np.ndarray, command: int, ego: EgoState,
+                route_points: np.ndarray | None = None) -> PlanOutput:
         """raster (C, H, W) bool or float -> PlanOutput of a batch of one. The ego's motion reaches
-        the network only when it was trained with the ego-motion option."""
+        the network only when it was trained with the ego-motion option, the route points (K, 2) [m]
+        (cogad.sim.commands.ROUTE_POINT_DISTANCES_M ahead along the route, ego frame) only when it was
+        trained with the route-points option, which needs them."""
+        config = self.model.config
         x = torch.as_tensor(np.asarray(raster, dtype=np.float32))[None].to(self.device)
         cmd = torch.tensor([int(command)], device=self.device)
         motion = (torch.tensor([ego_motion(ego)], dtype=torch.float32, device=self.device)
-                  if self.model.config.ego_motion_input else None)
-        out = self.model(x, cmd, motion)
+                  if config.ego_motion_input else None)
+        route = None
+        if config.route_points_input:
+            if route_points is None:
+                raise ValueError("this network reads the route points (route_points_input): pass route_points, "
+                                 f"({len(ROUTE_POINT_DISTANCES_M)}, 2) [m] ego frame (the simulator's "
+                                 "Observation.route_points)")
+            route = torch.as_tensor(np.asarray(route_points, dtype=np.float32))[None].to(self.device)
+        out = self.model(x, cmd, motion, route)
         return out if self.device.type == "cpu" else out.to("cpu")
 
-    def propose(self, raster: np.ndarray, command: int, ego: EgoState) -> Proposal:
-        """The network alone: its output and its plan under the inference mode."""
+    def propose(self, raster: np.ndarray, command: int, ego: EgoState,
+                route_points: np.ndarray | None = None) -> Proposal:
+        """The network alone: its output and its plan under the inference mode (route_points: see
+        network)."""
         start = time.perf_counter()
-        out = self.network(raster, command, ego)
+        out = self.network(raster, command, ego, route_points)
         intent, mode, traj = out.select(self.mode, self.temperature, self.generator)
         return Proposal(traj[0].numpy().astype(float), int(intent[0]), int(mode[0]), out, time.perf_counter() - start)
 
     def plan(self, raster: np.ndarray, command: int, ego: EgoState, boundaries: RoadBoundaries | None = None,
              agents: PredictedAgents | None = None, previous: Trajectory | None = None,
              lane: np.ndarray | None = None, lanes: LaneGraph | None = None,
-             ego_history: np.ndarray | None = None) -> SafePlan:
+             ego_history: np.ndarray | None = None, route_points: np.ndarray | None = None) -> SafePlan:
         """One tick: propose, then safe_handoff (see there for agents, previous, lane, lanes and
-        ego_history). Where the safety layer has a wall-clock budget, the tick is held to tick_s: the
+        ego_history; network for route_points). Where the safety layer has a wall-clock budget, the tick is held to tick_s: the
         layer's budget is what the network and the input conversion left of tick_s - TICK_MARGIN_S,
         at most its own."""
         deadline = None if self.tick_s is None else time.perf_counter() + self.tick_s - TICK_MARGIN_S
-        proposal = self.propose(raster, command, ego)
+        proposal = self.propose(raster, command, ego, route_points)
         tick = safe_handoff(self.safety, proposal.output, raster, ego, self.bev_spec, self.sensor_occupancy,
                             boundaries=boundaries, agents=agents, previous=previous, lane=lane, deadline=deadline,
                             lanes=lanes, ego_history=ego_history)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +28,7 @@ from cogad.evaluation.open_loop.intent import IntentAccuracy
 from cogad.figures.training import plot_learning_curves
 from cogad.evaluation.open_loop.metrics import HORIZONS_S, STEPS_PER_S
 from cogad.model.losses import LossWeights, compute_losses
-from cogad.model.network import CogAD
+from cogad.model.network import ADDABLE_OPTIONS, CogAD, route_points_of
 from cogad.perception.ego_motion import EGO_MOTION_SCALE
 
 LAST = "last"
@@ -224,10 +224,12 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
             torch.set_rng_state(state["torch_rng"])
     if step == 0 and init_from is not None:
         start_config, _ = read_config(init_from)
-        if start_config != model_config:
+        added = [name for name in ADDABLE_OPTIONS if getattr(model_config, name) and not getattr(start_config, name)]
+        if replace(start_config, **{name: True for name in added}) != model_config:
             raise ConfigError(f"--init-from {init_from} has a different model config; train it with the same preset "
                               f"and options (differences: {[k for k, v in start_config.to_json().items() if model_config.to_json()[k] != v]})")
-        load_weights(init_from, model)  # the anchors are parameters: they come with the weights
+        # the anchors are parameters: they come with the weights
+        load_weights(init_from, model, tuple(ADDABLE_OPTIONS[name] for name in added))
     elif step == 0 and model_config.intent_uncertainty:
         model.anchors.initialise_from(training_futures(train_set), seed=config.seed)
     batches_per_epoch = len(epoch_order(len(train_set), config.seed, 0, info, config.batch_size,
@@ -299,7 +301,7 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
             for group in optimizer.param_groups:
                 group["lr"] = group["base_lr"] * factor
             motion = noisy_ego_motion(model.ego_motion_of(batch), config.ego_motion_noise, config.seed, step)
-            out = wrapped(batch.raster, batch.command, motion)  # through DDP, not model.run
+            out = wrapped(batch.raster, batch.command, motion, route_points_of(model_config, batch))  # through DDP, not model.run
             terms = compute_losses(model, out, batch, weights)
             optimizer.zero_grad(set_to_none=True)
             terms.total.backward()

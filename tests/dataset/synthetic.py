@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cogad.sim.commands import Command
+from cogad.sim.commands import ROUTE_POINT_DISTANCES_M, Command
 from cogad.sim.recorder import EpisodeLog
 from cogad.sim.road_map import DASH_LENGTH_M, DASH_PERIOD_M, MapClass, RoadMap
 
@@ -46,4 +46,8 @@ def constant_velocity_log(speed: float = 10.0, seconds: float = 8.0, agent_offse
     states[:, :, 5] = 2.0
     present = np.ones((len(t), 2), bool)
     commands = np.full(len(t), Command.STRAIGHT, np.int8)  # one straight road, no turn on its route
-    return EpisodeLog("highway", 7, 1.0, states, present, np.zeros(2, np.int8), straight_road(), "ok", commands=commands)
+    # the route goes on along the ego's lane: its points lie ahead of the ego along +x
+    route_points = np.zeros((len(t), len(ROUTE_POINT_DISTANCES_M), 2))
+    route_points[..., 0] = states[:, 0, 0, None] + np.asarray(ROUTE_POINT_DISTANCES_M)
+    return EpisodeLog("highway", 7, 1.0, states, present, np.zeros(2, np.int8), straight_road(), "ok", commands=commands,
+                      route_points=route_points)

@@ -5,6 +5,7 @@ import torch
 
 from cogad.model.config import ModelConfig
 from cogad.dataset.loader import DrivingBatch
+from cogad.sim.commands import ROUTE_POINT_DISTANCES_M
 
 
 def random_batch(config: ModelConfig, batch: int = 2, agents: int = 5, elements: int = 6, seed: int = 0) -> DrivingBatch:
@@ -16,6 +17,9 @@ def random_batch(config: ModelConfig, batch: int = 2, agents: int = 5, elements:
     ego_future = torch.zeros(batch, t, 3)
     ego_future[..., 0] = speed[:, None] * steps
     ego_future[..., 1] = (torch.rand(batch, 1, generator=gen) - 0.5) * 4 * steps / steps[-1]
+    # the route bends gently left or right from the ego's lane
+    distances = torch.tensor(ROUTE_POINT_DISTANCES_M)
+    route_points = torch.stack([distances.repeat(batch, 1), 0.01 * torch.randn(batch, 1, generator=gen) * distances ** 2], -1)
     agent_xy = (torch.rand(batch, agents, 2, generator=gen) - 0.5) * torch.tensor([50.0, 25.0])
     agent_speed = 20 * torch.rand(batch, agents, generator=gen)
     agent_rows = torch.zeros(batch, agents, 7)
@@ -34,7 +38,8 @@ def random_batch(config: ModelConfig, batch: int = 2, agents: int = 5, elements:
     map_mask = torch.zeros(batch, elements, dtype=torch.bool)
     map_mask[:, :4] = True
     return DrivingBatch(
-        raster=raster, command=torch.randint(0, 3, (batch,), generator=gen), ego_future=ego_future,
+        raster=raster, command=torch.randint(0, 3, (batch,), generator=gen),
+        route_points=route_points, ego_future=ego_future,
         ego_future_mask=torch.ones(batch, t, dtype=torch.bool), ego_state=torch.stack([speed, torch.randn(batch, generator=gen), 0.1 * torch.randn(batch, generator=gen)], 1),
         agents=agent_rows, agents_mask=agents_mask, agents_nearby_mask=agents_mask.clone(), agent_future=agent_future,
         agent_future_mask=torch.ones(batch, agents, t, dtype=torch.bool), map_points=map_points,

@@ -11,7 +11,7 @@ from cogad.dataset.loader import collate_samples
 from cogad.dataset.shards import ShardReader
 from cogad.model.backends import load_network, network_digest
 from cogad.model.checkpoint import CheckpointError, load_model
-from cogad.model.network import ego_motion_of
+from cogad.model.network import network_inputs
 from cogad.model.onnx import OUTPUT_NAMES, TOLERANCE, OnnxNetwork, example_inputs, flatten_output, output_scale
 from cogad.safety.types import EgoState
 from cogad.stack.planner import NetworkPlanner, stack_safety_layer
@@ -49,7 +49,7 @@ def test_onnxruntime_matches_torch_on_recorded_samples(exported, tiny_dataset):
     network, (model, _) = OnnxNetwork(path), load_model(folder)
     reader = ShardReader(tiny_dataset, "test")
     batch = collate_samples([reader[i] for i in range(0, len(reader), max(1, len(reader) // 4))])
-    _assert_same(network, model, (batch.raster, batch.command, ego_motion_of(model.config, batch)))
+    _assert_same(network, model, network_inputs(model.config, batch))
 
 
 def test_the_stack_plans_with_the_export_as_with_torch(exported, tiny_dataset):

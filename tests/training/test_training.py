@@ -141,10 +141,10 @@ def test_ego_motion_noise_perturbs_what_the_network_is_fed_and_nothing_else(tiny
     fed_to_network = []
     real_forward = CogAD.forward
 
-    def recording_forward(self, raster, command, ego_motion=None):
+    def recording_forward(self, raster, command, ego_motion=None, route_points=None):
         if self.training:
             fed_to_network.append(ego_motion.clone())
-        return real_forward(self, raster, command, ego_motion)
+        return real_forward(self, raster, command, ego_motion, route_points)
 
     monkeypatch.setattr(training, "compute_losses", recording_losses)
     monkeypatch.setattr(CogAD, "forward", recording_forward)

@@ -238,7 +238,7 @@ class CogadRawPlanner:
 
     def plan(self, obs: Observation) -> PlannerStep:
         start = time.perf_counter()
-        proposal = self.network.propose(obs.raster, obs.command, obs.ego)
+        proposal = self.network.propose(obs.raster, obs.command, obs.ego, obs.route_points)
         dense = densify_plan(proposal.raw, obs.ego.speed, HANDOFF_DT)
         path = _extend(dense.t, dense.xy[0, :, 0], dense.xy[0, :, 1], np.maximum(dense.speed[0], 0.0))
         return PlannerStep(path, proposal.raw, "raw",
@@ -264,7 +264,8 @@ class CogadSafePlanner:
     def plan(self, obs: Observation) -> PlannerStep:
         result = self.network.plan(obs.raster, obs.command, obs.ego, obs.boundaries if self.use_boundaries else None,
                                    obs.truth_agents if self.truth_agents else None, self.memory.previous(obs),
-                                   obs.centreline, LaneGraph.from_centrelines(obs.lanes), obs.ego_history)
+                                   obs.centreline, LaneGraph.from_centrelines(obs.lanes), obs.ego_history,
+                                   obs.route_points)
         return self.memory.step(result.handoff, obs, result.raw, result.output)
 
 

@@ -33,7 +33,7 @@ from cogad.evaluation.open_loop.perception_scores import (DET_THRESHOLDS_M, MAP_
 from cogad.evaluation.tables import NOT_MEASURED, cell, has_unmeasured
 from cogad.intent_planner.anchors import nearest_anchor
 from cogad.model.backends import Network, network_device
-from cogad.model.network import ego_motion_of
+from cogad.model.network import network_inputs
 from cogad.stack.inputs import PLAN_DT_S, densify_plan
 from cogad.stack.planner import safe_handoff
 from cogad.safety.densify import DenseTrajectories
@@ -125,9 +125,7 @@ def evaluate(model: Network, data_root: str | Path, split: str = "test", mode: s
     started = time.perf_counter()
     for batch in tqdm(loader, desc=f"open-loop {split}", disable=not progress):
         t0 = time.perf_counter()
-        motion = ego_motion_of(model.config, batch)
-        out = model(batch.raster.to(device), batch.command.to(device),
-                    None if motion is None else motion.to(device)).to("cpu")
+        out = model(*(None if x is None else x.to(device) for x in network_inputs(model.config, batch))).to("cpu")
         network_ms.append(1e3 * (time.perf_counter() - t0) / batch.batch_size)
         _, _, plan = out.select(mode, generator=generator)
         plans.append(plan.numpy())

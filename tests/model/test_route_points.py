@@ -1,0 +1,96 @@
+"""The route-points option: the route's lane centre at fixed distances ahead reaches the ego queries and
+nothing before them; a fine-tune that adds it starts from the checkpoint's plans exactly; inputs the
+network cannot read are refused by name; the data engine records the points the closed loop hands
+over, in the keyframe's ego frame; the ONNX export takes them."""
+import numpy as np
+import pytest
+import torch
+
+from cogad.dataset.keyframes import make_sample
+from cogad.dataset.sample import SampleLayout
+from cogad.model.checkpoint import load_model, save_checkpoint
+from cogad.model.network import CogAD, network_inputs
+from cogad.model.onnx import OnnxNetwork, export_model
+from cogad.sim.commands import ROUTE_POINT_DISTANCES_M
+from cogad.sim.raster import BevRenderer, BevSpec
+from cogad.training.trainer import TrainConfig, train
+from tests.dataset.synthetic import constant_velocity_log
+from tests.model.batches import random_batch, tiny_config
+from tests.model.test_onnx import _assert_same
+
+
+def _route_model(seed: int = 0, **overrides) -> CogAD:
+    torch.manual_seed(seed)
+    model = CogAD(tiny_config(route_points_input=True, **overrides)).eval()
+    # away from the zero start, so that the points change what the network plans
+    torch.nn.init.normal_(model.intent_planner.route_encoder.mlp[-1].weight, std=0.5)
+    return model
+
+
+@torch.no_grad()
+def test_the_route_points_change_the_plans_and_leave_perception_alone():
+    model = _route_model()
+    batch = random_batch(model.config)
+    raster, command, _, route = network_inputs(model.config, batch)
+    other = route.clone()
+    other[..., 1] += torch.tensor([-2.0, -6.0, -15.0, -25.0])  # the route turns right
+    a, b = model(raster, command, route_points=route), model(raster, command, route_points=other)
+    assert not torch.allclose(a.trajectories, b.trajectories)
+    assert not torch.allclose(a.intent_logits, b.intent_logits)
+    assert torch.equal(a.detections.boxes, b.detections.boxes)
+    assert torch.equal(a.map.points, b.map.points)
+
+
+def test_a_network_given_the_option_starts_out_planning_as_it_did_without_it(tiny_dataset, tmp_path):
+    torch.manual_seed(0)
+    base = CogAD(tiny_config()).eval()
+    save_checkpoint(tmp_path / "base", base, {})
+    # a negligible learning rate: what moves the plans is the new input, not the optimiser
+    train(tiny_dataset, tmp_path / "tuned", tiny_config(route_points_input=True),
+          TrainConfig(epochs=1, batch_size=4, max_samples_per_epoch=4, max_val_samples=4, num_workers=0, lr=1e-12,
+                      anchor_lr=1e-12, warmup_steps=1),
+          progress=False, init_from=tmp_path / "base")
+    tuned, _ = load_model(tmp_path / "tuned" / "final")
+    assert tuned.config.route_points_input and tuned.intent_planner.route_encoder is not None
+    batch = random_batch(base.config)
+    with torch.no_grad():
+        before = base(batch.raster, batch.command)
+        after = tuned.eval()(*network_inputs(tuned.config, batch))
+    torch.testing.assert_close(after.trajectories, before.trajectories, atol=1e-5, rtol=0.0)
+    torch.testing.assert_close(after.intent_logits, before.intent_logits, atol=1e-5, rtol=0.0)
+
+
+@torch.no_grad()
+def test_route_points_the_network_cannot_read_are_refused_by_name():
+    model = _route_model()
+    batch = random_batch(model.config)
+    with pytest.raises(ValueError, match="reads the route points"):
+        model(batch.raster, batch.command)
+    with pytest.raises(ValueError, match=r"route points must be \(B, 4, 2\)"):
+        model(batch.raster, batch.command, route_points=batch.route_points[:, :2])
+    bad = batch.route_points.clone()
+    bad[0, 1, 0] = float("nan")
+    with pytest.raises(ValueError, match="non-finite"):
+        model(batch.raster, batch.command, route_points=bad)
+    paper = CogAD(tiny_config()).eval()
+    with pytest.raises(ValueError, match="command alone"):
+        paper(batch.raster, batch.command, route_points=batch.route_points)
+
+
+def test_a_keyframe_holds_the_route_points_in_its_ego_frame():
+    log = constant_velocity_log(speed=10.0)
+    spec = BevSpec()
+    sample = make_sample(log, 30, BevRenderer(spec, log.road_map), SampleLayout())
+    # the synthetic route runs along the ego's lane, straight ahead at each distance
+    expected = np.stack([np.asarray(ROUTE_POINT_DISTANCES_M), np.zeros(len(ROUTE_POINT_DISTANCES_M))], 1)
+    np.testing.assert_allclose(sample.route_points, expected, atol=1e-4)
+    assert sample.route_points.dtype == np.float32
+
+
+def test_the_onnx_export_takes_the_route_points_beside_the_ego_motion(tmp_path):
+    model = _route_model(ego_motion_input=True)
+    path = export_model(model, tmp_path / "route.onnx")
+    network = OnnxNetwork(path)
+    assert network.inputs == ("raster", "command", "ego_motion", "route_points")
+    batch = random_batch(model.config, batch=3, seed=4)
+    _assert_same(network, model, network_inputs(model.config, batch))
