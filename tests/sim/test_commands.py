@@ -17,18 +17,24 @@ from tests.dataset.synthetic import constant_velocity_log
 
 
 @pytest.mark.parametrize("scene, seed", [("highway", 2000040), ("intersection", 2000042)])
-def test_recorded_commands_are_the_closed_loops(scene, seed):
+def test_recorded_commands_and_route_points_are_the_closed_loops(scene, seed):
     log = record_episode(scene, seed)
     steps = keyframe_steps(log, SampleLayout(), BevSpec())
+    samples = {s: sample for s, sample in zip(steps, episode_samples(log, BevSpec(), SampleLayout()))}
     sim = HighwayEnvSimulator(scene, seed, expert_drives=True)  # the expert drives on, as when recorded
-    seen = {}
+    seen, points = {}, {}
     while not sim.done and sim.step_index <= steps[-1]:
         if sim.step_index in steps:
             seen[sim.step_index] = int(sim.command())
+            points[sim.step_index] = sim.observe().route_points
         sim.step(0.0, 0.0)
     sim.close()
     assert len(seen) >= min(4, len(steps))
     assert {step: int(log.commands[step]) for step in seen} == seen
+    for step, handed in points.items():
+        np.testing.assert_allclose(samples[step].route_points, handed, atol=1e-3, err_msg=f"step {step}")
+    if scene == "intersection":  # the route turns right at the junction: some points lie far to the right
+        assert min(float(p[-1, 1]) for p in points.values()) < -20.0
 
 
 def test_a_lane_change_on_a_straight_road_is_commanded_straight():
@@ -52,7 +58,7 @@ def test_an_intersection_turn_is_commanded_before_the_car_turns():
 
 def test_a_log_without_commands_is_refused_by_name():
     log = constant_velocity_log()
-    with pytest.raises(ValueError, match="no route commands"):
+    with pytest.raises(ValueError, match="no route commands or route points"):
         episode_samples(replace(log, commands=None), BevSpec(), SampleLayout())
 
 
