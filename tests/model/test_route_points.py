@@ -94,3 +94,13 @@ def test_the_onnx_export_takes_the_route_points_beside_the_ego_motion(tmp_path):
     assert network.inputs == ("raster", "command", "ego_motion", "route_points")
     batch = random_batch(model.config, batch=3, seed=4)
     _assert_same(network, model, network_inputs(model.config, batch))
+
+
+@pytest.mark.parametrize("planner", ["cogad-raw", "cogad-safe"])
+def test_the_closed_loop_hands_a_route_points_network_its_points(planner, tmp_path):
+    from cogad.evaluation.closed_loop.runner import EpisodeSpec, run_episode
+
+    save_checkpoint(tmp_path / "route", _route_model(), {})
+    # the network refuses a tick without its points: ticks that ran were handed them
+    result = run_episode(EpisodeSpec(planner, "roundabout", 2_000_000, str(tmp_path / "route")), max_ticks=3)
+    assert sum(result["statuses"].values()) == 3
