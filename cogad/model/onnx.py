@@ -2,8 +2,8 @@
 exporter, and an onnxruntime session that answers with the same PlanOutput as the torch module.
 
 One .onnx file carries everything a runtime needs: the graph, its weights, and in its metadata the
-network's config (the BEV it reads, whether it takes the ego motion and the route points), the sha256 of the checkpoint
-weights it was exported from and the names of its outputs.
+network's config (the BEV it reads, whether it takes the ego motion and the route points), the
+sha256 of the checkpoint weights it was exported from and the names of its outputs.
 
 Inputs (the batch dimension is dynamic):
     raster       (B, C, H, W) float32 in [0, 1], the BEV raster
