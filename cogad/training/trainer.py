@@ -273,7 +273,8 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
         plot_learning_curves(history, out_dir / "learning_curves.png", f"{out_dir.name}: {model_config_label()}")
 
     def model_config_label() -> str:
-        return "ego motion (CAN bus)" if model_config.ego_motion_input else "paper setting (no ego state)"
+        label = "ego motion (CAN bus)" if model_config.ego_motion_input else "paper setting (no ego state)"
+        return label + (", route points" if model_config.route_points_input else "")
 
     weights = LossWeights()
     model.train()
