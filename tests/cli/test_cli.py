@@ -32,7 +32,7 @@ def test_generate_stats_show_end_to_end(tmp_path, capsys):
                  "--workers", "1", "--quiet"]) == EXIT_OK
     assert "train: 21 samples from 1 episodes" in capsys.readouterr().out
     assert main(["data", "stats", "--data", str(out), "--verify", "--out", str(tmp_path / "s.json")]) == EXIT_OK
-    assert "train: 16 files checked, every sha256 matches (21 samples)" in capsys.readouterr().out
+    assert "train: 17 files checked, every sha256 matches (21 samples)" in capsys.readouterr().out
     assert main(["data", "stats", str(out), "--data", str(out)]) == EXIT_USAGE  # named twice
     assert main(["bench", "stack", "--seed", "5"]) == EXIT_USAGE  # a training seed
     stats = json.loads((tmp_path / "s.json").read_text())
