@@ -83,9 +83,9 @@ def add_arguments(subparsers) -> None:
                          "paper's setting feeds no ego state)")
     tr.add_argument("--route-points", action="store_true",
                     help=f"feed the route's lane centre {', '.join(f'{d:g}' for d in ROUTE_POINT_DISTANCES_M)} m "
-                         "ahead to the ego queries beside the command (TransFuser's target points; the paper's setting gives the command alone); with "
-                         "--init-from, adds the input to the checkpoint's network, which starts out planning as "
-                         "before")
+                         "ahead to the ego queries beside the command (TransFuser's target points; the paper's "
+                         "setting gives the command alone); with --init-from, adds the input to the checkpoint's "
+                         "network, which starts out planning as before")
     tr.add_argument("--ego-motion-noise", type=non_negative_float, default=0.0, metavar="SCALE",
                     help="with a network that reads the ego motion: perturb the CAN-bus signals it is fed in "
                          "training by Gaussian noise of SCALE times their typical magnitudes (10 m/s, 2 m/s^2, "
