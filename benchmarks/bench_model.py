@@ -38,7 +38,8 @@ def _batch(config, batch: int, seed: int = 0) -> DrivingBatch:
     straight_ahead = torch.tensor([[d, 0.0] for d in ROUTE_POINT_DISTANCES_M])
     return DrivingBatch(
         raster=(torch.rand(batch, config.raster_channels, *config.raster_hw, generator=gen) > 0.9).float(),
-        command=torch.full((batch,), 2, dtype=torch.long), route_points=straight_ahead.repeat(batch, 1, 1), ego_future=future, ego_future_mask=torch.ones(batch, t, dtype=torch.bool),
+        command=torch.full((batch,), 2, dtype=torch.long), route_points=straight_ahead.repeat(batch, 1, 1),
+        ego_future=future, ego_future_mask=torch.ones(batch, t, dtype=torch.bool),
         ego_state=torch.tensor([[20.0, 0.0, 0.0]]).repeat(batch, 1), agents=agents,
         agents_mask=torch.ones(batch, 8, dtype=torch.bool), agents_nearby_mask=torch.ones(batch, 8, dtype=torch.bool),
         agent_future=agent_future, agent_future_mask=torch.ones(batch, 8, t, dtype=torch.bool), map_points=map_points,

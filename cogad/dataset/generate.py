@@ -162,7 +162,8 @@ def _column_template(config: GeneratorConfig) -> dict[str, tuple[tuple[int, ...]
     t, a, m = lay.future_steps, lay.max_agents, lay.max_map_elements
     return {
         RASTER_FILE: ((bev.num_channels, bev.height * bev.width // 8), "uint8"),
-        "command": ((), "int8"), "route_points": ((len(ROUTE_POINT_DISTANCES_M), 2), "float32"), "ego_future": ((t, 3), "float32"), "ego_future_mask": ((t,), "bool"),
+        "command": ((), "int8"), "route_points": ((len(ROUTE_POINT_DISTANCES_M), 2), "float32"),
+        "ego_future": ((t, 3), "float32"), "ego_future_mask": ((t,), "bool"),
         "ego_state": ((3,), "float32"), "agents": ((a, 7), "float32"), "agents_mask": ((a,), "bool"),
         "agents_nearby_mask": ((a,), "bool"),
         "agent_future": ((a, t, 3), "float32"), "agent_future_mask": ((a, t), "bool"),

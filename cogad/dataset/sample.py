@@ -95,7 +95,8 @@ class DrivingSample:
         expected = {
             "ego_future": (t, 3), "ego_future_mask": (t,), "ego_state": (3,), "agents": (a, 7),
             "agents_mask": (a,), "agents_nearby_mask": (a,), "agent_future": (a, t, 3), "agent_future_mask": (a, t),
-            "map_classes": (m,), "map_mask": (m,), "command": (), "route_points": (len(ROUTE_POINT_DISTANCES_M), 2), "scene": (), "seed": (), "time_s": (),
+            "map_classes": (m,), "map_mask": (m,), "command": (), "route_points": (len(ROUTE_POINT_DISTANCES_M), 2),
+            "scene": (), "seed": (), "time_s": (),
         }
         for name, shape in expected.items():
             if getattr(self, name).shape != shape:
