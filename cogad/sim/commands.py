@@ -1,5 +1,6 @@
 """The navigation command a route gives the planner: right, left or straight, from where the route
-goes within the planning horizon (VAD's +-2 m rule).
+goes within the planning horizon (VAD's +-2 m rule); and the route points, its lane centre at fixed
+distances ahead, which a network may read beside it (route_points).
 
 One source for the data and the closed loop: `route_command` reads the route's lane centre
 COMMAND_HORIZON_S ahead on highway-env's road, the same call when the data engine records the expert
