@@ -210,13 +210,9 @@ class NetworkPlanner:
         cmd = torch.tensor([int(command)], device=self.device)
         motion = (torch.tensor([ego_motion(ego)], dtype=torch.float32, device=self.device)
                   if config.ego_motion_input else None)
-        route = None
-        if config.route_points_input:
-            if route_points is None:
-                raise ValueError("this network reads the route points (route_points_input): pass route_points, "
-                                 f"({len(ROUTE_POINT_DISTANCES_M)}, 2) [m] ego frame (the simulator's "
-                                 "Observation.route_points)")
-            route = torch.as_tensor(np.asarray(route_points, dtype=np.float32))[None].to(self.device)
+        # points the network does not read are dropped here; the network itself refuses their absence
+        route = (torch.as_tensor(np.asarray(route_points, dtype=np.float32))[None].to(self.device)
+                 if config.route_points_input and route_points is not None else None)
         out = self.model(x, cmd, motion, route)
         return out if self.device.type == "cpu" else out.to("cpu")
 
