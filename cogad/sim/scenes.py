@@ -1,4 +1,5 @@
-"""Scenes of highway-env with an expert ego: highway-env's own IDM/MOBIL vehicle on a route.
+"""Scenes of highway-env with an expert ego: highway-env's IDM/MOBIL vehicle on a route, steering as a
+driver would (ExpertVehicle).
 
 We drive the road directly (road.act(); road.step(dt)) at 10 Hz instead of env.step(): it avoids the
 environments' reward code, which crashes with continuous actions in merge and roundabout, and keeps
@@ -40,6 +41,47 @@ class SceneSpec:
     on_step: Callable | None = None
 
 
+class ExpertVehicle(IDMVehicle):
+    """highway-env's IDM/MOBIL vehicle with a driver's steering: its lane controller asks for a
+    lateral speed of at most MAX_LATERAL_SPEED, and its yaw rate stays within MAX_YAW_RATE and
+    changes by at most MAX_YAW_ACCEL.
+
+    highway-env's own controller turns towards a new lane at up to 45 degrees and a full lock of
+    1.05 rad: at a roundabout's entry the expert swerved into the ring's outer lane and, 0.9 s later,
+    back into its inner one, each time at 1.8-2 rad/s of yaw rate (the comfort bound is 0.95), and
+    every lane change on the highway did the same. A network imitating those swerves learned them
+    as intents; driving alone, it swerved at the entry a second early and left the road, in every
+    roundabout episode. The other road users keep highway-env's controller."""
+
+    MAX_LATERAL_SPEED = 1.2  # [m/s] towards the target lane's centre: a lane change of about 3-4 s
+    # highway-env's roundabout exits take 1.3-1.5 rad/s at the 8 m/s the expert keeps into them (at
+    # 1.3 rad/s and 3 rad/s^2 one of 20 held-out roundabouts left the road at an exit, none at these)
+    MAX_YAW_RATE = 1.5  # [rad/s]
+    MAX_YAW_ACCEL = 4.0  # [rad/s^2]
+
+    def steering_control(self, target_lane_index) -> float:
+        """The front-wheel angle [rad] (highway-env's sign) that steers towards the target lane."""
+        lane = self.road.network.get_lane(target_lane_index)
+        s, lateral = lane.local_coordinates(self.position)
+        speed = max(float(self.speed), 1.0)
+        lane_heading = lane.heading_at(s + speed * self.TAU_PURSUIT)
+        lateral_speed = float(np.clip(-self.KP_LATERAL * lateral, -self.MAX_LATERAL_SPEED, self.MAX_LATERAL_SPEED))
+        heading_error = (lane_heading + np.arcsin(lateral_speed / max(speed, self.MAX_LATERAL_SPEED)) - self.heading
+                         + np.pi) % (2 * np.pi) - np.pi
+        previous = self._yaw_rate_now()
+        step = self.MAX_YAW_ACCEL * SIM_DT_S
+        yaw_rate = float(np.clip(self.KP_HEADING * heading_error, previous - step, previous + step))
+        yaw_rate = float(np.clip(yaw_rate, -self.MAX_YAW_RATE, self.MAX_YAW_RATE))
+        # highway-env's bicycle: yaw rate = v sin(beta) / (L / 2), tan(delta) = 2 tan(beta)
+        slip = np.arcsin(np.clip(yaw_rate * self.LENGTH / 2 / speed, -1.0, 1.0))
+        return float(np.clip(np.arctan(2 * np.tan(slip)), -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE))
+
+    def _yaw_rate_now(self) -> float:
+        """The yaw rate [rad/s] the last steering command drives at the current speed."""
+        steering = float((getattr(self, "action", None) or {}).get("steering", 0.0))
+        return float(self.speed) * np.sin(np.arctan(0.5 * np.tan(steering))) / (self.LENGTH / 2)
+
+
 def _replace_ego(env, expert) -> None:
     road = env.road
     road.vehicles[road.vehicles.index(env.vehicle)] = expert
@@ -48,7 +90,7 @@ def _replace_ego(env, expert) -> None:
 
 def _idm_expert(env, route=None, target_lane_index=None):
     ego = env.vehicle
-    expert = IDMVehicle(
+    expert = ExpertVehicle(
         env.road,
         np.array(ego.position, dtype=float),
         heading=float(ego.heading),

@@ -21,7 +21,7 @@ from cogad.sim.frames import from_highway_env, world_to_ego
 from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
 from cogad.sim.road_map import MapClass, clip_polyline_runs, drivable_edges, extract_road_map
 from cogad.sim.commands import Command, route_command, route_point, route_points
-from cogad.sim.scenes import FIRST_KEYFRAME_S, SIM_DT_S, make_scene, scene_spec
+from cogad.sim.scenes import FIRST_KEYFRAME_S, SIM_DT_S, ExpertVehicle, make_scene, scene_spec
 from cogad.safety.types import EgoState, PredictedAgents, RoadBoundaries, VehicleParams
 
 MAX_STEERING = np.pi / 4  # highway-env's continuous-action range
@@ -126,9 +126,11 @@ class HighwayEnvSimulator:
         self._record()
         while self.time_s < FIRST_KEYFRAME_S - 1e-9:  # the expert drives the first second
             self._advance()
-        # The planner takes over once the expert steers steadily: highway-env's lateral controller
+        # The planner takes over once the expert steers steadily: highway-env's own lateral controller
         # starts a lane change with a steering spike (0.4-0.5 rad for a step or two, yaw rates near
-        # 2 rad/s), and a planner handed the car in one starts from a swerve it did not make. The car
+        # 2 rad/s), and a planner handed the car in one starts from a swerve it did not make. The
+        # expert's own steering (ExpertVehicle) ramps instead and rarely waits here; a scene whose ego
+        # keeps highway-env's controller still does. The car
         # it gets keeps the expert's last controls, so that it moves on as the expert was moving and
         # the measured yaw rate is the one it has (a steady turn in a roundabout included).
         previous = self._expert_steering(expert)
@@ -220,15 +222,14 @@ class HighwayEnvSimulator:
     def expert_rollout(self, steps: int = 6, dt: float = 0.5) -> np.ndarray:
         """(steps, 2) [m] ego frame: where the expert would drive from the ego's state now, at dt
         steps. The road is copied, the ego in the copy replaced by an IDM/MOBIL vehicle with the
-        expert's route and settings, and the copy driven forward (the other road users by their own
+        expert's route and settings (ExpertVehicle), and the copy driven forward (the other road users by their own
         models, as they will move)."""
-        from highway_env.vehicle.behavior import IDMVehicle
-
         k = self.road.vehicles.index(self.ego)
         road = copy.deepcopy(self.road)
         ego = road.vehicles[k]
-        shadow = IDMVehicle(road, np.array(ego.position, float), heading=float(ego.heading), speed=float(ego.speed),
-                            target_lane_index=ego.lane_index, route=list(self.route) or None)
+        shadow = ExpertVehicle(road, np.array(ego.position, float), heading=float(ego.heading), speed=float(ego.speed),
+                               target_lane_index=ego.lane_index, route=list(self.route) or None)
+        shadow.action = dict(getattr(ego, "action", None) or {})  # its yaw rate goes on from the car's
         for name in ("target_speed", "DISTANCE_WANTED", "TIME_WANTED", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN"):
             if hasattr(self._expert, name):
                 setattr(shadow, name, getattr(self._expert, name))

@@ -206,9 +206,15 @@ def test_the_measured_steering_is_handed_over_in_the_safety_layers_own_bicycle()
     sim.close()
 
 
-def test_the_planner_takes_over_a_steadily_steering_car_with_the_experts_controls():
-    # highway test seed 2 000 100: at 1.0 s the expert is in a lane-change steering spike (0.42 rad);
-    # the hand-over waits for it to settle, and the car keeps the expert's steering
+def test_the_planner_takes_over_a_steadily_steering_car_with_the_experts_controls(monkeypatch):
+    # the expert steers smoothly (cogad.sim.scenes.ExpertVehicle); with highway-env's own lane
+    # controller, on highway test seed 2 000 100, it is in a lane-change steering spike (0.42 rad) at
+    # 1.0 s: the hand-over waits for it to settle, and the car keeps the expert's steering
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from cogad.sim.scenes import ExpertVehicle
+
+    monkeypatch.setattr(ExpertVehicle, "steering_control", IDMVehicle.steering_control)
     sim = HighwayEnvSimulator("highway", 2_000_100)
     assert 1.0 < sim.start_time_s <= 4.0
     assert sim._steering is not None and abs(sim._steering) <= 0.3
