@@ -54,8 +54,9 @@ class ExpertVehicle(IDMVehicle):
     roundabout episode. The other road users keep highway-env's controller."""
 
     MAX_LATERAL_SPEED = 1.2  # [m/s] towards the target lane's centre: a lane change of about 3-4 s
-    # highway-env's roundabout exits take 1.3-1.5 rad/s at the 8 m/s the expert keeps into them (at
-    # 1.3 rad/s and 3 rad/s^2 one of 20 held-out roundabouts left the road at an exit, none at these)
+    # highway-env's roundabout exits take 1.3-1.5 rad/s at the 8 m/s the expert keeps into them: at
+    # 1.3 rad/s and 3 rad/s^2 one of 20 roundabouts (seeds 2 000 100-2 000 119) left the road at an
+    # exit, at these none (but for one whose IDM reverses when stopped, as with highway-env's own)
     MAX_YAW_RATE = 1.5  # [rad/s]
     MAX_YAW_ACCEL = 4.0  # [rad/s^2]
 
