@@ -129,10 +129,10 @@ class HighwayEnvSimulator:
         # The planner takes over once the expert steers steadily: highway-env's own lateral controller
         # starts a lane change with a steering spike (0.4-0.5 rad for a step or two, yaw rates near
         # 2 rad/s), and a planner handed the car in one starts from a swerve it did not make. The
-        # expert's own steering (ExpertVehicle) ramps instead and rarely waits here; a scene whose ego
-        # keeps highway-env's controller still does. The car
-        # it gets keeps the expert's last controls, so that it moves on as the expert was moving and
-        # the measured yaw rate is the one it has (a steady turn in a roundabout included).
+        # expert's own steering (ExpertVehicle) ramps instead and rarely waits here; an ego that keeps
+        # highway-env's controller still does. The car it gets keeps the expert's last controls, so
+        # that it moves on as the expert was moving and the measured yaw rate is the one it has (a
+        # steady turn in a roundabout included).
         previous = self._expert_steering(expert)
         while self.time_s < HANDOVER_LATEST_S - 1e-9:
             steering = self._expert_steering(expert)
@@ -222,8 +222,8 @@ class HighwayEnvSimulator:
     def expert_rollout(self, steps: int = 6, dt: float = 0.5) -> np.ndarray:
         """(steps, 2) [m] ego frame: where the expert would drive from the ego's state now, at dt
         steps. The road is copied, the ego in the copy replaced by an IDM/MOBIL vehicle with the
-        expert's route and settings (ExpertVehicle), and the copy driven forward (the other road users by their own
-        models, as they will move)."""
+        expert's route, settings and steering (ExpertVehicle), and the copy driven forward (the
+        other road users by their own models, as they will move)."""
         k = self.road.vehicles.index(self.ego)
         road = copy.deepcopy(self.road)
         ego = road.vehicles[k]
