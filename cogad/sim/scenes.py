@@ -49,9 +49,9 @@ class ExpertVehicle(IDMVehicle):
     highway-env's own controller turns towards a new lane at up to 45 degrees and a full lock of
     1.05 rad: at a roundabout's entry the expert swerved into the ring's outer lane and, 0.9 s later,
     back into its inner one, each time at 1.8-2 rad/s of yaw rate (the comfort bound is 0.95), and
-    every lane change on the highway did the same. A network imitating those swerves learned them
-    as intents; driving alone, it swerved at the entry a second early and left the road, in every
-    roundabout episode. The other road users keep highway-env's controller."""
+    every lane change on the highway did the same. The network trained on those futures, driving
+    alone, planned a sharp right at that entry where the lane still bent left, and left the road
+    in every held-out roundabout. The other road users keep highway-env's controller."""
 
     MAX_LATERAL_SPEED = 1.2  # [m/s] towards the target lane's centre: a lane change of about 3-4 s
     # highway-env's roundabout exits take 1.3-1.5 rad/s at the 8 m/s the expert keeps into them: at
