@@ -41,6 +41,23 @@ class SceneSpec:
     on_step: Callable | None = None
 
 
+HIGHWAY_ENV_CAR_LENGTH_M = 5.0  # highway-env's Vehicle.LENGTH, also its bicycle's wheelbase
+
+
+def highway_env_curvature(steering: float, length: float = HIGHWAY_ENV_CAR_LENGTH_M) -> float:
+    """The heading's curvature [1/m] highway-env's car (of this length [m]) drives at a front-wheel
+    angle [rad]: its bicycle has the car's length as the wheelbase and the centre as the reference
+    point, so beta = atan(tan(delta) / 2) and yaw rate = v sin(beta) / (length / 2)."""
+    return float(np.sin(np.arctan(0.5 * np.tan(steering))) / (0.5 * length))
+
+
+def highway_env_steering(curvature: float, length: float = HIGHWAY_ENV_CAR_LENGTH_M) -> float:
+    """The front-wheel angle [rad] at which highway-env's car (of this length [m]) drives a heading
+    curvature [1/m] (highway_env_curvature's inverse; past the bicycle's reach, its largest angle)."""
+    beta = np.arcsin(np.clip(curvature * 0.5 * length, -1.0, 1.0))
+    return float(np.arctan(2.0 * np.tan(beta)))
+
+
 class ExpertVehicle(IDMVehicle):
     """highway-env's IDM/MOBIL vehicle with a driver's steering: its lane controller asks for a
     lateral speed of at most MAX_LATERAL_SPEED, and its yaw rate stays within MAX_YAW_RATE and
@@ -73,14 +90,13 @@ class ExpertVehicle(IDMVehicle):
         step = self.MAX_YAW_ACCEL * SIM_DT_S
         yaw_rate = float(np.clip(self.KP_HEADING * heading_error, previous - step, previous + step))
         yaw_rate = float(np.clip(yaw_rate, -self.MAX_YAW_RATE, self.MAX_YAW_RATE))
-        # highway-env's bicycle: yaw rate = v sin(beta) / (L / 2), tan(delta) = 2 tan(beta)
-        slip = np.arcsin(np.clip(yaw_rate * self.LENGTH / 2 / speed, -1.0, 1.0))
-        return float(np.clip(np.arctan(2 * np.tan(slip)), -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE))
+        steering = highway_env_steering(yaw_rate / speed, self.LENGTH)
+        return float(np.clip(steering, -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE))
 
     def _yaw_rate_now(self) -> float:
         """The yaw rate [rad/s] the last steering command drives at the current speed."""
         steering = float((getattr(self, "action", None) or {}).get("steering", 0.0))
-        return float(self.speed) * np.sin(np.arctan(0.5 * np.tan(steering))) / (self.LENGTH / 2)
+        return float(self.speed) * highway_env_curvature(steering, self.LENGTH)
 
 
 def _replace_ego(env, expert) -> None:

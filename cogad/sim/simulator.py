@@ -21,7 +21,8 @@ from cogad.sim.frames import from_highway_env, world_to_ego
 from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
 from cogad.sim.road_map import MapClass, clip_polyline_runs, drivable_edges, extract_road_map
 from cogad.sim.commands import Command, route_command, route_point, route_points
-from cogad.sim.scenes import FIRST_KEYFRAME_S, SIM_DT_S, ExpertVehicle, make_scene, scene_spec
+from cogad.sim.scenes import (FIRST_KEYFRAME_S, HIGHWAY_ENV_CAR_LENGTH_M, SIM_DT_S, ExpertVehicle,
+                              highway_env_curvature, make_scene, scene_spec)
 from cogad.safety.types import EgoState, PredictedAgents, RoadBoundaries, VehicleParams
 
 MAX_STEERING = np.pi / 4  # highway-env's continuous-action range
@@ -36,21 +37,7 @@ MAX_ACCEL = 5.0  # [m/s^2] highway-env's continuous-action range
 # stop planned harder would be longer than planned. It is a kinematic bicycle with its length as the
 # wheelbase and its centre as the reference point: the centre slips off the heading, with
 # sin(beta) = curvature * 2.5 m
-HIGHWAY_ENV_VEHICLE = VehicleParams(length=5.0, width=2.0, emergency_brake=MAX_ACCEL, slip_arm_m=2.5)
-
-
-def highway_env_curvature(steering: float, length: float = HIGHWAY_ENV_VEHICLE.length) -> float:
-    """The heading's curvature [1/m] highway-env's car (of this length [m]) drives at a front-wheel
-    angle [rad]: its bicycle has the car's length as the wheelbase and the centre as the reference
-    point, so beta = atan(tan(delta) / 2) and yaw rate = v sin(beta) / (length / 2)."""
-    return float(np.sin(np.arctan(0.5 * np.tan(steering))) / (0.5 * length))
-
-
-def highway_env_steering(curvature: float, length: float = HIGHWAY_ENV_VEHICLE.length) -> float:
-    """The front-wheel angle [rad] at which highway-env's car (of this length [m]) drives a heading
-    curvature [1/m] (highway_env_curvature's inverse; past the bicycle's reach, its largest angle)."""
-    beta = np.arcsin(np.clip(curvature * 0.5 * length, -1.0, 1.0))
-    return float(np.arctan(2.0 * np.tan(beta)))
+HIGHWAY_ENV_VEHICLE = VehicleParams(length=HIGHWAY_ENV_CAR_LENGTH_M, width=2.0, emergency_brake=MAX_ACCEL, slip_arm_m=2.5)
 
 
 def planning_steering(steering: float, vehicle: VehicleParams = HIGHWAY_ENV_VEHICLE) -> float:

@@ -21,7 +21,7 @@ import numpy as np
 from cogad.safety.comfort import LON_ACCEL_BOUNDS
 from cogad.safety.geometry import arc_length
 from cogad.safety.types import EgoState, VehicleParams
-from cogad.sim.simulator import highway_env_steering
+from cogad.sim.scenes import highway_env_steering
 
 
 @dataclass(frozen=True)

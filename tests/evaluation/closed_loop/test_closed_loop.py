@@ -13,8 +13,8 @@ from cogad.evaluation.closed_loop.metrics import EpisodeTrace, comfort_share, ep
 from cogad.evaluation.closed_loop.runner import (METRICS, EpisodeSpec, driving_score_interval, format_summary, run_episode,
                                                  summarise)
 from cogad.sim.raster import bev_preset
-from cogad.sim.simulator import (HIGHWAY_ENV_VEHICLE, HighwayEnvSimulator, highway_env_curvature, highway_env_steering,
-                                 planning_steering)
+from cogad.sim.scenes import highway_env_curvature, highway_env_steering
+from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE, HighwayEnvSimulator, planning_steering
 from cogad.sim.commands import Command
 from cogad.safety.types import EgoState
 
