@@ -1,4 +1,5 @@
-"""Trajectory head (ego modes as offsets from their intent anchor) and motion head (agent futures)."""
+"""Trajectory head (ego modes as offsets from their intent anchor, in the anchors' frame) and motion head
+(agent futures)."""
 from __future__ import annotations
 
 import torch

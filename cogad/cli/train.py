@@ -15,7 +15,8 @@ PRESETS = ("small", "paper")
 
 
 def model_config(preset: str = "small", model_config_file: str | None = None, ablations: tuple[str, ...] = (),
-                 ego_motion: bool = False, data: str | Path | None = None, route_points: bool = False):
+                 ego_motion: bool = False, data: str | Path | None = None, route_points: bool = False,
+                 route_frame: bool = False):
     """The ModelConfig of a preset (or a JSON file), with the named ablation switches turned off. A
     preset reads the raster geometry of the dataset `data` when given (a JSON file states its own)."""
     from cogad.model.config import ModelConfig
@@ -33,8 +34,10 @@ def model_config(preset: str = "small", model_config_file: str | None = None, ab
     overrides = {name: False for name in ablations}
     if ego_motion:
         overrides["ego_motion_input"] = True
-    if route_points:
+    if route_points or route_frame:
         overrides["route_points_input"] = True
+    if route_frame:
+        overrides["route_frame_plans"] = True
     return ModelConfig.from_json({**config.to_json(), **overrides})
 
 
@@ -54,13 +57,16 @@ def run(args) -> int:
 
         network_config, _ = read_config(args.init_from)  # a CheckpointError names what is wrong with the folder
         if args.preset != "small" or args.model_config or ablations or args.ego_motion:
-            raise ConfigError("--init-from takes the checkpoint's own model config (--route-points may add the route "
-                              "input to it); drop --preset, --model-config, --ego-motion and the ablation switches")
-        if args.route_points:
+            raise ConfigError("--init-from takes the checkpoint's own model config (--route-points and --route-frame "
+                              "may add the route input and frame to it); drop --preset, --model-config, --ego-motion "
+                              "and the ablation switches")
+        if args.route_points or args.route_frame:
             network_config = replace(network_config, route_points_input=True)
+        if args.route_frame:
+            network_config = replace(network_config, route_frame_plans=True)
     else:
         network_config = model_config(args.preset, args.model_config, ablations, args.ego_motion, args.data,
-                                      args.route_points)
+                                      args.route_points, args.route_frame)
     check_readable(Path(args.data), ("train", "val"), args.allow_incomplete)
     metrics = train(Path(args.data), Path(args.out), network_config, config, resume=not args.restart,
                     device=args.device, progress=not args.quiet, init_from=args.init_from)
@@ -86,6 +92,11 @@ def add_arguments(subparsers) -> None:
                          "ahead to the ego queries beside the command (TransFuser's target points; the paper's "
                          "setting gives the command alone); with --init-from, adds the input to the checkpoint's "
                          "network, which starts out planning as before")
+    tr.add_argument("--route-frame", action="store_true",
+                    help="plan in the route's frame: the anchors and trajectory modes as distance along the route "
+                         "points' polyline and offset to its left, mapped into the ego frame, so that a plan that "
+                         "keeps to the route follows its bends (implies --route-points); with --init-from, the "
+                         "anchors are clustered anew in that frame")
     tr.add_argument("--ego-motion-noise", type=non_negative_float, default=0.0, metavar="SCALE",
                     help="with a network that reads the ego motion: perturb the CAN-bus signals it is fed in "
                          "training by Gaussian noise of SCALE times their typical magnitudes (10 m/s, 2 m/s^2, "

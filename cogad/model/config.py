@@ -63,6 +63,11 @@ class ModelConfig:
     # TransFuser and TCP), added to every ego query beside E_cmd. It tells a right turn at a
     # roundabout's entry (into the ring) from the first exit, which the command alone does not.
     route_points_input: bool = False
+    # not in the paper, whose plans are ego-frame waypoints: the anchors and the trajectory modes as
+    # (distance along the route, offset to its left) on the route points' polyline, mapped into the
+    # ego frame (cogad.trajectory_planner.route_frame), so that a plan that keeps to the route
+    # follows its bends. Needs route_points_input.
+    route_frame_plans: bool = False
 
     @property
     def modes(self) -> int:
@@ -88,6 +93,9 @@ class ModelConfig:
             raise ConfigError(f"ModelConfig.map_points must be >= 2 (a polyline), got {self.map_points}")
         if len(self.raster_hw) != 2 or len(self.bev_x_range) != 2 or len(self.bev_y_range) != 2:
             raise ConfigError("ModelConfig.raster_hw, bev_x_range and bev_y_range take two values each")
+        if self.route_frame_plans and not self.route_points_input:
+            raise ConfigError("ModelConfig.route_frame_plans plans along the route points: set route_points_input too "
+                              "(cogad train --route-points --route-frame)")
         if not (self.bev_x_range[0] < 0 < self.bev_x_range[1] and self.bev_y_range[0] < 0 < self.bev_y_range[1]):
             raise ConfigError(f"ModelConfig: the BEV must contain the ego, got x {self.bev_x_range}, y {self.bev_y_range}")
 

@@ -8,7 +8,7 @@ import torch
 
 from cogad.dataset.loader import DrivingBatch
 from cogad.sim.road_map import MapClass
-from cogad.model.network import CogAD, PlanOutput
+from cogad.model.network import CogAD, PlanOutput, anchor_frame_futures
 from cogad.intent_planner.ego_planner import intent_grounding_loss
 from cogad.perception.detection import detection_loss
 from cogad.perception.mapping import map_loss
@@ -114,7 +114,9 @@ def compute_losses(model: CogAD, out: PlanOutput, batch: DrivingBatch, weights: 
 
     future, future_mask = batch.ego_future[..., :2], batch.ego_future_mask
     has_future = future_mask.any(-1)
-    kmeans, labels = model.anchors.kmeans_loss(future[has_future], future_mask[has_future])
+    # the anchors' own frame (the route's with the route-frame option); the plans are regressed in the ego frame
+    anchor_future = anchor_frame_futures(cfg, future, batch.route_points)
+    kmeans, labels = model.anchors.kmeans_loss(anchor_future[has_future], future_mask[has_future])
     intent_label = torch.zeros_like(batch.command)
     intent_label[has_future] = labels
     intent = intent_grounding_loss(out.intent_logits, intent_label, has_future) if cfg.intent_uncertainty \
@@ -135,7 +137,7 @@ def compute_losses(model: CogAD, out: PlanOutput, batch: DrivingBatch, weights: 
     if topk > 0:
         ranked = out.intent_logits.detach().topk(topk, dim=1).indices  # (B, k)
         with torch.no_grad():
-            anchor_error = model.anchors.distances(future, future_mask).sqrt()  # (B, I) RMS [m]
+            anchor_error = model.anchors.distances(anchor_future, future_mask).sqrt()  # (B, I) RMS [m]
         for k in range(topk):
             # the ground truth is counted already; far anchors are other intents, not confusions
             near = (ranked[:, k] != intent_label) & (anchor_error.gather(1, ranked[:, k:k + 1])[:, 0] <= NEIGHBOUR_ANCHOR_M)

@@ -25,14 +25,16 @@ from cogad.perception.mapping import MapElements, MapTransformer
 from cogad.sim.commands import ROUTE_POINT_DISTANCES_M
 from cogad.trajectory_planner.heads import MotionHead, TrajectoryHead
 from cogad.trajectory_planner.interaction import CrossTaskInteraction
+from cogad.trajectory_planner.route_frame import from_ego, to_ego
 
 
 @dataclass(frozen=True)
 class PlanOutput:
     """Everything the network predicts for a batch. Ego frame at t0, metres, future steps of 0.5 s.
 
-    intent_logits: (B, I) over the intent anchors; anchors: (I, T, 2) [m].
-    trajectories: (B, I, M, T, 2) [m] every intent's M modes; mode_logits: (B, I, M).
+    intent_logits: (B, I) over the intent anchors; anchors: (I, T, 2) [m], in the ego frame, or with
+    the route-frame option as (along, left of) the route (`anchor_frame_futures` puts futures there).
+    trajectories: (B, I, M, T, 2) [m] ego frame, every intent's M modes; mode_logits: (B, I, M).
     detections: agent boxes, headings, speeds, class logits, features (B, Q, ...).
     forecasts: (B, Q, N, T, 2) [m] each detected agent's N future modes; forecast_logits: (B, Q, N).
     map: map polylines (B, E, P, 2) [m] with class logits.
@@ -90,7 +92,9 @@ class PlanOutput:
 # options a fine-tune may add to a trained network (`cogad train --init-from ... --route-points`), with
 # the prefix of the tensors each adds: they start from their initialisation, which leaves the
 # network's output as it was (the route encoder's last layer is zero)
-ADDABLE_OPTIONS = {"route_points_input": "intent_planner.route_encoder."}
+ADDABLE_OPTIONS = {"route_points_input": ("intent_planner.route_encoder.",),
+                   # no tensors: the fine-tune starts from anchors clustered anew in the route frame
+                   "route_frame_plans": ()}
 
 
 def ego_motion_of(config: ModelConfig, batch) -> torch.Tensor | None:
@@ -101,6 +105,13 @@ def ego_motion_of(config: ModelConfig, batch) -> torch.Tensor | None:
 def route_points_of(config: ModelConfig, batch) -> torch.Tensor | None:
     """A DrivingBatch's route points (B, K, 2) when a network of this config reads them, else None."""
     return batch.route_points if config.route_points_input else None
+
+
+def anchor_frame_futures(config: ModelConfig, futures: torch.Tensor, route_points: torch.Tensor) -> torch.Tensor:
+    """Ego futures (B, ..., 2) [m] in the frame the anchors live in: the route frame of each sample's
+    route points (B, K, 2) with the route-frame option, else the ego frame (unchanged). What the
+    K-means, the intent labels and the intent accuracy compare anchors with."""
+    return from_ego(futures, route_points) if config.route_frame_plans else futures
 
 
 def network_inputs(config: ModelConfig, batch) -> tuple[torch.Tensor | None, ...]:
@@ -161,6 +172,8 @@ class CogAD(nn.Module):
         fused = self.interaction(intent.ego_instances, detections.features, map_elements.features)
         intent_logits = self.intent_head(fused.ego)
         trajectories, mode_logits = self.trajectory_head(fused.ego, intent.anchors)
+        if c.route_frame_plans:
+            trajectories = to_ego(trajectories, route_points)
         # forecasts start from the detected centres, which the motion loss must not move
         forecasts, forecast_logits = self.motion_head(fused.motion, detections.boxes[..., :2].detach())
         return PlanOutput(intent_logits, intent.anchors, trajectories, mode_logits, detections, forecasts,

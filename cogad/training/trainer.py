@@ -28,7 +28,7 @@ from cogad.evaluation.open_loop.intent import IntentAccuracy
 from cogad.figures.training import plot_learning_curves
 from cogad.evaluation.open_loop.metrics import HORIZONS_S, STEPS_PER_S
 from cogad.model.losses import LossWeights, compute_losses
-from cogad.model.network import ADDABLE_OPTIONS, CogAD, route_points_of
+from cogad.model.network import ADDABLE_OPTIONS, CogAD, anchor_frame_futures, route_points_of
 from cogad.perception.ego_motion import EGO_MOTION_SCALE
 
 LAST = "last"
@@ -145,8 +145,8 @@ def validate_model(model: CogAD, loader: DataLoader, device: torch.device) -> di
         _, _, plan = out.select("deterministic")
         errors.append((plan - batch.ego_future[..., :2]).norm(dim=-1).cpu())
         full_masks.append(batch.ego_future_mask.all(-1).cpu())
-        intent.add(out.intent_logits, model.anchors.assign(batch.ego_future[..., :2], batch.ego_future_mask),
-                   batch.ego_future_mask.any(-1))
+        futures = anchor_frame_futures(model.config, batch.ego_future[..., :2], batch.route_points)
+        intent.add(out.intent_logits, model.anchors.assign(futures, batch.ego_future_mask), batch.ego_future_mask.any(-1))
     model.train()
     err = torch.cat(errors)[torch.cat(full_masks)]
     result = {f"l2_{k}s": float(err[:, :STEPS_PER_S * k].mean()) for k in HORIZONS_S}
@@ -156,11 +156,16 @@ def validate_model(model: CogAD, loader: DataLoader, device: torch.device) -> di
     return result
 
 
-def training_futures(dataset: DrivingDataset) -> torch.Tensor:
-    """The complete ego futures (N, T, 2) [m] of a split: what the anchors are clustered from."""
+def training_futures(dataset: DrivingDataset, config: ModelConfig) -> torch.Tensor:
+    """The complete ego futures (N, T, 2) [m] of a split, in the anchors' frame (the route's with the
+    route-frame option): what the anchors are clustered from."""
     futures = np.asarray(dataset.reader.column("ego_future"))[..., :2]
     complete = np.asarray(dataset.reader.column("ego_future_mask")).all(-1)
-    return torch.as_tensor(futures[complete], dtype=torch.float32)
+    futures = torch.as_tensor(futures[complete], dtype=torch.float32)
+    if not config.route_frame_plans:
+        return futures
+    route = torch.as_tensor(np.asarray(dataset.reader.column("route_points"))[complete], dtype=torch.float32)
+    return anchor_frame_futures(config, futures, route)
 
 
 def _param_groups(model: CogAD, config: TrainConfig) -> list[dict]:
@@ -229,9 +234,12 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
             raise ConfigError(f"--init-from {init_from} has a different model config; train it with the same preset "
                               f"and options (differences: {[k for k, v in start_config.to_json().items() if model_config.to_json()[k] != v]})")
         # the anchors are parameters: they come with the weights
-        load_weights(init_from, model, tuple(ADDABLE_OPTIONS[name] for name in added))
+        load_weights(init_from, model, sum((ADDABLE_OPTIONS[name] for name in added), ()))
+        if "route_frame_plans" in added and model_config.intent_uncertainty:
+            # the checkpoint's anchors are ego-frame shapes; in the route frame they would bend twice
+            model.anchors.initialise_from(training_futures(train_set, model_config), seed=config.seed)
     elif step == 0 and model_config.intent_uncertainty:
-        model.anchors.initialise_from(training_futures(train_set), seed=config.seed)
+        model.anchors.initialise_from(training_futures(train_set, model_config), seed=config.seed)
     batches_per_epoch = len(epoch_order(len(train_set), config.seed, 0, info, config.batch_size,
                                         config.max_samples_per_epoch))
     total_steps = batches_per_epoch * config.epochs
@@ -274,7 +282,8 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
 
     def model_config_label() -> str:
         label = "ego motion (CAN bus)" if model_config.ego_motion_input else "paper setting (no ego state)"
-        return label + (", route points" if model_config.route_points_input else "")
+        return (label + (", route points" if model_config.route_points_input else "")
+                + (", plans in the route frame" if model_config.route_frame_plans else ""))
 
     weights = LossWeights()
     model.train()
@@ -312,7 +321,8 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
             seen += batch.batch_size * info.world_size
             if step % config.reseed_every_steps == 0:
                 valid = batch.ego_future_mask.all(-1)
-                model.anchors.reseed_dead(batch.ego_future[valid][..., :2])
+                model.anchors.reseed_dead(anchor_frame_futures(model_config, batch.ego_future[..., :2],
+                                                               batch.route_points)[valid])
                 _broadcast_anchors(model, info)
             if info.is_main:
                 scalars = terms.scalars()

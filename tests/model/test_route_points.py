@@ -1,19 +1,23 @@
 """The route-points option: the route's lane centre at fixed distances ahead reaches the ego queries and
 nothing before them; a fine-tune that adds it starts from the checkpoint's plans exactly; inputs the
 network cannot read are refused by name; the data engine records the points the closed loop hands
-over, in the keyframe's ego frame; the ONNX export takes them."""
+over, in the keyframe's ego frame; the ONNX export takes them. With the route frame, the plans are
+the same shapes bent along each route, and a fine-tune into it clusters its anchors there."""
 import numpy as np
 import pytest
 import torch
 
 from cogad.dataset.keyframes import make_sample
 from cogad.dataset.sample import SampleLayout
+from cogad.dataset.loader import DrivingDataset
 from cogad.model.checkpoint import load_model, save_checkpoint
+from cogad.model.config import ConfigError
 from cogad.model.network import CogAD, network_inputs
 from cogad.model.onnx import OnnxNetwork, export_model
 from cogad.sim.commands import ROUTE_POINT_DISTANCES_M
 from cogad.sim.raster import BevRenderer, BevSpec
-from cogad.training.trainer import TrainConfig, train
+from cogad.trajectory_planner.route_frame import from_ego
+from cogad.training.trainer import TrainConfig, train, training_futures
 from tests.dataset.synthetic import constant_velocity_log
 from tests.model.batches import random_batch, tiny_config
 from tests.model.test_onnx import _assert_same
@@ -104,3 +108,54 @@ def test_the_closed_loop_hands_a_route_points_network_its_points(planner, tmp_pa
     # the network refuses a tick without its points: ticks that ran were handed them
     result = run_episode(EpisodeSpec(planner, "roundabout", 2_000_000, str(tmp_path / "route")), max_ticks=3)
     assert sum(result["statuses"].values()) == 3
+
+
+@torch.no_grad()
+def test_route_frame_plans_are_the_same_route_frame_shapes_bent_along_each_route():
+    # the route encoder's last layer is zero: the ego queries do not see the route, so whatever bends
+    # the plans is the frame alone
+    torch.manual_seed(0)
+    model = CogAD(tiny_config(route_points_input=True, route_frame_plans=True)).eval()
+    batch = random_batch(model.config)
+    raster, command, _, route = network_inputs(model.config, batch)
+    straight = torch.tensor([10.0, 20.0, 40.0, 60.0])[None, :, None] * torch.tensor([1.0, 0.0])
+    bend = straight.clone()
+    bend[..., 1] = torch.tensor([1.0, 4.0, 16.0, 36.0])  # the route bends left
+    ahead = model(raster, command, route_points=straight.expand_as(route).contiguous())
+    bent = model(raster, command, route_points=bend.expand_as(route).contiguous())
+    frame = from_ego(bent.trajectories.flatten(1, 3), bend.expand_as(route)).view_as(bent.trajectories)
+    torch.testing.assert_close(frame, ahead.trajectories, atol=1e-3, rtol=0.0)
+    far = ahead.trajectories[..., -1, 0] > 15.0  # plans that reach into the bend end left of the straight ones
+    assert far.any() and (bent.trajectories[..., -1, 1][far] > ahead.trajectories[..., -1, 1][far] + 1.0).all()
+    torch.testing.assert_close(bent.intent_logits, ahead.intent_logits)
+    torch.testing.assert_close(bent.anchors, ahead.anchors)
+
+
+def test_the_route_frame_needs_the_route_points():
+    with pytest.raises(ConfigError, match="route_frame_plans.*route_points_input"):
+        tiny_config(route_frame_plans=True)
+
+
+def test_a_fine_tune_into_the_route_frame_clusters_its_anchors_anew_there(tiny_dataset, tmp_path):
+    torch.manual_seed(0)
+    save_checkpoint(tmp_path / "base", _route_model(), {})
+    config = tiny_config(route_points_input=True, route_frame_plans=True)
+    train(tiny_dataset, tmp_path / "tuned", config,
+          TrainConfig(epochs=1, batch_size=4, max_samples_per_epoch=4, max_val_samples=4, num_workers=0, lr=1e-12,
+                      anchor_lr=1e-12, warmup_steps=1),
+          progress=False, init_from=tmp_path / "base")
+    tuned, _ = load_model(tmp_path / "tuned" / "final")
+    assert tuned.config.route_frame_plans
+    futures = training_futures(DrivingDataset(tiny_dataset, "train"), tuned.config)
+    gap = (tuned.anchors.anchors.detach()[:, None] - futures[None]).norm(dim=-1).mean(-1).min(dim=1).values
+    assert gap.max() < 3.0, gap
+
+
+def test_the_onnx_export_bends_the_plans_as_torch_does(tmp_path):
+    model = _route_model(route_frame_plans=True)
+    network = OnnxNetwork(export_model(model, tmp_path / "frame.onnx"))
+    batch = random_batch(model.config, batch=3, seed=5)
+    raster, command, motion, route = network_inputs(model.config, batch)
+    route = route.clone()
+    route[..., 1] = torch.tensor([1.0, 4.0, 16.0, 36.0])  # through the bend, not along a straight route
+    _assert_same(network, model, (raster, command, motion, route))

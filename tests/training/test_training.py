@@ -69,7 +69,7 @@ def test_mid_epoch_validation_draws_the_learning_curves_and_resumes_without_repe
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # the anchors started from k-means of the training futures: each lies among the futures
     model, _ = load_model(tmp_path / "run" / "final")
-    futures = training.training_futures(DrivingDataset(tiny_dataset, "train"))
+    futures = training.training_futures(DrivingDataset(tiny_dataset, "train"), model.config)
     gap = (model.anchors.anchors.detach()[:, None] - futures[None]).norm(dim=-1).mean(-1).min(dim=1).values
     assert gap.max() < 3.0, gap
 

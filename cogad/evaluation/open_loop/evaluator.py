@@ -33,7 +33,7 @@ from cogad.evaluation.open_loop.perception_scores import (DET_THRESHOLDS_M, MAP_
 from cogad.evaluation.tables import NOT_MEASURED, cell, has_unmeasured
 from cogad.intent_planner.anchors import nearest_anchor
 from cogad.model.backends import Network, network_device
-from cogad.model.network import network_inputs
+from cogad.model.network import anchor_frame_futures, network_inputs
 from cogad.stack.inputs import PLAN_DT_S, densify_plan
 from cogad.stack.planner import safe_handoff
 from cogad.safety.densify import DenseTrajectories
@@ -137,7 +137,8 @@ def evaluate(model: Network, data_root: str | Path, split: str = "test", mode: s
         raster_speed_found.append(found)
         for key in truth:
             truth[key].append((batch.ego_state[:, EgoStateColumn.SPEED] if key == "speed" else getattr(batch, key)).numpy())
-        labels = nearest_anchor(out.anchors, batch.ego_future[..., :2], batch.ego_future_mask)
+        labels = nearest_anchor(out.anchors, anchor_frame_futures(model.config, batch.ego_future[..., :2], batch.route_points),
+                                batch.ego_future_mask)
         future = batch.ego_future_mask.any(-1)
         intent_top1.append(intent.add(out.intent_logits, labels, future).numpy())
         has_future.append(future.numpy())
