@@ -83,20 +83,22 @@ def input_names(config: ModelConfig) -> tuple[str, ...]:
             + (("route_points",) if config.route_points_input else ()))
 
 
-def example_inputs(config: ModelConfig, batch: int = EXAMPLE_BATCH, seed: int = 0) -> tuple[torch.Tensor, ...]:
-    """Well-formed random inputs: a sparse binary raster, random commands, highway-like ego motion,
-    route points along gentle bends."""
+def example_inputs(config: ModelConfig, batch: int = EXAMPLE_BATCH, seed: int = 0) -> tuple[torch.Tensor | None, ...]:
+    """Well-formed random inputs in the network's own argument order (raster, command, ego motion,
+    route points; None for an input the config does not read): a sparse binary raster, random
+    commands, highway-like ego motion, route points along gentle bends."""
     gen = torch.Generator().manual_seed(seed)
     raster = (torch.rand(batch, config.raster_channels, *config.raster_hw, generator=gen) > 0.9).float()
-    inputs = [raster, torch.randint(0, 3, (batch,), generator=gen)]
+    command = torch.randint(0, 3, (batch,), generator=gen)
+    motion = route = None
     if config.ego_motion_input:
-        inputs.append(torch.stack([torch.rand(batch, generator=gen) * 30, torch.randn(batch, generator=gen),
-                                   torch.randn(batch, generator=gen) * 0.1], -1))
+        motion = torch.stack([torch.rand(batch, generator=gen) * 30, torch.randn(batch, generator=gen),
+                              torch.randn(batch, generator=gen) * 0.1], -1)
     if config.route_points_input:
         distances = torch.tensor(ROUTE_POINT_DISTANCES_M)
         bend = 0.01 * torch.randn(batch, 1, generator=gen)
-        inputs.append(torch.stack([distances.repeat(batch, 1), bend * distances ** 2], -1))
-    return tuple(inputs)
+        route = torch.stack([distances.repeat(batch, 1), bend * distances ** 2], -1)
+    return raster, command, motion, route
 
 
 def export_onnx(checkpoint: str | Path, out: str | Path) -> Path:
@@ -118,7 +120,9 @@ def export_model(model: CogAD, out: str | Path, weights_sha256: str = "", source
     batch = torch.export.Dim("batch", min=1, max=MAX_BATCH)
     tmp = out.with_name(out.name + ".tmp")
     with torch.no_grad(), _quiet_exporter():
-        torch.onnx.export(_ExportGraph(model).eval(), example_inputs(config), str(tmp), dynamo=True,
+        # the graph takes only the inputs the config reads, in input_names' order
+        graph_inputs = tuple(x for x in example_inputs(config) if x is not None)
+        torch.onnx.export(_ExportGraph(model).eval(), graph_inputs, str(tmp), dynamo=True,
                           input_names=list(names), output_names=list(OUTPUT_NAMES),
                           dynamic_shapes=tuple({0: batch} for _ in names), optimize=True, verbose=False,
                           external_data=False)

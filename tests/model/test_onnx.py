@@ -17,7 +17,7 @@ from cogad.safety.types import EgoState
 from cogad.stack.planner import NetworkPlanner, stack_safety_layer
 
 
-@pytest.fixture(scope="module", params=["small", "small-ego-motion"])
+@pytest.fixture(scope="module", params=["small", "small-ego-motion", "small-route-frame"])
 def exported(request, tmp_path_factory):
     """(checkpoint folder, its .onnx export written by the CLI)."""
     folder = shipped_checkpoint(request.param)
@@ -58,7 +58,7 @@ def test_the_stack_plans_with_the_export_as_with_torch(exported, tiny_dataset):
     ego = EgoState.from_yaw_rate(*(float(v) for v in sample.ego_state[:3]))
     # no wall-clock budget: under load a budgeted layer may fall back in one run and not the other
     plans = [NetworkPlanner.from_checkpoint(source, device="cpu", safety=stack_safety_layer(0.0), tick_s=None)
-             .plan(sample.raster, int(sample.command), ego) for source in (folder, path)]
+             .plan(sample.raster, int(sample.command), ego, route_points=sample.route_points) for source in (folder, path)]
     assert np.allclose(plans[0].raw, plans[1].raw, atol=1e-3)
     assert plans[0].intent == plans[1].intent and plans[0].handoff.status == plans[1].handoff.status
     # the closed loop's cache tells the two apart: an export computes within tolerance, not bit for bit
