@@ -90,7 +90,7 @@ class PlanOutput:
 
 
 # options a fine-tune may add to a trained network (`cogad train --init-from ... --route-points`), with
-# the prefix of the tensors each adds: they start from their initialisation, which leaves the
+# the prefixes of the tensors each adds: they start from their initialisation, which leaves the
 # network's output as it was (the route encoder's last layer is zero)
 ADDABLE_OPTIONS = {"route_points_input": ("intent_planner.route_encoder.",),
                    # no tensors: the fine-tune starts from anchors clustered anew in the route frame

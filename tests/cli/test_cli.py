@@ -161,3 +161,12 @@ def test_partial_and_empty_datasets_are_refused_by_name(tmp_path, capsys):
 def test_a_device_this_machine_cannot_name_is_a_usage_error(tmp_path, capsys):
     assert _run_exit(["eval", "open-loop", "--data", str(tmp_path), "--device", "tpu"]) == EXIT_USAGE
     assert "auto, cpu, cuda or cuda:N" in capsys.readouterr().err
+
+
+def test_train_route_frame_implies_the_route_points():
+    from cogad.cli.train import model_config
+
+    framed = model_config("small", route_frame=True)
+    assert framed.route_points_input and framed.route_frame_plans
+    pointed = model_config("small", route_points=True)
+    assert pointed.route_points_input and not pointed.route_frame_plans
