@@ -23,7 +23,7 @@ from pathlib import Path
 __version__ = "0.1.0"
 
 # the checkpoints shipped inside the package; the first is the stack's default (see the README)
-SHIPPED_CHECKPOINTS = ("small", "small-ego-motion", "small-route-frame")
+SHIPPED_CHECKPOINTS = ("small-ego-route-frame", "small", "small-ego-motion", "small-route-frame")
 
 
 def source_digest() -> str:

@@ -17,7 +17,7 @@ from cogad.safety.types import EgoState
 from cogad.stack.planner import NetworkPlanner, stack_safety_layer
 
 
-@pytest.fixture(scope="module", params=["small", "small-ego-motion", "small-route-frame"])
+@pytest.fixture(scope="module", params=["small-ego-route-frame", "small", "small-ego-motion", "small-route-frame"])
 def exported(request, tmp_path_factory):
     """(checkpoint folder, its .onnx export written by the CLI)."""
     folder = shipped_checkpoint(request.param)

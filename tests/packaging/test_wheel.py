@@ -28,7 +28,7 @@ CHECK = textwrap.dedent(f"""
         if path and Path(path).resolve().is_relative_to(root):
             assert path not in files, f"{{path}} imported as {{files[path]}} and {{name}}"
             files[path] = name
-    for name in ("small", "small-ego-motion", "small-route-frame"):
+    for name in ("small-ego-route-frame", "small", "small-ego-motion", "small-route-frame"):
         assert (root / "checkpoints" / name / "model.safetensors").is_file(), f"shipped checkpoint {{name}} missing"
     print(len(names))
 """)
