@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from cogad import shipped_checkpoint
+from cogad import SHIPPED_CHECKPOINTS, shipped_checkpoint
 from cogad.cli import main
 from cogad.dataset.loader import collate_samples
 from cogad.dataset.shards import ShardReader
@@ -17,7 +17,7 @@ from cogad.safety.types import EgoState
 from cogad.stack.planner import NetworkPlanner, stack_safety_layer
 
 
-@pytest.fixture(scope="module", params=["small-ego-route-frame", "small", "small-ego-motion", "small-route-frame"])
+@pytest.fixture(scope="module", params=SHIPPED_CHECKPOINTS)
 def exported(request, tmp_path_factory):
     """(checkpoint folder, its .onnx export written by the CLI)."""
     folder = shipped_checkpoint(request.param)

@@ -6,6 +6,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+from cogad import SHIPPED_CHECKPOINTS
+
 REPO = Path(__file__).resolve().parents[2]
 # import names that other distributions own (`safety` is a vulnerability scanner on PyPI)
 FOREIGN_NAMES = ("safety", "perception", "intent_planner", "trajectory_planner", "benchmarks")
@@ -28,7 +30,7 @@ CHECK = textwrap.dedent(f"""
         if path and Path(path).resolve().is_relative_to(root):
             assert path not in files, f"{{path}} imported as {{files[path]}} and {{name}}"
             files[path] = name
-    for name in ("small-ego-route-frame", "small", "small-ego-motion", "small-route-frame"):
+    for name in {SHIPPED_CHECKPOINTS!r}:
         assert (root / "checkpoints" / name / "model.safetensors").is_file(), f"shipped checkpoint {{name}} missing"
     print(len(names))
 """)
