@@ -11,18 +11,20 @@ from cogad.sim.raster import BEV_PRESETS
 
 def generate_dataset(out: str | Path, scenes: tuple[str, ...], seeds: dict[str, tuple[int, int]], density: float = 1.0,
                      episodes_per_shard: int = 4, workers: int = 2, bev: str = "highway", balance_scenes: bool = False,
-                     quiet: bool = False, steering_noise: float = 0.0) -> Path:
+                     quiet: bool = False, steering_noise: float = 0.0, stop_noise: float = 0.0) -> Path:
     """Records the episodes (resuming a partly written dataset) and prints what was kept; returns the folder.
     seeds: the inclusive seed range of each split; bev: a BEV preset name; steering_noise: the peak
-    perturbation [rad] of the expert's steering in the training split (0: none)."""
+    perturbation [rad] of the expert's steering in the training split (0: none); stop_noise: the time
+    [s] by which a forced stop of the expert is due in each training episode (0: none)."""
     from cogad.dataset.generate import GeneratorConfig, describe, generate, rejected_total
     from cogad.sim.raster import bev_preset
-    from cogad.sim.recorder import SteeringNoise
+    from cogad.sim.recorder import SteeringNoise, StopNoise
 
     try:
         config = GeneratorConfig(scenes=scenes, seeds=seeds, density=density, episodes_per_shard=episodes_per_shard,
                                  bev=bev_preset(bev), balance_scenes=balance_scenes,
-                                 steering_noise=SteeringNoise(peak_rad=steering_noise))
+                                 steering_noise=SteeringNoise(peak_rad=steering_noise),
+                                 stop_noise=StopNoise(due_by_s=stop_noise))
         config.validate()
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -93,7 +95,8 @@ def show_sample(dataset: str | Path, split: str, index: int, out: str | Path, al
 
 def run_generate(args) -> int:
     generate_dataset(args.out, args.scenes, split_seed_ranges(args), args.density, args.episodes_per_shard,
-                     args.workers, args.bev, args.balance_scenes, args.quiet, args.steering_noise)
+                     args.workers, args.bev, args.balance_scenes, args.quiet, args.steering_noise,
+                     args.stop_noise)
     return EXIT_OK
 
 
@@ -134,6 +137,10 @@ def add_arguments(subparsers) -> None:
     gen.add_argument("--steering-noise", type=float, default=0.0, metavar="RAD",
                      help="recovery data: perturb the expert's steering by up to RAD in windows of about 0.8 s every "
                           "8 s, in the training split only; keyframes keep only unperturbed futures (0: none)")
+    gen.add_argument("--stop-noise", type=float, default=0.0, metavar="SECONDS",
+                     help="recovery data: record each training episode a second time with one forced stop of the "
+                          "expert, due by SECONDS (taken once it is below 12 m/s), and add that run's keyframes from "
+                          "the stop on, so that the data shows it pulling away from a standstill (0: none)")
     gen.add_argument("--episodes-per-shard", type=positive_int, default=4, help="episodes written into one shard")
     gen.add_argument("--workers", type=positive_int, default=2, help="worker processes")
     gen.add_argument("--bev", choices=sorted(BEV_PRESETS), default="highway",

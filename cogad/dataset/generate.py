@@ -9,11 +9,11 @@ from pathlib import Path
 
 from cogad.dataset.keyframes import episode_samples
 from cogad.sim.raster import BevSpec
-from cogad.sim.recorder import AGENT_CLASS_NAMES, SteeringNoise, record_episode
+from cogad.sim.recorder import AGENT_CLASS_NAMES, StateColumn, SteeringNoise, StopNoise, record_episode
 from cogad.sim.road_map import MAP_CLASS_NAMES
 from cogad.dataset.sample import SAMPLE_FIELDS, SampleLayout
 from cogad.sim.commands import COMMAND_NAMES, ROUTE_POINT_DISTANCES_M
-from cogad.sim.scenes import SCENES, scene_spec
+from cogad.sim.scenes import SCENES, SIM_DT_S, scene_spec
 from cogad.dataset.shards import (
     MANIFEST_NAME, RASTER_FILE, SCHEMA_VERSION, DatasetError, empty_columns, read_shard_meta,
     remove_partial_shards, shard_dir, stack_samples, write_json_atomic, write_shard,
@@ -63,6 +63,7 @@ class GeneratorConfig:
     steering_noise: perturbs the expert's steering in the training split only (recovery data,
     SteeringNoise); validation and test record the expert as it drives, so that their figures stay
     comparable with any other dataset's.
+    stop_noise: a forced stop of the expert, in a second run of each training episode only (StopNoise).
     """
 
     scenes: tuple[str, ...] = tuple(SCENES)
@@ -73,6 +74,7 @@ class GeneratorConfig:
     layout: SampleLayout = SampleLayout()
     balance_scenes: bool = False
     steering_noise: SteeringNoise = SteeringNoise()
+    stop_noise: StopNoise = StopNoise()
 
     def validate(self) -> None:
         if not self.scenes:
@@ -102,6 +104,7 @@ class GeneratorConfig:
         self.bev.validate()
         self.layout.validate()
         self.steering_noise.validate()
+        self.stop_noise.validate()
 
     def scene_seeds(self, split: str, scene: str) -> tuple[int, int]:
         """The inclusive seed range of one scene in one split (widened for balance when asked)."""
@@ -118,6 +121,8 @@ class GeneratorConfig:
                "bev": asdict(self.bev), "layout": asdict(self.layout), "balance_scenes": self.balance_scenes}
         if self.steering_noise.active:  # absent when off, so that datasets written before it still resume
             key["steering_noise"] = asdict(self.steering_noise)
+        if self.stop_noise.active:
+            key["stop_noise"] = asdict(self.stop_noise)
         return key
 
     def to_json(self) -> dict:
@@ -172,17 +177,45 @@ def _column_template(config: GeneratorConfig) -> dict[str, tuple[tuple[int, ...]
     }
 
 
+STOP_RUN_SUFFIX = "_after_stop"  # a stop-noise run rejected: its episode's first run is still kept
+REVERSING_MPS = -0.1  # [m/s] a stop-noise run whose expert goes slower than this is kept out
+
+
+def _may_stop(log, stops: StopNoise) -> bool:
+    """Whether a run with the forced stop can differ from this one: the stop is due 1 s in at the
+    earliest and waits for the expert to be slow, and until it the two runs are the same (a highway
+    episode at 20-30 m/s is not recorded twice for nothing)."""
+    return bool((log.states[int(round(1.0 / SIM_DT_S)):, 0, StateColumn.SPEED] < stops.below_speed_mps).any())
+
+
 def run_job(job: ShardJob) -> dict:
-    """Record every episode of one shard and write the shard. Returns its meta."""
+    """Record every episode of one shard and write the shard. Returns its meta. With stop noise, a
+    training episode is recorded a second time with the forced stop, and that run adds its keyframes
+    from the stop on (StopNoise); a second run that crashes, leaves the road or reverses is counted
+    apart ("crash_after_stop") and leaves the first run's samples in."""
     samples, rejected, episodes = [], {}, []
+    train = job.split == "train"
+    steering = job.config.steering_noise if train else SteeringNoise()
     for seed in job.seeds:
-        noise = job.config.steering_noise if job.split == "train" else SteeringNoise()
-        log = record_episode(job.scene, seed, job.config.density, noise=noise)
+        log = record_episode(job.scene, seed, job.config.density, noise=steering)
         if log.outcome != "ok":
             rejected[log.outcome] = rejected.get(log.outcome, 0) + 1
             continue
         new = episode_samples(log, job.config.bev, job.config.layout)
-        episodes.append({"seed": seed, "samples": len(new)})
+        episode = {"seed": seed, "samples": len(new)}
+        if train and job.config.stop_noise.active and _may_stop(log, job.config.stop_noise):
+            stop_log = record_episode(job.scene, seed, job.config.density, noise=steering, stops=job.config.stop_noise)
+            # highway-env's IDM reverses a car stopped closer to its leader than its minimum gap: the
+            # expert never backs up, so such a run shows nothing a planner should learn
+            outcome = "reversed" if (stop_log.states[:, 0, StateColumn.SPEED] < REVERSING_MPS).any() else stop_log.outcome
+            if outcome != "ok":
+                key = outcome + STOP_RUN_SUFFIX
+                rejected[key] = rejected.get(key, 0) + 1
+            else:
+                branch = episode_samples(stop_log, job.config.bev, job.config.layout, after_first_stop=True)
+                episode["samples_after_stop"] = len(branch)
+                new += branch
+        episodes.append(episode)
         samples += new
     bev = job.config.bev
     columns = stack_samples(samples, (bev.num_channels, bev.height, bev.width)) if samples else empty_columns(_column_template(job.config))
@@ -282,10 +315,12 @@ def generate(root: Path, config: GeneratorConfig, workers: int = 2, progress: bo
 
 
 def rejected_total(manifest: dict) -> dict[str, int]:
+    """The episodes kept out, by reason, over every split (a rejected stop-noise run keeps its episode)."""
     total: dict[str, int] = {}
     for entry in manifest["splits"].values():
         for reason, n in entry["rejected"].items():
-            total[reason] = total.get(reason, 0) + n
+            if not reason.endswith(STOP_RUN_SUFFIX):
+                total[reason] = total.get(reason, 0) + n
     return total
 
 
@@ -294,7 +329,8 @@ def describe(manifest: dict) -> str:
     for split, entry in manifest["splits"].items():
         scenes = ", ".join(f"{k} {v}" for k, v in entry["per_scene"].items())
         rej = ", ".join(f"{k} {v}" for k, v in entry["rejected"].items()) or "none"
-        lines.append(f"{split}: {entry['samples']} samples from {entry['episodes']} episodes ({scenes}); rejected episodes: {rej}")
+        lines.append(f"{split}: {entry['samples']} samples from {entry['episodes']} episodes ({scenes}); rejected episodes "
+                     f"(or their runs with forced stops): {rej}")
     return "\n".join(lines)
 
 

@@ -24,10 +24,17 @@ def _steps(seconds: float) -> int:
     return int(round(seconds / SIM_DT_S))
 
 
-def keyframe_steps(log: EpisodeLog, layout: SampleLayout, spec: BevSpec) -> list[int]:
+def keyframe_steps(log: EpisodeLog, layout: SampleLayout, spec: BevSpec, after_first_stop: bool = False) -> list[int]:
     """Simulation steps of the keyframes that have their whole history and future in the log, and
-    whose future the expert drove unperturbed (a perturbed past is what recovery data is for)."""
+    whose future the expert drove unperturbed (a perturbed past is what recovery data is for).
+    after_first_stop keeps only those from the log's first forced stop on (StopNoise): before it, the
+    run is the same as the one without stops."""
     first = max(_steps(FIRST_KEYFRAME_S), _steps(spec.history_s[0]))
+    if after_first_stop:
+        if log.stopped is None or not log.stopped.any():
+            return []
+        stop, period = int(np.argmax(log.stopped)), _steps(KEYFRAME_PERIOD_S)
+        first += max(0, -(-(stop - first) // period)) * period  # on the keyframes' grid
     horizon = layout.future_steps * _steps(layout.future_dt_s)
     last = log.num_steps - 1 - horizon
     steps = range(first, last + 1, _steps(KEYFRAME_PERIOD_S))
@@ -146,9 +153,14 @@ def make_sample(log: EpisodeLog, step: int, renderer: BevRenderer, layout: Sampl
     return sample
 
 
-def episode_samples(log: EpisodeLog, spec: BevSpec, layout: SampleLayout) -> list[DrivingSample]:
-    """All keyframe samples of an accepted episode (empty for a rejected one)."""
+def episode_samples(log: EpisodeLog, spec: BevSpec, layout: SampleLayout,
+                    after_first_stop: bool = False) -> list[DrivingSample]:
+    """All keyframe samples of an accepted episode (empty for a rejected one); after_first_stop as
+    keyframe_steps."""
     if log.outcome != "ok":
         return []
+    steps = keyframe_steps(log, layout, spec, after_first_stop)
+    if not steps:
+        return []
     renderer = BevRenderer(spec, log.road_map)
-    return [make_sample(log, step, renderer, layout) for step in keyframe_steps(log, layout, spec)]
+    return [make_sample(log, step, renderer, layout) for step in steps]

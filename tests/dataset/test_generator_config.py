@@ -72,3 +72,33 @@ def test_steering_noise_reaches_the_training_split_only_and_keys_the_dataset(tmp
     assert sorted(seen) == [(0, 0.05), (1_000_000, 0.0)]
     assert noisy.content_key()["steering_noise"]["peak_rad"] == 0.05
     assert "steering_noise" not in GeneratorConfig().content_key()  # datasets written before it still resume
+
+
+def test_stop_noise_adds_a_second_run_of_training_episodes_only_and_keys_the_dataset(tmp_path, monkeypatch):
+    import json
+
+    import cogad.dataset.generate as generate_module
+    from cogad.dataset.generate import generate, rejected_total
+    from cogad.sim.recorder import StopNoise
+
+    real, seen = generate_module.record_episode, []
+
+    def recording(scene, seed, density, **kwargs):
+        seen.append((seed, kwargs.get("stops", StopNoise()).due_by_s))
+        return real(scene, seed, density, **kwargs)
+
+    monkeypatch.setattr(generate_module, "record_episode", recording)
+    config = GeneratorConfig(scenes=("intersection",), seeds={"train": (10001, 10001), "val": (1_000_000, 1_000_000)},
+                             stop_noise=StopNoise(due_by_s=6.0))
+    manifest = generate(tmp_path, config, workers=1, progress=False)
+    assert sorted(seen) == [(10001, 0.0), (10001, 6.0), (1_000_000, 0.0)]
+    plain = generate(tmp_path / "plain", GeneratorConfig(scenes=("intersection",), seeds={"train": (10001, 10001)}),
+                     workers=1, progress=False)
+    meta = json.loads(next((tmp_path / "shards" / "train").rglob("meta.json")).read_text())
+    added = meta["episodes"][0]["samples_after_stop"]
+    assert added > 0 and manifest["splits"]["train"]["samples"] == plain["splits"]["train"]["samples"] + added
+    assert config.content_key()["stop_noise"]["due_by_s"] == 6.0
+    assert "stop_noise" not in GeneratorConfig().content_key()  # datasets written before it still resume
+    # a rejected second run keeps its episode in
+    fake = {"splits": {"train": {"rejected": {"crash": 2, "crash_after_stop": 3}}}}
+    assert rejected_total(fake) == {"crash": 2}

@@ -36,3 +36,37 @@ def test_a_perturbed_episode_keeps_only_keyframes_with_an_unperturbed_future():
     assert not any(noisy.perturbed[s + 1:s + horizon + 1].any() for s in kept)
     # some kept keyframes start from a perturbed state: the recovery the data is for
     assert any(noisy.perturbed[max(0, s - 10):s + 1].any() for s in kept)
+
+
+def test_a_forced_stop_stands_the_expert_still_and_releases_it_on_a_keyframe():
+    from cogad.sim.recorder import StopNoise
+
+    layout, spec = SampleLayout(), BevSpec()
+    clean = record_episode("intersection", 10001)
+    stopped = record_episode("intersection", 10001, stops=StopNoise(due_by_s=6.0))
+    assert clean.stopped is not None and not clean.stopped.any()
+    forced = np.flatnonzero(stopped.stopped)
+    assert len(forced) and np.all(np.diff(forced) == 1)  # one stop, in one piece
+    first, last = forced[0], forced[-1]
+    assert np.array_equal(stopped.perturbed, stopped.stopped)  # no steering noise asked for
+    # the same run as without the stop until the stop
+    assert np.allclose(clean.states[:first, 0], stopped.states[:first, 0])
+    speed = stopped.states[:, 0, 3]
+    assert speed[first - 1] < 12.0 and speed[last] == 0.0 and speed[last - 1] == 0.0
+    assert np.all(np.diff(speed[first - 1:last + 1]) <= 0.4 + 1e-9)  # braking at 4 m/s^2, never speeding up
+    assert speed[last + 10] > 1.0  # released, the expert drives on
+    # the release is a keyframe, of a car standing with no acceleration, whose future is the expert's
+    branch = keyframe_steps(stopped, layout, spec, after_first_stop=True)
+    assert branch[0] == last and all(s >= last for s in branch)
+    assert set(branch) <= set(keyframe_steps(stopped, layout, spec))
+    assert keyframe_steps(clean, layout, spec, after_first_stop=True) == []
+
+
+def test_stop_noise_refuses_nonsense():
+    from cogad.sim.recorder import StopNoise
+
+    assert not StopNoise().active
+    for bad in (StopNoise(due_by_s=-1.0), StopNoise(due_by_s=0.5), StopNoise(due_by_s=6.0, brake_mps2=20.0),
+                StopNoise(due_by_s=6.0, hold_s=0.0)):
+        with pytest.raises(ValueError, match="stop"):
+            bad.validate()
