@@ -170,3 +170,9 @@ def test_train_route_frame_implies_the_route_points():
     assert framed.route_points_input and framed.route_frame_plans
     pointed = model_config("small", route_points=True)
     assert pointed.route_points_input and not pointed.route_frame_plans
+
+
+def test_a_nonsensical_stop_noise_is_refused_by_name(tmp_path, capsys):
+    assert _run_exit(["data", "generate", "--out", str(tmp_path / "ds"), "--train", "1", "--stop-noise", "0.5",
+                      "--quiet"]) == EXIT_USAGE
+    assert "forced stop must be due by >= 1 s" in capsys.readouterr().err
