@@ -9,7 +9,9 @@ Both are scored under the ST-P3/VAD and the UniAD protocols (`metrics`), with in
 accuracy against the nearest-anchor label, and the perception heads' matching-based scores
 (`perception_scores`). The planners' ST-P3 scores and the intent accuracy are also given per scene
 (`per_scene`): the split's average hides where a network fails (a roundabout's turns, a highway's
-speed).
+speed). So is how each planner pulls away from a standstill (`pull_away`): a network fed its own
+speed learns that a car which stands stays standing (the inertia problem of behaviour cloning,
+Codevilla et al. 2019), and the split's average, with few such samples, cannot show it.
 """
 from __future__ import annotations
 
@@ -43,7 +45,9 @@ from cogad.safety.screening import agent_tracks, screen
 from cogad.safety.types import EgoState
 
 SAMPLE_DT = 0.1  # raw and refined plans are compared at these samples [s]
-SCHEMA = "cogad.open_loop/4"  # the layout docs/schemas.md describes
+SCHEMA = "cogad.open_loop/5"  # the layout docs/schemas.md describes
+STANDSTILL_MPS = 0.3  # [m/s] a sample whose ego is slower stands
+PULL_AWAY_M = 5.0  # [m] and the expert pulls away from it when it drives at least this far in the future
 
 
 def constant_velocity_plan(speed: np.ndarray, steps: int, dt: float) -> np.ndarray:
@@ -172,6 +176,7 @@ def evaluate(model: Network, data_root: str | Path, split: str = "test", mode: s
     for name, p in planners:
         result["planners"][name] = open_loop_metrics(_inputs(p, arrays))
     result["per_scene"] = per_scene_scores(planners, arrays, np.concatenate(intent_top1), np.concatenate(has_future))
+    result["pull_away"] = pull_away_scores(planners, arrays)
     result["intent"] = intent.result()
     result["detection"] = det_ap.result()
     per_class = {cls.name.lower(): map_ap[cls].result() for cls in MapClass}
@@ -202,6 +207,38 @@ def per_scene_scores(planners: list[tuple[str, np.ndarray]], arrays: dict, inten
             "planners": {name: open_loop_metrics(_inputs(plan, arrays, keep), ("stp3",))["stp3"]
                          for name, plan in planners}}
     return out
+
+
+def pull_away_scores(planners: list[tuple[str, np.ndarray]], arrays: dict) -> dict:
+    """{samples, expert_m, planners: {name: {planned_m, endpoint_error_m}}} on the samples whose ego
+    stands (below STANDSTILL_MPS) and whose expert then drives at least PULL_AWAY_M by the end of a
+    complete future: the medians of the distance driven by then, the expert's and each planner's,
+    and the mean distance between their end points (each planner's L2 at the last step)."""
+    complete = arrays["ego_future_mask"].all(-1)
+    expert = np.linalg.norm(arrays["ego_future"][:, -1, :2], axis=-1)
+    keep = complete & (arrays["speed"] < STANDSTILL_MPS) & (expert >= PULL_AWAY_M)
+    out = {"samples": int(keep.sum()), "expert_m": float(np.median(expert[keep])) if keep.any() else float("nan"),
+           "planners": {}}
+    for name, plan in planners:
+        end = plan[keep, -1, :2]
+        out["planners"][name] = {
+            "planned_m": float(np.median(np.linalg.norm(end, axis=-1))) if keep.any() else float("nan"),
+            "endpoint_error_m": float(np.linalg.norm(end - arrays["ego_future"][keep, -1, :2], axis=-1).mean())
+            if keep.any() else float("nan")}
+    return out
+
+
+def format_pull_away(result: dict) -> list[str]:
+    """The pull-away table: how far each planner drives off from a standstill where the expert does."""
+    r = result.get("pull_away")
+    if not r:
+        return []
+    head = (f"from a standstill (< {STANDSTILL_MPS} m/s) where the expert pulls away (>= {PULL_AWAY_M:.0f} m by the "
+            f"future's end): {r['samples']} samples, the expert drives {cell(r['expert_m'], '.1f')} m (median)")
+    lines = [head, "", "| planner | driven by the end, median [m] | end-point error, mean [m] |", "|---|---|---|"]
+    for name, m in r["planners"].items():
+        lines.append(f"| {name} | {cell(m['planned_m'], '.1f')} | {cell(m['endpoint_error_m'], '.2f')} |")
+    return lines + [""]
 
 
 def format_per_scene(result: dict) -> list[str]:
@@ -236,6 +273,7 @@ def format_table(result: dict) -> str:
                          + " | ".join(cell(col[k]) for k in ("1s", "2s", "3s", "avg")) + " |")
         lines.append("")
     lines += format_per_scene(result)
+    lines += format_pull_away(result)
     if "refinement" in result:
         r = result["refinement"]
         screened = "the network's predicted agents" + (" and the sensor occupancy" if r.get("sensor_occupancy") else "")

@@ -104,3 +104,25 @@ def _assert_renders(text, folder):
     assert any(image.endswith(".gif") for image in images) and html.count("<img") == len(images)
     assert not re.search(r"\bnan\b|\{'|\[\]|<[A-Za-z]+ object", text)
     assert "| n/a |" in text and "n/a: not measured" in text  # the missing efficiency, explained
+
+
+def test_pull_away_is_scored_on_standing_samples_whose_expert_drives_off():
+    """Three samples: standing with the expert driving 10 m off (counted), standing with the expert
+    staying (not counted: it waits), moving (not counted). A planner that stays plans 0 m there."""
+    from cogad.evaluation.open_loop.evaluator import format_pull_away, pull_away_scores
+
+    steps = 6
+    truth = np.zeros((3, steps, 3))
+    truth[0, :, 0] = np.linspace(0.5, 10.0, steps)  # pulls away
+    truth[2, :, 0] = np.linspace(5.0, 30.0, steps)  # already driving
+    arrays = {"ego_future": truth, "ego_future_mask": np.ones((3, steps), bool), "speed": np.array([0.0, 0.1, 10.0])}
+    goes = truth[..., :2].copy()
+    goes[0, :, 0] *= 0.4  # drives off, 4 m of the expert's 10
+    stays = np.zeros((3, steps, 2))
+    scores = pull_away_scores([("cogad", goes), ("constant_velocity", stays)], arrays)
+    assert scores["samples"] == 1 and scores["expert_m"] == 10.0
+    assert scores["planners"]["cogad"]["planned_m"] == 4.0
+    assert abs(scores["planners"]["cogad"]["endpoint_error_m"] - 6.0) < 1e-9
+    assert scores["planners"]["constant_velocity"] == {"planned_m": 0.0, "endpoint_error_m": 10.0}
+    table = format_pull_away({"pull_away": scores})
+    assert "1 samples, the expert drives 10.0 m" in table[0] and "| cogad | 4.0 | 6.00 |" in table
