@@ -79,6 +79,7 @@ def test_stop_noise_adds_a_second_run_of_training_episodes_only_and_keys_the_dat
 
     import cogad.dataset.generate as generate_module
     from cogad.dataset.generate import generate, rejected_total
+    from cogad.dataset.keyframes import keyframe_steps
     from cogad.sim.recorder import StopNoise
 
     real, seen = generate_module.record_episode, []
@@ -92,11 +93,11 @@ def test_stop_noise_adds_a_second_run_of_training_episodes_only_and_keys_the_dat
                              stop_noise=StopNoise(due_by_s=6.0))
     manifest = generate(tmp_path, config, workers=1, progress=False)
     assert sorted(seen) == [(10001, 0.0), (10001, 6.0), (1_000_000, 0.0)]
-    plain = generate(tmp_path / "plain", GeneratorConfig(scenes=("intersection",), seeds={"train": (10001, 10001)}),
-                     workers=1, progress=False)
     meta = json.loads(next((tmp_path / "shards" / "train").rglob("meta.json")).read_text())
-    added = meta["episodes"][0]["samples_after_stop"]
-    assert added > 0 and manifest["splits"]["train"]["samples"] == plain["splits"]["train"]["samples"] + added
+    episode = meta["episodes"][0]
+    plain = keyframe_steps(real("intersection", 10001, 1.0), config.layout, config.bev)  # the run without the stop
+    assert episode["samples"] == len(plain) and episode["samples_after_stop"] > 0
+    assert manifest["splits"]["train"]["samples"] == len(plain) + episode["samples_after_stop"]
     assert config.content_key()["stop_noise"]["due_by_s"] == 6.0
     assert "stop_noise" not in GeneratorConfig().content_key()  # datasets written before it still resume
     # a rejected second run keeps its episode in
