@@ -182,10 +182,11 @@ REVERSING_MPS = -0.1  # [m/s] a stop-noise run whose expert goes slower than thi
 
 
 def _may_stop(log, stops: StopNoise) -> bool:
-    """Whether a run with the forced stop can differ from this one: the stop is due 1 s in at the
-    earliest and waits for the expert to be slow, and until it the two runs are the same (a highway
-    episode at 20-30 m/s is not recorded twice for nothing)."""
-    return bool((log.states[int(round(1.0 / SIM_DT_S)):, 0, StateColumn.SPEED] < stops.below_speed_mps).any())
+    """Whether a run with the forced stop can differ from this one: the stop is due
+    StopNoise.EARLIEST_S in at the earliest and waits for the expert to be slow, and until it the two
+    runs are the same (a highway episode at 20-30 m/s is not recorded twice for nothing)."""
+    first = int(round(stops.EARLIEST_S / SIM_DT_S))
+    return bool((log.states[first:, 0, StateColumn.SPEED] < stops.below_speed_mps).any())
 
 
 def run_job(job: ShardJob) -> dict:

@@ -80,7 +80,7 @@ class StopNoise:
     standing (highway-env intersections: 120 of 156 standstill keyframes of the smooth expert move
     less than 5 m in 3 s, and the ego-motion network, stopped by the layer, then planned about 1 m).
 
-    One stop per run, due at a time drawn in [1 s, due_by_s]; a due stop waits until the expert is
+    One stop per run, due at a time drawn in [EARLIEST_S, due_by_s]; a due stop waits until the expert is
     below below_speed_mps [m/s], because a full stop at highway speed has the traffic behind run into
     it (the layer's stops come in slow junction traffic). In the stop the expert brakes at brake_mps2
     [m/s^2] to a standstill, stands for [1, 2] x hold_s [s], and is released on a multiple of
@@ -90,6 +90,8 @@ class StopNoise:
     3 s before it cost an episode most of its keyframes, so the data engine records each episode a
     second time with the stop and keeps that run's keyframes from the stop on only
     (cogad.dataset.generate). due_by_s 0 (the default) records the expert as it drives."""
+
+    EARLIEST_S = 1.0  # [s] no stop is due sooner (a class constant, not a field)
 
     due_by_s: float = 0.0
     below_speed_mps: float = 12.0
@@ -102,8 +104,9 @@ class StopNoise:
         return self.due_by_s > 0.0
 
     def validate(self) -> None:
-        if self.due_by_s < 0.0 or (self.active and self.due_by_s < 1.0):
-            raise ValueError(f"a forced stop must be due by >= 1 s into the episode, or 0 (off), got {self.due_by_s}")
+        if self.due_by_s < 0.0 or (self.active and self.due_by_s < self.EARLIEST_S):
+            raise ValueError(f"a forced stop must be due by >= {self.EARLIEST_S:g} s into the episode, or 0 (off), "
+                             f"got {self.due_by_s}")
         if not (0.5 <= self.brake_mps2 <= 8.0 and self.below_speed_mps > 0.0 and self.hold_s > 0.0
                 and self.release_period_s > 0.0):
             raise ValueError(f"stop noise needs brake_mps2 in [0.5, 8], positive below_speed_mps, hold_s and "
@@ -119,7 +122,7 @@ class _StopController:
 
     def __init__(self, noise: StopNoise, rng: np.random.Generator):
         self.noise = noise
-        self.due_s = rng.uniform(1.0, noise.due_by_s) if noise.active else np.inf
+        self.due_s = rng.uniform(noise.EARLIEST_S, noise.due_by_s) if noise.active else np.inf
         self.hold_s = rng.uniform(1.0, 2.0) * noise.hold_s
         self.braking, self.done = False, False
         self.stopped_at_s: float | None = None  # when the car came to a standstill
