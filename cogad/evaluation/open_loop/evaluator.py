@@ -217,14 +217,16 @@ def pull_away_scores(planners: list[tuple[str, np.ndarray]], arrays: dict) -> di
     complete = arrays["ego_future_mask"].all(-1)
     expert = np.linalg.norm(arrays["ego_future"][:, -1, :2], axis=-1)
     keep = complete & (arrays["speed"] < STANDSTILL_MPS) & (expert >= PULL_AWAY_M)
-    out = {"samples": int(keep.sum()), "expert_m": float(np.median(expert[keep])) if keep.any() else float("nan"),
-           "planners": {}}
+    if not keep.any():
+        nan = float("nan")
+        return {"samples": 0, "expert_m": nan,
+                "planners": {name: {"planned_m": nan, "endpoint_error_m": nan} for name, _ in planners}}
+    truth = arrays["ego_future"][keep, -1, :2]
+    out = {"samples": int(keep.sum()), "expert_m": float(np.median(expert[keep])), "planners": {}}
     for name, plan in planners:
         end = plan[keep, -1, :2]
-        out["planners"][name] = {
-            "planned_m": float(np.median(np.linalg.norm(end, axis=-1))) if keep.any() else float("nan"),
-            "endpoint_error_m": float(np.linalg.norm(end - arrays["ego_future"][keep, -1, :2], axis=-1).mean())
-            if keep.any() else float("nan")}
+        out["planners"][name] = {"planned_m": float(np.median(np.linalg.norm(end, axis=-1))),
+                                 "endpoint_error_m": float(np.linalg.norm(end - truth, axis=-1).mean())}
     return out
 
 
