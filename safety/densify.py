@@ -73,20 +73,48 @@ def headings_from_velocity(vx: np.ndarray, vy: np.ndarray, speed: np.ndarray, in
     turns by more than a right angle from one sample to the next, the heading is the velocity's
     opposite (as from the start, where the velocity points away from the initial heading), so that a
     candidate crawling back and forth does not spin its box by half a turn in a step."""
-    yaw = np.arctan2(vy, vx)
-    initial = np.broadcast_to(np.asarray(initial, float), yaw.shape[:1])
-    slow = speed < hold_below
-    if slow.any():
-        yaw = yaw.copy()
-        held = initial.copy()
-        for k in range(yaw.shape[1]):
-            yaw[:, k] = np.where(slow[:, k], held, yaw[:, k])
-            held = yaw[:, k]
-    if yaw.shape[1] == 0:
-        return yaw
-    yaw = np.unwrap(yaw, axis=1, period=np.pi)  # continuous up to half turns, which a box does not see
-    start = np.round((initial - yaw[:, 0]) / np.pi)  # the half turns that bring the start nearest the initial heading
-    return yaw + np.pi * start[:, None]
+    vx = np.asarray(vx, np.float64)
+    initial = np.ascontiguousarray(np.broadcast_to(np.asarray(initial, np.float64), vx.shape[:1]))
+    if vx.shape[1] == 0:
+        return np.zeros(vx.shape)
+    return _headings(np.ascontiguousarray(vx), np.ascontiguousarray(vy, np.float64),
+                     np.ascontiguousarray(speed, np.float64), initial, float(hold_below))
+
+
+@njit(cache=True)
+def _headings(vx, vy, speed, initial, hold_below):
+    """headings_from_velocity row by row, compiled (its numpy form, a hold loop over the samples, an
+    unwrap and a shift, cost 0.4 ms a tick for 180 candidates): atan2 of each velocity, the heading
+    before it where the speed is below hold_below, unwrapped by half turns as np.unwrap(period=pi)
+    does, then shifted by the half turns that bring the start nearest the row's initial heading."""
+    n, samples = vx.shape
+    yaw = np.empty((n, samples))
+    half, turn = 0.5 * math.pi, math.pi
+    for i in range(n):
+        held = initial[i]
+        for k in range(samples):
+            if speed[i, k] >= hold_below:
+                held = math.atan2(vy[i, k], vx[i, k])
+            yaw[i, k] = held
+        # np.unwrap with period pi: each step taken the lesser way round modulo a half turn
+        correction, before = 0.0, yaw[i, 0]
+        for k in range(1, samples):
+            raw = yaw[i, k]
+            step = raw - before
+            before = raw
+            if abs(step) >= half:
+                wrapped = np.fmod(step + half, turn)
+                if wrapped < 0.0:
+                    wrapped += turn
+                wrapped -= half
+                if wrapped == -half and step > 0.0:
+                    wrapped = half
+                correction += wrapped - step
+            yaw[i, k] = raw + correction
+        start = turn * np.rint((initial[i] - yaw[i, 0]) / turn)
+        for k in range(samples):
+            yaw[i, k] += start
+    return yaw
 
 
 def curvature_of(vx: np.ndarray, vy: np.ndarray, ax: np.ndarray, ay: np.ndarray, speed: np.ndarray) -> np.ndarray:
@@ -146,12 +174,45 @@ def densify(waypoints: np.ndarray, waypoint_dt: float, speed0: float, dt: float,
     (x, y), (vx, vy), (ax, ay) = np.ascontiguousarray(
         (weights @ data.reshape(t_count + 2, 2 * n)).reshape(3, steps + 1, 2, n).transpose(0, 2, 3, 1))
     xy = np.stack([x, y], -1)
-    speed = np.hypot(vx, vy)
-    yaw = headings_from_velocity(vx, vy, speed)
-    curvature = curvature_of(vx, vy, ax, ay, speed)
-    along = np.where(speed > CRAWL_SPEED, (vx * ax + vy * ay) / np.maximum(speed, CRAWL_SPEED), np.hypot(ax, ay))
-    jerk = np.gradient(along, dt, axis=1)
+    speed, curvature, along, jerk = _motion(vx, vy, ax, ay, float(dt), CRAWL_SPEED)
+    yaw = _headings(vx, vy, speed, np.zeros(n), CRAWL_SPEED)
     return DenseTrajectories(t, xy, yaw, speed, along, jerk, curvature)
+
+
+@njit(cache=True)
+def _motion(vx, vy, ax, ay, dt, crawl):
+    """(speed, curvature, acceleration along the path, jerk), each (N, S+1), of velocities and
+    accelerations (N, S+1), in one compiled pass (the same expressions as curvature_of and
+    np.gradient's, which as a dozen numpy passes cost most of densify): below a crawl the curvature
+    is 0 and the acceleration along the path its magnitude, since the heading is undefined there."""
+    n, samples = vx.shape
+    speed, curvature, along = np.empty((n, samples)), np.empty((n, samples)), np.empty((n, samples))
+    for i in range(n):
+        for k in range(samples):
+            v = math.hypot(vx[i, k], vy[i, k])
+            speed[i, k] = v
+            if v > crawl:
+                curvature[i, k] = (vx[i, k] * ay[i, k] - vy[i, k] * ax[i, k]) / math.pow(v, 3.0)
+                along[i, k] = (vx[i, k] * ax[i, k] + vy[i, k] * ay[i, k]) / v
+            else:
+                curvature[i, k] = 0.0
+                along[i, k] = math.hypot(ax[i, k], ay[i, k])
+    return speed, curvature, along, _gradient_rows(along, dt)
+
+
+@njit(cache=True)
+def _gradient_rows(f, dt):
+    """np.gradient(f, dt, axis=1) of (N, S) samples, S >= 2, compiled with the same expressions
+    (central differences inside, first order at the ends): numpy's own costs 0.1-0.2 ms of set-up a
+    call, more than the differences themselves on a tick's few hundred rows."""
+    n, samples = f.shape
+    out = np.empty((n, samples))
+    for i in range(n):
+        out[i, 0] = (f[i, 1] - f[i, 0]) / dt
+        for k in range(1, samples - 1):
+            out[i, k] = (f[i, k + 1] - f[i, k - 1]) / (2.0 * dt)
+        out[i, samples - 1] = (f[i, samples - 1] - f[i, samples - 2]) / dt
+    return out
 
 
 def curve_speed_cap(arc: np.ndarray, yaw: np.ndarray, max_lateral_accel: float, brake: float) -> np.ndarray:
@@ -234,7 +295,7 @@ def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: floa
     xy[r], yaw[r] = moved, heading
     curvature[r] = np.where(past, 0.0, bend)
     v[r], along[r] = speed[r], accel[r]
-    jerk[r] = np.gradient(accel[r], dt, axis=1)
+    jerk[r] = _gradient_rows(np.ascontiguousarray(accel[r]), dt)
     return DenseTrajectories(dense.t, xy, yaw, v, along, jerk, curvature)
 
 

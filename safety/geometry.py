@@ -1,9 +1,12 @@
-"""Planar geometry that every part of the stack shares (numpy only): angle wrapping, arc length,
-points along a polyline or along many paths at once (row-wise interpolation), straight
-continuation past an end, oriented box corners and the separating-axis test. Ego frame conventions: x forward, y left, yaw counter-clockwise [rad]."""
+"""Planar geometry that every part of the stack shares (numpy, with the row-wise loops compiled by
+numba): angle wrapping, arc length, points along a polyline or along many paths at once (row-wise
+interpolation), straight continuation past an end, oriented box corners and the separating-axis test. Ego frame conventions: x forward, y left, yaw counter-clockwise [rad]."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
@@ -13,8 +16,23 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
 
 def arc_length(xy: np.ndarray) -> np.ndarray:
     """(..., P) [m] cumulative length along polylines (..., P, 2), each starting at 0."""
-    steps = np.linalg.norm(np.diff(xy, axis=-2), axis=-1)
-    return np.concatenate([np.zeros(steps.shape[:-1] + (1,)), np.cumsum(steps, axis=-1)], axis=-1)
+    xy = np.asarray(xy, np.float64)
+    if xy.shape[-2] == 0:
+        return np.zeros(xy.shape[:-1])
+    return _arc_lengths(np.ascontiguousarray(xy.reshape(-1, *xy.shape[-2:]))).reshape(xy.shape[:-1])
+
+
+@njit(cache=True)
+def _arc_lengths(xy):
+    """arc_length of (R, P, 2) polylines, compiled: the sum of each step's length, in order."""
+    rows, points = xy.shape[:2]
+    arc = np.empty((rows, points))
+    for r in range(rows):
+        arc[r, 0] = 0.0
+        for k in range(1, points):
+            dx, dy = xy[r, k, 0] - xy[r, k - 1, 0], xy[r, k, 1] - xy[r, k - 1, 1]
+            arc[r, k] = arc[r, k - 1] + math.sqrt(dx * dx + dy * dy)
+    return arc
 
 
 def straight_on(end: np.ndarray, direction: np.ndarray, distance: np.ndarray) -> np.ndarray:
@@ -42,23 +60,38 @@ def along_polyline(path: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 
 def interp_rows(x_new: np.ndarray, x: np.ndarray, *ys: np.ndarray) -> list[np.ndarray]:
-    """np.interp row by row, in one pass: for each row r, every y[r] (a function sampled at the
-    non-decreasing x[r], (R, P)) at x_new[r] (R, Q), held at the row's ends outside them."""
+    """np.interp row by row: for each row r, every y[r] (a function sampled at the non-decreasing
+    x[r], (R, P)) at x_new[r] (R, Q), held at the row's ends outside them."""
+    x = np.ascontiguousarray(x, np.float64)
+    values = _interp_rows(np.ascontiguousarray(x_new, np.float64), x,
+                          np.ascontiguousarray(np.stack(np.broadcast_arrays(*ys)) if ys else np.zeros((0,) + x.shape),
+                                               np.float64))
+    return list(values)
+
+
+@njit(cache=True)
+def _interp_rows(x_new, x, ys):
+    """interp_rows compiled, ys stacked (Y, R, P): a binary search per query in its own row (in numpy,
+    the rows laid end to end for one search and a dozen passes over the queries cost most of
+    retiming a tick's candidates)."""
     rows, p = x.shape
-    # the rows laid end to end on one axis, each shifted past the one before, for one searchsorted
-    span = np.maximum(x[:, -1] - x[:, 0], 0.0) + 1.0
-    offset = np.r_[0.0, np.cumsum(span[:-1] + 1.0)][:, None] - x[:, :1]
-    flat = (x + offset).ravel()
-    query = np.clip(x_new, x[:, :1], x[:, -1:]) + offset
-    base = (np.arange(rows) * p)[:, None]
-    hi = np.clip(np.searchsorted(flat, query.ravel(), side="right").reshape(query.shape), base + 1, base + p - 1)
-    lo = hi - 1
-    x_lo, x_hi = flat[lo], flat[hi]
-    width = np.where(x_hi > x_lo, x_hi - x_lo, 1.0)
-    w = np.where(x_hi > x_lo, (query - x_lo) / width, 0.0)
-    below, above = x_new <= x[:, :1], x_new >= x[:, -1:]
-    return [np.where(below, y[:, :1], np.where(above, y[:, -1:], y.ravel()[lo] * (1 - w) + y.ravel()[hi] * w))
-            for y in ys]
+    queries = x_new.shape[1]
+    out = np.empty((ys.shape[0], rows, queries))
+    for r in range(rows):
+        first, last = x[r, 0], x[r, p - 1]
+        for j in range(queries):
+            value = x_new[r, j]
+            if value <= first:
+                out[:, r, j] = ys[:, r, 0]
+            elif value >= last:
+                out[:, r, j] = ys[:, r, p - 1]
+            else:  # first < value < last, or value not a number
+                hi = min(max(np.searchsorted(x[r], value, side="right"), 1), p - 1)
+                lo = hi - 1
+                w = (value - x[r, lo]) / (x[r, hi] - x[r, lo]) if x[r, hi] > x[r, lo] else 0.0
+                for y in range(ys.shape[0]):
+                    out[y, r, j] = ys[y, r, lo] * (1 - w) + ys[y, r, hi] * w
+    return out
 
 
 def along_paths(s: np.ndarray, arc: np.ndarray, xy: np.ndarray, yaw: np.ndarray,
