@@ -74,11 +74,14 @@ def headings_from_velocity(vx: np.ndarray, vy: np.ndarray, speed: np.ndarray, in
     opposite (as from the start, where the velocity points away from the initial heading), so that a
     candidate crawling back and forth does not spin its box by half a turn in a step."""
     vx = np.asarray(vx, np.float64)
+    if vx.ndim != 2:
+        raise ValueError(f"headings_from_velocity: velocities (N, S) expected, got shape {vx.shape}")
+    # the compiled loop reads its arrays unchecked: each is made (N, S) here, or refused
+    vy, speed = (np.ascontiguousarray(np.broadcast_to(np.asarray(v, np.float64), vx.shape)) for v in (vy, speed))
     initial = np.ascontiguousarray(np.broadcast_to(np.asarray(initial, np.float64), vx.shape[:1]))
     if vx.shape[1] == 0:
         return np.zeros(vx.shape)
-    return _headings(np.ascontiguousarray(vx), np.ascontiguousarray(vy, np.float64),
-                     np.ascontiguousarray(speed, np.float64), initial, float(hold_below))
+    return _headings(np.ascontiguousarray(vx), vy, speed, initial, float(hold_below))
 
 
 @njit(cache=True)

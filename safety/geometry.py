@@ -17,6 +17,8 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
 def arc_length(xy: np.ndarray) -> np.ndarray:
     """(..., P) [m] cumulative length along polylines (..., P, 2), each starting at 0."""
     xy = np.asarray(xy, np.float64)
+    if xy.ndim < 2 or xy.shape[-1] != 2:
+        raise ValueError(f"arc_length: points (..., P, 2) expected, got shape {xy.shape}")
     if xy.shape[-2] == 0:
         return np.zeros(xy.shape[:-1])
     return _arc_lengths(np.ascontiguousarray(xy.reshape(-1, *xy.shape[-2:]))).reshape(xy.shape[:-1])
@@ -62,11 +64,14 @@ def along_polyline(path: np.ndarray, s: np.ndarray) -> np.ndarray:
 def interp_rows(x_new: np.ndarray, x: np.ndarray, *ys: np.ndarray) -> list[np.ndarray]:
     """np.interp row by row: for each row r, every y[r] (a function sampled at the non-decreasing
     x[r], (R, P)) at x_new[r] (R, Q), held at the row's ends outside them."""
+    # the compiled loop reads its arrays unchecked: every shape is made the loop's here, or refused
     x = np.ascontiguousarray(x, np.float64)
-    values = _interp_rows(np.ascontiguousarray(x_new, np.float64), x,
-                          np.ascontiguousarray(np.stack(np.broadcast_arrays(*ys)) if ys else np.zeros((0,) + x.shape),
-                                               np.float64))
-    return list(values)
+    if x.ndim != 2 or x.shape[1] == 0:
+        raise ValueError(f"interp_rows: samples (R, P >= 1) expected, got shape {x.shape}")
+    x_new = np.asarray(x_new, np.float64)
+    x_new = np.ascontiguousarray(np.broadcast_to(x_new, (len(x), x_new.shape[-1])))
+    stacked = np.stack([np.broadcast_to(np.asarray(y, np.float64), x.shape) for y in ys]) if ys else np.zeros((0,) + x.shape)
+    return list(_interp_rows(x_new, x, np.ascontiguousarray(stacked)))
 
 
 @njit(cache=True)

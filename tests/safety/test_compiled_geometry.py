@@ -78,3 +78,17 @@ def test_arc_length_sums_the_steps_of_every_polyline(shape):
     steps = np.linalg.norm(np.diff(xy, axis=-2), axis=-1)
     expected = np.concatenate([np.zeros(steps.shape[:-1] + (1,)), np.cumsum(steps, axis=-1)], axis=-1)
     np.testing.assert_array_equal(arc_length(xy), expected)
+
+
+def test_the_compiled_loops_refuse_shapes_they_would_read_past():
+    # numba checks no bounds: a shape that does not fit is refused before the loop, never read
+    with pytest.raises(ValueError):
+        interp_rows(np.zeros((3, 2)), np.zeros((2, 3)), np.zeros((2, 3)))  # more query rows than rows
+    with pytest.raises(ValueError):
+        interp_rows(np.zeros((2, 2)), np.zeros((2, 3)), np.zeros((2, 4)))  # values of another length
+    with pytest.raises(ValueError):
+        interp_rows(np.zeros((2, 2)), np.zeros((2, 0)), np.zeros((2, 0)))  # no samples
+    with pytest.raises(ValueError):
+        headings_from_velocity(np.zeros((2, 5)), np.zeros((3, 5)), np.ones((2, 5)))
+    with pytest.raises(ValueError):
+        arc_length(np.zeros((4, 3)))
