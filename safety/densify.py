@@ -343,3 +343,13 @@ def _follow(wanted, accel0, max_accel, max_brake, max_jerk, dt, bends, keys, fla
         for i in range(bends.shape[0]):
             at[i] = at[i] + 0.5 * (speed[k - 1, bends[i]] + speed[k, bends[i]]) * dt
     return speed, accel
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) densify's and geometry's loops, on a candidate that is retimed
+    and slowed for a bend, so that a tick does not pay for them (a tick that retimes nothing would
+    leave the interpolation to the first one that does)."""
+    t = np.arange(1, 7) * 0.5
+    bend = np.stack([20.0 * t, 0.4 * (20.0 * t) ** 2 / 10.0], -1)[None]
+    within_speed_limits(densify(bend, 0.5, 2.0, 0.1, 3.0), 0.0, 2.0, 4.0, 4.0, 3.0)
+    headings_from_velocity(np.ones((1, 2)), np.zeros((1, 2)), np.ones((1, 2)))

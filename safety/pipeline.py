@@ -35,6 +35,7 @@ import numpy as np
 from cogad.safety.config import SafetyConfig
 from cogad.safety.context import TickContext
 from cogad.safety.densify import DenseTrajectories, densify, within_speed_limits
+from cogad.safety.densify import warm_up as densify_kernels_warm_up
 from cogad.safety.failsafe import FailSafe
 from cogad.safety.fallback import STOP_COLLIDES, Fallback, StopCheck, stop_collides
 from cogad.safety.geometry import end_direction
@@ -242,9 +243,10 @@ class SafetyLayer:
     def _warm_up(self) -> None:
         """One tick through every stage, so that the first real tick does not pay for imports, FCL's and
         casadi's first calls and solver set-up (10-100x a warm call) and the screening's compiled code
-        (loaded from numba's cache, or compiled on the first run after an install) inside its time
-        budget."""
+        and densify's (loaded from numba's cache, or compiled on the first run after an install)
+        inside its time budget."""
         screening_kernels.warm_up()
+        densify_kernels_warm_up()
         t = np.arange(1, 7) * 0.5
         way = np.stack([np.stack([10.0 * t, np.zeros(6)], -1), np.stack([10.0 * t, 0.5 * t], -1)])
         box = np.array([[25.0, 3.5, 0.0, 4.5, 2.0]])
