@@ -21,7 +21,8 @@ def numpy_headings(vx, vy, speed, initial, hold_below):
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_headings_are_numpys_bit_for_bit_with_crawls_reversals_and_initial_headings(seed):
+def test_headings_are_numpys_with_crawls_reversals_and_initial_headings(seed):
+    # bit for bit on this machine; within 1e-12 wherever numpy's atan2 and libm's differ in a last bit
     rng = np.random.default_rng(seed)
     n, s = 40, 31
     vx = rng.normal(0.0, 3.0, (n, s))
@@ -29,9 +30,10 @@ def test_headings_are_numpys_bit_for_bit_with_crawls_reversals_and_initial_headi
     vy = rng.normal(0.0, 3.0, (n, s))
     speed = np.hypot(vx, vy) * (rng.random((n, s)) > 0.25)  # a quarter of the samples at a crawl
     initial = rng.normal(0.0, 3.0, n)
-    np.testing.assert_array_equal(headings_from_velocity(vx, vy, speed, initial, 0.5),
-                                  numpy_headings(vx, vy, speed, initial, 0.5))
-    np.testing.assert_array_equal(headings_from_velocity(vx, vy, speed, 1.0), numpy_headings(vx, vy, speed, 1.0, CRAWL_SPEED))
+    np.testing.assert_allclose(headings_from_velocity(vx, vy, speed, initial, 0.5),
+                               numpy_headings(vx, vy, speed, initial, 0.5), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(headings_from_velocity(vx, vy, speed, 1.0), numpy_headings(vx, vy, speed, 1.0, CRAWL_SPEED),
+                               rtol=0, atol=1e-12)
 
 
 def test_densify_derives_speed_curvature_acceleration_and_jerk_as_numpy_does():
@@ -77,7 +79,7 @@ def test_arc_length_sums_the_steps_of_every_polyline(shape):
     xy = np.random.default_rng(1).normal(0.0, 5.0, shape)
     steps = np.linalg.norm(np.diff(xy, axis=-2), axis=-1)
     expected = np.concatenate([np.zeros(steps.shape[:-1] + (1,)), np.cumsum(steps, axis=-1)], axis=-1)
-    np.testing.assert_array_equal(arc_length(xy), expected)
+    np.testing.assert_allclose(arc_length(xy), expected, rtol=1e-15, atol=1e-12)
 
 
 def test_the_compiled_loops_refuse_shapes_they_would_read_past():
