@@ -76,12 +76,14 @@ def headings_from_velocity(vx: np.ndarray, vy: np.ndarray, speed: np.ndarray, in
     vx = np.asarray(vx, np.float64)
     if vx.ndim != 2:
         raise ValueError(f"headings_from_velocity: velocities (N, S) expected, got shape {vx.shape}")
-    # the compiled loop reads its arrays unchecked: each is made (N, S) here, or refused
-    vy, speed = (np.ascontiguousarray(np.broadcast_to(np.asarray(v, np.float64), vx.shape)) for v in (vy, speed))
-    initial = np.ascontiguousarray(np.broadcast_to(np.asarray(initial, np.float64), vx.shape[:1]))
+    # the compiled loop reads its arrays unchecked: each is made (N, S) here, or refused; and writable,
+    # as densify's own call passes them (a read-only broadcast view would compile a second copy of it)
+    vx, vy, speed = (np.require(np.broadcast_to(v, vx.shape), np.float64, ["C", "W"]) if np.shape(v) != vx.shape
+                     else np.require(v, np.float64, ["C", "W"]) for v in (vx, vy, speed))
+    initial = np.require(np.broadcast_to(np.asarray(initial, np.float64), vx.shape[:1]), np.float64, ["C", "W"])
     if vx.shape[1] == 0:
         return np.zeros(vx.shape)
-    return _headings(np.ascontiguousarray(vx), vy, speed, initial, float(hold_below))
+    return _headings(vx, vy, speed, initial, float(hold_below))
 
 
 @njit(cache=True)
