@@ -64,8 +64,10 @@ def along_polyline(path: np.ndarray, s: np.ndarray) -> np.ndarray:
 def interp_rows(x_new: np.ndarray, x: np.ndarray, *ys: np.ndarray) -> list[np.ndarray]:
     """np.interp row by row: for each row r, every y[r] (a function sampled at the non-decreasing
     x[r], (R, P)) at x_new[r] (R, Q), held at the row's ends outside them."""
-    # the compiled loop reads its arrays unchecked: every shape is made the loop's here, or refused
-    x = np.ascontiguousarray(x, np.float64)
+    # the compiled loop reads its arrays unchecked: every shape is made the loop's here, or refused;
+    # each array also comes in one layout whatever the caller's (the queries always a read-only
+    # broadcast, the rest writable), so that numba compiles and loads one copy of the loop
+    x = np.require(x, np.float64, ["C", "W"])
     if x.ndim != 2 or x.shape[1] == 0:
         raise ValueError(f"interp_rows: samples (R, P >= 1) expected, got shape {x.shape}")
     x_new = np.asarray(x_new, np.float64)
