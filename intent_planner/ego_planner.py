@@ -1,5 +1,5 @@
-"""Intent-level planning: Q_ego = E_ego + E_cmd + E_intent (+ E_route with the route-points option),
-one ego query per anchor, the Ego Transformer over the ego adapter's BEV, and the intent head that
+"""Intent-level planning: Q_ego = E_ego + E_cmd + E_intent (+ E_route with the route-points option,
++ E_fit with the motion-fit option), one ego query per anchor, the Ego Transformer over the ego adapter's BEV, and the intent head that
 scores the anchors after the hierarchical perception (after the cross-task instance interaction), as
 the paper places it."""
 from __future__ import annotations
@@ -13,6 +13,7 @@ from torch import nn
 from cogad.intent_planner.anchors import OnlineKMeansAnchors
 from cogad.perception.decoder import QueryBevDecoder
 from cogad.perception.layers import mlp
+from cogad.trajectory_planner.route_frame import from_ego
 
 NUM_COMMANDS = 3
 # anchors span up to ~90 m; dividing by this gives the intent encoder O(1) inputs
@@ -41,6 +42,54 @@ class RoutePointsEncoder(nn.Module):
         return self.mlp(route_points.flatten(1) / ANCHOR_SCALE_M)
 
 
+# E_fit reads each anchor's offset from the extrapolated motion in units of this: the anchors at
+# roundabout speeds lie 2-3 m apart at 3 s, so the offsets that tell them apart are O(1)
+FIT_SCALE_M = 5.0
+# the extrapolation integrates the CAN-bus signals in steps of this [s]; 0.5 s waypoints, 0.1 s steps
+FIT_SUBSTEPS = 5
+
+
+def extrapolated_motion(ego_motion: torch.Tensor, steps: int, dt_s: float = 0.5) -> torch.Tensor:
+    """The ego's waypoints (B, steps, 2) [m], ego frame, at dt_s intervals if it kept its acceleration
+    (down to a standstill, never reversing) and its yaw rate: the kinematic guess that E_fit compares
+    every anchor with. ego_motion (B, 3) [speed m/s, acceleration m/s^2, yaw rate rad/s]."""
+    sub = dt_s / FIT_SUBSTEPS
+    t = torch.arange(1, steps * FIT_SUBSTEPS + 1, device=ego_motion.device, dtype=ego_motion.dtype) * sub
+    speed, accel, yaw_rate = ego_motion[:, 0:1], ego_motion[:, 1:2], ego_motion[:, 2:3]
+    v = (speed + accel * (t - sub / 2)).clamp(min=0.0)  # midpoint speed of each substep
+    heading = yaw_rate * (t - sub / 2)
+    xy = torch.stack([(v * torch.cos(heading) * sub).cumsum(1), (v * torch.sin(heading) * sub).cumsum(1)], -1)
+    return xy[:, FIT_SUBSTEPS - 1::FIT_SUBSTEPS]
+
+
+class MotionFitEncoder(nn.Module):
+    """E_fit: each anchor's offset from the extrapolated ego motion (B, I, T, 2) [m], in the anchors'
+    frame -> (B, I, D), added to that anchor's ego query.
+
+    Measured on the route-frame network before it: its intent head picked the nearest anchor no more
+    often than the anchor nearest a constant-acceleration extrapolation did (0.728 against 0.730 on
+    the test split, 0.865 against 0.901 on the highway), and as seldom on the training split, so it
+    was not overfitting but failing to compare 30 anchors with a speed it reads only through the BEV.
+    This hands it the comparison. Its last layer starts at zero, so that a network given the option by
+    fine-tuning (`cogad train --init-from ... --motion-fit`) starts out as it was."""
+
+    def __init__(self, dim: int, steps: int):
+        super().__init__()
+        self.steps = steps
+        self.mlp = nn.Sequential(nn.Linear(steps * 2, dim), nn.GELU(), nn.Linear(dim, dim))
+        nn.init.zeros_(self.mlp[-1].weight)
+        nn.init.zeros_(self.mlp[-1].bias)
+
+    def forward(self, anchors: torch.Tensor, ego_motion: torch.Tensor, route_points: torch.Tensor | None) -> torch.Tensor:
+        """anchors (I, T, 2) [m] in their frame (the route's when route_points (B, K, 2) is given, else
+        the ego's); ego_motion (B, 3)."""
+        guess = extrapolated_motion(ego_motion.to(anchors.dtype), self.steps)
+        if route_points is not None:
+            guess = from_ego(guess, route_points)
+        offsets = (anchors[None] - guess[:, None]) / FIT_SCALE_M  # (B, I, T, 2)
+        return self.mlp(offsets.flatten(2))
+
+
 @dataclass(frozen=True)
 class IntentOutput:
     """ego_instances: (B, I, D) I_ego, one per intent anchor; anchors: (I, T, 2) [m] ego frame
@@ -56,10 +105,12 @@ class IntentPlanner(nn.Module):
     intent_uncertainty=False is the paper's ablation: a single anchor (the mean future), hence one
     ego query and no intent head, so that only the trajectory modes carry the multi-modality.
     bev_interaction=False is the other ablation: the ego queries skip the BEV and meet only the
-    instances (in the cross-task interaction that follows)."""
+    instances (in the cross-task interaction that follows). route_frame: the anchors live in the route
+    frame (the motion-fit option compares them with the extrapolated motion there)."""
 
     def __init__(self, dim: int, heads: int, layers: int, num_intents: int, steps: int,
-                 intent_uncertainty: bool = True, bev_interaction: bool = True, route_points: int = 0):
+                 intent_uncertainty: bool = True, bev_interaction: bool = True, route_points: int = 0,
+                 motion_fit: bool = False, route_frame: bool = False):
         super().__init__()
         self.intent_uncertainty = intent_uncertainty
         self.bev_interaction = bev_interaction
@@ -69,11 +120,14 @@ class IntentPlanner(nn.Module):
         self.intent_encoder = nn.Sequential(nn.Linear(steps * 2, dim), nn.GELU(), nn.Linear(dim, dim))  # E_intent from anchor points
         self.decoder = QueryBevDecoder(dim, heads, layers) if bev_interaction else None
         self.route_encoder = RoutePointsEncoder(dim, route_points) if route_points else None  # E_route
+        self.motion_fit_encoder = MotionFitEncoder(dim, steps) if motion_fit else None  # E_fit
+        self.route_frame = route_frame
 
     def forward(self, ego_bev_tokens: torch.Tensor, command: torch.Tensor,
-                route_points: torch.Tensor | None = None) -> IntentOutput:
+                route_points: torch.Tensor | None = None, ego_motion: torch.Tensor | None = None) -> IntentOutput:
         """ego_bev_tokens (B, N, D); command (B,) long; route_points (B, K, 2) [m], required with the
-        route-points option and refused without."""
+        route-points option and refused without; ego_motion (B, 3), read only with the motion-fit
+        option, which requires it."""
         anchors = self.anchors.anchors.detach()
         queries = (self.ego_embedding + self.command_embedding(command)[:, None]
                    + self.intent_encoder(anchors.flatten(1) / ANCHOR_SCALE_M)[None])  # (B, I, D)
@@ -83,6 +137,10 @@ class IntentPlanner(nn.Module):
             queries = queries + self.route_encoder(route_points)[:, None]
         elif route_points is not None:
             raise ValueError("this network reads the command alone, as the paper's; pass route_points=None")
+        if self.motion_fit_encoder is not None:
+            if ego_motion is None:
+                raise ValueError("this network compares its anchors with the ego motion (anchor_motion_fit): pass ego_motion (B, 3)")
+            queries = queries + self.motion_fit_encoder(anchors, ego_motion, route_points if self.route_frame else None)
         ego = self.decoder(queries, ego_bev_tokens) if self.decoder is not None else queries
         return IntentOutput(ego, anchors)
 

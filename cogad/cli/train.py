@@ -16,7 +16,7 @@ PRESETS = ("small", "paper")
 
 def model_config(preset: str = "small", model_config_file: str | None = None, ablations: tuple[str, ...] = (),
                  ego_motion: bool = False, data: str | Path | None = None, route_points: bool = False,
-                 route_frame: bool = False):
+                 route_frame: bool = False, motion_fit: bool = False):
     """The ModelConfig of a preset (or a JSON file), with the named ablation switches turned off. A
     preset reads the raster geometry of the dataset `data` when given (a JSON file states its own)."""
     from cogad.model.config import ModelConfig
@@ -38,6 +38,8 @@ def model_config(preset: str = "small", model_config_file: str | None = None, ab
         overrides["route_points_input"] = True
     if route_frame:
         overrides["route_frame_plans"] = True
+    if motion_fit:
+        overrides["anchor_motion_fit"] = True
     return ModelConfig.from_json({**config.to_json(), **overrides})
 
 
@@ -57,16 +59,19 @@ def run(args) -> int:
 
         network_config, _ = read_config(args.init_from)  # a CheckpointError names what is wrong with the folder
         if args.preset != "small" or args.model_config or ablations or args.ego_motion:
-            raise ConfigError("--init-from takes the checkpoint's own model config (--route-points and --route-frame "
-                              "may add the route input and frame to it); drop --preset, --model-config, --ego-motion "
-                              "and the ablation switches")
+            raise ConfigError("--init-from takes the checkpoint's own model config (--route-points, --route-frame "
+                              "and --motion-fit may add the route input, the route frame and the motion fit to it); "
+                              "drop --preset, --model-config, --ego-motion and the ablation switches")
         if args.route_points or args.route_frame:
             network_config = replace(network_config, route_points_input=True)
         if args.route_frame:
             network_config = replace(network_config, route_frame_plans=True)
+        if args.motion_fit:
+            network_config = replace(network_config, anchor_motion_fit=True)
+        network_config.validate()  # --motion-fit on a network without the ego motion is refused here
     else:
         network_config = model_config(args.preset, args.model_config, ablations, args.ego_motion, args.data,
-                                      args.route_points, args.route_frame)
+                                      args.route_points, args.route_frame, args.motion_fit)
     check_readable(Path(args.data), ("train", "val"), args.allow_incomplete)
     metrics = train(Path(args.data), Path(args.out), network_config, config, resume=not args.restart,
                     device=args.device, progress=not args.quiet, init_from=args.init_from)
@@ -97,6 +102,11 @@ def add_arguments(subparsers) -> None:
                          "points' polyline and offset to its left, mapped into the ego frame, so that a plan that "
                          "keeps to the route follows its bends (implies --route-points); with --init-from, the "
                          "anchors are clustered anew in that frame")
+    tr.add_argument("--motion-fit", action="store_true",
+                    help="with the ego motion: hand every ego query its anchor's offset from the ego's extrapolated "
+                         "motion (speed, acceleration and yaw rate kept for 3 s), so that the intent head can tell "
+                         "apart anchors that differ in speed; with --init-from, adds it to the checkpoint's "
+                         "network, which starts out planning as before")
     tr.add_argument("--ego-motion-noise", type=non_negative_float, default=0.0, metavar="SCALE",
                     help="with a network that reads the ego motion: perturb the CAN-bus signals it is fed in "
                          "training by Gaussian noise of SCALE times their typical magnitudes (10 m/s, 2 m/s^2, "

@@ -68,6 +68,10 @@ class ModelConfig:
     # ego frame (cogad.trajectory_planner.route_frame), so that a plan that keeps to the route
     # follows its bends. Needs route_points_input.
     route_frame_plans: bool = False
+    # not in the paper: each anchor's offset from the ego's extrapolated motion (its CAN-bus speed,
+    # acceleration and yaw rate kept for 3 s), added to that anchor's ego query (E_fit), so that the
+    # intent head can tell apart anchors that differ in speed alone. Needs ego_motion_input.
+    anchor_motion_fit: bool = False
 
     @property
     def modes(self) -> int:
@@ -96,6 +100,9 @@ class ModelConfig:
         if self.route_frame_plans and not self.route_points_input:
             raise ConfigError("ModelConfig.route_frame_plans plans along the route points: set route_points_input too "
                               "(cogad train --route-points --route-frame)")
+        if self.anchor_motion_fit and not self.ego_motion_input:
+            raise ConfigError("ModelConfig.anchor_motion_fit compares the anchors with the ego motion: set "
+                              "ego_motion_input too (cogad train --ego-motion --motion-fit)")
         if not (self.bev_x_range[0] < 0 < self.bev_x_range[1] and self.bev_y_range[0] < 0 < self.bev_y_range[1]):
             raise ConfigError(f"ModelConfig: the BEV must contain the ego, got x {self.bev_x_range}, y {self.bev_y_range}")
 

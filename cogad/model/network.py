@@ -5,6 +5,7 @@ trajectory-level planning (paper, Method).
       -> three adapters (agent, map, ego)
       agent adapter -> DetTransformer -> I_agent ; map adapter -> MapTransformer -> I_map
       ego adapter   -> IntentPlanner (Q_ego = E_ego + E_cmd + E_intent, Ego Transformer) -> I_ego
+                       (+ E_route and E_fit with the route-points and motion-fit options)
       (I_ego, I_agent, I_map) -> CrossTaskInteraction (shared mode embeddings)
       -> intent head (scores each anchor), trajectory head (each anchor's modes), motion head
 """
@@ -93,6 +94,7 @@ class PlanOutput:
 # the prefixes of the tensors each adds: they start from their initialisation, which leaves the
 # network's output as it was (the route encoder's last layer is zero)
 ADDABLE_OPTIONS = {"route_points_input": ("intent_planner.route_encoder.",),
+                   "anchor_motion_fit": ("intent_planner.motion_fit_encoder.",),
                    # no tensors: the fine-tune starts from anchors clustered anew in the route frame
                    "route_frame_plans": ()}
 
@@ -137,7 +139,8 @@ class CogAD(nn.Module):
         self.mapper = MapTransformer(c.dim, c.heads, c.map_layers, c.map_elements, c.map_points, c.map_classes, *extent)
         self.intent_planner = IntentPlanner(c.dim, c.heads, c.ego_layers, c.num_intents, c.future_steps,
                                             c.intent_uncertainty, c.bev_interaction,
-                                            len(ROUTE_POINT_DISTANCES_M) if c.route_points_input else 0)
+                                            len(ROUTE_POINT_DISTANCES_M) if c.route_points_input else 0,
+                                            c.anchor_motion_fit, c.route_frame_plans)
         self.interaction = CrossTaskInteraction(c.dim, c.heads, c.modes, c.num_modes, c.mode_sharing,
                                                 c.instance_interaction, c.bidirectional)
         self.intent_head = IntentHead(c.dim, c.intent_uncertainty)
@@ -168,7 +171,7 @@ class CogAD(nn.Module):
         detections = self.detector(flatten_bev(self.agent_adapter(bev)))
         map_elements = self.mapper(flatten_bev(self.map_adapter(bev)))
         ego_bev = self.ego_adapter(bev) if self.ego_adapter is not None else bev
-        intent = self.intent_planner(flatten_bev(ego_bev), command, route_points)
+        intent = self.intent_planner(flatten_bev(ego_bev), command, route_points, ego_motion)
         fused = self.interaction(intent.ego_instances, detections.features, map_elements.features)
         intent_logits = self.intent_head(fused.ego)
         trajectories, mode_logits = self.trajectory_head(fused.ego, intent.anchors)
