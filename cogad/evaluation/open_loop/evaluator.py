@@ -7,7 +7,10 @@ shift by a non-learned estimator (`raster_speed`; the fair baseline of the paper
 network sees only the raster).
 Both are scored under the ST-P3/VAD and the UniAD protocols (`metrics`), with intent top-1/top-3
 accuracy against the nearest-anchor label, and the perception heads' matching-based scores
-(`perception_scores`). The planners' ST-P3 scores and the intent accuracy are also given per scene
+(`perception_scores`). The intent accuracy has baselines of its own (`INTENT_BASELINES`): how often
+the anchor nearest a kinematic guess is the label, the guess being constant velocity at the true
+speed (the planner above) or the ego's speed, acceleration and yaw rate kept for 3 s. In the route
+frame most anchors differ in speed alone, and there the second is the bar a network must pass. The planners' ST-P3 scores and the intent accuracy are also given per scene
 (`per_scene`): the split's average hides where a network fails (a roundabout's turns, a highway's
 speed). So is how each planner pulls away from a standstill (`pull_away`): a network fed its own
 speed learns that a car which stands stays standing (the inertia problem of behaviour cloning,
@@ -34,6 +37,7 @@ from cogad.evaluation.open_loop.perception_scores import (DET_THRESHOLDS_M, MAP_
                                                           nuscenes_average_precision)
 from cogad.evaluation.tables import NOT_MEASURED, cell, has_unmeasured
 from cogad.intent_planner.anchors import nearest_anchor
+from cogad.intent_planner.ego_planner import extrapolated_motion
 from cogad.model.backends import Network, network_device
 from cogad.model.network import anchor_frame_futures, network_inputs
 from cogad.stack.inputs import PLAN_DT_S, densify_plan
@@ -45,15 +49,30 @@ from cogad.safety.screening import agent_tracks, screen
 from cogad.safety.types import EgoState
 
 SAMPLE_DT = 0.1  # raw and refined plans are compared at these samples [s]
-SCHEMA = "cogad.open_loop/5"  # the layout docs/schemas.md describes
+SCHEMA = "cogad.open_loop/6"  # the layout docs/schemas.md describes
 STANDSTILL_MPS = 0.3  # [m/s] a sample whose ego is slower stands
 PULL_AWAY_M = 5.0  # [m] and the expert pulls away from it when it drives at least this far in the future
+# the kinematic guesses whose nearest anchor the intent accuracy is compared with
+INTENT_BASELINES = ("constant_velocity", "extrapolated_motion")
 
 
 def constant_velocity_plan(speed: np.ndarray, steps: int, dt: float) -> np.ndarray:
     """(N, T, 2): straight ahead at the true current speed."""
     t = np.arange(1, steps + 1) * dt
     return np.stack([speed[:, None] * t, np.zeros((len(speed), steps))], -1)
+
+
+def kinematic_intent_hits(config, anchors: torch.Tensor, ego_state: torch.Tensor, route_points: torch.Tensor,
+                          labels: torch.Tensor, dt: float = PLAN_DT_S) -> dict[str, np.ndarray]:
+    """{name: (B,) bool} for each of INTENT_BASELINES: whether the anchor (of anchors (I, T, 2), in the
+    frame of a network of this ModelConfig) nearest that kinematic guess from the true ego state
+    (B, 3+) is the label (B,)."""
+    steps = anchors.shape[1]
+    speed = ego_state[:, EgoStateColumn.SPEED].double().numpy()
+    guesses = {"constant_velocity": torch.from_numpy(constant_velocity_plan(speed, steps, dt)).to(anchors.dtype),
+               "extrapolated_motion": extrapolated_motion(ego_state[:, :3].to(anchors.dtype), steps, dt)}
+    return {name: (nearest_anchor(anchors, anchor_frame_futures(config, guess, route_points)) == labels).numpy()
+            for name, guess in guesses.items()}
 
 
 def feasibility(dense: DenseTrajectories) -> dict[str, float]:
@@ -120,6 +139,7 @@ def evaluate(model: Network, data_root: str | Path, split: str = "test", mode: s
     plans, truth = [], {k: [] for k in ("ego_future", "ego_future_mask", "agents", "agent_future", "agent_future_mask", "speed",
                                         "scene")}
     intent_top1, has_future = [], []
+    baseline_top1 = {name: [] for name in INTENT_BASELINES}
     raster_speeds, raster_speed_found = [], []
     intent = IntentAccuracy()
     det_ap = ApAccumulator(DET_THRESHOLDS_M, nuscenes_average_precision)
@@ -145,6 +165,9 @@ def evaluate(model: Network, data_root: str | Path, split: str = "test", mode: s
                                 batch.ego_future_mask)
         future = batch.ego_future_mask.any(-1)
         intent_top1.append(intent.add(out.intent_logits, labels, future).numpy())
+        for name, hits in kinematic_intent_hits(model.config, out.anchors, batch.ego_state, batch.route_points,
+                                                labels).items():
+            baseline_top1[name].append(hits)
         has_future.append(future.numpy())
         det_scores, boxes = out.detections.scores.numpy(), out.detections.boxes.numpy()
         map_probs = out.map.logits.softmax(-1).numpy()
@@ -175,9 +198,13 @@ def evaluate(model: Network, data_root: str | Path, split: str = "test", mode: s
     result["network_ms_per_sample_batched"] = float(np.median(network_ms))
     for name, p in planners:
         result["planners"][name] = open_loop_metrics(_inputs(p, arrays))
-    result["per_scene"] = per_scene_scores(planners, arrays, np.concatenate(intent_top1), np.concatenate(has_future))
+    counted = np.concatenate(has_future)
+    baseline_hits = {name: np.concatenate(hits) for name, hits in baseline_top1.items()}
+    result["per_scene"] = per_scene_scores(planners, arrays, np.concatenate(intent_top1), counted, baseline_hits)
     result["pull_away"] = pull_away_scores(planners, arrays)
     result["intent"] = intent.result()
+    result["intent"]["baselines_top1"] = {name: float(hits[counted].mean()) if counted.any() else float("nan")
+                                          for name, hits in baseline_hits.items()}
     result["detection"] = det_ap.result()
     per_class = {cls.name.lower(): map_ap[cls].result() for cls in MapClass}
     result["map"] = {"per_class": per_class,
@@ -193,9 +220,11 @@ def _inputs(plan: np.ndarray, arrays: dict, keep: np.ndarray | None = None) -> O
 
 
 def per_scene_scores(planners: list[tuple[str, np.ndarray]], arrays: dict, intent_top1: np.ndarray,
-                     has_future: np.ndarray) -> dict:
-    """{scene: {samples, intent_top1, planners: {name: ST-P3 scores}}} for every scene of the split, with
-    the same metrics as the split's own (samples without any future count for no intent)."""
+                     has_future: np.ndarray, baseline_hits: dict[str, np.ndarray] | None = None) -> dict:
+    """{scene: {samples, intent_top1, intent_baselines_top1, planners: {name: ST-P3 scores}}} for every
+    scene of the split, with the same metrics as the split's own (samples without any future count for
+    no intent). baseline_hits: {name: (N,) bool} whether the anchor nearest each kinematic guess is
+    the label."""
     names = list(SCENES)
     out = {}
     for index in np.unique(arrays["scene"]):
@@ -204,6 +233,8 @@ def per_scene_scores(planners: list[tuple[str, np.ndarray]], arrays: dict, inten
         out[names[int(index)]] = {
             "samples": int(keep.sum()),
             "intent_top1": float(intent_top1[counted].mean()) if counted.any() else float("nan"),
+            "intent_baselines_top1": {name: float(hits[counted].mean()) if counted.any() else float("nan")
+                                      for name, hits in (baseline_hits or {}).items()},
             "planners": {name: open_loop_metrics(_inputs(plan, arrays, keep), ("stp3",))["stp3"]
                          for name, plan in planners}}
     return out
@@ -250,14 +281,17 @@ def format_per_scene(result: dict) -> list[str]:
     if not scenes:
         return []
     names = list(next(iter(scenes.values()))["planners"])
+    baselines = list(next(iter(scenes.values())).get("intent_baselines_top1", {}))
     lines = ["per scene (ST-P3/VAD protocol, L2 at 3 s [m])", "",
-             "| scene | samples | " + " | ".join(names) + " | cogad / constant_velocity | intent top-1 |",
-             "|---" * (len(names) + 4) + "|"]
+             "| scene | samples | " + " | ".join(names) + " | cogad / constant_velocity | intent top-1 |"
+             + "".join(f" intent top-1 of {b}'s nearest anchor |" for b in baselines),
+             "|---" * (len(names) + 4 + len(baselines)) + "|"]
     for scene, r in scenes.items():
         l2 = {name: r["planners"][name]["l2_m"]["3s"] for name in names}
         ratio = l2["cogad"] / l2["constant_velocity"] if l2.get("constant_velocity") else float("nan")
         lines.append(f"| {scene} | {r['samples']} | " + " | ".join(cell(l2[n], ".3f") for n in names)
-                     + f" | {cell(ratio, '.2f')} | {cell(r['intent_top1'], '.3f')} |")
+                     + f" | {cell(ratio, '.2f')} | {cell(r['intent_top1'], '.3f')} |"
+                     + "".join(f" {cell(r['intent_baselines_top1'][b], '.3f')} |" for b in baselines))
     return lines + [""]
 
 
@@ -300,7 +334,8 @@ def format_table(result: dict) -> str:
                      f"{cell(rs['mean_abs_error_mps'])} m/s ({rs['samples_without_dashes']} samples without dashes "
                      f"take the split's median)")
     i = result["intent"]
-    lines.append(f"- intent accuracy (nearest-anchor label): top-1 {cell(i['top1'], '.3f')}, top-3 {cell(i['top3'], '.3f')}")
+    lines.append(f"- intent accuracy (nearest-anchor label): top-1 {cell(i['top1'], '.3f')}, top-3 {cell(i['top3'], '.3f')}"
+                 + "".join(f"; the anchor nearest {name} {cell(v, '.3f')}" for name, v in i.get("baselines_top1", {}).items()))
     d = result["detection"]
     lines.append("- detection AP (centre distance): " + ", ".join(f"{k} {cell(v, '.3f')}" for k, v in d.items()))
     lines.append(f"- map mAP (Chamfer, 0.5/1.0/1.5 m): {cell(result['map']['mAP'], '.3f')} ("

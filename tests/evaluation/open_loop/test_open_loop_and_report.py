@@ -5,7 +5,8 @@ import numpy as np
 
 from cogad.model.checkpoint import save_checkpoint
 from cogad.cli import EXIT_OK, main
-from cogad.evaluation.open_loop.evaluator import evaluate, format_per_scene, format_table, per_scene_scores
+from cogad.evaluation.open_loop.evaluator import (evaluate, format_per_scene, format_table, kinematic_intent_hits,
+                                                  per_scene_scores)
 from cogad.model.network import CogAD
 from cogad.safety.config import SafetyConfig
 from cogad.safety.pipeline import SafetyLayer
@@ -27,6 +28,10 @@ def test_open_loop_with_refinement_and_the_report(tiny_dataset, tmp_path, capsys
     assert "cogad_refined" in format_table(result)
     assert sum(r["samples"] for r in result["per_scene"].values()) == 8
     assert "per scene" in format_table(result)
+    for name in ("constant_velocity", "extrapolated_motion"):
+        assert 0.0 <= result["intent"]["baselines_top1"][name] <= 1.0
+        assert f"the anchor nearest {name}" in format_table(result)
+        assert all(name in r["intent_baselines_top1"] for r in result["per_scene"].values())
 
     ckpt = tmp_path / "ckpt"
     save_checkpoint(ckpt, model)
@@ -68,6 +73,20 @@ def test_each_scene_is_scored_on_its_own_samples():
     assert scores["intersection"]["samples"] == 2
     table = format_per_scene({"per_scene": scores})
     assert any(line.startswith("| intersection | 2 | 2.000 | 0.000 |") for line in table)
+
+
+def test_the_intent_baselines_pick_the_anchor_nearest_each_kinematic_guess():
+    """Anchors straight ahead at 5, 10, 15 and 20 m/s. A car at 10 m/s holding its speed is nearest the
+    10 m/s anchor for both guesses; one at 10 m/s accelerating at 3.4 m/s^2 is nearest the 15 m/s anchor
+    by the extrapolation, which keeps the acceleration, and the 10 m/s one by constant velocity."""
+    import torch
+
+    t = torch.arange(1, 7) * 0.5
+    anchors = torch.stack([torch.stack([v * t, torch.zeros(6)], -1) for v in (5.0, 10.0, 15.0, 20.0)])
+    ego_state = torch.tensor([[10.0, 0.0, 0.0], [10.0, 3.4, 0.0]])
+    hits = kinematic_intent_hits(tiny_config(), anchors, ego_state, torch.zeros(2, 4, 2), torch.tensor([1, 2]))
+    assert hits["constant_velocity"].tolist() == [True, False]
+    assert hits["extrapolated_motion"].tolist() == [True, True]
 
 
 def _closed_loop_run(folder):
