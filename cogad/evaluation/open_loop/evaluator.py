@@ -9,8 +9,9 @@ Both are scored under the ST-P3/VAD and the UniAD protocols (`metrics`), with in
 accuracy against the nearest-anchor label, and the perception heads' matching-based scores
 (`perception_scores`). The intent accuracy has baselines of its own (`INTENT_BASELINES`): how often
 the anchor nearest a kinematic guess is the label, the guess being constant velocity at the true
-speed (the planner above) or the ego's speed, acceleration and yaw rate kept for 3 s. In the route
-frame most anchors differ in speed alone, and there the second is the bar a network must pass. The planners' ST-P3 scores and the intent accuracy are also given per scene
+speed (the planner above), the ego's speed, acceleration and yaw rate kept for 3 s, and for a
+network planning in the route frame its speed and acceleration kept along the route. In the route
+frame most anchors differ in speed alone, and there the last is the bar a network must pass. The planners' ST-P3 scores and the intent accuracy are also given per scene
 (`per_scene`): the split's average hides where a network fails (a roundabout's turns, a highway's
 speed). So is how each planner pulls away from a standstill (`pull_away`): a network fed its own
 speed learns that a car which stands stays standing (the inertia problem of behaviour cloning,
@@ -52,8 +53,10 @@ SAMPLE_DT = 0.1  # raw and refined plans are compared at these samples [s]
 SCHEMA = "cogad.open_loop/6"  # the layout docs/schemas.md describes
 STANDSTILL_MPS = 0.3  # [m/s] a sample whose ego is slower stands
 PULL_AWAY_M = 5.0  # [m] and the expert pulls away from it when it drives at least this far in the future
-# the kinematic guesses whose nearest anchor the intent accuracy is compared with
-INTENT_BASELINES = ("constant_velocity", "extrapolated_motion")
+# the kinematic guesses whose nearest anchor the intent accuracy is compared with: constant velocity,
+# the speed, acceleration and yaw rate kept (what the motion-fit option compares the anchors with),
+# and, for a network planning in the route frame, the speed and acceleration kept along the route
+INTENT_BASELINES = ("constant_velocity", "extrapolated_motion", "motion_along_route")
 
 
 def constant_velocity_plan(speed: np.ndarray, steps: int, dt: float) -> np.ndarray:
@@ -66,13 +69,21 @@ def kinematic_intent_hits(config, anchors: torch.Tensor, ego_state: torch.Tensor
                           labels: torch.Tensor, dt: float = PLAN_DT_S) -> dict[str, np.ndarray]:
     """{name: (B,) bool} for each of INTENT_BASELINES: whether the anchor (of anchors (I, T, 2), in the
     frame of a network of this ModelConfig) nearest that kinematic guess from the true ego state
-    (B, 3+) is the label (B,)."""
+    (B, 3+) is the label (B,). A route-frame network gets a third, `motion_along_route`."""
     steps = anchors.shape[1]
     speed = ego_state[:, EgoStateColumn.SPEED].double().numpy()
     guesses = {"constant_velocity": torch.from_numpy(constant_velocity_plan(speed, steps, dt)).to(anchors.dtype),
                "extrapolated_motion": extrapolated_motion(ego_state[:, :3].to(anchors.dtype), steps, dt)}
-    return {name: (nearest_anchor(anchors, anchor_frame_futures(config, guess, route_points)) == labels).numpy()
+    hits = {name: (nearest_anchor(anchors, anchor_frame_futures(config, guess, route_points)) == labels).numpy()
             for name, guess in guesses.items()}
+    if config.route_frame_plans:
+        # along the route, where a route-frame anchor that keeps to it lies: the speed and the
+        # acceleration kept, the yaw rate, which a ring's entry and exit turn over, left out
+        ahead = extrapolated_motion(ego_state[:, :3].to(anchors.dtype) * torch.tensor([1.0, 1.0, 0.0], dtype=anchors.dtype),
+                                    steps, dt)
+        along = torch.stack([ahead[..., 0], torch.zeros_like(ahead[..., 0])], -1)
+        hits["motion_along_route"] = (nearest_anchor(anchors, along) == labels).numpy()
+    return hits
 
 
 def feasibility(dense: DenseTrajectories) -> dict[str, float]:
@@ -139,7 +150,9 @@ def evaluate(model: Network, data_root: str | Path, split: str = "test", mode: s
     plans, truth = [], {k: [] for k in ("ego_future", "ego_future_mask", "agents", "agent_future", "agent_future_mask", "speed",
                                         "scene")}
     intent_top1, has_future = [], []
-    baseline_top1 = {name: [] for name in INTENT_BASELINES}
+    baseline_top1 = {name: [] for name in INTENT_BASELINES[:2]}
+    if model.config.route_frame_plans:
+        baseline_top1["motion_along_route"] = []
     raster_speeds, raster_speed_found = [], []
     intent = IntentAccuracy()
     det_ap = ApAccumulator(DET_THRESHOLDS_M, nuscenes_average_precision)

@@ -87,6 +87,15 @@ def test_the_intent_baselines_pick_the_anchor_nearest_each_kinematic_guess():
     hits = kinematic_intent_hits(tiny_config(), anchors, ego_state, torch.zeros(2, 4, 2), torch.tensor([1, 2]))
     assert hits["constant_velocity"].tolist() == [True, False]
     assert hits["extrapolated_motion"].tolist() == [True, True]
+    assert "motion_along_route" not in hits  # an ego-frame network's anchors are not along the route
+    # in the route frame a turning car's yaw rate bends the extrapolation off the anchors, which keep
+    # to the route; along the route it still picks the 10 m/s anchor
+    turning = torch.tensor([[10.0, 0.0, 1.0]])  # a 10 m circle: by 3 s it has turned back
+    straight_route = torch.stack([torch.tensor([10.0, 20.0, 40.0, 60.0]), torch.zeros(4)], -1)[None]
+    framed = kinematic_intent_hits(tiny_config(route_points_input=True, route_frame_plans=True), anchors, turning,
+                                   straight_route, torch.tensor([1]))
+    assert framed["motion_along_route"].tolist() == [True]
+    assert framed["extrapolated_motion"].tolist() == [False]
 
 
 def _closed_loop_run(folder):
