@@ -66,11 +66,11 @@ class MotionFitEncoder(nn.Module):
     """E_fit: each anchor's offset from the extrapolated ego motion (B, I, T, 2) [m], in the anchors'
     frame -> (B, I, D), added to that anchor's ego query.
 
-    Measured on the route-frame network before it: its intent head picked the nearest anchor no more
-    often than the anchor nearest a constant-acceleration extrapolation did (0.728 against 0.730 on
-    the test split, 0.865 against 0.901 on the highway), and as seldom on the training split, so it
-    was not overfitting but failing to compare 30 anchors with a speed it reads only through the BEV.
-    This hands it the comparison. Its last layer starts at zero, so that a network given the option by
+    Measured on the route-frame network before it (`cogad eval open-loop`, its intent baselines): its
+    intent head picked the nearest anchor no more often than the anchor nearest the speed and the
+    acceleration kept along the route did (0.728 against 0.732 on the test split, 0.865 against
+    0.901 on the highway), and as seldom on training samples, so it was not overfitting but failing
+    to compare 30 anchors with a speed it reads only through the BEV. This hands it the comparison. Its last layer starts at zero, so that a network given the option by
     fine-tuning (`cogad train --init-from ... --motion-fit`) starts out as it was."""
 
     def __init__(self, dim: int, steps: int):
