@@ -1,7 +1,7 @@
 """Intent-level planning: Q_ego = E_ego + E_cmd + E_intent (+ E_route with the route-points option,
-+ E_fit with the motion-fit option), one ego query per anchor, the Ego Transformer over the ego adapter's BEV, and the intent head that
-scores the anchors after the hierarchical perception (after the cross-task instance interaction), as
-the paper places it."""
++ E_fit with the motion-fit option), one ego query per anchor, the Ego Transformer over the ego
+adapter's BEV, and the intent head that scores the anchors after the hierarchical perception (after
+the cross-task instance interaction), as the paper places it."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -45,7 +45,8 @@ class RoutePointsEncoder(nn.Module):
 # E_fit reads each anchor's offset from the extrapolated motion in units of this: the anchors at
 # roundabout speeds lie 2-3 m apart at 3 s, so the offsets that tell them apart are O(1)
 FIT_SCALE_M = 5.0
-# the extrapolation integrates the CAN-bus signals in steps of this [s]; 0.5 s waypoints, 0.1 s steps
+# the extrapolation integrates the CAN-bus signals in this many steps per waypoint interval (0.1 s
+# steps between the 0.5 s waypoints), fine enough for a 3 s arc at the yaw rates of a roundabout
 FIT_SUBSTEPS = 5
 
 
@@ -70,8 +71,9 @@ class MotionFitEncoder(nn.Module):
     intent head picked the nearest anchor no more often than the anchor nearest the speed and the
     acceleration kept along the route did (0.728 against 0.732 on the test split, 0.865 against
     0.901 on the highway), and as seldom on training samples, so it was not overfitting but failing
-    to compare 30 anchors with a speed it reads only through the BEV. This hands it the comparison. Its last layer starts at zero, so that a network given the option by
-    fine-tuning (`cogad train --init-from ... --motion-fit`) starts out as it was."""
+    to compare 30 anchors with a speed it reads only through the BEV. This hands it the comparison.
+    Its last layer starts at zero, so that a network given the option by fine-tuning
+    (`cogad train --init-from ... --motion-fit`) starts out as it was."""
 
     def __init__(self, dim: int, steps: int):
         super().__init__()

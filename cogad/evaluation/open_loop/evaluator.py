@@ -11,8 +11,8 @@ accuracy against the nearest-anchor label, and the perception heads' matching-ba
 the anchor nearest a kinematic guess is the label, the guess being constant velocity at the true
 speed (the planner above), the ego's speed, acceleration and yaw rate kept for 3 s, and for a
 network planning in the route frame its speed and acceleration kept along the route. In the route
-frame most anchors differ in speed alone, and there the last is the bar a network must pass. The planners' ST-P3 scores and the intent accuracy are also given per scene
-(`per_scene`): the split's average hides where a network fails (a roundabout's turns, a highway's
+frame most anchors differ in speed alone, and there the last is the bar a network must pass.
+The planners' ST-P3 scores and the intent accuracy are also given per scene (`per_scene`): the split's average hides where a network fails (a roundabout's turns, a highway's
 speed). So is how each planner pulls away from a standstill (`pull_away`): a network fed its own
 speed learns that a car which stands stays standing (the inertia problem of behaviour cloning,
 Codevilla et al. 2019), and the split's average, with few such samples, cannot show it.
