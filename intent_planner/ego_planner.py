@@ -20,6 +20,15 @@ NUM_COMMANDS = 3
 ANCHOR_SCALE_M = 30.0
 
 
+def zero_start_mlp(inputs: int, dim: int) -> nn.Sequential:
+    """inputs -> dim -> dim, its last layer zero: the embedding of an option that a fine-tune adds to
+    a trained network (`ADDABLE_OPTIONS`), which then starts out planning exactly as it did."""
+    layers = nn.Sequential(nn.Linear(inputs, dim), nn.GELU(), nn.Linear(dim, dim))
+    nn.init.zeros_(layers[-1].weight)
+    nn.init.zeros_(layers[-1].bias)
+    return layers
+
+
 class RoutePointsEncoder(nn.Module):
     """E_route: (B, K, 2) [m] route points, ego frame -> (B, dim), added to every ego query.
 
@@ -29,9 +38,7 @@ class RoutePointsEncoder(nn.Module):
     def __init__(self, dim: int, points: int):
         super().__init__()
         self.points = points
-        self.mlp = nn.Sequential(nn.Linear(points * 2, dim), nn.GELU(), nn.Linear(dim, dim))
-        nn.init.zeros_(self.mlp[-1].weight)
-        nn.init.zeros_(self.mlp[-1].bias)
+        self.mlp = zero_start_mlp(points * 2, dim)
 
     def forward(self, route_points: torch.Tensor) -> torch.Tensor:
         if route_points.ndim != 3 or tuple(route_points.shape[1:]) != (self.points, 2):
@@ -78,9 +85,7 @@ class MotionFitEncoder(nn.Module):
     def __init__(self, dim: int, steps: int):
         super().__init__()
         self.steps = steps
-        self.mlp = nn.Sequential(nn.Linear(steps * 2, dim), nn.GELU(), nn.Linear(dim, dim))
-        nn.init.zeros_(self.mlp[-1].weight)
-        nn.init.zeros_(self.mlp[-1].bias)
+        self.mlp = zero_start_mlp(steps * 2, dim)
 
     def forward(self, anchors: torch.Tensor, ego_motion: torch.Tensor, route_points: torch.Tensor | None) -> torch.Tensor:
         """anchors (I, T, 2) [m] in their frame (the route's when route_points (B, K, 2) is given, else

@@ -55,3 +55,18 @@ def tiny_config(**overrides) -> ModelConfig:
                   num_modes=3)
     values.update(overrides)
     return small_config(**values)
+
+
+def negligible_fine_tune(data, folder, config: ModelConfig, init_from):
+    """The network of `config` fine-tuned from the checkpoint init_from for one step at a negligible
+    learning rate, loaded back: what differs from the checkpoint is what adding an option did, not
+    the optimiser."""
+    from cogad.model.checkpoint import load_model
+    from cogad.training.trainer import TrainConfig, train
+
+    train(data, folder, config,
+          TrainConfig(epochs=1, batch_size=4, max_samples_per_epoch=4, max_val_samples=4, num_workers=0, lr=1e-12,
+                      anchor_lr=1e-12, warmup_steps=1),
+          progress=False, init_from=init_from)
+    tuned, _ = load_model(folder / "final")
+    return tuned

@@ -8,12 +8,11 @@ import pytest
 import torch
 
 from cogad.intent_planner.ego_planner import extrapolated_motion
-from cogad.model.checkpoint import load_model, save_checkpoint
+from cogad.model.checkpoint import save_checkpoint
 from cogad.model.config import ConfigError
 from cogad.model.network import CogAD, network_inputs
 from cogad.model.onnx import OnnxNetwork, export_model
-from cogad.training.trainer import TrainConfig, train
-from tests.model.batches import random_batch, tiny_config
+from tests.model.batches import negligible_fine_tune, random_batch, tiny_config
 from tests.model.test_onnx import _assert_same
 
 
@@ -68,12 +67,9 @@ def test_a_network_given_the_fit_starts_out_planning_as_it_did_without_it(tiny_d
     torch.manual_seed(0)
     base = CogAD(tiny_config(ego_motion_input=True)).eval()
     save_checkpoint(tmp_path / "base", base, {})
-    # a negligible learning rate: what could move the plans is the new encoder, which starts at zero
-    train(tiny_dataset, tmp_path / "tuned", tiny_config(ego_motion_input=True, anchor_motion_fit=True),
-          TrainConfig(epochs=1, batch_size=4, max_samples_per_epoch=4, max_val_samples=4, num_workers=0, lr=1e-12,
-                      anchor_lr=1e-12, warmup_steps=1),
-          progress=False, init_from=tmp_path / "base")
-    tuned, _ = load_model(tmp_path / "tuned" / "final")
+    # what could move the plans is the new encoder, which starts at zero
+    tuned = negligible_fine_tune(tiny_dataset, tmp_path / "tuned", tiny_config(ego_motion_input=True, anchor_motion_fit=True),
+                                 tmp_path / "base")
     assert tuned.config.anchor_motion_fit and tuned.intent_planner.motion_fit_encoder is not None
     batch = random_batch(base.config)
     with torch.no_grad():

@@ -10,16 +10,16 @@ import torch
 from cogad.dataset.keyframes import make_sample
 from cogad.dataset.sample import SampleLayout
 from cogad.dataset.loader import DrivingDataset
-from cogad.model.checkpoint import load_model, save_checkpoint
+from cogad.model.checkpoint import save_checkpoint
 from cogad.model.config import ConfigError
 from cogad.model.network import CogAD, network_inputs
 from cogad.model.onnx import OnnxNetwork, export_model
 from cogad.sim.commands import ROUTE_POINT_DISTANCES_M
 from cogad.sim.raster import BevRenderer, BevSpec
 from cogad.trajectory_planner.route_frame import from_ego
-from cogad.training.trainer import TrainConfig, train, training_futures
+from cogad.training.trainer import training_futures
 from tests.dataset.synthetic import constant_velocity_log
-from tests.model.batches import random_batch, tiny_config
+from tests.model.batches import negligible_fine_tune, random_batch, tiny_config
 from tests.model.test_onnx import _assert_same
 
 
@@ -49,12 +49,8 @@ def test_a_network_given_the_option_starts_out_planning_as_it_did_without_it(tin
     torch.manual_seed(0)
     base = CogAD(tiny_config()).eval()
     save_checkpoint(tmp_path / "base", base, {})
-    # a negligible learning rate: what moves the plans is the new input, not the optimiser
-    train(tiny_dataset, tmp_path / "tuned", tiny_config(route_points_input=True),
-          TrainConfig(epochs=1, batch_size=4, max_samples_per_epoch=4, max_val_samples=4, num_workers=0, lr=1e-12,
-                      anchor_lr=1e-12, warmup_steps=1),
-          progress=False, init_from=tmp_path / "base")
-    tuned, _ = load_model(tmp_path / "tuned" / "final")
+    # what could move the plans is the new input, not the optimiser
+    tuned = negligible_fine_tune(tiny_dataset, tmp_path / "tuned", tiny_config(route_points_input=True), tmp_path / "base")
     assert tuned.config.route_points_input and tuned.intent_planner.route_encoder is not None
     batch = random_batch(base.config)
     with torch.no_grad():
@@ -139,12 +135,8 @@ def test_the_route_frame_needs_the_route_points():
 def test_a_fine_tune_into_the_route_frame_clusters_its_anchors_anew_there(tiny_dataset, tmp_path):
     torch.manual_seed(0)
     save_checkpoint(tmp_path / "base", _route_model(), {})
-    config = tiny_config(route_points_input=True, route_frame_plans=True)
-    train(tiny_dataset, tmp_path / "tuned", config,
-          TrainConfig(epochs=1, batch_size=4, max_samples_per_epoch=4, max_val_samples=4, num_workers=0, lr=1e-12,
-                      anchor_lr=1e-12, warmup_steps=1),
-          progress=False, init_from=tmp_path / "base")
-    tuned, _ = load_model(tmp_path / "tuned" / "final")
+    tuned = negligible_fine_tune(tiny_dataset, tmp_path / "tuned", tiny_config(route_points_input=True, route_frame_plans=True),
+                                 tmp_path / "base")
     assert tuned.config.route_frame_plans
     futures = training_futures(DrivingDataset(tiny_dataset, "train"), tuned.config)
     gap = (tuned.anchors.anchors.detach()[:, None] - futures[None]).norm(dim=-1).mean(-1).min(dim=1).values

@@ -7,7 +7,7 @@ shift by a non-learned estimator (`raster_speed`; the fair baseline of the paper
 network sees only the raster).
 Both are scored under the ST-P3/VAD and the UniAD protocols (`metrics`), with intent top-1/top-3
 accuracy against the nearest-anchor label, and the perception heads' matching-based scores
-(`perception_scores`). The intent accuracy has baselines of its own (`INTENT_BASELINES`): how often
+(`perception_scores`). The intent accuracy has baselines of its own (`kinematic_intent_hits`): how often
 the anchor nearest a kinematic guess is the label, the guess being constant velocity at the true
 speed (the planner above), the ego's speed, acceleration and yaw rate kept for 3 s, and for a
 network planning in the route frame its speed and acceleration kept along the route. In the route
@@ -53,10 +53,6 @@ SAMPLE_DT = 0.1  # raw and refined plans are compared at these samples [s]
 SCHEMA = "cogad.open_loop/6"  # the layout docs/schemas.md describes
 STANDSTILL_MPS = 0.3  # [m/s] a sample whose ego is slower stands
 PULL_AWAY_M = 5.0  # [m] and the expert pulls away from it when it drives at least this far in the future
-# the kinematic guesses whose nearest anchor the intent accuracy is compared with: constant velocity,
-# the speed, acceleration and yaw rate kept (what the motion-fit option compares the anchors with),
-# and, for a network planning in the route frame, the speed and acceleration kept along the route
-INTENT_BASELINES = ("constant_velocity", "extrapolated_motion", "motion_along_route")
 
 
 def constant_velocity_plan(speed: np.ndarray, steps: int, dt: float) -> np.ndarray:
@@ -67,9 +63,11 @@ def constant_velocity_plan(speed: np.ndarray, steps: int, dt: float) -> np.ndarr
 
 def kinematic_intent_hits(config, anchors: torch.Tensor, ego_state: torch.Tensor, route_points: torch.Tensor,
                           labels: torch.Tensor, dt: float = PLAN_DT_S) -> dict[str, np.ndarray]:
-    """{name: (B,) bool} for each of INTENT_BASELINES: whether the anchor (of anchors (I, T, 2), in the
-    frame of a network of this ModelConfig) nearest that kinematic guess from the true ego state
-    (B, 3+) is the label (B,). A route-frame network gets a third, `motion_along_route`."""
+    """{name: (B,) bool} for each kinematic guess from the true ego state (B, 3+): whether the anchor
+    (of anchors (I, T, 2), in the frame of a network of this ModelConfig) nearest it is the label
+    (B,). The guesses: `constant_velocity`; `extrapolated_motion`, the speed, acceleration and yaw
+    rate kept (what the motion-fit option compares the anchors with); and, for a route-frame network,
+    `motion_along_route`, the speed and acceleration kept along the route."""
     steps = anchors.shape[1]
     speed = ego_state[:, EgoStateColumn.SPEED].double().numpy()
     guesses = {"constant_velocity": torch.from_numpy(constant_velocity_plan(speed, steps, dt)).to(anchors.dtype),
@@ -150,9 +148,7 @@ def evaluate(model: Network, data_root: str | Path, split: str = "test", mode: s
     plans, truth = [], {k: [] for k in ("ego_future", "ego_future_mask", "agents", "agent_future", "agent_future_mask", "speed",
                                         "scene")}
     intent_top1, has_future = [], []
-    baseline_top1 = {name: [] for name in INTENT_BASELINES[:2]}
-    if model.config.route_frame_plans:
-        baseline_top1["motion_along_route"] = []
+    baseline_top1 = {}  # {name: [(B,) bool]}, the baselines kinematic_intent_hits gives this network
     raster_speeds, raster_speed_found = [], []
     intent = IntentAccuracy()
     det_ap = ApAccumulator(DET_THRESHOLDS_M, nuscenes_average_precision)
@@ -180,7 +176,7 @@ def evaluate(model: Network, data_root: str | Path, split: str = "test", mode: s
         intent_top1.append(intent.add(out.intent_logits, labels, future).numpy())
         for name, hits in kinematic_intent_hits(model.config, out.anchors, batch.ego_state, batch.route_points,
                                                 labels).items():
-            baseline_top1[name].append(hits)
+            baseline_top1.setdefault(name, []).append(hits)
         has_future.append(future.numpy())
         det_scores, boxes = out.detections.scores.numpy(), out.detections.boxes.numpy()
         map_probs = out.map.logits.softmax(-1).numpy()
