@@ -45,10 +45,13 @@ def straight_on(end: np.ndarray, direction: np.ndarray, distance: np.ndarray) ->
 
 def end_direction(xy: np.ndarray) -> np.ndarray:
     """Unit vector (2,) of a polyline's last segment, or the x axis where that segment is degenerate."""
-    if len(xy) < 2 or np.linalg.norm(xy[-1] - xy[-2]) <= 1e-6:
+    if len(xy) < 2:
         return np.array([1.0, 0.0])
-    step = xy[-1] - xy[-2]
-    return step / np.linalg.norm(step)
+    dx, dy = float(xy[-1, 0] - xy[-2, 0]), float(xy[-1, 1] - xy[-2, 1])
+    length = math.sqrt(dx * dx + dy * dy)  # in Python floats: numpy's norm of two numbers costs 20x
+    if length <= 1e-6:
+        return np.array([1.0, 0.0])
+    return np.array([dx / length, dy / length])
 
 
 def along_polyline(path: np.ndarray, s: np.ndarray) -> np.ndarray:

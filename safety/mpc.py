@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from numba import njit
 
 from cogad.safety.solvers import MpcSolution, SolverResult, SolverStatus
 from cogad.safety.types import VehicleParams
@@ -225,29 +226,11 @@ class BicycleMpc:
         exactly what its controls drive: verification failed such plans on their limits and the car
         kept a stale plan off its lane. The rollout is what the car does under the controls handed
         off, exactly (where the solve converged, the same plan within its residual)."""
-        veh, dt, n = self.vehicle, self.dt, U.shape[1]
-        jerk_step, rate_step, steer_limit = veh.max_jerk * dt, veh.max_steer_rate * dt, veh.steering_limit
-        brake, accel, wheelbase = BOUND_SHARE * veh.max_brake, BOUND_SHARE * veh.max_accel, veh.wheelbase
-        lateral_share = veh.max_lateral_accel * wheelbase
-        X, held = np.empty((4, n + 1)), np.empty((2, n))
-        x = y = yaw = 0.0
-        v = max(float(speed0), 0.0)
-        X[:, 0] = (x, y, yaw, v)
-        last_a, last_d = float(accel0), float(steer0)
-        for k, (a, d) in enumerate(zip(U[0].tolist(), U[1].tolist())):  # Python floats: 50 short steps
-            back = jerk_step * (k + 1)
-            a = min(max(a, last_a - jerk_step, min(-brake, accel0 + back)), last_a + jerk_step, max(accel, accel0 - back))
-            a = max(a, -v / dt)  # a stop stays a stop
-            v_next = v + dt * a
-            fastest = max(v, v_next)
-            cap = math.atan(lateral_share / (fastest * fastest)) if fastest > 0.0 else steer_limit
-            d = min(max(d, last_d - rate_step, -steer_limit, -cap), last_d + rate_step, steer_limit, cap)
-            x, y, yaw = x + dt * v * math.cos(yaw), y + dt * v * math.sin(yaw), yaw + dt * v * math.tan(d) / wheelbase
-            v = v_next
-            X[:, k + 1] = (x, y, yaw, v)
-            held[:, k] = (a, d)
-            last_a, last_d = a, d
-        return X, held
+        veh = self.vehicle
+        return _rollout(float(speed0), float(accel0), float(steer0), np.ascontiguousarray(U, np.float64), self.dt,
+                        veh.max_jerk * self.dt, veh.max_steer_rate * self.dt, veh.steering_limit,
+                        BOUND_SHARE * veh.max_brake, BOUND_SHARE * veh.max_accel, veh.wheelbase,
+                        veh.max_lateral_accel * veh.wheelbase)
 
     def dynamics_residual(self, X: np.ndarray, U: np.ndarray, substeps: int = 1) -> float:
         """Largest violation of the bicycle model between consecutive states (4, N+1) under controls
@@ -261,3 +244,31 @@ class BicycleMpc:
 
     def reset(self) -> None:
         """Nothing to forget: every solve starts from its own reference."""
+
+
+@njit(cache=True)
+def _rollout(speed0, accel0, steer0, U, dt, jerk_step, rate_step, steer_limit, brake, accel, wheelbase,
+             lateral_share):
+    """BicycleMpc.rollout_within_limits' loop, compiled: 50 short sequential steps, which in Python
+    cost 0.4 ms a solve, mostly the interpreter's."""
+    n = U.shape[1]
+    X, held = np.empty((4, n + 1)), np.empty((2, n))
+    x = y = yaw = 0.0
+    v = max(speed0, 0.0)
+    X[0, 0], X[1, 0], X[2, 0], X[3, 0] = x, y, yaw, v
+    last_a, last_d = accel0, steer0
+    for k in range(n):
+        a, d = U[0, k], U[1, k]
+        back = jerk_step * (k + 1)
+        a = min(max(a, last_a - jerk_step, min(-brake, accel0 + back)), last_a + jerk_step, max(accel, accel0 - back))
+        a = max(a, -v / dt)  # a stop stays a stop
+        v_next = v + dt * a
+        fastest = max(v, v_next)
+        cap = math.atan(lateral_share / (fastest * fastest)) if fastest > 0.0 else steer_limit
+        d = min(max(d, last_d - rate_step, -steer_limit, -cap), last_d + rate_step, steer_limit, cap)
+        x, y, yaw = x + dt * v * math.cos(yaw), y + dt * v * math.sin(yaw), yaw + dt * v * math.tan(d) / wheelbase
+        v = v_next
+        X[0, k + 1], X[1, k + 1], X[2, k + 1], X[3, k + 1] = x, y, yaw, v
+        held[0, k], held[1, k] = a, d
+        last_a, last_d = a, d
+    return X, held

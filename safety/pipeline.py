@@ -104,7 +104,7 @@ class _Attempts:
         self.stopping_past_horizon: set[int] = set()  # the candidates verified with the continuation that stops
         self.reserves: list[tuple[int, RefinedPlan, bool]] = []
         recent = [seconds for tick, seconds in layer._attempt_s if layer._ticks - tick < ATTEMPT_MEMORY_TICKS]
-        self.expected = float(np.percentile(recent, 90)) if recent else 0.0
+        self.expected = _percentile_90(recent) if recent else 0.0
 
     def fits_budget(self) -> bool:
         return self._room_for(self.expected)
@@ -505,6 +505,16 @@ class SafetyLayer:
     def _fallback_times(self) -> np.ndarray:
         """A stop is checked over the whole hand-off, at the screening step."""
         return np.arange(int(round(self.config.handoff_horizon_s / self.config.dt)) + 1) * self.config.dt
+
+
+def _percentile_90(values: list[float]) -> float:
+    """np.percentile(values, 90) (linear between the nearest ranks) of a short list, in Python: numpy's
+    call costs 0.2 ms, on every tick."""
+    ordered = sorted(values)
+    rank = 0.9 * (len(ordered) - 1)
+    low = int(rank)
+    high = min(low + 1, len(ordered) - 1)
+    return ordered[low] + (rank - low) * (ordered[high] - ordered[low])
 
 
 def _turned(inputs: tuple, angle: float) -> tuple:

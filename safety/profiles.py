@@ -7,6 +7,7 @@ call with a target of zero.
 """
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass
 
@@ -31,9 +32,11 @@ def speed_profile(speed0: float, accel0: float, target_speed: float, limits: Pro
     refuses a start outside them)."""
     started = time.perf_counter()
     try:
-        a0 = float(np.clip(accel0, -limits.max_brake, limits.max_accel))
-        v0 = float(np.clip(speed0, 0.0, limits.max_speed))
-        target = float(np.clip(target_speed, 0.0, limits.max_speed))
+        # clipped as Python floats (NaN stays NaN, and ruckig refuses it): numpy's per-call cost on
+        # scalars is most of a profile's
+        a0 = min(max(float(accel0), -limits.max_brake), limits.max_accel)
+        v0 = min(max(float(speed0), 0.0), limits.max_speed)
+        target = min(max(float(target_speed), 0.0), limits.max_speed)
         otg = Ruckig(1)
         inp = InputParameter(1)
         inp.control_interface = ControlInterface.Velocity
@@ -52,19 +55,52 @@ def speed_profile(speed0: float, accel0: float, target_speed: float, limits: Pro
                             time_s=time.perf_counter() - started)
     t = np.arange(int(round(duration / dt)) + 1) * dt
     end = trajectory.duration
-    s = np.empty_like(t)
-    v = np.empty_like(t)
-    a = np.empty_like(t)
-    for k, tk in enumerate(t):
-        pos, vel, acc = trajectory.at_time(min(tk, end))
-        s[k], v[k], a[k] = pos[0], vel[0], acc[0]
-        if tk > end:  # hold the reached speed
-            s[k] += v[k] * (tk - end)
-            a[k] = 0.0
+    sampled = _sampled_phases(trajectory, t)
+    if sampled is None:  # a profile with a pre-trajectory: ruckig samples it, one call per time
+        s, v, a = (np.empty_like(t) for _ in range(3))
+        for k, tk in enumerate(t):
+            (s[k],), (v[k],), (a[k],) = trajectory.at_time(min(tk, end))
+    else:
+        s, v, a = sampled
+    beyond = t > end  # past the target the reached speed is held
+    s[beyond] += v[beyond] * (t[beyond] - end)
+    a[beyond] = 0.0
     v = np.maximum(v, 0.0)  # the velocity interface can undershoot zero by rounding
-    jerk = np.gradient(a, dt)
+    jerk = _gradient(a, dt)
     return SolverResult("ruckig", SolverStatus.SOLVED, SpeedProfile(t, s, v, a, jerk, float(end)),
                         time_s=time.perf_counter() - started)
+
+
+def _sampled_phases(trajectory: Trajectory, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(s, v, a) of a one-degree-of-freedom ruckig trajectory at the times t (held at its end past its
+    duration), from its seven constant-jerk phases, all at once: what Trajectory.at_time gives one
+    time per call, a Python call per sample that cost most of a profile (about 40 samples a profile,
+    three profiles per refinement). None where the profile starts with a brake or acceleration
+    pre-trajectory (a start outside the limits, which speed_profile clips away), which only at_time
+    samples."""
+    profile = trajectory.profiles[0][0]
+    if profile.brake.duration > 0.0 or profile.accel.duration > 0.0:
+        return None
+    starts = np.array(list(itertools.accumulate(profile.t[:-1], initial=0.0)))
+    tk = np.minimum(t, trajectory.duration)
+    # the phase of each time (t >= 0): the last one that starts at or before it (a zero-length phase
+    # is never chosen over the one that follows it)
+    phase = np.searchsorted(starts, tk, side="right") - 1
+    tau = tk - starts[phase]
+    j = np.asarray(profile.j, float)[phase]
+    a0, v0, p0 = (np.asarray(values, float)[phase] for values in (profile.a, profile.v, profile.p))
+    return (p0 + tau * (v0 + tau * (0.5 * a0 + tau * j / 6.0)), v0 + tau * (a0 + 0.5 * tau * j), a0 + tau * j)
+
+
+def _gradient(a: np.ndarray, dt: float) -> np.ndarray:
+    """np.gradient(a, dt) (central differences inside, one-sided at the ends), in three array
+    operations instead of np.gradient's dozen."""
+    if len(a) < 2:
+        return np.gradient(a, dt)
+    out = np.empty_like(a)
+    out[1:-1] = (a[2:] - a[:-2]) / (2.0 * dt)
+    out[0], out[-1] = (a[1] - a[0]) / dt, (a[-1] - a[-2]) / dt
+    return out
 
 
 def stopping_distance_bound(speed0: float, accel0: float, brake: float, jerk: float) -> float:

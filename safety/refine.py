@@ -14,6 +14,7 @@ horizon, which gives the controls and a trajectory the car can follow.
 """
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 
@@ -30,6 +31,20 @@ from cogad.safety.smoothing import SmoothingLimits, TrajectorySmoother
 from cogad.safety.types import EgoState, VehicleParams
 
 CLEARANCE_TOLERANCE_M = 0.05  # the corridor stays this much inside the clearance
+
+
+@functools.lru_cache(maxsize=32)
+def _continuation_profile(end_speed: float, end_accel: float, target: float, limits: ProfileLimits, dt: float,
+                          duration: float):
+    """speed_profile, kept for the same inputs: a candidate's continuation is timed for the look past
+    its horizon and again for its refinement, from the same end speed and acceleration. A pure
+    function of its inputs, so a kept answer is the answer (its arrays are read-only)."""
+    result = speed_profile(end_speed, end_accel, target, limits, dt, duration)
+    if result.solution is not None:
+        for values in vars(result.solution).values():
+            if isinstance(values, np.ndarray):
+                values.setflags(write=False)
+    return result
 
 
 @dataclass(frozen=True)
@@ -83,8 +98,8 @@ class Refiner:
         speed = np.maximum(one.speed[0, :steps + 1], 0.0)
         travelled = np.r_[0.0, np.cumsum(0.5 * (speed[1:] + speed[:-1]) * cfg.dt)]
         end_speed, end_accel = float(speed[-1]), float(one.accel[0, steps])
-        profile = speed_profile(end_speed, end_accel, 0.0 if stop_past_horizon else end_speed, self.profile_limits,
-                                cfg.dt, cfg.handoff_horizon_s - cfg.horizon_s)
+        profile = _continuation_profile(end_speed, end_accel, 0.0 if stop_past_horizon else end_speed,
+                                        self.profile_limits, cfg.dt, cfg.handoff_horizon_s - cfg.horizon_s)
         if not profile.ok:
             return f"profile_{profile.reason}"
         tail = profile.solution

@@ -210,9 +210,18 @@ class _FclWorld:
 
     def collide(self, ego_pose: tuple[float, ...], agent_pose: tuple[float, ...]) -> bool:
         """fcl.collide of two boxes, each (x, y, yaw, length, width) in Python floats (this runs once
-        per colliding candidate, and numpy's per-call cost on scalars would be most of it)."""
+        per colliding candidate, and numpy's per-call cost on scalars would be most of it). The pair
+        is posed in the ego box's own frame, where the ego box stays at the origin: only the agent's
+        box moves from one call to the next (contact is the same in any frame)."""
         self.calls += 1
-        return fcl.collide(self._placed(0, *ego_pose), self._placed(1, *agent_pose), self.request, self.result) > 0
+        ex, ey, eyaw, ego_length, ego_width = ego_pose
+        ax, ay, ayaw, agent_length, agent_width = agent_pose
+        if self._sides[0] != (ego_length, ego_width):
+            self._placed(0, 0.0, 0.0, 0.0, ego_length, ego_width)
+        c, s = math.cos(eyaw), math.sin(eyaw)
+        dx, dy = ax - ex, ay - ey
+        agent = self._placed(1, c * dx + s * dy, c * dy - s * dx, ayaw - eyaw, agent_length, agent_width)
+        return fcl.collide(_POOL.objects[0][1], agent, self.request, self.result) > 0
 
 
 def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_width: float,
@@ -333,20 +342,16 @@ def _collisions(world: "_FclWorld", flat: _FlatPoses, ego: DenseTrajectories, tr
         tracks.length, tracks.width, flat.s1, dt, tracks.count, SAT_SLACK_M, ROTATION_TOLERANCE_M)
     if len(c) == 0:
         return
-    # both boxes of each hit as Python floats: FCL takes them one call at a time
-    candidates, hit_tracks, times = c.tolist(), t_.tolist(), when.tolist()
-    ego_list, agent_list = ego_boxes.tolist(), agent_boxes.tolist()
-    j = 0
-    while j < len(candidates):
-        cand = candidates[j]
-        while j < len(candidates) and candidates[j] == cand:
-            if world.collide(ego_list[j], agent_list[j]):
-                first[cand], hit_agent[cand], hit_mode[cand] = times[j], int(tracks.agent[hit_tracks[j]]), int(tracks.mode[hit_tracks[j]])
+    # the hits come grouped by candidate, earliest first: FCL confirms each group's hits in turn, up to
+    # the first it confirms, and takes the boxes as Python floats (one call at a time)
+    group_starts = np.flatnonzero(np.r_[True, c[1:] != c[:-1]]).tolist() + [len(c)]
+    for start, stop in zip(group_starts[:-1], group_starts[1:]):
+        for j in range(start, stop):
+            if world.collide(ego_boxes[j].tolist(), agent_boxes[j].tolist()):
+                cand, track = int(c[j]), int(t_[j])
+                first[cand], hit_agent[cand], hit_mode[cand] = when[j], tracks.agent[track], tracks.mode[track]
                 collides[cand] = True
-                while j < len(candidates) and candidates[j] == cand:
-                    j += 1
                 break
-            j += 1
     # the risk of each colliding candidate: 1 - prod over agents (1 - the summed weight of its hit modes)
     hit = collides[c]
     if hit.any():
@@ -368,7 +373,8 @@ def step_clearance(one: DenseTrajectories, tracks: AgentTracks, ego_length: floa
     k = np.arange(1, steps + 1)
     # the exact distance only for the tracks whose circumscribed circles come within `within` of the
     # trajectory's at some sample
-    centre_gap = (np.linalg.norm(tracks.xy[:, k] - one.xy[0, k][None], axis=-1)
+    offset = tracks.xy[:, k] - one.xy[0, k][None]
+    centre_gap = (np.sqrt(offset[..., 0] ** 2 + offset[..., 1] ** 2)
                   - 0.5 * np.hypot(ego_length, ego_width) - 0.5 * np.hypot(tracks.length, tracks.width)[:, None])
     near = np.flatnonzero(centre_gap.min(axis=1) < within)
     if len(near) == 0:
