@@ -48,16 +48,26 @@ LANE_PATHS = 3
 DISTINCT_PATH_M = 1.0  # two lane forecasts ending closer than this are one
 
 
+EIGHT_CONNECTED = np.ones((3, 3), bool)  # pixels that touch at a corner are one blob
+
+
 def _blobs(channel: np.ndarray, centres: np.ndarray) -> list[tuple[np.ndarray, bool]]:
-    """(pixel centres, whether the blob touches the raster's edge) of every connected blob."""
-    labels, count = ndimage.label(channel, structure=np.ones((3, 3), bool))
-    out = []
-    for k in range(1, count + 1):
-        mask = labels == k
-        if mask.sum() >= MIN_PIXELS:
-            edge = bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
-            out.append((centres[mask], edge))
-    return out
+    """(pixel centres, whether the blob touches the raster's edge) of every connected blob, its pixels
+    in the raster's row-major order. The labelled pixels are grouped by label once (a mask of the
+    whole raster per blob cost most of a tick's sensor reading)."""
+    labels, count = ndimage.label(channel, structure=EIGHT_CONNECTED)
+    if count == 0:
+        return []
+    flat = labels.ravel()
+    pixels = np.flatnonzero(flat)
+    pixels = pixels[np.argsort(flat[pixels], kind="stable")]  # by label, each label's in raster order
+    bounds = np.searchsorted(flat[pixels], np.arange(1, count + 2)).tolist()  # label k: bounds[k-1]:bounds[k]
+    height, width = channel.shape
+    rows, cols = np.divmod(pixels, width)
+    on_edge = (rows == 0) | (rows == height - 1) | (cols == 0) | (cols == width - 1)
+    flat_centres = centres.reshape(-1, 2)
+    return [(flat_centres[pixels[start:stop]], bool(on_edge[start:stop].any()))
+            for start, stop in zip(bounds[:-1], bounds[1:]) if stop - start >= MIN_PIXELS]
 
 
 def _blob_pose(pts: np.ndarray, spec: BevSpec) -> tuple[np.ndarray, float, float, float]:
@@ -123,8 +133,12 @@ def blob_motions(raster: np.ndarray, spec: BevSpec, ego_speed: float, ego_histor
     def seen(points: np.ndarray, k: int) -> np.ndarray:
         return points if ego_history is None else _seen_from_now(points, ego_history[k], times[k], ego_speed)
 
-    history = [[(seen(b.mean(0)[None], k)[0], edge) for b, edge in _blobs(raster[c] > 0.5, centres)]
-               for k, c in enumerate(channels[:-1])]
+    # each history frame's blob centroids (B, 2), seen from now, and whether each is cut by the edge
+    history = []
+    for k, c in enumerate(channels[:-1]):
+        blobs = _blobs(raster[c] > 0.5, centres)
+        centroids = np.array([b.mean(0) for b, _ in blobs]).reshape(-1, 2)
+        history.append((seen(centroids, k), [edge for _, edge in blobs]))
     out = []
     for pts, _ in now:
         centre, yaw, length, width = _blob_pose(pts, spec)
@@ -132,21 +146,30 @@ def blob_motions(raster: np.ndarray, spec: BevSpec, ego_speed: float, ego_histor
         # so it links the chain but does not enter the fit
         track_t, track_xy, last = [times[-1]], [centre], centre
         for k in range(len(history) - 1, -1, -1):  # newest history frame first
-            if not history[k]:
+            centroids, cut = history[k]
+            if not len(centroids):
                 break
-            gaps = [np.linalg.norm(c - last) for c, _ in history[k]]
+            offset = centroids - last
+            gaps = np.sqrt(offset[:, 0] ** 2 + offset[:, 1] ** 2)
             j = int(np.argmin(gaps))
             if gaps[j] > MAX_STEP_MATCH_M:
                 break
-            last, cut = history[k][j]
-            if not cut:
+            last = centroids[j]
+            if not cut[j]:
                 track_t.append(times[k])
                 track_xy.append(last)
-        velocity = np.polyfit(track_t, np.array(track_xy), 1)[0] if len(track_t) > 1 else np.zeros(2)
+        velocity = _fitted_velocity(np.array(track_t), np.array(track_xy)) if len(track_t) > 1 else np.zeros(2)
         velocity = velocity + np.array([ego_speed, 0.0])
         elongated = length > SQUARE_RATIO * width or width > SQUARE_RATIO * length
         out.append(dict(centre=centre, yaw=yaw, length=length, width=width, velocity=velocity, elongated=elongated))
     return out
+
+
+def _fitted_velocity(t: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """(2,) the slope of the least-squares line through positions xy (K, 2) at times t (K,), K >= 2 (np.polyfit's
+    degree-1 fit, in closed form)."""
+    dt = t - t.mean()
+    return dt @ (xy - xy.mean(0)) / (dt @ dt)
 
 
 def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps: int = 6, dt: float = 0.5,

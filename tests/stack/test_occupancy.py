@@ -5,7 +5,8 @@ import pytest
 from cogad.sim.simulator import HighwayEnvSimulator
 from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
 from cogad.sim.road_map import RoadMap
-from cogad.stack.occupancy import AGENT_MAX_BRAKE, ego_arc_history, anchored, drivable_forecasts, merged, occupancy_agents, supported
+from cogad.stack.occupancy import (AGENT_MAX_BRAKE, MIN_PIXELS, _blobs, _fitted_velocity, anchored, drivable_forecasts,
+                                   ego_arc_history, merged, occupancy_agents, supported)
 from cogad.safety.types import PredictedAgents
 
 
@@ -34,6 +35,42 @@ def test_occupancy_agents_match_the_simulators_agents(scene, seed):
         occ_velocity = (occ.futures[k, 0, 0, :2] - occ.boxes[k, :2]) / occ.dt
         assert np.linalg.norm(occ_velocity - truth_velocity) < 1.5
     assert occ.count == occ.futures.shape[0] and occ.futures.shape[1] == 3 and np.allclose(occ.mode_probs.sum(1), 1.0)
+
+
+def test_blobs_are_the_connected_pixels_of_each_car_in_raster_order_with_their_edge_contact():
+    """Each blob is read once, grouped from one labelling: its pixel centres in the raster's row-major
+    order (the order its pose and centroid sum them in), corner-touching pixels one blob, blobs below
+    MIN_PIXELS dropped, and a blob that touches any of the raster's four edges says so."""
+    channel = np.zeros((12, 9), bool)
+    channel[3:5, 2:5] = True  # inside
+    channel[5, 5] = True  # touches the one above at a corner: the same blob
+    channel[0:2, 6:9] = True  # the top and right edges
+    channel[9, 0:3] = True  # the left edge
+    channel[11, 5] = channel[10, 5] = True  # bottom edge, two pixels: below MIN_PIXELS
+    assert MIN_PIXELS == 3
+    centres = np.arange(12 * 9 * 2, dtype=float).reshape(12, 9, 2)
+    from scipy import ndimage
+    labels, count = ndimage.label(channel, structure=np.ones((3, 3), bool))
+    expected = []
+    for k in range(1, count + 1):  # the mask of each label over the whole raster
+        mask = labels == k
+        if mask.sum() >= MIN_PIXELS:
+            expected.append((centres[mask], bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())))
+    blobs = _blobs(channel, centres)
+    assert len(blobs) == len(expected) == 3
+    for (pts, edge), (want, want_edge) in zip(blobs, expected):
+        np.testing.assert_array_equal(pts, want)
+        assert edge == want_edge
+    assert [len(pts) for pts, _ in blobs] == [6, 7, 3] and [edge for _, edge in blobs] == [True, False, True]
+    assert _blobs(np.zeros((4, 4), bool), centres[:4, :4]) == []
+
+
+def test_the_fitted_velocity_is_the_least_squares_slope():
+    rng = np.random.default_rng(0)
+    for k in (2, 3, 4):
+        t = -np.arange(k)[::-1] * 0.1
+        xy = rng.normal(size=(k, 2)) * 5
+        np.testing.assert_allclose(_fitted_velocity(t, xy), np.polyfit(t, xy, 1)[0], rtol=1e-9, atol=1e-9)
 
 
 def test_empty_raster_and_wrong_shape():
