@@ -181,6 +181,10 @@ class OnnxNetwork:
         if threads:
             options.intra_op_num_threads = threads
         options.log_severity_level = 3  # warnings about unused initialisers are not the user's concern
+        # the threads sleep between runs instead of spinning: in the stack the safety layer runs right
+        # after each forward on the same cores, and spinning threads took them from it (the input
+        # conversion's p99 in `cogad bench stack` 41-47 ms with spinning, against 16-25 ms in torch)
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             self.session = ort.InferenceSession(str(self.path), options, providers=providers(device))
         except Exception as exc:  # onnxruntime raises its own types for unreadable graphs
