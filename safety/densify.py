@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 from scipy.interpolate import CubicSpline
 
-from cogad.safety.geometry import along_paths, arc_length, interp_rows
+from cogad.safety.geometry import along_paths, arc_length, gradient_rows, interp_rows
 
 CRAWL_SPEED = 0.2  # [m/s]
 CURVE_WINDOW_M = 5.0  # the path length over which a bend's curvature is averaged for its speed
@@ -204,22 +204,7 @@ def _motion(vx, vy, ax, ay, dt, crawl):
             else:
                 curvature[i, k] = 0.0
                 along[i, k] = math.hypot(ax[i, k], ay[i, k])
-    return speed, curvature, along, _gradient_rows(along, dt)
-
-
-@njit(cache=True)
-def _gradient_rows(f, dt):
-    """np.gradient(f, dt, axis=1) of (N, S) samples, S >= 2, compiled with the same expressions
-    (central differences inside, first order at the ends): numpy's own costs 0.1-0.2 ms of set-up a
-    call, more than the differences themselves on a tick's few hundred rows."""
-    n, samples = f.shape
-    out = np.empty((n, samples))
-    for i in range(n):
-        out[i, 0] = (f[i, 1] - f[i, 0]) / dt
-        for k in range(1, samples - 1):
-            out[i, k] = (f[i, k + 1] - f[i, k - 1]) / (2.0 * dt)
-        out[i, samples - 1] = (f[i, samples - 1] - f[i, samples - 2]) / dt
-    return out
+    return speed, curvature, along, gradient_rows(along, dt)
 
 
 def curve_speed_cap(arc: np.ndarray, yaw: np.ndarray, max_lateral_accel: float, brake: float) -> np.ndarray:
@@ -302,7 +287,7 @@ def within_speed_limits(dense: DenseTrajectories, accel0: float, max_accel: floa
     xy[r], yaw[r] = moved, heading
     curvature[r] = np.where(past, 0.0, bend)
     v[r], along[r] = speed[r], accel[r]
-    jerk[r] = _gradient_rows(np.ascontiguousarray(accel[r]), dt)
+    jerk[r] = gradient_rows(np.ascontiguousarray(accel[r]), dt)
     return DenseTrajectories(dense.t, xy, yaw, v, along, jerk, curvature)
 
 

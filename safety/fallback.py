@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit
 
 from cogad.safety.config import SafetyConfig
+from cogad.safety.geometry import gradient_rows
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory
 from cogad.safety.profiles import ProfileLimits, speed_profile
 from cogad.safety.stop_path import arc_path, lane_path
@@ -54,7 +55,7 @@ def _monotone_profile(t: np.ndarray, v: np.ndarray, a: np.ndarray, dt: float) ->
         a = a.copy()
         a[stopped[0]:] = 0.0
     s = np.r_[0.0, np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)]
-    return s, v, a, np.gradient(a, dt) if len(a) > 1 else np.zeros_like(a)
+    return s, v, a, gradient_rows(a[None], dt)[0] if len(a) > 1 else np.zeros_like(a)
 
 
 class Fallback:

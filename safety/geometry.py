@@ -64,6 +64,21 @@ def along_polyline(path: np.ndarray, s: np.ndarray) -> np.ndarray:
     return straight_on(xy, end_direction(path), np.maximum(s - arc[-1], 0.0))
 
 
+@njit(cache=True)
+def gradient_rows(f, dt):
+    """np.gradient(f, dt, axis=1) of (N, S) samples, S >= 2, compiled with the same expressions
+    (central differences inside, first order at the ends): numpy's own costs 0.1-0.2 ms of set-up a
+    call, more than the differences themselves on a tick's few hundred rows."""
+    n, samples = f.shape
+    out = np.empty((n, samples))
+    for i in range(n):
+        out[i, 0] = (f[i, 1] - f[i, 0]) / dt
+        for k in range(1, samples - 1):
+            out[i, k] = (f[i, k + 1] - f[i, k - 1]) / (2.0 * dt)
+        out[i, samples - 1] = (f[i, samples - 1] - f[i, samples - 2]) / dt
+    return out
+
+
 def interp_rows(x_new: np.ndarray, x: np.ndarray, *ys: np.ndarray) -> list[np.ndarray]:
     """np.interp row by row: for each row r, every y[r] (a function sampled at the non-decreasing
     x[r], (R, P)) at x_new[r] (R, Q), held at the row's ends outside them."""

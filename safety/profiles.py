@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
 
+from cogad.safety.geometry import gradient_rows
 from cogad.safety.solvers import SolverResult, SolverStatus, SpeedProfile
 
 
@@ -23,6 +24,21 @@ class ProfileLimits:
     max_accel: float
     max_brake: float
     max_jerk: float
+
+
+def velocity_trajectory(speed0: float, accel0: float, target_speed: float, limits: ProfileLimits
+                        ) -> tuple[Result, Trajectory]:
+    """ruckig's one-degree-of-freedom trajectory through its velocity interface, from position 0 at
+    speed0 and accel0 to target_speed at zero acceleration within the limits, as given (a start
+    outside them is ruckig's to refuse or to brake in from): (its result, the trajectory)."""
+    otg, inp, trajectory = Ruckig(1), InputParameter(1), Trajectory(1)
+    inp.control_interface = ControlInterface.Velocity
+    inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [speed0], [accel0]
+    inp.target_velocity, inp.target_acceleration = [target_speed], [0.0]
+    inp.max_velocity = [limits.max_speed]
+    inp.max_acceleration, inp.min_acceleration = [limits.max_accel], [-limits.max_brake]
+    inp.max_jerk = [limits.max_jerk]
+    return otg.calculate(inp, trajectory), trajectory
 
 
 def speed_profile(speed0: float, accel0: float, target_speed: float, limits: ProfileLimits, dt: float,
@@ -37,16 +53,7 @@ def speed_profile(speed0: float, accel0: float, target_speed: float, limits: Pro
         a0 = min(max(float(accel0), -limits.max_brake), limits.max_accel)
         v0 = min(max(float(speed0), 0.0), limits.max_speed)
         target = min(max(float(target_speed), 0.0), limits.max_speed)
-        otg = Ruckig(1)
-        inp = InputParameter(1)
-        inp.control_interface = ControlInterface.Velocity
-        inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [v0], [a0]
-        inp.target_velocity, inp.target_acceleration = [target], [0.0]
-        inp.max_velocity = [limits.max_speed]
-        inp.max_acceleration, inp.min_acceleration = [limits.max_accel], [-limits.max_brake]
-        inp.max_jerk = [limits.max_jerk]
-        trajectory = Trajectory(1)
-        result = otg.calculate(inp, trajectory)
+        result, trajectory = velocity_trajectory(v0, a0, target, limits)
     except Exception as exc:
         return SolverResult("ruckig", SolverStatus.FAILED, reason=f"{type(exc).__name__}: {exc}",
                             time_s=time.perf_counter() - started)
@@ -66,7 +73,7 @@ def speed_profile(speed0: float, accel0: float, target_speed: float, limits: Pro
     s[beyond] += v[beyond] * (t[beyond] - end)
     a[beyond] = 0.0
     v = np.maximum(v, 0.0)  # the velocity interface can undershoot zero by rounding
-    jerk = _gradient(a, dt)
+    jerk = gradient_rows(a[None], dt)[0] if len(a) > 1 else np.gradient(a, dt)
     return SolverResult("ruckig", SolverStatus.SOLVED, SpeedProfile(t, s, v, a, jerk, float(end)),
                         time_s=time.perf_counter() - started)
 
@@ -90,17 +97,6 @@ def _sampled_phases(trajectory: Trajectory, t: np.ndarray) -> tuple[np.ndarray, 
     j = np.asarray(profile.j, float)[phase]
     a0, v0, p0 = (np.asarray(values, float)[phase] for values in (profile.a, profile.v, profile.p))
     return (p0 + tau * (v0 + tau * (0.5 * a0 + tau * j / 6.0)), v0 + tau * (a0 + 0.5 * tau * j), a0 + tau * j)
-
-
-def _gradient(a: np.ndarray, dt: float) -> np.ndarray:
-    """np.gradient(a, dt) (central differences inside, one-sided at the ends), in three array
-    operations instead of np.gradient's dozen."""
-    if len(a) < 2:
-        return np.gradient(a, dt)
-    out = np.empty_like(a)
-    out[1:-1] = (a[2:] - a[:-2]) / (2.0 * dt)
-    out[0], out[-1] = (a[1] - a[0]) / dt, (a[-1] - a[-2]) / dt
-    return out
 
 
 def stopping_distance_bound(speed0: float, accel0: float, brake: float, jerk: float) -> float:

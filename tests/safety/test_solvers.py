@@ -4,11 +4,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
+from ruckig import Result
 
 from cogad.safety.densify import densify
 from cogad.safety.mpc import BicycleMpc
-from cogad.safety.profiles import ProfileLimits, _sampled_phases, speed_profile, stopping_distance_bound
+from cogad.safety.profiles import ProfileLimits, _sampled_phases, speed_profile, stopping_distance_bound, velocity_trajectory
 from cogad.safety.refine import RefinedPlan
 from cogad.safety.smoothing import SmoothingLimits, TrajectorySmoother, solve_with_casadi, solve_with_qpsolvers
 from cogad.safety.types import VehicleParams
@@ -176,18 +176,6 @@ def test_stop_profile_stops_within_the_physical_bound(v0, a0):
     assert stop_distance >= v0 ** 2 / (2 * 6.0) - 1e-6
 
 
-def _ruckig_trajectory(v0: float, a0: float, target: float, limits: ProfileLimits):
-    otg, inp, trajectory = Ruckig(1), InputParameter(1), Trajectory(1)
-    inp.control_interface = ControlInterface.Velocity
-    inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [v0], [a0]
-    inp.target_velocity, inp.target_acceleration = [target], [0.0]
-    inp.max_velocity = [limits.max_speed]
-    inp.max_acceleration, inp.min_acceleration = [limits.max_accel], [-limits.max_brake]
-    inp.max_jerk = [limits.max_jerk]
-    assert otg.calculate(inp, trajectory) in (Result.Working, Result.Finished)
-    return trajectory
-
-
 def test_the_profile_sampled_from_its_phases_is_what_ruckig_samples_one_time_at_a_time():
     """speed_profile samples ruckig's seven constant-jerk phases all at once; Trajectory.at_time, one
     call per time, is the reference, before and past the profile's end, and for starts at the limits."""
@@ -197,13 +185,16 @@ def test_the_profile_sampled_from_its_phases_is_what_ruckig_samples_one_time_at_
         (float(rng.uniform(0, 35)), float(rng.uniform(-4.05, 2.4)), float(rng.choice([0.0, rng.uniform(0, 35)])))
         for _ in range(200)]
     for v0, a0, target in starts:
-        trajectory = _ruckig_trajectory(v0, a0, target, limits)
+        result, trajectory = velocity_trajectory(v0, a0, target, limits)
+        assert result in (Result.Working, Result.Finished)
         t = np.arange(0.0, trajectory.duration + 2.0, 0.1)
         s, v, a = _sampled_phases(trajectory, t)
         reference = np.array([[values[0] for values in trajectory.at_time(min(tk, trajectory.duration))] for tk in t])
         np.testing.assert_allclose(np.c_[s, v, a], reference, atol=1e-9)
     # a start outside the limits begins with ruckig's brake pre-trajectory, which only at_time samples
-    assert _sampled_phases(_ruckig_trajectory(20.0, -8.0, 0.0, limits), np.arange(0.0, 5.0, 0.1)) is None
+    result, braking_in = velocity_trajectory(20.0, -8.0, 0.0, limits)
+    assert result in (Result.Working, Result.Finished)
+    assert _sampled_phases(braking_in, np.arange(0.0, 5.0, 0.1)) is None
 
 
 def test_a_tick_short_of_time_gets_the_quick_mpc_solve_and_one_with_time_the_full_one(monkeypatch):
