@@ -1,5 +1,6 @@
-"""`cogad train`: AdamW with cosine annealing, gradient clipping, validation each epoch, TensorBoard,
-atomic resumable checkpoints, and DistributedDataParallel under torchrun (gloo on CPU, nccl on GPU).
+"""`cogad train`: AdamW with cosine annealing, gradient clipping, an optional moving average of the
+weights, validation each epoch, TensorBoard, atomic resumable checkpoints, and DistributedDataParallel
+under torchrun (gloo on CPU, nccl on GPU).
 
 Resuming restores the weights, the optimiser, the schedule and the position inside the epoch: the
 sample order of an epoch is a pure function of (seed, epoch), so the run continues with the very
@@ -7,6 +8,7 @@ batch it would have seen next.
 """
 from __future__ import annotations
 
+import copy
 import math
 import os
 import time
@@ -47,7 +49,9 @@ validate (and checkpoint) inside epochs, for a finer learning curve. max_samples
     still scored against the true future. A network handed its exact speed learns to extrapolate it
     (the copycat problem: ChauffeurNet's past-motion dropout, and the ego-status shortcut of open-loop
     nuScenes planners); with the signals made unreliable it has to read the scene as well.
-    Validation always feeds the true signals. 0: none (the default)."""
+    Validation always feeds the true signals. 0: none (the default). ema_decay: validate and export
+    an exponential moving average of the weights (`WeightAverage`) instead of the last step's; 0:
+    none (the default)."""
 
     epochs: int = 8
     batch_size: int = 32
@@ -65,6 +69,7 @@ validate (and checkpoint) inside epochs, for a finer learning curve. max_samples
     max_val_samples: int = 0
     threads: int = 0  # torch intra-op threads (0 = torch's default)
     ego_motion_noise: float = 0.0
+    ema_decay: float = 0.0
 
     def validate(self) -> None:
         for name in ("epochs", "batch_size", "save_every_steps", "reseed_every_steps"):
@@ -77,6 +82,47 @@ validate (and checkpoint) inside epochs, for a finer learning curve. max_samples
                      "max_val_samples", "threads", "validate_every_steps", "ego_motion_noise"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ConfigError(f"TrainConfig.ema_decay must be in [0, 1) (0: no moving average), got {self.ema_decay}")
+
+
+class WeightAverage:
+    """An exponential moving average of a model's weights (Polyak averaging, as YOLOv5's `ModelEMA`
+    keeps one). In a 12-epoch fine-tune of the route-frame network, validation intent top-1 moved by
+    up to 0.11 between validations half an epoch apart while the learning rate was high, and over
+    0.773-0.801 in the last four epochs: the last step's weights are one draw from that spread.
+
+    Every floating-point tensor of the state (the anchors and their usage included) is averaged,
+    the others are copied. The decay ramps up as min(decay, (1 + n) / (10 + n)) over the n updates,
+    so that the first steps do not pin the average to the weights it started from."""
+
+    def __init__(self, model: CogAD, decay: float):
+        self.decay = decay
+        self.updates = 0
+        self.model = copy.deepcopy(model).eval()
+        for p in self.model.parameters():
+            p.requires_grad_(False)
+        # a state_dict's tensors share storage with the module's; every edit of the model (the
+        # optimiser, the anchors' re-seeding, loading a state) is in place, so the pairs stay valid
+        self._pairs = list(zip(self.model.state_dict().values(), model.state_dict().values()))
+
+    @torch.no_grad()
+    def update(self) -> None:
+        self.updates += 1
+        decay = min(self.decay, (1 + self.updates) / (10 + self.updates))
+        for average, current in self._pairs:
+            if average.dtype.is_floating_point:
+                average.lerp_(current, 1.0 - decay)
+            else:
+                average.copy_(current)
+
+    def state(self) -> dict:
+        return {"updates": self.updates,
+                "weights": {k: v.detach().cpu().clone() for k, v in self.model.state_dict().items()}}
+
+    def load_state(self, state: dict) -> None:
+        self.updates = int(state["updates"])
+        self.model.load_state_dict(state["weights"])
 
 
 @dataclass(frozen=True)
@@ -212,7 +258,7 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
     torch.manual_seed(config.seed)
     model = CogAD(model_config).to(dev)
     optimizer = torch.optim.AdamW(_param_groups(model, config))
-    step, start_epoch, history = 0, 0, []
+    step, start_epoch, history, state = 0, 0, [], None
     last = out_dir / LAST
     if resume and (last / "config.json").exists():
         saved_config, _ = read_config(last)
@@ -240,6 +286,10 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
             model.anchors.initialise_from(training_futures(train_set, model_config), seed=config.seed)
     elif step == 0 and model_config.intent_uncertainty:
         model.anchors.initialise_from(training_futures(train_set, model_config), seed=config.seed)
+    # after the weights are loaded or initialised, so that the average starts from them
+    average = WeightAverage(model, config.ema_decay) if config.ema_decay else None
+    if average is not None and state is not None and "weight_average" in state:
+        average.load_state(state["weight_average"])
     batches_per_epoch = len(epoch_order(len(train_set), config.seed, 0, info, config.batch_size,
                                         config.max_samples_per_epoch))
     total_steps = batches_per_epoch * config.epochs
@@ -254,8 +304,11 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
 
     def trainer_state(epoch: int) -> dict:
         keys = sorted(history[0]) if history else []
-        return {"optimizer": optimizer.state_dict(), "step": step, "epoch": epoch, "torch_rng": torch.get_rng_state(),
-                "history_keys": keys, "history": torch.tensor([[h[k] for k in keys] for h in history], dtype=torch.float64)}
+        state = {"optimizer": optimizer.state_dict(), "step": step, "epoch": epoch, "torch_rng": torch.get_rng_state(),
+                 "history_keys": keys, "history": torch.tensor([[h[k] for k in keys] for h in history], dtype=torch.float64)}
+        if average is not None:
+            state["weight_average"] = average.state()
+        return state
 
     def meta() -> dict:
         return {"train": asdict(config), "data_root": str(data_root), "step": step, "world_size": info.world_size,
@@ -266,7 +319,7 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
     def record_validation(epoch: float, started: float, seen: int) -> None:
         """Validate, append to the history (with the training loss since the last validation) and
         redraw the learning curves."""
-        metrics = validate_model(model, val_loader, dev)
+        metrics = validate_model(model if average is None else average.model, val_loader, dev)
         count = max(interval_sums["count"], 1)
         metrics.update(epoch=epoch, step=step, samples_per_s=seen / max(time.perf_counter() - started, 1e-9),
                        lr=optimizer.param_groups[0]["lr"], train_total=interval_sums["train_total"] / count,
@@ -324,6 +377,8 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
                 model.anchors.reseed_dead(anchor_frame_futures(model_config, batch.ego_future[..., :2],
                                                                batch.route_points)[valid])
                 _broadcast_anchors(model, info)
+            if average is not None:
+                average.update()
             if info.is_main:
                 scalars = terms.scalars()
                 interval_sums["train_total"] += scalars["total"]
@@ -344,7 +399,7 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
         if info.world_size > 1:
             dist.barrier()
     if info.is_main:
-        save_checkpoint(out_dir / "final", model, meta())
+        save_checkpoint(out_dir / "final", model if average is None else average.model, meta())
         writer.close()
     if info.world_size > 1:
         dist.barrier()

@@ -163,3 +163,51 @@ def test_ego_motion_noise_perturbs_what_the_network_is_fed_and_nothing_else(tiny
     with pytest.raises(ConfigError, match="paper's setting"):  # a network that reads no ego motion
         train(tiny_dataset, tmp_path / "paper", tiny_config(), TrainConfig(**one_epoch, ego_motion_noise=0.2),
               progress=False)
+
+
+def test_the_weight_average_is_the_decayed_mean_of_the_weights():
+    model = CogAD(tiny_config())
+    average = training.WeightAverage(model, decay=0.5)
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(1.0)
+    average.update()
+    ramp = min(0.5, 2 / 11)  # the first update's decay is the ramp's
+    averaged = average.model.state_dict()
+    for name, p in model.named_parameters():
+        assert torch.allclose(averaged[name], before[name] + (1 - ramp), atol=1e-6), name
+        assert not averaged[name].requires_grad
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(1.0)
+    for _ in range(50):  # once the ramp has passed the decay, each update moves halfway
+        average.update()
+    name, p = next(iter(model.named_parameters()))
+    assert torch.allclose(average.model.state_dict()[name], p.detach(), atol=1e-5)
+    with pytest.raises(ConfigError, match="ema_decay"):
+        TrainConfig(ema_decay=1.0).validate()
+
+
+def test_a_run_with_the_weight_average_exports_it_and_resumes_it_exactly(tiny_dataset, tmp_path, monkeypatch):
+    config, train_config = tiny_config(), TrainConfig(**QUICK, ema_decay=0.9)
+    train(tiny_dataset, tmp_path / "straight", config, train_config, progress=False)
+    real = training.compute_losses
+    calls = {"n": 0}
+
+    def interrupted(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 4:  # after the step-2 checkpoint, during epoch 2
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(training, "compute_losses", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny_dataset, tmp_path / "resumed", config, train_config, progress=False)
+    monkeypatch.setattr(training, "compute_losses", real)
+    train(tiny_dataset, tmp_path / "resumed", config, train_config, progress=False)
+    a, b = _weights(tmp_path / "straight" / "final"), _weights(tmp_path / "resumed" / "final")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    # final/ holds the average, last/ the weights the optimiser reached
+    raw = _weights(tmp_path / "straight" / "last")
+    assert any(not torch.equal(a[k], raw[k]) for k in a if a[k].is_floating_point())
