@@ -89,7 +89,7 @@ validate (and checkpoint) inside epochs, for a finer learning curve. max_samples
 class WeightAverage:
     """An exponential moving average of a model's weights (Polyak averaging, as YOLOv5's `ModelEMA`
     keeps one). In a 12-epoch fine-tune of the route-frame network, validation intent top-1 moved by
-    up to 0.11 between validations half an epoch apart while the learning rate was high, and over
+    up to 0.12 between validations half an epoch apart while the learning rate was high, and over
     0.773-0.801 in the last four epochs: the last step's weights are one draw from that spread.
 
     Every floating-point tensor of the state (the anchors and their usage included) is averaged,
