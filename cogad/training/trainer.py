@@ -304,11 +304,11 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
 
     def trainer_state(epoch: int) -> dict:
         keys = sorted(history[0]) if history else []
-        state = {"optimizer": optimizer.state_dict(), "step": step, "epoch": epoch, "torch_rng": torch.get_rng_state(),
+        saved = {"optimizer": optimizer.state_dict(), "step": step, "epoch": epoch, "torch_rng": torch.get_rng_state(),
                  "history_keys": keys, "history": torch.tensor([[h[k] for k in keys] for h in history], dtype=torch.float64)}
         if average is not None:
-            state["weight_average"] = average.state()
-        return state
+            saved["weight_average"] = average.state()
+        return saved
 
     def meta() -> dict:
         return {"train": asdict(config), "data_root": str(data_root), "step": step, "world_size": info.world_size,

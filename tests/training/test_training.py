@@ -26,24 +26,31 @@ def _weights(folder):
     return load_file(str(folder / "model.safetensors"))
 
 
-def test_resume_after_interruption_matches_an_uninterrupted_run(tiny_dataset, tmp_path, monkeypatch):
-    config = tiny_config()
-    train(tiny_dataset, tmp_path / "straight", config, TrainConfig(**QUICK), progress=False)
-
+def _train_interrupted_then_resumed(data, folder, config, train_config, monkeypatch) -> dict:
+    """Train into folder, interrupted after the step-2 checkpoint (during epoch 2), then rerun the
+    same command to resume; returns the resumed run's final metrics."""
     real = training.compute_losses
     calls = {"n": 0}
 
     def interrupted(*args, **kwargs):
         calls["n"] += 1
-        if calls["n"] == 4:  # after the step-2 checkpoint, during epoch 2
+        if calls["n"] == 4:
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
     monkeypatch.setattr(training, "compute_losses", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        train(tiny_dataset, tmp_path / "resumed", config, TrainConfig(**QUICK), progress=False)
+        train(data, folder, config, train_config, progress=False)
     monkeypatch.setattr(training, "compute_losses", real)
-    metrics = train(tiny_dataset, tmp_path / "resumed", config, TrainConfig(**QUICK), progress=False)
+    return train(data, folder, config, train_config, progress=False)
+
+
+def test_resume_after_interruption_matches_an_uninterrupted_run(tiny_dataset, tmp_path, monkeypatch):
+    config = tiny_config()
+    train(tiny_dataset, tmp_path / "straight", config, TrainConfig(**QUICK), progress=False)
+
+    metrics = _train_interrupted_then_resumed(tiny_dataset, tmp_path / "resumed", config, TrainConfig(**QUICK),
+                                              monkeypatch)
     a, b = _weights(tmp_path / "straight" / "final"), _weights(tmp_path / "resumed" / "final")
     assert a.keys() == b.keys()
     assert all(torch.equal(a[k], b[k]) for k in a)
@@ -192,20 +199,7 @@ def test_the_weight_average_is_the_decayed_mean_of_the_weights():
 def test_a_run_with_the_weight_average_exports_it_and_resumes_it_exactly(tiny_dataset, tmp_path, monkeypatch):
     config, train_config = tiny_config(), TrainConfig(**QUICK, ema_decay=0.9)
     train(tiny_dataset, tmp_path / "straight", config, train_config, progress=False)
-    real = training.compute_losses
-    calls = {"n": 0}
-
-    def interrupted(*args, **kwargs):
-        calls["n"] += 1
-        if calls["n"] == 4:  # after the step-2 checkpoint, during epoch 2
-            raise KeyboardInterrupt
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(training, "compute_losses", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        train(tiny_dataset, tmp_path / "resumed", config, train_config, progress=False)
-    monkeypatch.setattr(training, "compute_losses", real)
-    train(tiny_dataset, tmp_path / "resumed", config, train_config, progress=False)
+    _train_interrupted_then_resumed(tiny_dataset, tmp_path / "resumed", config, train_config, monkeypatch)
     a, b = _weights(tmp_path / "straight" / "final"), _weights(tmp_path / "resumed" / "final")
     assert all(torch.equal(a[k], b[k]) for k in a)
     # final/ holds the average, last/ the weights the optimiser reached
