@@ -39,12 +39,16 @@ class RoadMap:
     line_classes: (L,) int8 MapClass of each line.
     drivable_quads: (Q, 4, 2) float64 [m] world frame; their union is the drivable area.
     dashes: (D, 2, 2) float64 [m] world frame; start and end of each painted divider dash.
+    centreline_priorities: the right of way of each CENTRELINE line's lane, in the order those lines
+    come in `lines` (highway-env's lane priority: at a junction the car on the lower one yields);
+    empty where the map gives none.
     """
 
     lines: tuple[np.ndarray, ...]
     line_classes: np.ndarray
     drivable_quads: np.ndarray
     dashes: np.ndarray
+    centreline_priorities: tuple[int, ...] = ()
 
     def validate(self) -> None:
         if len(self.lines) != len(self.line_classes):
@@ -53,6 +57,9 @@ class RoadMap:
             raise ValueError(f"RoadMap: drivable_quads must be (Q, 4, 2), got {self.drivable_quads.shape}")
         if self.dashes.ndim != 3 or self.dashes.shape[1:] != (2, 2):
             raise ValueError(f"RoadMap: dashes must be (D, 2, 2), got {self.dashes.shape}")
+        centrelines = int(np.sum(self.line_classes == MapClass.CENTRELINE))
+        if self.centreline_priorities and len(self.centreline_priorities) != centrelines:
+            raise ValueError(f"RoadMap: {len(self.centreline_priorities)} centreline priorities for {centrelines} centrelines")
         for line in self.lines:
             if line.ndim != 2 or line.shape[1] != 2 or len(line) < 2:
                 raise ValueError(f"RoadMap: each line must be (P>=2, 2), got {line.shape}")
@@ -90,6 +97,7 @@ def extract_road_map(road, region: tuple[float, float, float, float] | None = No
     classes: list[int] = []
     quads: list[np.ndarray] = []
     dashes: list[np.ndarray] = []
+    priorities: list[int] = []
     seen: set[tuple] = set()
     for _from, tos in road.network.graph.items():
         for _to, lanes in tos.items():
@@ -109,6 +117,7 @@ def extract_road_map(road, region: tuple[float, float, float, float] | None = No
                 sides_w = [from_highway_env(p) for p in sides]
                 lines.append(centre_w)
                 classes.append(MapClass.CENTRELINE)
+                priorities.append(int(getattr(lane, "priority", 0)))
                 quads.append(np.stack([sides_w[0][:-1], sides_w[0][1:], sides_w[1][1:], sides_w[1][:-1]], axis=1))
                 for side in (0, 1):
                     cls = _LINE_TYPE_TO_CLASS.get(int(lane.line_types[side]))
@@ -132,6 +141,7 @@ def extract_road_map(road, region: tuple[float, float, float, float] | None = No
         line_classes=np.asarray(classes, dtype=np.int8),
         drivable_quads=np.concatenate(quads) if quads else np.zeros((0, 4, 2)),
         dashes=np.stack(dashes) if dashes else np.zeros((0, 2, 2)),
+        centreline_priorities=tuple(priorities),
     )
     road_map.validate()
     return road_map

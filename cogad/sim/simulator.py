@@ -73,7 +73,9 @@ class Observation:
     ego's pose at each of the raster's history frames (oldest first), ego frame now (odometry, with
     which the sensor's agents' motion is told from the ego's own); route_points (K, 2) [m]: the
     route's lane centre at cogad.sim.commands.ROUTE_POINT_DISTANCES_M ahead, ego frame, as the data
-    engine records them (what a network with the route-points option reads)."""
+    engine records them (what a network with the route-points option reads); lane_priorities: each
+    lane's right of way, aligned with `lanes` (highway-env's lane priority: where two cars' paths
+    cross, the one on the lower lane yields; cogad.stack.yielding.right_of_way_agents)."""
 
     raster: np.ndarray
     command: int
@@ -87,6 +89,7 @@ class Observation:
     lanes: tuple[np.ndarray, ...] = ()
     ego_history: np.ndarray | None = None
     route_points: np.ndarray | None = None
+    lane_priorities: tuple[int, ...] = ()
 
 
 class HighwayEnvSimulator:
@@ -108,6 +111,7 @@ class HighwayEnvSimulator:
         self._edges = drivable_edges(self.road_map)  # the safety layer's boundaries: static, cut once
         self._centrelines = [line for line, kind in zip(self.road_map.lines, self.road_map.line_classes)
                              if kind == MapClass.CENTRELINE]
+        self._centreline_priorities = self.road_map.centreline_priorities or (0,) * len(self._centrelines)
         self.ego = expert
         self._expert = expert  # its route and settings, for the expert's rollouts
         self._record()
@@ -202,9 +206,11 @@ class HighwayEnvSimulator:
         now = frames[-1]
         ego_history = np.array([[*world_to_ego(f.ego_xy[None], now.ego_xy, now.ego_yaw)[0],
                                  wrap_angle(f.ego_yaw - now.ego_yaw)] for f in frames])
+        lanes, priorities = self.lanes()
         return Observation(raster, int(self.command()), ego, self.truth_agents(), self.boundaries(), self.centreline(),
-                           self.time_s, pose, self.expert_rollout, self.lanes(), ego_history,
-                           world_to_ego(route_points(self.ego, self.route), np.array([pose.x, pose.y]), pose.yaw))
+                           self.time_s, pose, self.expert_rollout, lanes, ego_history,
+                           world_to_ego(route_points(self.ego, self.route), np.array([pose.x, pose.y]), pose.yaw),
+                           priorities)
 
     def expert_rollout(self, steps: int = 6, dt: float = 0.5) -> np.ndarray:
         """(steps, 2) [m] ego frame: where the expert would drive from the ego's state now, at dt
@@ -262,21 +268,25 @@ class HighwayEnvSimulator:
         a = len(boxes)
         return PredictedAgents(np.array(boxes), np.ones(a), np.zeros(a, int), np.array(futures), np.ones((a, 1)), dt)
 
-    def lanes(self) -> tuple[np.ndarray, ...]:
+    def lanes(self) -> tuple[tuple[np.ndarray, ...], tuple[int, ...]]:
         """Every lane's centre near the ego (the parts within the BEV's reach), in its direction of
-        travel, ego frame."""
-        return tuple(self._near_runs(self._centrelines))
+        travel, ego frame, and each one's right of way (the map's lane priority)."""
+        runs, owners = self._near_runs(self._centrelines, with_owners=True)
+        return tuple(runs), tuple(self._centreline_priorities[i] for i in owners)
 
-    def _near_runs(self, lines) -> list[np.ndarray]:
+    def _near_runs(self, lines, with_owners: bool = False):
         """The runs of each world-frame polyline within the BEV's reach of the ego (points that are
-        no number, such as an edge's gaps, lie outside it), each in the ego frame."""
+        no number, such as an edge's gaps, lie outside it), each in the ego frame; with_owners, also
+        the index of the line that each run was cut from."""
         pose = self.pose()
         origin = np.array([pose.x, pose.y])
-        out = []
-        for line in lines:
+        out, owners = [], []
+        for i, line in enumerate(lines):
             near = np.linalg.norm(line - origin, axis=1) < self.spec.radius + 20  # NaN: False
-            out.extend(world_to_ego(run, origin, pose.yaw) for run in clip_polyline_runs(line, near))
-        return out
+            runs = clip_polyline_runs(line, near)
+            out.extend(world_to_ego(run, origin, pose.yaw) for run in runs)
+            owners.extend([i] * len(runs))
+        return (out, owners) if with_owners else out
 
     def boundaries(self) -> RoadBoundaries:
         """The road's edges near the ego, in its frame: the map's boundary lines cut where lanes join

@@ -32,15 +32,22 @@ HANDOVER_S = 2.0  # a car off its lane's centre by less than MATCH_M joins it li
 
 @dataclass(frozen=True)
 class LaneGraph:
-    """Directed lane centrelines (each (P_i >= 2, 2) [m], ego frame) and which lanes continue each."""
+    """Directed lane centrelines (each (P_i >= 2, 2) [m], ego frame), which lanes continue each, and
+    each one's right of way (priorities, empty where the map gives none)."""
 
     lines: tuple[np.ndarray, ...]
     successors: tuple[tuple[int, ...], ...]
+    priorities: tuple[int, ...] = ()
 
     @classmethod
-    def from_centrelines(cls, lines) -> "LaneGraph":
-        kept = []
-        for line in lines:
+    def from_centrelines(cls, lines, priorities=()) -> "LaneGraph":
+        """priorities: one per line (the map's right of way), or empty for none."""
+        lines = list(lines)
+        priorities = tuple(int(p) for p in priorities)
+        if priorities and len(priorities) != len(lines):
+            raise ValueError(f"LaneGraph: {len(priorities)} priorities for {len(lines)} lanes: give one per lane, or none")
+        kept, kept_priorities = [], []
+        for i, line in enumerate(lines):
             line = np.asarray(line, float)
             if line.ndim != 2 or line.shape[1] != 2 or len(line) < 2 or not np.isfinite(line).all():
                 raise ValueError(f"LaneGraph: each lane must be a finite (P >= 2, 2) polyline, got shape {line.shape}")
@@ -49,6 +56,7 @@ class LaneGraph:
             keep[1:] = np.einsum("ij,ij->i", step, step) > 1e-12  # repeated points have no direction
             if keep.sum() >= 2:
                 kept.append(line if keep.all() else line[keep])
+                kept_priorities.extend(priorities[i:i + 1])
         if not kept:
             return cls((), ())
         starts = np.array([line[0] for line in kept])
@@ -60,30 +68,42 @@ class LaneGraph:
                                  - np.arctan2(end_dir[:, 1], end_dir[:, 0])[:, None])) <= JOIN_RAD
         joins = near & turn
         np.fill_diagonal(joins, False)
-        return cls(tuple(kept), tuple(tuple(int(j) for j in np.flatnonzero(row)) for row in joins))
+        return cls(tuple(kept), tuple(tuple(int(j) for j in np.flatnonzero(row)) for row in joins), tuple(kept_priorities))
 
     @property
     def count(self) -> int:
         return len(self.lines)
 
-    def match(self, position: np.ndarray, heading: float) -> list[tuple[int, int, float]]:
-        """The lanes a car at position (2,) heading `heading` [rad] is on: (lane, segment, fraction
-        along it), the best first (lateral distance and heading difference, each relative to its
-        tolerance), one segment per lane."""
+    def match(self, position: np.ndarray, heading: float, max_gap_m: float = MATCH_M,
+              max_turn_rad: float = MATCH_RAD) -> list[tuple[int, int, float]]:
+        """The lanes a car at position (2,) heading `heading` [rad] is on (its centre within
+        max_gap_m of the lane's, its heading within max_turn_rad of the lane's): (lane, segment,
+        fraction along it), the best first (lateral distance and heading difference, each relative to
+        its tolerance), one segment per lane."""
         if not self.lines:
             return []
         a, d, lane, index = self._segments
         u = np.clip(np.einsum("ij,ij->i", position - a, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
         gap = np.linalg.norm(a + u[:, None] * d - position, axis=1)
         turn = np.abs(wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - heading))
-        ok = np.flatnonzero((gap <= MATCH_M) & (turn <= MATCH_RAD))
-        score = gap[ok] / MATCH_M + turn[ok] / MATCH_RAD
+        ok = np.flatnonzero((gap <= max_gap_m) & (turn <= max_turn_rad))
+        score = gap[ok] / max_gap_m + turn[ok] / max_turn_rad
         found, lanes = [], set()
         for s in ok[np.argsort(score, kind="stable")]:
             if lane[s] not in lanes:
                 lanes.add(int(lane[s]))
                 found.append((int(lane[s]), int(index[s]), float(u[s])))
         return found
+
+    def priorities_at(self, position: np.ndarray, heading: float, max_gap_m: float = MATCH_M,
+                      max_turn_rad: float = MATCH_RAD) -> tuple[int, ...]:
+        """The right of way of every lane a car at position (2,) heading `heading` [rad] is on (see
+        `match`: where a junction's turns branch off, it is on each of them), the best match first;
+        empty where it matches no lane or the map gives no priorities."""
+        if not self.priorities:
+            return ()
+        found = self.match(np.asarray(position, float), float(heading), max_gap_m, max_turn_rad)
+        return tuple(self.priorities[lane] for lane, _, _ in found)
 
     @functools.cached_property
     def _segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -28,12 +28,12 @@ from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE
 from cogad.stack.inputs import to_safety_inputs
 from cogad.stack.lane_following import LaneGraph
 from cogad.stack.occupancy import anchored, ego_arc_history, forecast_steps, lengthened, merged, occupancy_agents, supported
-from cogad.stack.yielding import yielding_agents
+from cogad.stack.yielding import right_of_way_agents, yielding_agents
 
 def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpec, ego_speed: float,
                     sensor_occupancy: bool = True, lanes: LaneGraph | None = None,
                     ego_history: np.ndarray | None = None, horizon_s: float = 0.0,
-                    ego_box: tuple[float, float] | None = None) -> PredictedAgents:
+                    ego_box: tuple[float, float] | None = None, route: np.ndarray | None = None) -> PredictedAgents:
     """What the safety layer screens. With sensor_occupancy (the default): the network's predicted
     agents that the raster's own occupancy supports (a detection over empty road is dropped), each
     moved onto the occupancy's measurement of its car (cogad.stack.occupancy.anchored; inside the
@@ -45,15 +45,21 @@ def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpe
     horizon); the sensor's agents are forecast that far, the network's run on to it
     (cogad.stack.occupancy.lengthened). ego_box: the (length, width) the layer screens for the ego;
     given, the cars that would drive into it where it stands are forecast to stop short of it where
-    they can (cogad.stack.yielding). Without sensor_occupancy: the network's predicted agents as
-    they are."""
+    they can (cogad.stack.yielding); with the route's lane centre too (route (P, 2) [m], from the
+    ego on) and lanes that carry the map's priorities, the cars on a lane of lower priority than the
+    ego's are forecast to stop short of its route where they can (the right of way,
+    cogad.stack.yielding.right_of_way_agents). Without sensor_occupancy: the network's predicted
+    agents as they are."""
     if not sensor_occupancy:
         return predicted
     predicted = lengthened(predicted, forecast_steps(horizon_s, predicted.dt))
     occupancy = occupancy_agents(raster, spec, ego_speed, predicted.futures.shape[2], predicted.dt, lanes, ego_history)
     confirmed = anchored(predicted.take(supported(predicted, raster, spec)), occupancy, spec, drop_unmatched=True)
     agents = merged(confirmed, occupancy)
-    return agents if ego_box is None else yielding_agents(agents, *ego_box)
+    if ego_box is None:
+        return agents
+    agents = yielding_agents(agents, *ego_box)
+    return agents if route is None or lanes is None else right_of_way_agents(agents, lanes, route, *ego_box)
 
 
 @dataclass(frozen=True)
@@ -97,7 +103,7 @@ def safe_handoff(safety: SafetyLayer, out: PlanOutput, raster: np.ndarray, ego: 
         if ego_history is None:
             ego_history = ego_arc_history(spec.history_s, ego.speed, ego.speed * ego.curvature)
         agents = screened_agents(predicted, raster, spec, ego.speed, sensor_occupancy, lanes, ego_history,
-                                 safety.config.handoff_horizon_s, safety.screen_box)
+                                 safety.config.handoff_horizon_s, safety.screen_box, lane)
     now = time.perf_counter()
     inputs_s = now - mark
     budget = None

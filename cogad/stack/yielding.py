@@ -17,17 +17,35 @@ hard: the layer's plans never move backwards, and the forecast changes only from
 would reach the box the ego stands in now. A car too close or too fast to stop in time keeps its
 forecast, and the layer plans around it as before (an emergency stop that it would still hit is
 flagged as ever).
+
+The same hold keeps the right of way at a junction (`right_of_way_agents`): a car on a lane of lower
+priority than the ego's, whose forecast would enter the ego's route ahead, is forecast to stop
+short of that route where it can. Measured in highway-env's junctions: a car turning left from the
+opposite approach (priority 0, the ego's lane 1) stopped 7 m ahead of the ego to give way, as the
+simulator's rules have it do; its forecasts, which drive it on, crossed every candidate that went,
+and the ego, which had the right of way, stood beside it for the rest of the episode. A car with the
+same or a higher priority keeps its forecast, and so does one that can no longer stop in time or is
+in the route already.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
-from cogad.safety.geometry import along_paths, box_separation
+from cogad.safety.geometry import along_paths, along_polyline, arc_length, box_separation
 from cogad.safety.types import BoxColumn, PredictedAgents
 
 YIELD_BRAKE = 5.0  # [m/s^2] a firm stop (highway-env's IDM brakes at up to 5 m/s^2 in comfort)
 YIELD_GAP_M = 1.0  # [m] how far short of the ego's box a car stops at the latest
+# [m] ... and short of the ego's route where it gives way: such a car stops where it is, often within
+# a metre of the route (measured in highway-env's junctions: 0.67 m from the ego's box, inflated by
+# the screening's margins, along a right turn, from a car turning left into the same exit)
+RIGHT_OF_WAY_GAP_M = 0.25
 ARC_STEP_M = 0.25  # [m] how finely a forecast path is searched for where it reaches the ego
+ROUTE_STEP_M = 1.0  # [m] the ego's box is placed this often along its route, for the right of way
+AGENT_MATCH_M, AGENT_MATCH_RAD = 2.0, 0.8  # [m], [rad] how far off a lane's centre and heading a car is still on it
+ROUTE_REACH_M = 60.0  # [m] how far along the route the right of way is kept (beyond a 5 s horizon at junction speeds)
 
 
 def yielding_agents(agents: PredictedAgents, ego_length: float, ego_width: float,
@@ -36,19 +54,79 @@ def yielding_agents(agents: PredictedAgents, ego_length: float, ego_width: float
     ego_width, centred on the ego frame's origin and heading +x: where the ego is now) front first
     (the ego ahead of the agent's centre where they first touch) held gap_m along its path short of
     that, where the agent can stop there braking at `brake` [m/s^2] from the fastest it drives
-    before it gets there. An agent that touches the ego already keeps its forecast.
+    before it gets there. An agent that touches the ego already keeps its forecast."""
+    return held_short(agents, np.zeros((1, 2)), np.zeros(1), ego_length, ego_width, np.ones(agents.count, bool),
+                      brake, gap_m)
+
+
+def right_of_way_agents(agents: PredictedAgents, lanes, route: np.ndarray, ego_length: float, ego_width: float,
+                        reach_m: float = ROUTE_REACH_M, brake: float = YIELD_BRAKE,
+                        gap_m: float = RIGHT_OF_WAY_GAP_M) -> PredictedAgents:
+    """The agents, each forecast mode that enters the ego's route from a lane of lower priority than
+    the route's held short of that route as yielding_agents holds them short of the ego: the ego's
+    box placed every ROUTE_STEP_M along `route` (P, 2) [m], ego frame from the ego on, out to
+    reach_m. lanes: a LaneGraph with the map's priorities. The route's level is the lowest of the
+    lanes it takes within reach_m (each of its points on the lane it fits best); a mode's, that of
+    the lane it fits best at its last pose before it comes within reach of the route (within
+    AGENT_MATCH_M and AGENT_MATCH_RAD: a car that stops to give way mid-turn sits askew in its lane):
+    where a junction's turns branch off, each mode is judged by the turn it takes. A mode on no
+    lane, or where the map gives no priorities, keeps its forecast."""
+    route = np.asarray(route, float)
+    if agents.count == 0 or lanes is None or route.ndim != 2 or len(route) < 2 or not np.isfinite(route).all():
+        return agents
+    if len(set(lanes.priorities)) < 2:  # no priorities, or one road: nobody gives way to anybody
+        return agents
+    length = float(arc_length(route)[-1])
+    if length <= 0.0:
+        return agents
+    s = np.arange(0.0, min(length, reach_m) + 1e-9, ROUTE_STEP_M)
+    centres = along_polyline(route, s)
+    towards = along_polyline(route, s + 0.5 * ROUTE_STEP_M) - centres
+    headings = np.arctan2(towards[:, 1], towards[:, 0])
+    route_levels = [found[0] for found in (lanes.priorities_at(p, h) for p, h in zip(centres, headings)) if found]
+    if not route_levels:
+        return agents
+    ego_level = min(route_levels)
+    gives_way = np.zeros(agents.futures.shape[:2], bool)
+    boxes, futures = agents.boxes, np.asarray(agents.futures, float)
+    # each mode's pose just before it comes within reach of the route: the lane it enters it from
+    poses = np.concatenate([np.broadcast_to(boxes[:, None, None, :3], (agents.count, futures.shape[1], 1, 3)),
+                            futures[..., :3]], axis=2)  # (A, K, T + 1, 3)
+    near_m = 0.5 * np.hypot(ego_length, ego_width) + 0.5 * np.hypot(boxes[:, BoxColumn.LENGTH], boxes[:, BoxColumn.WIDTH])
+    gap = np.linalg.norm(poses[..., None, :2] - centres[None, None, None], axis=-1).min(-1)  # (A, K, T + 1)
+    near = gap <= near_m[:, None, None]
+    for i, mode in zip(*np.nonzero(near.any(-1))):
+        before = poses[i, mode, max(int(near[i, mode].argmax()) - 1, 0)]
+        level = lanes.priorities_at(before[:2], float(before[2]), AGENT_MATCH_M, AGENT_MATCH_RAD)
+        gives_way[i, mode] = bool(level) and level[0] < ego_level
+    if not gives_way.any():
+        return agents
+    return held_short(agents, centres, headings, ego_length, ego_width, gives_way, brake, gap_m)
+
+
+def held_short(agents: PredictedAgents, centres: np.ndarray, headings: np.ndarray, length: float, width: float,
+               eligible: np.ndarray, brake: float = YIELD_BRAKE, gap_m: float = YIELD_GAP_M) -> PredictedAgents:
+    """The agents, each eligible forecast mode (eligible: (A,) per agent or (A, K) per mode) that runs its box front first into
+    any of the boxes length x width at centres (K, 2) [m] headings (K,) [rad] held gap_m along its
+    path short of the first of them it would touch, where it can stop there braking at `brake`
+    [m/s^2] from the fastest it drives before it gets there. An agent that touches one of them
+    already keeps its forecast, unless it can stop within ARC_STEP_M (it waits, at walking pace at
+    most): it is then forecast to stand where it is.
 
     Each mode's path is searched every ARC_STEP_M only over the forecast steps whose swept box (the
-    box's half diagonal around the step's two ends) meets the ego's box, from the first of them on:
-    most paths meet it nowhere, and the rest in a step or three."""
-    if agents.count == 0:
+    box's half diagonal around the step's two ends) meets a box's bounds, from the first of them on:
+    most paths meet none, and the rest in a step or three."""
+    if agents.count == 0 or not np.any(eligible):
         return agents
     boxes, futures = agents.boxes, np.asarray(agents.futures, float)
     a, k, steps = futures.shape[:3]
-    ego = (ego_length, ego_width)
-    reach = np.array(ego) / 2
-    clear_now = box_separation(np.zeros(2), 0.0, *ego, boxes[:, :2], boxes[:, BoxColumn.YAW],
-                               boxes[:, BoxColumn.LENGTH], boxes[:, BoxColumn.WIDTH]) > 0
+    centres, headings = np.asarray(centres, float), np.asarray(headings, float)
+    c, s_ = np.abs(np.cos(headings)), np.abs(np.sin(headings))
+    reach = np.stack([c * length / 2 + s_ * width / 2, s_ * length / 2 + c * width / 2], -1)  # (K, 2) bounds' half sizes
+    low, high = centres - reach, centres + reach
+    clear_now = (box_separation(centres[None], headings[None], length, width, boxes[:, None, :2],
+                                boxes[:, None, BoxColumn.YAW], boxes[:, None, BoxColumn.LENGTH],
+                                boxes[:, None, BoxColumn.WIDTH]) > 0).all(1)
     # every (agent, mode) as a row: its path from the box now, its steps' lengths and arc
     path = np.concatenate([np.broadcast_to(boxes[:, None, None, :3], (a, k, 1, 3)), futures], axis=2).reshape(a * k, steps + 1, 3)
     agent = np.repeat(np.arange(a), k)
@@ -56,10 +134,18 @@ def yielding_agents(agents: PredictedAgents, ego_length: float, ego_width: float
     half_diagonal = 0.5 * np.hypot(boxes[agent, BoxColumn.LENGTH], boxes[agent, BoxColumn.WIDTH])[:, None, None]
     lo = np.minimum(path[:, :-1, :2], path[:, 1:, :2]) - half_diagonal
     hi = np.maximum(path[:, :-1, :2], path[:, 1:, :2]) + half_diagonal
-    meets = ((lo <= reach) & (hi >= -reach)).all(-1)  # (R, T): the steps that may touch the ego's box
-    rows = np.flatnonzero(meets.any(1) & clear_now[agent] & (step.sum(1) > ARC_STEP_M))
+    # (R, T): the steps that may touch a box
+    meets = ((lo[:, :, None] <= high[None, None]) & (hi[:, :, None] >= low[None, None])).all(-1).any(-1)
+    eligible = np.broadcast_to(np.asarray(eligible, bool).reshape(a, -1), (a, k)).reshape(-1)
+    out = futures.reshape(a * k, steps, 3).copy()
+    # a car in the way already that can stop within a search step (a car that waits, at walking pace
+    # at most) is forecast to stand where it is: it waits on
+    standing = np.flatnonzero(meets.any(1) & ~clear_now[agent] & eligible
+                              & (step[:, 0] / agents.dt <= np.sqrt(2.0 * brake * ARC_STEP_M)))
+    out[standing] = path[standing, :1]
+    rows = np.flatnonzero(meets.any(1) & clear_now[agent] & eligible & (step.sum(1) > ARC_STEP_M))
     if len(rows) == 0:
-        return agents
+        return agents if len(standing) == 0 else replace(agents, futures=out.reshape(futures.shape))
     arc = np.concatenate([np.zeros((len(rows), 1)), np.cumsum(step[rows], axis=1)], axis=1)
     first_step = meets[rows].argmax(1)
     last_step = steps - 1 - meets[rows, ::-1].argmax(1)
@@ -68,21 +154,24 @@ def yielding_agents(agents: PredictedAgents, ego_length: float, ego_width: float
     s = np.minimum(s_from[:, None] + np.arange(samples)[None] * ARC_STEP_M, s_to[:, None])  # (R', Q)
     yaw = np.unwrap(path[rows, :, 2], axis=1)
     xy, heading, _, _ = along_paths(s, arc, path[rows, :, :2], yaw)
-    touching = box_separation(np.zeros(2), 0.0, *ego, xy, heading, boxes[agent[rows], BoxColumn.LENGTH, None],
-                              boxes[agent[rows], BoxColumn.WIDTH, None]) <= 0  # (R', Q)
+    touch = box_separation(centres, headings, length, width, xy[..., None, :], heading[..., None],
+                           boxes[agent[rows], BoxColumn.LENGTH, None, None],
+                           boxes[agent[rows], BoxColumn.WIDTH, None, None]) <= 0  # (R', Q, K)
+    touching = touch.any(-1)
     first = touching.argmax(1)
     r = np.arange(len(rows))
-    # front first: the ego lies ahead of the agent's centre where they first touch
-    ahead = -(xy[r, first, 0] * np.cos(heading[r, first]) + xy[r, first, 1] * np.sin(heading[r, first])) > 0
-    room = np.where(first > 0, s[r, np.maximum(first - 1, 0)], s_from - ARC_STEP_M) - gap_m  # clear of the ego, less the gap
+    box = touch[r, first].argmax(-1)  # the first box it would touch there
+    # front first: that box lies ahead of the agent's centre where they first touch
+    offset = centres[box] - xy[r, first]
+    ahead = offset[:, 0] * np.cos(heading[r, first]) + offset[:, 1] * np.sin(heading[r, first]) > 0
+    room = np.where(first > 0, s[r, np.maximum(first - 1, 0)], s_from - ARC_STEP_M) - gap_m  # clear of it, less the gap
     # the fastest it drives before it would get there: the speed it must brake from
-    fastest = np.where(arc[:, :-1] < room[:, None], step[rows] / agents.dt, 0.0).max(1)
-    held = np.flatnonzero(touching.any(1) & ahead & (room > 0) & (fastest ** 2 <= 2.0 * brake * np.maximum(room, 0.0)))
+    # (its speed now counts whatever the room: a car that cannot stop before its first step is not held)
+    fastest = np.where(arc[:, :-1] <= room[:, None], step[rows] / agents.dt, 0.0).max(1)
+    held = np.flatnonzero(touching.any(1) & ahead & (room >= 0) & (fastest ** 2 <= 2.0 * brake * np.maximum(room, 0.0)))
     if len(held) == 0:
-        return agents
-    out = futures.reshape(a * k, steps, 3).copy()
+        return agents if len(standing) == 0 else replace(agents, futures=out.reshape(futures.shape))
     held_xy, held_yaw, _, _ = along_paths(np.minimum(arc[held, 1:], room[held, None]), arc[held],
                                           path[rows[held], :, :2], yaw[held])
     out[rows[held], :, :2], out[rows[held], :, 2] = held_xy, held_yaw
-    return PredictedAgents(boxes, agents.confidence, agents.classes, out.reshape(futures.shape), agents.mode_probs,
-                           agents.dt)
+    return replace(agents, futures=out.reshape(futures.shape))

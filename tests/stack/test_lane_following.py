@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
-from cogad.sim.road_map import RoadMap
+from cogad.sim.road_map import MapClass, RoadMap
 from cogad.sim.simulator import HighwayEnvSimulator
 from cogad.stack.lane_following import LaneGraph, along_path
 from cogad.stack.occupancy import LANE_PATHS, blob_motions, occupancy_agents
@@ -124,6 +124,21 @@ def test_the_simulator_hands_the_lanes_in_their_direction_of_travel():
     on = graph.match(np.zeros(2), 0.0)  # the ego is on its lane, heading along it
     assert on
     assert not graph.match(np.zeros(2), np.pi)  # nothing runs the other way through the ego
+
+
+def test_the_simulator_hands_each_lanes_right_of_way_with_it():
+    """intersection-v0's priorities: the ego's southern approach 1, the horizontal road 3."""
+    from cogad.evaluation.closed_loop.planners import map_lanes
+    obs = HighwayEnvSimulator("intersection", 2_000_003).observe()
+    assert len(obs.lane_priorities) == len(obs.lanes)
+    graph = map_lanes(obs)
+    assert graph.priorities_at(np.zeros(2), 0.0)[0] == 1
+    assert {0, 1, 2, 3} <= set(graph.priorities)
+    highway = HighwayEnvSimulator("highway", 2_000_003).observe()
+    assert set(highway.lane_priorities) == {0}  # one road: nobody gives way to anybody
+    line = np.array([[0.0, 0.0], [1.0, 0.0]])
+    with pytest.raises(ValueError, match="2 centreline priorities for 1 centrelines"):
+        RoadMap((line,), np.array([MapClass.CENTRELINE], np.int8), np.zeros((0, 4, 2)), np.zeros((0, 2, 2)), (1, 3)).validate()
 
 
 def test_a_car_at_the_very_end_of_a_lane_with_nothing_beyond_has_no_lane_to_follow():

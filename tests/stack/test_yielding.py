@@ -1,14 +1,15 @@
-"""The cars that would drive into the ego where it stands are forecast to stop short of it where
-they can brake in time."""
+"""The cars that would drive into the ego where it stands, and those that give way to its route, are
+forecast to stop short of it where they can brake in time."""
 import numpy as np
 import pytest
 
 from cogad.safety.config import SafetyConfig
 from cogad.safety.handoff import PlanStatus
 from cogad.safety.pipeline import SafetyLayer
-from cogad.safety.types import Candidates, EgoState
+from cogad.safety.types import Candidates, EgoState, PredictedAgents
+from cogad.stack.lane_following import LaneGraph
 from cogad.stack.occupancy import merged
-from cogad.stack.yielding import YIELD_GAP_M, yielding_agents
+from cogad.stack.yielding import RIGHT_OF_WAY_GAP_M, YIELD_GAP_M, right_of_way_agents, yielding_agents
 
 from tests.safety.scenes import car, straight_candidates
 
@@ -70,3 +71,76 @@ def test_a_waiting_ego_may_creep_on_with_its_follower_held_behind_it():
     LAYER.reset()
     held = LAYER.plan(creep, ego, yielding_agents(behind, LENGTH, WIDTH))
     assert held.status == PlanStatus.REFINED_NOMINAL, held.reasons
+
+
+# The right of way: the ego drives along +x (its route), a road crosses it at x = 20 m, running -y.
+ROUTE = np.c_[np.linspace(0.0, 60.0, 61), np.zeros(61)]
+CROSSING = np.c_[np.full(61, 20.0), np.linspace(30.0, -30.0, 61)]
+
+
+def _crossing_map(ego_priority: int, crossing_priority: int) -> LaneGraph:
+    return LaneGraph.from_centrelines([ROUTE, CROSSING], [ego_priority, crossing_priority])
+
+
+def _crosser(speed: float = 8.0, y: float = 20.0) -> PredictedAgents:
+    return car(20.0, y, vy=-speed, steps=10)
+
+
+def test_a_car_on_a_lower_lane_is_held_short_of_the_egos_route():
+    """8 m/s, 20 m from the route: it can stop at 5 m/s^2, so it gives way and waits beside it."""
+    agent = _crosser()
+    held = right_of_way_agents(agent, _crossing_map(1, 0), ROUTE, LENGTH, WIDTH)
+    front = held.futures[0, 0, :, 1] - agent.boxes[0, 3] / 2  # its front, heading -y
+    assert agent.futures[0, 0, -1, 1] < 0.0  # forecast as it drives, it crosses the route
+    assert WIDTH / 2 + RIGHT_OF_WAY_GAP_M - 1e-9 <= front.min() < WIDTH / 2 + RIGHT_OF_WAY_GAP_M + 0.3
+    np.testing.assert_allclose(held.futures[0, 0, :, 0], 20.0)
+
+
+@pytest.mark.parametrize("priorities, agent", [
+    ((1, 1), _crosser()),           # the same priority: no right of way either side
+    ((1, 3), _crosser()),           # the crossing road has the right of way
+    ((1, 0), _crosser(20.0, 12.0)),  # lower, but too fast to stop in the 7 m left
+], ids=["same", "higher", "too-fast"])
+def test_a_car_that_need_not_or_cannot_give_way_keeps_its_forecast(priorities, agent):
+    held = right_of_way_agents(agent, _crossing_map(*priorities), ROUTE, LENGTH, WIDTH)
+    np.testing.assert_array_equal(held.futures, agent.futures)
+
+
+def test_without_the_maps_priorities_nothing_gives_way():
+    agent = _crosser()
+    no_priorities = LaneGraph.from_centrelines([ROUTE, CROSSING])
+    np.testing.assert_array_equal(right_of_way_agents(agent, no_priorities, ROUTE, LENGTH, WIDTH).futures, agent.futures)
+    with pytest.raises(ValueError, match="one per lane"):
+        LaneGraph.from_centrelines([ROUTE, CROSSING], [1])
+
+
+def test_a_waiting_car_in_the_route_already_stands_and_a_moving_one_drives_on():
+    waiting = _crosser(0.5, 2.0)  # its front 1 m into the route, at walking pace
+    moving = _crosser(6.0, 2.0)
+    lanes = _crossing_map(1, 0)
+    np.testing.assert_allclose(right_of_way_agents(waiting, lanes, ROUTE, LENGTH, WIDTH).futures[0, 0, :, :2],
+                               np.broadcast_to([20.0, 2.0], (10, 2)))
+    np.testing.assert_array_equal(right_of_way_agents(moving, lanes, ROUTE, LENGTH, WIDTH).futures, moving.futures)
+
+
+def test_only_the_mode_that_turns_onto_a_lower_lane_gives_way():
+    """A car on an approach of the ego's priority, 8 m short of where its road branches: on straight
+    (the same priority, crossing the route at x = 20 m), or onto a lower lane that slants across it
+    to x = 30 m. Only the mode that turns is held short of the route."""
+    approach = np.c_[np.full(19, 20.0), np.linspace(30.0, 12.0, 19)]
+    on = np.c_[np.full(43, 20.0), np.linspace(12.0, -30.0, 43)]
+    turn = np.c_[np.linspace(20.0, 35.0, 31), np.linspace(12.0, -18.0, 31)]
+    lanes = LaneGraph.from_centrelines([ROUTE, approach, on, turn], [1, 1, 1, 0])
+    t = np.arange(1, 11) * 0.5
+    travelled = 8.0 * t  # from y = 20 m down the approach, then along each branch
+    straight = np.stack([np.full(10, 20.0), 20.0 - travelled, np.full(10, -np.pi / 2)], -1)
+    slant = np.array([2.0, -4.0]) / np.hypot(2.0, -4.0)
+    past = np.maximum(travelled - 8.0, 0.0)
+    turning = np.stack([20.0 + past * slant[0], np.maximum(20.0 - travelled, 12.0) + past * slant[1],
+                        np.where(past > 0, np.arctan2(slant[1], slant[0]), -np.pi / 2)], -1)
+    agent = PredictedAgents(np.array([[20.0, 20.0, -np.pi / 2, 4.5, 2.0]]), np.ones(1), np.zeros(1, int),
+                            np.stack([straight, turning])[None], np.full((1, 2), 0.5))
+    held = right_of_way_agents(agent, lanes, ROUTE, LENGTH, WIDTH)
+    np.testing.assert_array_equal(held.futures[0, 0], agent.futures[0, 0])
+    assert agent.futures[0, 1, -1, 1] < -10.0  # forecast as it drives, the turn crosses the route
+    assert held.futures[0, 1, :, 1].min() > WIDTH / 2  # held, it waits on the route's left

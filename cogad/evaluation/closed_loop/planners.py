@@ -68,6 +68,11 @@ class Planner(Protocol):
         ...
 
 
+def map_lanes(obs: Observation) -> LaneGraph:
+    """The map's lanes of an observation, with their right of way."""
+    return LaneGraph.from_centrelines(obs.lanes, obs.lane_priorities)
+
+
 def _extend(t: np.ndarray, x: np.ndarray, y: np.ndarray, speed: np.ndarray) -> TrackedPath:
     """Continue a path straight along its last heading at its last speed up to HANDOFF_S."""
     if t[-1] < HANDOFF_S:
@@ -190,8 +195,9 @@ class SafetyFilteredPlanner:
         candidates = Candidates(waypoints[None], np.ones(1), np.zeros(1, int), np.zeros(1, int), PLAN_DT_S)
         # the sensor's agents as the network planners screen them, with no detections of a network
         agents = screened_agents(PredictedAgents.empty(dt=PLAN_DT_S), obs.raster, self.bev_spec, obs.ego.speed,
-                                 lanes=LaneGraph.from_centrelines(obs.lanes), ego_history=obs.ego_history,
-                                 horizon_s=self.safety.config.handoff_horizon_s, ego_box=self.safety.screen_box)
+                                 lanes=map_lanes(obs), ego_history=obs.ego_history,
+                                 horizon_s=self.safety.config.handoff_horizon_s, ego_box=self.safety.screen_box,
+                                 route=obs.centreline)
         mark = time.perf_counter()
         handoff = self.safety.plan(candidates, obs.ego, agents, obs.boundaries, self.memory.previous(obs), obs.centreline)
         timings = dict(handoff.timings_s, safety_inputs=mark - start)
@@ -264,7 +270,7 @@ class CogadSafePlanner:
     def plan(self, obs: Observation) -> PlannerStep:
         result = self.network.plan(obs.raster, obs.command, obs.ego, obs.boundaries if self.use_boundaries else None,
                                    obs.truth_agents if self.truth_agents else None, self.memory.previous(obs),
-                                   obs.centreline, LaneGraph.from_centrelines(obs.lanes), obs.ego_history,
+                                   obs.centreline, map_lanes(obs), obs.ego_history,
                                    obs.route_points)
         return self.memory.step(result.handoff, obs, result.raw, result.output)
 
