@@ -95,15 +95,32 @@ class LaneGraph:
                 found.append((int(lane[s]), int(index[s]), float(u[s])))
         return found
 
-    def priorities_at(self, position: np.ndarray, heading: float, max_gap_m: float = MATCH_M,
-                      max_turn_rad: float = MATCH_RAD) -> tuple[int, ...]:
-        """The right of way of every lane a car at position (2,) heading `heading` [rad] is on (see
-        `match`: where a junction's turns branch off, it is on each of them), the best match first;
-        empty where it matches no lane or the map gives no priorities."""
-        if not self.priorities:
-            return ()
-        found = self.match(np.asarray(position, float), float(heading), max_gap_m, max_turn_rad)
-        return tuple(self.priorities[lane] for lane, _, _ in found)
+    def priorities_at(self, positions: np.ndarray, headings: np.ndarray, max_gap_m: float = MATCH_M,
+                      max_turn_rad: float = MATCH_RAD) -> tuple[np.ndarray, np.ndarray]:
+        """The right of way of the lane that each of N poses (positions (N, 2) [m], headings (N,)
+        [rad]) fits best, as `match` ranks them: (found (N,) bool, priority (N,) int, 0 where none is
+        found). Nothing is found where the map gives no priorities. All poses at once: the right of
+        way is asked of every metre of a route and every forecast mode in a tick."""
+        positions = np.asarray(positions, float).reshape(-1, 2)
+        headings = np.asarray(headings, float).reshape(-1)
+        none = np.zeros(len(positions), bool), np.zeros(len(positions), int)
+        if not self.priorities or not len(positions):
+            return none
+        a, d, lane, _ = self._segments
+        offset = positions[:, None] - a[None]  # (N, S, 2)
+        u = np.clip((offset[..., 0] * d[:, 0] + offset[..., 1] * d[:, 1]) / (d[:, 0] ** 2 + d[:, 1] ** 2), 0.0, 1.0)
+        gap2 = (offset[..., 0] - u * d[:, 0]) ** 2 + (offset[..., 1] - u * d[:, 1]) ** 2
+        pose, segment = np.nonzero(gap2 <= max_gap_m ** 2)  # the few segments near each pose
+        turn = np.abs(wrap_angle(np.arctan2(d[segment, 1], d[segment, 0]) - headings[pose]))
+        ok = turn <= max_turn_rad
+        pose, segment = pose[ok], segment[ok]
+        score = np.sqrt(gap2[pose, segment]) / max_gap_m + turn[ok] / max_turn_rad
+        order = np.lexsort((score, pose))  # by pose, the best first
+        first = order[np.r_[True, pose[order][1:] != pose[order][:-1]]] if len(order) else order
+        found, level = none
+        found[pose[first]] = True
+        level[pose[first]] = np.asarray(self.priorities)[lane[segment[first]]]
+        return found, level
 
     @functools.cached_property
     def _segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -83,11 +83,11 @@ def right_of_way_agents(agents: PredictedAgents, lanes, route: np.ndarray, ego_l
     centres = along_polyline(route, s)
     towards = along_polyline(route, s + 0.5 * ROUTE_STEP_M) - centres
     headings = np.arctan2(towards[:, 1], towards[:, 0])
-    route_levels = [found[0] for found in (lanes.priorities_at(p, h) for p, h in zip(centres, headings)) if found]
-    if not route_levels:
+    # the route's lanes are each metres long: every fourth box's pose finds them all
+    on_lane, route_levels = lanes.priorities_at(centres[::4], headings[::4])
+    if not on_lane.any():
         return agents
-    ego_level = min(route_levels)
-    gives_way = np.zeros(agents.futures.shape[:2], bool)
+    ego_level = route_levels[on_lane].min()
     boxes, futures = agents.boxes, np.asarray(agents.futures, float)
     # each mode's pose just before it comes within reach of the route: the lane it enters it from
     poses = np.concatenate([np.broadcast_to(boxes[:, None, None, :3], (agents.count, futures.shape[1], 1, 3)),
@@ -95,10 +95,12 @@ def right_of_way_agents(agents: PredictedAgents, lanes, route: np.ndarray, ego_l
     near_m = 0.5 * np.hypot(ego_length, ego_width) + 0.5 * np.hypot(boxes[:, BoxColumn.LENGTH], boxes[:, BoxColumn.WIDTH])
     gap = np.linalg.norm(poses[..., None, :2] - centres[None, None, None], axis=-1).min(-1)  # (A, K, T + 1)
     near = gap <= near_m[:, None, None]
-    for i, mode in zip(*np.nonzero(near.any(-1))):
-        before = poses[i, mode, max(int(near[i, mode].argmax()) - 1, 0)]
-        level = lanes.priorities_at(before[:2], float(before[2]), AGENT_MATCH_M, AGENT_MATCH_RAD)
-        gives_way[i, mode] = bool(level) and level[0] < ego_level
+    reaching = near.any(-1)  # (A, K)
+    entering = poses[reaching]  # (M, T + 1, 3)
+    before = entering[np.arange(len(entering)), np.maximum(near[reaching].argmax(-1) - 1, 0)]  # (M, 3)
+    found, level = lanes.priorities_at(before[:, :2], before[:, 2], AGENT_MATCH_M, AGENT_MATCH_RAD)
+    gives_way = np.zeros(reaching.shape, bool)
+    gives_way[reaching] = found & (level < ego_level)
     if not gives_way.any():
         return agents
     return held_short(agents, centres, headings, ego_length, ego_width, gives_way, brake, gap_m)

@@ -132,7 +132,8 @@ def test_the_simulator_hands_each_lanes_right_of_way_with_it():
     obs = HighwayEnvSimulator("intersection", 2_000_003).observe()
     assert len(obs.lane_priorities) == len(obs.lanes)
     graph = map_lanes(obs)
-    assert graph.priorities_at(np.zeros(2), 0.0)[0] == 1
+    found, level = graph.priorities_at(np.array([[0.0, 0.0], [0.0, 500.0]]), np.zeros(2))
+    assert found.tolist() == [True, False] and level[0] == 1  # the ego's approach; nothing far off the map
     assert {0, 1, 2, 3} <= set(graph.priorities)
     highway = HighwayEnvSimulator("highway", 2_000_003).observe()
     assert set(highway.lane_priorities) == {0}  # one road: nobody gives way to anybody
