@@ -74,20 +74,18 @@ class LaneGraph:
     def count(self) -> int:
         return len(self.lines)
 
-    def match(self, position: np.ndarray, heading: float, max_gap_m: float = MATCH_M,
-              max_turn_rad: float = MATCH_RAD) -> list[tuple[int, int, float]]:
-        """The lanes a car at position (2,) heading `heading` [rad] is on (its centre within
-        max_gap_m of the lane's, its heading within max_turn_rad of the lane's): (lane, segment,
-        fraction along it), the best first (lateral distance and heading difference, each relative to
-        its tolerance), one segment per lane."""
+    def match(self, position: np.ndarray, heading: float) -> list[tuple[int, int, float]]:
+        """The lanes a car at position (2,) heading `heading` [rad] is on: (lane, segment, fraction
+        along it), the best first (lateral distance and heading difference, each relative to its
+        tolerance), one segment per lane."""
         if not self.lines:
             return []
         a, d, lane, index = self._segments
         u = np.clip(np.einsum("ij,ij->i", position - a, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
         gap = np.linalg.norm(a + u[:, None] * d - position, axis=1)
         turn = np.abs(wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - heading))
-        ok = np.flatnonzero((gap <= max_gap_m) & (turn <= max_turn_rad))
-        score = gap[ok] / max_gap_m + turn[ok] / max_turn_rad
+        ok = np.flatnonzero((gap <= MATCH_M) & (turn <= MATCH_RAD))
+        score = gap[ok] / MATCH_M + turn[ok] / MATCH_RAD
         found, lanes = [], set()
         for s in ok[np.argsort(score, kind="stable")]:
             if lane[s] not in lanes:
@@ -100,7 +98,7 @@ class LaneGraph:
         """The right of way of the lane that each of N poses (positions (N, 2) [m], headings (N,)
         [rad]) fits best, as `match` ranks them: (found (N,) bool, priority (N,) int, 0 where none is
         found). Nothing is found where the map gives no priorities. All poses at once: the right of
-        way is asked of every metre of a route and every forecast mode in a tick."""
+        way is asked of every few metres of a route and of every forecast mode in a tick."""
         positions = np.asarray(positions, float).reshape(-1, 2)
         headings = np.asarray(headings, float).reshape(-1)
         none = np.zeros(len(positions), bool), np.zeros(len(positions), int)

@@ -24,8 +24,8 @@ short of that route where it can. Measured in highway-env's junctions: a car tur
 opposite approach (priority 0, the ego's lane 1) stopped 7 m ahead of the ego to give way, as the
 simulator's rules have it do; its forecasts, which drive it on, crossed every candidate that went,
 and the ego, which had the right of way, stood beside it for the rest of the episode. A car with the
-same or a higher priority keeps its forecast, and so does one that can no longer stop in time or is
-in the route already.
+same or a higher priority keeps its forecast, and so does one that can no longer stop in time or
+drives in the route already; one that waits there, at walking pace at most, is forecast to stand.
 """
 from __future__ import annotations
 
@@ -35,6 +35,7 @@ import numpy as np
 
 from cogad.safety.geometry import along_paths, along_polyline, arc_length, box_separation
 from cogad.safety.types import BoxColumn, PredictedAgents
+from cogad.stack.lane_following import LaneGraph
 
 YIELD_BRAKE = 5.0  # [m/s^2] a firm stop (highway-env's IDM brakes at up to 5 m/s^2 in comfort)
 YIELD_GAP_M = 1.0  # [m] how far short of the ego's box a car stops at the latest
@@ -54,13 +55,14 @@ def yielding_agents(agents: PredictedAgents, ego_length: float, ego_width: float
     ego_width, centred on the ego frame's origin and heading +x: where the ego is now) front first
     (the ego ahead of the agent's centre where they first touch) held gap_m along its path short of
     that, where the agent can stop there braking at `brake` [m/s^2] from the fastest it drives
-    before it gets there. An agent that touches the ego already keeps its forecast."""
+    before it gets there. An agent that touches the ego already keeps its forecast, or stands where
+    it waits (held_short)."""
     return held_short(agents, np.zeros((1, 2)), np.zeros(1), ego_length, ego_width, np.ones(agents.count, bool),
                       brake, gap_m)
 
 
-def right_of_way_agents(agents: PredictedAgents, lanes, route: np.ndarray, ego_length: float, ego_width: float,
-                        reach_m: float = ROUTE_REACH_M, brake: float = YIELD_BRAKE,
+def right_of_way_agents(agents: PredictedAgents, lanes: LaneGraph | None, route: np.ndarray, ego_length: float,
+                        ego_width: float, reach_m: float = ROUTE_REACH_M, brake: float = YIELD_BRAKE,
                         gap_m: float = RIGHT_OF_WAY_GAP_M) -> PredictedAgents:
     """The agents, each forecast mode that enters the ego's route from a lane of lower priority than
     the route's held short of that route as yielding_agents holds them short of the ego: the ego's
@@ -92,7 +94,7 @@ def right_of_way_agents(agents: PredictedAgents, lanes, route: np.ndarray, ego_l
     # each mode's pose just before it comes within reach of the route: the lane it enters it from
     poses = np.concatenate([np.broadcast_to(boxes[:, None, None, :3], (agents.count, futures.shape[1], 1, 3)),
                             futures[..., :3]], axis=2)  # (A, K, T + 1, 3)
-    near_m = 0.5 * np.hypot(ego_length, ego_width) + 0.5 * np.hypot(boxes[:, BoxColumn.LENGTH], boxes[:, BoxColumn.WIDTH])
+    near_m = 0.5 * (np.hypot(ego_length, ego_width) + np.hypot(boxes[:, BoxColumn.LENGTH], boxes[:, BoxColumn.WIDTH]))
     gap = np.linalg.norm(poses[..., None, :2] - centres[None, None, None], axis=-1).min(-1)  # (A, K, T + 1)
     near = gap <= near_m[:, None, None]
     reaching = near.any(-1)  # (A, K)
@@ -108,12 +110,12 @@ def right_of_way_agents(agents: PredictedAgents, lanes, route: np.ndarray, ego_l
 
 def held_short(agents: PredictedAgents, centres: np.ndarray, headings: np.ndarray, length: float, width: float,
                eligible: np.ndarray, brake: float = YIELD_BRAKE, gap_m: float = YIELD_GAP_M) -> PredictedAgents:
-    """The agents, each eligible forecast mode (eligible: (A,) per agent or (A, K) per mode) that runs its box front first into
-    any of the boxes length x width at centres (K, 2) [m] headings (K,) [rad] held gap_m along its
-    path short of the first of them it would touch, where it can stop there braking at `brake`
-    [m/s^2] from the fastest it drives before it gets there. An agent that touches one of them
-    already keeps its forecast, unless it can stop within ARC_STEP_M (it waits, at walking pace at
-    most): it is then forecast to stand where it is.
+    """The agents, each eligible forecast mode (eligible: (A,) per agent or (A, K) per mode) that
+    runs its box front first into any of N boxes length x width at centres (N, 2) [m], headings (N,)
+    [rad], held gap_m along its path short of the first of them it would touch, where it can stop
+    there braking at `brake` [m/s^2] from the fastest it drives before it gets there. A mode whose
+    agent touches one of them already keeps its forecast, unless it can stop within ARC_STEP_M (it
+    waits, at walking pace at most): it is then forecast to stand where it is.
 
     Each mode's path is searched every ARC_STEP_M only over the forecast steps whose swept box (the
     box's half diagonal around the step's two ends) meets a box's bounds, from the first of them on:
@@ -124,7 +126,7 @@ def held_short(agents: PredictedAgents, centres: np.ndarray, headings: np.ndarra
     a, k, steps = futures.shape[:3]
     centres, headings = np.asarray(centres, float), np.asarray(headings, float)
     c, s_ = np.abs(np.cos(headings)), np.abs(np.sin(headings))
-    reach = np.stack([c * length / 2 + s_ * width / 2, s_ * length / 2 + c * width / 2], -1)  # (K, 2) bounds' half sizes
+    reach = np.stack([c * length / 2 + s_ * width / 2, s_ * length / 2 + c * width / 2], -1)  # (N, 2) bounds' half sizes
     low, high = centres - reach, centres + reach
     clear_now = (box_separation(centres[None], headings[None], length, width, boxes[:, None, :2],
                                 boxes[:, None, BoxColumn.YAW], boxes[:, None, BoxColumn.LENGTH],
@@ -158,7 +160,7 @@ def held_short(agents: PredictedAgents, centres: np.ndarray, headings: np.ndarra
     xy, heading, _, _ = along_paths(s, arc, path[rows, :, :2], yaw)
     touch = box_separation(centres, headings, length, width, xy[..., None, :], heading[..., None],
                            boxes[agent[rows], BoxColumn.LENGTH, None, None],
-                           boxes[agent[rows], BoxColumn.WIDTH, None, None]) <= 0  # (R', Q, K)
+                           boxes[agent[rows], BoxColumn.WIDTH, None, None]) <= 0  # (R', Q, N)
     touching = touch.any(-1)
     first = touching.argmax(1)
     r = np.arange(len(rows))
