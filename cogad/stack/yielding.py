@@ -55,10 +55,10 @@ def yielding_agents(agents: PredictedAgents, ego_length: float, ego_width: float
     ego_width, centred on the ego frame's origin and heading +x: where the ego is now) front first
     (the ego ahead of the agent's centre where they first touch) held gap_m along its path short of
     that, where the agent can stop there braking at `brake` [m/s^2] from the fastest it drives
-    before it gets there. An agent that touches the ego already keeps its forecast, or stands where
-    it waits (held_short)."""
+    before it gets there. An agent that touches the ego already keeps its forecast (the car ahead
+    of a waiting ego drives off at walking pace as it was forecast to)."""
     return held_short(agents, np.zeros((1, 2)), np.zeros(1), ego_length, ego_width, np.ones(agents.count, bool),
-                      brake, gap_m)
+                      brake, gap_m, waiting_stands=False)
 
 
 def right_of_way_agents(agents: PredictedAgents, lanes: LaneGraph | None, route: np.ndarray, ego_length: float,
@@ -109,13 +109,14 @@ def right_of_way_agents(agents: PredictedAgents, lanes: LaneGraph | None, route:
 
 
 def held_short(agents: PredictedAgents, centres: np.ndarray, headings: np.ndarray, length: float, width: float,
-               eligible: np.ndarray, brake: float = YIELD_BRAKE, gap_m: float = YIELD_GAP_M) -> PredictedAgents:
+               eligible: np.ndarray, brake: float = YIELD_BRAKE, gap_m: float = YIELD_GAP_M,
+               waiting_stands: bool = True) -> PredictedAgents:
     """The agents, each eligible forecast mode (eligible: (A,) per agent or (A, K) per mode) that
     runs its box front first into any of N boxes length x width at centres (N, 2) [m], headings (N,)
     [rad], held gap_m along its path short of the first of them it would touch, where it can stop
     there braking at `brake` [m/s^2] from the fastest it drives before it gets there. A mode whose
-    agent touches one of them already keeps its forecast, unless it can stop within ARC_STEP_M (it
-    waits, at walking pace at most): it is then forecast to stand where it is.
+    agent touches one of them already keeps its forecast, unless waiting_stands and it can stop
+    within ARC_STEP_M (it waits, at walking pace at most): it is then forecast to stand where it is.
 
     Each mode's path is searched every ARC_STEP_M only over the forecast steps whose swept box (the
     box's half diagonal around the step's two ends) meets a box's bounds, from the first of them on:
@@ -144,7 +145,7 @@ def held_short(agents: PredictedAgents, centres: np.ndarray, headings: np.ndarra
     out = futures.reshape(a * k, steps, 3).copy()
     # a car in the way already that can stop within a search step (a car that waits, at walking pace
     # at most) is forecast to stand where it is: it waits on
-    standing = np.flatnonzero(meets.any(1) & ~clear_now[agent] & eligible
+    standing = np.flatnonzero(meets.any(1) & ~clear_now[agent] & eligible & waiting_stands
                               & (step[:, 0] / agents.dt <= np.sqrt(2.0 * brake * ARC_STEP_M)))
     out[standing] = path[standing, :1]
     rows = np.flatnonzero(meets.any(1) & clear_now[agent] & eligible & (step.sum(1) > ARC_STEP_M))

@@ -45,7 +45,8 @@ def test_a_crossing_car_stops_beside_an_ego_standing_in_its_way():
     car(-14.0, 0.0, vx=-6.0, steps=10),  # behind, driving away the other way
     car(14.0, 0.0, vx=6.0, steps=10),    # ahead, driving away
     car(-3.0, 0.0, vx=6.0, steps=10),    # touching the ego's box already
-], ids=["too-fast", "next-lane", "opposing", "ahead", "touching"])
+    car(4.0, 0.0, vx=1.0, steps=10),     # touching it ahead, driving off at walking pace
+], ids=["too-fast", "next-lane", "opposing", "ahead", "touching", "walking-off"])
 def test_every_other_agent_keeps_its_forecast(agent):
     np.testing.assert_array_equal(yielding_agents(agent, LENGTH, WIDTH).futures, agent.futures)
 
