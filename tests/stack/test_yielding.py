@@ -116,7 +116,7 @@ def test_without_the_maps_priorities_nothing_gives_way():
 
 
 def test_a_waiting_car_in_the_route_already_stands_and_a_moving_one_drives_on():
-    waiting = _crosser(0.5, 2.0)  # its front 1 m into the route, at walking pace
+    waiting = _crosser(0.5, 2.0)  # its front 1.5 m into the ego's box along the route, at walking pace
     moving = _crosser(6.0, 2.0)
     lanes = _crossing_map(1, 0)
     np.testing.assert_allclose(right_of_way_agents(waiting, lanes, ROUTE, LENGTH, WIDTH).futures[0, 0, :, :2],
@@ -127,7 +127,7 @@ def test_a_waiting_car_in_the_route_already_stands_and_a_moving_one_drives_on():
 def test_only_the_mode_that_turns_onto_a_lower_lane_gives_way():
     """A car on an approach of the ego's priority, 8 m short of where its road branches: on straight
     (the same priority, crossing the route at x = 20 m), or onto a lower lane that slants across it
-    to x = 30 m. Only the mode that turns is held short of the route."""
+    at x = 26 m. Only the mode that turns is held short of the route."""
     approach = np.c_[np.full(19, 20.0), np.linspace(30.0, 12.0, 19)]
     on = np.c_[np.full(43, 20.0), np.linspace(12.0, -30.0, 43)]
     turn = np.c_[np.linspace(20.0, 35.0, 31), np.linspace(12.0, -18.0, 31)]
