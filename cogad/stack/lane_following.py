@@ -80,17 +80,14 @@ class LaneGraph:
         tolerance), one segment per lane."""
         if not self.lines:
             return []
-        a, d, lane, index = self._segments
-        u = np.clip(np.einsum("ij,ij->i", position - a, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
-        gap = np.linalg.norm(a + u[:, None] * d - position, axis=1)
-        turn = np.abs(wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - heading))
-        ok = np.flatnonzero((gap <= MATCH_M) & (turn <= MATCH_RAD))
-        score = gap[ok] / MATCH_M + turn[ok] / MATCH_RAD
+        _, _, lane, index = self._segments
+        _, segments, fractions = self._fits(np.asarray(position, float)[None], np.array([float(heading)]),
+                                            MATCH_M, MATCH_RAD)
         found, lanes = [], set()
-        for s in ok[np.argsort(score, kind="stable")]:
+        for s, u in zip(segments.tolist(), fractions.tolist()):
             if lane[s] not in lanes:
                 lanes.add(int(lane[s]))
-                found.append((int(lane[s]), int(index[s]), float(u[s])))
+                found.append((int(lane[s]), int(index[s]), float(u)))
         return found
 
     def priorities_at(self, positions: np.ndarray, headings: np.ndarray, max_gap_m: float = MATCH_M,
@@ -101,24 +98,31 @@ class LaneGraph:
         way is asked of every few metres of a route and of every forecast mode in a tick."""
         positions = np.asarray(positions, float).reshape(-1, 2)
         headings = np.asarray(headings, float).reshape(-1)
-        none = np.zeros(len(positions), bool), np.zeros(len(positions), int)
+        found, level = np.zeros(len(positions), bool), np.zeros(len(positions), int)
         if not self.priorities or not len(positions):
-            return none
-        a, d, lane, _ = self._segments
-        offset = positions[:, None] - a[None]  # (N, S, 2)
-        u = np.clip((offset[..., 0] * d[:, 0] + offset[..., 1] * d[:, 1]) / (d[:, 0] ** 2 + d[:, 1] ** 2), 0.0, 1.0)
-        gap2 = (offset[..., 0] - u * d[:, 0]) ** 2 + (offset[..., 1] - u * d[:, 1]) ** 2
+            return found, level
+        pose, segments, _ = self._fits(positions, headings, max_gap_m, max_turn_rad)
+        best = np.r_[True, pose[1:] != pose[:-1]] if len(pose) else np.zeros(0, bool)  # each pose's first
+        found[pose[best]] = True
+        level[pose[best]] = np.asarray(self.priorities)[self._segments[2][segments[best]]]
+        return found, level
+
+    def _fits(self, positions: np.ndarray, headings: np.ndarray, max_gap_m: float,
+              max_turn_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every (pose, segment) pair of N poses (positions (N, 2), headings (N,)) whose centre lies
+        within max_gap_m of the segment and whose heading within max_turn_rad of its direction:
+        (pose, segment, fraction along it), by pose, the best fit first (the lateral distance and
+        heading difference, each relative to its tolerance; ties in segment order)."""
+        a, d, _, _ = self._segments
+        dx, dy = positions[:, 0, None] - a[:, 0], positions[:, 1, None] - a[:, 1]  # (N, S)
+        u = np.clip((dx * d[:, 0] + dy * d[:, 1]) / (d[:, 0] ** 2 + d[:, 1] ** 2), 0.0, 1.0)
+        gap2 = (dx - u * d[:, 0]) ** 2 + (dy - u * d[:, 1]) ** 2
         pose, segment = np.nonzero(gap2 <= max_gap_m ** 2)  # the few segments near each pose
         turn = np.abs(wrap_angle(np.arctan2(d[segment, 1], d[segment, 0]) - headings[pose]))
         ok = turn <= max_turn_rad
         pose, segment = pose[ok], segment[ok]
-        score = np.sqrt(gap2[pose, segment]) / max_gap_m + turn[ok] / max_turn_rad
-        order = np.lexsort((score, pose))  # by pose, the best first
-        first = order[np.r_[True, pose[order][1:] != pose[order][:-1]]] if len(order) else order
-        found, level = none
-        found[pose[first]] = True
-        level[pose[first]] = np.asarray(self.priorities)[lane[segment[first]]]
-        return found, level
+        order = np.lexsort((np.sqrt(gap2[pose, segment]) / max_gap_m + turn[ok] / max_turn_rad, pose))
+        return pose[order], segment[order], u[pose[order], segment[order]]
 
     @functools.cached_property
     def _segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
