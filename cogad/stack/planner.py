@@ -59,7 +59,7 @@ def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpe
     if ego_box is None:
         return agents
     agents = yielding_agents(agents, *ego_box)
-    return agents if route is None or lanes is None else right_of_way_agents(agents, lanes, route, *ego_box)
+    return agents if route is None else right_of_way_agents(agents, lanes, route, *ego_box)
 
 
 @dataclass(frozen=True)

@@ -103,8 +103,6 @@ def right_of_way_agents(agents: PredictedAgents, lanes: LaneGraph | None, route:
     found, level = lanes.priorities_at(before[:, :2], before[:, 2], AGENT_MATCH_M, AGENT_MATCH_RAD)
     gives_way = np.zeros(reaching.shape, bool)
     gives_way[reaching] = found & (level < ego_level)
-    if not gives_way.any():
-        return agents
     return held_short(agents, centres, headings, ego_length, ego_width, gives_way, brake, gap_m)
 
 
