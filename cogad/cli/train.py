@@ -52,7 +52,8 @@ def run(args) -> int:
                          num_workers=args.loader_workers, max_samples_per_epoch=args.max_samples_per_epoch,
                          max_val_samples=args.max_val_samples, threads=args.threads,
                          save_every_steps=args.save_every, validate_every_steps=args.validate_every,
-                         ego_motion_noise=args.ego_motion_noise, ema_decay=args.ema_decay)
+                         ego_motion_noise=args.ego_motion_noise, ema_decay=args.ema_decay,
+                         freeze_anchors=args.freeze_anchors)
     ablations = tuple(name for name in ABLATIONS if getattr(args, f"no_{name}"))
     if args.init_from:
         from cogad.model.checkpoint import read_config
@@ -116,6 +117,9 @@ def add_arguments(subparsers) -> None:
                     help="validate and export an exponential moving average of the weights with this decay per "
                          "step (for example 0.998, an average over about the last 500 steps), instead of the last "
                          "step's weights; must be below 1 (0: none)")
+    tr.add_argument("--freeze-anchors", action="store_true",
+                    help="keep the intent anchors where the run starts them (the checkpoint's with --init-from, "
+                         "else the K-means of the training split): no online K-means refinement and no re-seeding")
     tr.add_argument("--init-from", default=None, metavar="CHECKPOINT",
                     help="fine-tune: start from this checkpoint's weights, anchors and model config, with a fresh "
                          "optimiser and learning-rate schedule")

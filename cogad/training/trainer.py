@@ -51,7 +51,9 @@ validate (and checkpoint) inside epochs, for a finer learning curve. max_samples
     nuScenes planners); with the signals made unreliable it has to read the scene as well.
     Validation always feeds the true signals. 0: none (the default). ema_decay: validate and export
     an exponential moving average of the weights (`WeightAverage`) instead of the last step's; 0:
-    none (the default)."""
+    none (the default). freeze_anchors: keep the intent anchors where the run starts them (the
+    checkpoint's with init_from, else the K-means of the training split), neither refined online nor
+    re-seeded, so that a fine-tune learns to score the intents its start was labelled with."""
 
     epochs: int = 8
     batch_size: int = 32
@@ -70,6 +72,7 @@ validate (and checkpoint) inside epochs, for a finer learning curve. max_samples
     threads: int = 0  # torch intra-op threads (0 = torch's default)
     ego_motion_noise: float = 0.0
     ema_decay: float = 0.0
+    freeze_anchors: bool = False
 
     def validate(self) -> None:
         for name in ("epochs", "batch_size", "save_every_steps", "reseed_every_steps"):
@@ -218,8 +221,12 @@ def _param_groups(model: CogAD, config: TrainConfig) -> list[dict]:
     anchor_params = list(model.anchors.parameters())
     anchor_ids = {id(p) for p in anchor_params}
     network = [p for p in model.parameters() if id(p) not in anchor_ids]
-    return [{"params": network, "lr": config.lr, "weight_decay": config.weight_decay, "base_lr": config.lr},
-            {"params": anchor_params, "lr": config.anchor_lr, "weight_decay": 0.0, "base_lr": config.anchor_lr}]
+    groups = [{"params": network, "lr": config.lr, "weight_decay": config.weight_decay, "base_lr": config.lr}]
+    if config.freeze_anchors:
+        for p in anchor_params:
+            p.requires_grad_(False)
+        return groups
+    return groups + [{"params": anchor_params, "lr": config.anchor_lr, "weight_decay": 0.0, "base_lr": config.anchor_lr}]
 
 
 def _broadcast_anchors(model: CogAD, info: DistInfo) -> None:
@@ -372,7 +379,7 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
             optimizer.step()
             step += 1
             seen += batch.batch_size * info.world_size
-            if step % config.reseed_every_steps == 0:
+            if step % config.reseed_every_steps == 0 and not config.freeze_anchors:
                 valid = batch.ego_future_mask.all(-1)
                 model.anchors.reseed_dead(anchor_frame_futures(model_config, batch.ego_future[..., :2],
                                                                batch.route_points)[valid])

@@ -106,6 +106,24 @@ def test_fine_tuning_starts_from_the_checkpoint_and_refuses_another_config(tiny_
               init_from=tmp_path / "base" / "final")
 
 
+def test_frozen_anchors_stay_where_the_run_starts_them(tiny_dataset, tmp_path):
+    """With freeze_anchors, a fine-tune moves the network's weights and not the checkpoint's anchors
+    (neither the online K-means nor the re-seeding of a dead anchor, which QUICK's run reaches);
+    without it, the same fine-tune moves them."""
+    one_epoch = TrainConfig(**{**QUICK, "epochs": 1})
+    train(tiny_dataset, tmp_path / "base", tiny_config(), one_epoch, progress=False)
+    base = _weights(tmp_path / "base" / "final")
+    for name, freeze in (("frozen", True), ("refined", False)):
+        train(tiny_dataset, tmp_path / name, tiny_config(),
+              TrainConfig(**{**QUICK, "reseed_every_steps": 1, "freeze_anchors": freeze}), progress=False,
+              init_from=tmp_path / "base" / "final")
+    frozen, refined = _weights(tmp_path / "frozen" / "final"), _weights(tmp_path / "refined" / "final")
+    anchors = next(k for k in base if k.endswith("anchors.anchors"))
+    assert torch.equal(frozen[anchors], base[anchors])
+    assert not torch.allclose(refined[anchors], base[anchors], atol=1e-4)
+    assert any(not torch.allclose(frozen[k], base[k], atol=1e-4) for k in base if "anchors" not in k)
+
+
 def test_bad_train_config_names_the_field():
     with pytest.raises(ConfigError, match="batch_size"):
         TrainConfig(batch_size=0).validate()
