@@ -276,6 +276,10 @@ def train(data_root: str | Path, out_dir: str | Path, model_config: ModelConfig,
         load_weights(last, model)
         state = load_trainer_state(last)
         if state is not None:
+            if len(state["optimizer"]["param_groups"]) != len(optimizer.param_groups):  # the anchors' group
+                was = "with --freeze-anchors" if len(state["optimizer"]["param_groups"]) < len(optimizer.param_groups) \
+                    else "without --freeze-anchors"
+                raise ConfigError(f"{last} was trained {was}; resume it the same way, or pass a new --out folder")
             optimizer.load_state_dict(state["optimizer"])
             step, start_epoch = int(state["step"]), int(state["epoch"])
             history = [dict(zip(state["history_keys"], row)) for row in state["history"].tolist()]

@@ -108,8 +108,8 @@ def test_fine_tuning_starts_from_the_checkpoint_and_refuses_another_config(tiny_
 
 def test_frozen_anchors_stay_where_the_run_starts_them(tiny_dataset, tmp_path):
     """With freeze_anchors, a fine-tune moves the network's weights and not the checkpoint's anchors
-    (neither the online K-means nor the re-seeding of a dead anchor, which QUICK's run reaches);
-    without it, the same fine-tune moves them."""
+    (neither the online K-means step nor the re-seeding, here due at every step); without it, the
+    same fine-tune moves them. A run resumed with the other setting is refused by name."""
     one_epoch = TrainConfig(**{**QUICK, "epochs": 1})
     train(tiny_dataset, tmp_path / "base", tiny_config(), one_epoch, progress=False)
     base = _weights(tmp_path / "base" / "final")
@@ -122,6 +122,10 @@ def test_frozen_anchors_stay_where_the_run_starts_them(tiny_dataset, tmp_path):
     assert torch.equal(frozen[anchors], base[anchors])
     assert not torch.allclose(refined[anchors], base[anchors], atol=1e-4)
     assert any(not torch.allclose(frozen[k], base[k], atol=1e-4) for k in base if "anchors" not in k)
+    for name, freeze in (("frozen", False), ("refined", True)):
+        with pytest.raises(ConfigError, match="freeze-anchors"):
+            train(tiny_dataset, tmp_path / name, tiny_config(), TrainConfig(**{**QUICK, "freeze_anchors": freeze}),
+                  progress=False)
 
 
 def test_bad_train_config_names_the_field():
