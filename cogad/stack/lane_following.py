@@ -71,6 +71,11 @@ class LaneGraph:
         return cls(tuple(kept), tuple(tuple(int(j) for j in np.flatnonzero(row)) for row in joins), tuple(kept_priorities))
 
     @property
+    def ranked(self) -> bool:
+        """Whether some lane gives way to another (a junction's map): the priorities differ."""
+        return len(set(self.priorities)) > 1
+
+    @property
     def count(self) -> int:
         return len(self.lines)
 

@@ -256,6 +256,29 @@ def _whole_inside(boxes: np.ndarray, spec: BevSpec) -> np.ndarray:
             & (y - half_diagonal > spec.y_range[0]) & (y + half_diagonal < spec.y_range[1]))
 
 
+def _blob_matches(det: np.ndarray, occ: np.ndarray, spec: BevSpec, radius_m: float):
+    """Detection boxes (D, 5) against blob boxes (O, 5), both non-empty: (match (D,) bool, the nearest
+    blob of each detection (D,), whether that blob lies whole inside the raster (D,), whether it is
+    one car's (D,)). A detection and a blob match when their centres lie within radius_m, each the
+    other's nearest, and the blob is one car's, whole inside the raster."""
+    gaps = np.linalg.norm(det[:, None, :2] - occ[None, :, :2], axis=-1)  # (D, O)
+    nearest_occ, nearest_det = gaps.argmin(1), gaps.argmin(0)
+    i, j = np.arange(len(det)), nearest_occ
+    inside = _whole_inside(occ[j], spec)
+    one_car = occ[j, BoxColumn.LENGTH] <= det[:, BoxColumn.LENGTH] + ANCHOR_MAX_EXTRA_LENGTH_M
+    return (gaps[i, j] <= radius_m) & (nearest_det[j] == i) & inside & one_car, j, inside, one_car
+
+
+def unseen_detections(detections: PredictedAgents, occupancy: PredictedAgents, spec: BevSpec,
+           radius_m: float = ANCHOR_RADIUS_M) -> PredictedAgents:
+    """The detections that are no blob's car (the pairs `anchored` takes for one car left out): the
+    cars the sensor does not see whole, beyond the raster or at its edge."""
+    if detections.count == 0 or occupancy.count == 0:
+        return detections
+    match = _blob_matches(detections.boxes, occupancy.boxes, spec, radius_m)[0]
+    return detections.take(np.flatnonzero(~match))
+
+
 def anchored(detections: PredictedAgents, occupancy: PredictedAgents, spec: BevSpec,
              radius_m: float = ANCHOR_RADIUS_M, drop_unmatched: bool = False) -> PredictedAgents:
     """The detections moved onto the sensor's own measurement of them. A detection and an occupancy
@@ -280,13 +303,7 @@ def anchored(detections: PredictedAgents, occupancy: PredictedAgents, spec: BevS
     if detections.count == 0 or occupancy.count == 0:
         return detections
     det, occ = detections.boxes, occupancy.boxes
-    gaps = np.linalg.norm(det[:, None, :2] - occ[None, :, :2], axis=-1)  # (D, O)
-    nearest_occ, nearest_det = gaps.argmin(1), gaps.argmin(0)
-    i = np.arange(detections.count)
-    j = nearest_occ
-    inside = _whole_inside(occ[j], spec)
-    one_car = occ[j, BoxColumn.LENGTH] <= det[:, BoxColumn.LENGTH] + ANCHOR_MAX_EXTRA_LENGTH_M
-    match = (gaps[i, j] <= radius_m) & (nearest_det[j] == i) & inside & one_car
+    match, j, inside, one_car = _blob_matches(det, occ, spec, radius_m)
     if drop_unmatched:
         keep = match | ~(_whole_inside(det, spec) & inside & one_car)
         if not keep.all():

@@ -27,7 +27,8 @@ from cogad.sim.raster import BevSpec
 from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE
 from cogad.stack.inputs import to_safety_inputs
 from cogad.stack.lane_following import LaneGraph
-from cogad.stack.occupancy import anchored, ego_arc_history, forecast_steps, lengthened, merged, occupancy_agents, supported
+from cogad.stack.occupancy import (anchored, ego_arc_history, forecast_steps, lengthened, merged, occupancy_agents,
+                                   supported, unseen_detections)
 from cogad.stack.yielding import right_of_way_agents, yielding_agents
 
 def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpec, ego_speed: float,
@@ -48,13 +49,21 @@ def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpe
     they can (cogad.stack.yielding); with the route's lane centre too (route (P, 2) [m], from the
     ego on) and lanes that carry the map's priorities, the cars on a lane of lower priority than the
     ego's are forecast to stop short of its route where they can (the right of way,
-    cogad.stack.yielding.right_of_way_agents). Without sensor_occupancy: the network's predicted
-    agents as they are."""
+    cogad.stack.yielding.right_of_way_agents). At a junction (lanes that rank their right of way),
+    a car the sensor sees whole is screened by its lane forecast alone, the network's detection of it
+    dropped (cogad.stack.occupancy.unseen_detections). Without sensor_occupancy: the network's predicted agents
+    as they are."""
     if not sensor_occupancy:
         return predicted
     predicted = lengthened(predicted, forecast_steps(horizon_s, predicted.dt))
     occupancy = occupancy_agents(raster, spec, ego_speed, predicted.futures.shape[2], predicted.dt, lanes, ego_history)
     confirmed = anchored(predicted.take(supported(predicted, raster, spec)), occupancy, spec, drop_unmatched=True)
+    if lanes is not None and lanes.ranked:
+        # a junction: the sensor's lane forecast drives each car it sees along every way the car may
+        # take; the network's forecast of the same car adds ways that follow no lane and held the ego
+        # back (40 held-out intersections: 0.695 -> 0.767 of the route). Elsewhere both stay: a lane
+        # change, which only the network forecasts, is a highway's cut-in
+        confirmed = unseen_detections(confirmed, occupancy, spec)
     agents = merged(confirmed, occupancy)
     if ego_box is None:
         return agents

@@ -76,7 +76,7 @@ def right_of_way_agents(agents: PredictedAgents, lanes: LaneGraph | None, route:
     route = np.asarray(route, float)
     if agents.count == 0 or lanes is None or route.ndim != 2 or len(route) < 2 or not np.isfinite(route).all():
         return agents
-    if len(set(lanes.priorities)) < 2:  # no priorities, or one road: nobody gives way to anybody
+    if not lanes.ranked:  # no priorities, or one road: nobody gives way to anybody
         return agents
     length = float(arc_length(route)[-1])
     if length <= 0.0:

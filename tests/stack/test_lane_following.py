@@ -6,7 +6,7 @@ from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
 from cogad.sim.road_map import MapClass, RoadMap
 from cogad.sim.simulator import HighwayEnvSimulator
 from cogad.stack.lane_following import LaneGraph, along_path
-from cogad.stack.occupancy import LANE_PATHS, blob_motions, occupancy_agents
+from cogad.stack.occupancy import LANE_PATHS, OCCUPANCY_CLASS, blob_motions, occupancy_agents
 
 RADIUS = 12.0  # a junction turn's radius [m]
 CENTRE = np.array([30.0, RADIUS])  # a left turn that starts at (30, 0) heading +x
@@ -149,6 +149,29 @@ def test_a_car_at_the_very_end_of_a_lane_with_nothing_beyond_has_no_lane_to_foll
     assert graph.paths(np.array([10.0, 0.0]), 0.0, 20.0) == []
     (path,) = graph.paths(np.array([4.0, 0.0]), 0.0, 20.0)
     np.testing.assert_allclose(path[:2], [[4.0, 0.0], [5.0, 0.0]])
+
+
+def test_at_a_junction_a_car_the_sensor_sees_is_screened_by_its_lane_forecast_alone():
+    """A car in the junction's left turn, seen by the sensor and detected by the network: where the
+    lanes rank their right of way (a junction's map), the detection is dropped and the sensor's lane
+    forecast stands for the car; on lanes of one priority, or none, both are screened."""
+    from cogad.safety.types import PredictedAgents
+    from cogad.stack.planner import screened_agents
+
+    boxes = _turning_car(4.0, np.radians(10.0))
+    raster, spec, plain = _raster_of(boxes), BevSpec(), _junction()
+    now = boxes[-1][None]
+    steps = np.arange(1, 7)[None, None, :, None] * np.array([2.0, 0.0, 0.0])
+    detection = PredictedAgents(now, np.ones(1), np.zeros(1, int), now[:, None, None, :3] + steps, np.ones((1, 1)))
+    lines = list(plain.lines)
+    ranked = LaneGraph.from_centrelines(lines, (1, 1, 0, 1, 0))
+    level = LaneGraph.from_centrelines(lines, (2,) * plain.count)
+    assert ranked.ranked and not level.ranked and not plain.ranked
+    at_junction = screened_agents(detection, raster, spec, 0.0, lanes=ranked, horizon_s=5.0)
+    assert at_junction.count == 1 and (at_junction.classes == OCCUPANCY_CLASS).all()
+    for graph in (level, plain):
+        both = screened_agents(detection, raster, spec, 0.0, lanes=graph, horizon_s=5.0)
+        assert both.count == 2 and sorted(both.classes) == [0, OCCUPANCY_CLASS]
 
 
 def test_the_sensors_agents_follow_their_lanes_to_the_layers_horizon():

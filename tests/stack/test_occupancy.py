@@ -6,7 +6,7 @@ from cogad.sim.simulator import HighwayEnvSimulator
 from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
 from cogad.sim.road_map import RoadMap
 from cogad.stack.occupancy import (AGENT_MAX_BRAKE, MIN_PIXELS, _blobs, _fitted_velocity, anchored, drivable_forecasts,
-                                   ego_arc_history, merged, occupancy_agents, supported)
+                                   ego_arc_history, merged, occupancy_agents, supported, unseen_detections)
 from cogad.safety.types import PredictedAgents
 
 
@@ -88,6 +88,20 @@ def test_merged_pads_modes():
     assert m.count == 3 and m.futures.shape == (3, 6, 6, 3)
     assert np.allclose(m.mode_probs[2], [1, 0, 0, 0, 0, 0]) and np.allclose(m.futures[2], 1.0)
     assert merged(a, PredictedAgents.empty()).count == 2
+
+
+def test_the_detections_of_cars_the_sensor_sees_whole_are_told_from_the_rest():
+    """Of four detections, the two on a blob's car (each the other's nearest, within the anchoring
+    radius) go; one far from every blob, and one beside a blob cut by the raster's edge, stay."""
+    spec = BevSpec()
+    blobs = np.array([[20.0, 4.0, 0.0, 5.4, 2.4], [-10.0, -4.0, 0.0, 5.4, 2.4], [spec.x_range[1] - 1.0, 0.0, 0.0, 5.4, 2.4]])
+    occupancy = PredictedAgents(blobs, np.ones(3), np.full(3, 2), np.repeat(blobs[:, None, None, :3], 6, 2), np.ones((3, 1)))
+    seen = np.array([[20.4, 4.3, 0.0, 5.0, 2.0], [-10.3, -4.2, 0.0, 5.0, 2.0], [0.0, 12.0, 0.0, 5.0, 2.0],
+                     [spec.x_range[1] - 1.5, 0.2, 0.0, 5.0, 2.0]])
+    detections = PredictedAgents(seen, np.ones(4), np.zeros(4, int), np.repeat(seen[:, None, None, :3], 6, 2),
+                                 np.ones((4, 1)))
+    np.testing.assert_array_equal(unseen_detections(detections, occupancy, spec).boxes, seen[2:])
+    assert unseen_detections(detections, PredictedAgents.empty(), spec).count == 4
 
 
 def test_detections_over_empty_road_are_not_supported():
