@@ -270,9 +270,9 @@ def _blob_matches(det: np.ndarray, occ: np.ndarray, spec: BevSpec, radius_m: flo
 
 
 def unseen_detections(detections: PredictedAgents, occupancy: PredictedAgents, spec: BevSpec,
-           radius_m: float = ANCHOR_RADIUS_M) -> PredictedAgents:
-    """The detections that are no blob's car (the pairs `anchored` takes for one car left out): the
-    cars the sensor does not see whole, beyond the raster or at its edge."""
+                      radius_m: float = ANCHOR_RADIUS_M) -> PredictedAgents:
+    """The detections that are not a blob's car (the pairs `anchored` takes left out): the cars the
+    sensor does not see whole and alone, beyond the raster, at its edge, or in the blob of two cars."""
     if detections.count == 0 or occupancy.count == 0:
         return detections
     match = _blob_matches(detections.boxes, occupancy.boxes, spec, radius_m)[0]

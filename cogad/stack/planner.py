@@ -50,9 +50,9 @@ def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpe
     ego on) and lanes that carry the map's priorities, the cars on a lane of lower priority than the
     ego's are forecast to stop short of its route where they can (the right of way,
     cogad.stack.yielding.right_of_way_agents). At a junction (lanes that rank their right of way),
-    a car the sensor sees whole is screened by its lane forecast alone, the network's detection of it
-    dropped (cogad.stack.occupancy.unseen_detections). Without sensor_occupancy: the network's predicted agents
-    as they are."""
+    a car the sensor sees whole is screened by its lane forecast alone, the network's detection of
+    it dropped (cogad.stack.occupancy.unseen_detections). Without sensor_occupancy: the network's
+    predicted agents as they are."""
     if not sensor_occupancy:
         return predicted
     predicted = lengthened(predicted, forecast_steps(horizon_s, predicted.dt))
