@@ -191,6 +191,14 @@ def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps:
         # the ego's travel, the direction of the largest error of the fit (the ego's own motion added
         # back): an axis read off a square blob can point anywhere, across the ego's lane included
         resting = np.array([np.cos(yaw), np.sin(yaw)]) if blob["elongated"] else np.array([1.0, 0.0])
+        if speed < MEASURED_MOTION_MPS:
+            # below twice the fit's quantisation error the measured direction is noise: only the part
+            # along that axis is kept, where a car creeps (it cannot slide sideways) and where the fit
+            # errs most. Kept whole, the fit gave the standing obstacle at a merge lane's end 1.5 m/s
+            # towards the ego's lane, forecast 4 m into it within 3 s, and the ego braked from
+            # 27 m/s to 8 beside it
+            along = float(velocity @ resting)
+            velocity, speed = along * resting, abs(along)
         direction = velocity / speed if speed > 1.0 else resting
         paths = []
         if speed > 1.0:  # a moving blob points where it goes

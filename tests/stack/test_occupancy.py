@@ -182,6 +182,36 @@ def test_a_resting_square_blob_is_not_forecast_across_the_ego_lane():
     assert along.max() > 4.0 and along.min() > -0.05  # the faster mode kept, along the road (no slower than still)
 
 
+def _drawn_blob(spec, half_length, half_width, centre_at):
+    """A raster with one box drawn in every history frame, centred at centre_at(h) (h: seconds ago)."""
+    raster = np.zeros((spec.num_channels, spec.height, spec.width), np.float32)
+    centres = spec.pixel_centres()
+    for h in spec.history_s:
+        x, y = centre_at(h)
+        box = (np.abs(centres[..., 0] - x) < half_length) & (np.abs(centres[..., 1] - y) < half_width)
+        raster[spec.channel_names.index(f"agents_t-{h:.1f}")][box] = 1.0
+    return raster
+
+
+def test_a_slow_blob_keeps_only_its_motion_along_its_axis():
+    """Below twice the fit's quantisation error a blob's measured direction is noise: a square blob
+    whose pixels shifted by a pixel across the ego's lane in 0.3 s (1.7 m/s, as a standing barrier's
+    do while the ego drifts in its lane) is not forecast sideways, and a car creeping along its axis
+    keeps its creep with no sideways part. A blob that clearly moves keeps its direction."""
+    spec = BevSpec()
+    lateral_px = spec.resolution[1]
+    square = occupancy_agents(_drawn_blob(spec, 1.0, 1.0, lambda h: (40.0, -4.0 - lateral_px * (h > 0.15))), spec, 0.0)
+    assert square.count == 1
+    assert np.abs(square.futures[0, :, :, 1] - square.boxes[0, 1]).max() < 0.05
+    creeping = occupancy_agents(_drawn_blob(spec, 2.5, 1.0, lambda h: (40.0 - 2.0 * h, -4.0 - lateral_px * (h > 0.15))),
+                                spec, 0.0)
+    ahead = creeping.futures[0, :, -1] - np.r_[creeping.boxes[0, :2], 0.0]
+    assert np.abs(ahead[:, 1]).max() < 0.05
+    assert ahead[:3, 0].max() > 4.0  # its creep (and the faster mode) forward kept
+    crossing = occupancy_agents(_drawn_blob(spec, 2.5, 1.0, lambda h: (40.0, -4.0 - 6.0 * h)), spec, 0.0)
+    assert (crossing.futures[0, 0, -1, 1] - crossing.boxes[0, 1]) > 10.0  # 6 m/s across: kept
+
+
 def test_a_forecast_that_stops_faster_than_a_car_can_is_driven_as_a_car_can():
     """A detection of a car measured at 26 m/s with a mode that stands still within the second (as
     the learned forecaster gives at the raster's far edge) brakes at most as hard as a car can, along
