@@ -6,9 +6,7 @@ score = no_collision x on_road x (w_p P + w_g G + w_c C + w_f F + w_r R) / (w_p 
      made along the route lane's centre line when it is given (PDM-Closed's ego progress along its
      centreline: a candidate that turns off the route or goes round in a curve makes less), else the
      path length
-  C: clearance, min(1, minimum clearance / comfortable clearance): to every screened mode over the
-     plan's near term (SafetyConfig.clearance_horizon_s), to each agent's likeliest mode over all of
-     it (the gates screen every mode over all of it)
+  C: clearance, min(1, minimum clearance / comfortable clearance)
   F: comfort, the share of samples within the nuPlan comfort bounds
   R: route adherence, when the route lane is given: 1 - the farthest the candidate strays from its
      centre line over a lane's width (a learned planner told "left" at a roundabout turned left
@@ -146,7 +144,7 @@ def score_candidates(dense: DenseTrajectories, probabilities: np.ndarray, screen
     length = dense.path_length() if made is None else np.maximum(made, 0.0)
     longest = length[gated].max() if gated.any() else (length.max() if n else 1.0)
     progress = np.clip(length / longest, 0, 1) if longest > 0 else np.ones(n)
-    clearance = np.clip(screening.score_clearance_m / max(comfortable_clearance_m, 1e-6), 0, 1)
+    clearance = np.clip(screening.min_clearance_m / max(comfortable_clearance_m, 1e-6), 0, 1)
     comfort = comfort_share(dense)
     # adherence only where it can count: the score of a gated-out candidate is 0 whatever its terms
     adherence = route_adherence(dense.xy[gated, ::ADHERENCE_STRIDE], lane) if gated.any() else None

@@ -431,9 +431,7 @@ def test_a_refinement_only_less_clear_than_its_candidate_is_handed_off_rather_th
     assert "refinement_failed_for_all_attempts" in plan.reasons and "less_clear_refinement_over_stop" in plan.reasons
     assert plan.verdicts[plan.selected].verdict == "selected"
     assert overlap_at_any_instant(plan, agents, vehicle=car) is None
-    # it brakes towards the leader's speed over the candidate's horizon, not to a stop (past the
-    # horizon the hand-off slows on where holding its end speed would meet a braking mode)
-    assert np.interp(3.0, plan.t, plan.speed) > 12.0 and plan.speed.min() > 5.0
+    assert plan.speed.min() > 10.0  # it brakes towards the leader's speed, not to a stop
     # the same tick with the rule as it was (every less clear refinement refused) stops the car
     from cogad.safety import pipeline
     monkeypatch.setattr(pipeline._Attempts, "take_reserve", lambda self: None)
