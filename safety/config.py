@@ -18,9 +18,10 @@ class ScoreWeights:
 
     The score of a candidate = hard gates (no collision, on road) x weighted mean of the soft terms,
     each in [0, 1]: probability (relative to the most likely candidate), progress (path length
-    relative to the longest gated one), clearance (minimum distance to agents over the
-    comfortable_clearance_m), comfort (share of samples within the comfort bounds) and route
-    adherence (how near the route lane's centre line it stays, when the lane is given)."""
+    relative to the longest gated one), clearance (minimum distance to agents, as
+    SafetyConfig.clearance_horizon_s measures it, over the comfortable_clearance_m), comfort (share
+    of samples within the comfort bounds) and route adherence (how near the route lane's centre line
+    it stays, when the lane is given)."""
 
     probability: float = 4.0
     progress: float = 5.0
@@ -35,6 +36,16 @@ class SafetyConfig:
     the controller's sampling and the minimum length of the hand-off (Autoware wants >= 5 s).
     margins inflate the ego box; agent modes below min_mode_prob and agents below min_confidence are
     not screened. near_distance_m: pairs closer than this get an exact FCL distance for the clearance.
+    clearance_horizon_s: the score's clearance term (ScoreWeights) looks at every screened mode over
+    the first this many seconds of each candidate, and over all of it at each agent's likeliest mode
+    and at every mode of the cars in the ego's lane ahead (scoring.in_lane_ahead); the gates screen
+    every mode over all of it. A less likely mode's error grows with its horizon, and a score
+    replanned ten times a second compounds a small preference: for the room to a ramp car's merging
+    mode 2-3 s ahead, the score took a slower candidate than the network's likeliest on 8 of 15
+    ticks of one merge. The car ahead in the lane keeps all its modes: without them the hand-over at
+    19 m/s behind a car that then braked (its less likely mode) ended in a collision. Over 200
+    held-out episodes this took the intersections' driving score from 73 to 76 and the merges' from
+    88 to 86 (docs/benchmarks.md, "Slow blobs held to their axis").
     max_refine_attempts: how many candidates refinement may try before the fallback.
     escape_attempts: how many more of the candidates that passed screening refinement may try when
     every stop would collide too (a stop is no refuge from a car that drives into it: a verified
@@ -69,6 +80,7 @@ class SafetyConfig:
     min_confidence: float = 0.3
     near_distance_m: float = 2.0
     comfortable_clearance_m: float = 2.0
+    clearance_horizon_s: float = 1.0
     corridor_m: float = 1.0
     max_refine_attempts: int = 3
     escape_attempts: int = 6

@@ -43,7 +43,7 @@ from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory, hando
 from cogad.safety.lane_twins import FOLLOWING_TWIN, TWIN_OF, with_lane_twins
 from cogad.safety.refine import RefinedPlan, Refiner
 from cogad.safety.road import RoadCheck, boundary_problems
-from cogad.safety.scoring import score_candidates
+from cogad.safety.scoring import in_lane_ahead, score_candidates
 from cogad.safety import screening_kernels
 from cogad.safety.screening import step_clearance, AgentTracks, agent_tracks, screen
 from cogad.safety.stitching import extended, previous_problem
@@ -384,7 +384,8 @@ class SafetyLayer:
             return self._last_resort(ctx, ego, world, verdicts, previous, lane, failsafe)
         # 3 screen
         tracks = world.tracks.first(len(dense.t))
-        screening = screen(dense, tracks, *self._screen_box, cfg.near_distance_m)
+        screening = screen(dense, tracks, *self._screen_box, cfg.near_distance_m, int(round(cfg.clearance_horizon_s / cfg.dt)),
+                           in_lane_ahead(tracks, lane))
         mark = ctx.stage("screen", mark)
         # the road's own stage (the standalone screening has no road), on the candidates that do not
         # collide: a colliding one is out whatever the road says, and its verdict is the collision

@@ -6,7 +6,10 @@ score = no_collision x on_road x (w_p P + w_g G + w_c C + w_f F + w_r R) / (w_p 
      made along the route lane's centre line when it is given (PDM-Closed's ego progress along its
      centreline: a candidate that turns off the route or goes round in a curve makes less), else the
      path length
-  C: clearance, min(1, minimum clearance / comfortable clearance)
+  C: clearance, min(1, minimum clearance / comfortable clearance): to every screened mode over the
+     plan's near term (SafetyConfig.clearance_horizon_s), and over all of it to each agent's
+     likeliest mode and to every mode of the cars in the ego's lane ahead (in_lane_ahead); the
+     gates screen every mode over all of it
   F: comfort, the share of samples within the nuPlan comfort bounds
   R: route adherence, when the route lane is given: 1 - the farthest the candidate strays from its
      centre line over a lane's width (a learned planner told "left" at a roundabout turned left
@@ -23,7 +26,8 @@ import numpy as np
 from cogad.safety.comfort import within_comfort_bounds
 from cogad.safety.config import ScoreWeights
 from cogad.safety.densify import DenseTrajectories
-from cogad.safety.screening import ScreeningResult
+from cogad.safety.failsafe import followed_rows
+from cogad.safety.screening import AgentTracks, ScreeningResult
 
 ROUTE_LANE_WIDTH_M = 4.0  # a lane's width: a candidate this far from the route lane's centre is off it
 ADHERENCE_STRIDE = 3  # every third 0.1 s sample: a smooth path's farthest stray, to a few tens of centimetres
@@ -93,6 +97,18 @@ def route_progress(xy_end: np.ndarray, lane: np.ndarray | None) -> np.ndarray | 
     return line.nearest(np.asarray(xy_end, float))[0] - line.nearest(np.zeros((1, 2)))[0][0]
 
 
+def in_lane_ahead(tracks: AgentTracks, lane: np.ndarray | None) -> np.ndarray:
+    """(M,) bool: the tracks of the agents in the ego's lane ahead of it now, the ones it follows:
+    ahead of it and heading its way (failsafe.followed_rows), their centre within half a lane's
+    width of the route lane's centre line (without a usable lane, of the ego's own line ahead)."""
+    now = tracks.xy[:, 0] if tracks.count else np.zeros((0, 2))
+    ahead = np.zeros(tracks.count, bool)
+    ahead[followed_rows(tracks)] = True
+    line = RouteLine.of(lane)
+    off = np.abs(now[:, 1]) if line is None else line.nearest(now)[1]
+    return ahead & (off < 0.5 * ROUTE_LANE_WIDTH_M)
+
+
 def route_adherence(xy: np.ndarray, lane: np.ndarray | None) -> np.ndarray | None:
     """(N,) in [0, 1]: 1 - the farthest each candidate's points (N, S, 2) stray from the route lane's
     centre line over ROUTE_LANE_WIDTH_M (1 on it, 0.5 at its edge, 0 a lane or more away); None
@@ -144,7 +160,7 @@ def score_candidates(dense: DenseTrajectories, probabilities: np.ndarray, screen
     length = dense.path_length() if made is None else np.maximum(made, 0.0)
     longest = length[gated].max() if gated.any() else (length.max() if n else 1.0)
     progress = np.clip(length / longest, 0, 1) if longest > 0 else np.ones(n)
-    clearance = np.clip(screening.min_clearance_m / max(comfortable_clearance_m, 1e-6), 0, 1)
+    clearance = np.clip(screening.score_clearance_m / max(comfortable_clearance_m, 1e-6), 0, 1)
     comfort = comfort_share(dense)
     # adherence only where it can count: the score of a gated-out candidate is 0 whatever its terms
     adherence = route_adherence(dense.xy[gated, ::ADHERENCE_STRIDE], lane) if gated.any() else None

@@ -145,7 +145,10 @@ class ScreeningResult:
     risk: probability-weighted chance of collision, 1 - prod over agents (1 - conf x sum of hit mode
     probabilities); min_clearance_m: distance beyond the margins to the nearest screened agent (0 when
     colliding, inf when none is near); ttc_s: time to the first collision along the plan (inf if none).
-    fcl_calls and timing_s describe the work done."""
+    fcl_calls and timing_s describe the work done. score_clearance_m: the clearance that the score
+    rewards (scoring.py): over screen()'s near_term_steps to every screened mode, and over the whole
+    plan to each agent's likeliest mode (likeliest_tracks) and to every mode of the agents it is
+    told the ego follows (min_clearance_m itself where screen() was given no near term)."""
 
     collides: np.ndarray
     first_collision_s: np.ndarray
@@ -156,6 +159,11 @@ class ScreeningResult:
     ttc_s: np.ndarray
     fcl_calls: int
     timing_s: float
+    score_clearance_m: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.score_clearance_m is None:
+            object.__setattr__(self, "score_clearance_m", self.min_clearance_m)
 
 
 class _ObjectPool:
@@ -225,10 +233,13 @@ class _FclWorld:
 
 
 def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_width: float,
-           near_distance: float = 2.0) -> ScreeningResult:
+           near_distance: float = 2.0, near_term_steps: int | None = None,
+           followed: np.ndarray | None = None) -> ScreeningResult:
     """Screen every candidate (N) against every track (M) over every interval between samples (the
     present included: a collision right after now counts), continuously; clearances at every sample
-    but the present."""
+    but the present. With near_term_steps also the score's clearance (ScreeningResult), which looks
+    at the less likely modes over samples 1..near_term_steps only, but at every mode of the tracks
+    that followed (M,) bool marks over all of them."""
     started = time.perf_counter()
     n, s1 = ego.xy.shape[:2]
     steps = s1 - 1
@@ -265,11 +276,33 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
                     hit_agent, hit_mode, risk)
         # clearance of the collision-free candidates at each interval's end sample, branch and bound
         # on lower bounds only (screening_kernels.clearances), so it is exact
-        clearance = kernels.clearances(near_c, near_t, near_k, gap, collides, flat.ex, flat.ey, flat.ec, flat.es, flat.tx, flat.ty,
-                                       flat.tc, flat.ts, *flat.half_ego, flat.half_length, flat.half_width, flat.s1, n)
+        def least_distance(rows) -> np.ndarray:
+            return kernels.clearances(near_c[rows], near_t[rows], near_k[rows], gap[rows], collides, flat.ex, flat.ey,
+                                      flat.ec, flat.es, flat.tx, flat.ty, flat.tc, flat.ts, *flat.half_ego,
+                                      flat.half_length, flat.half_width, flat.s1, n)
+
+        clearance = least_distance(slice(None))
+        scored = clearance
+        if near_term_steps is not None and near_term_steps < steps:
+            # interval k ends at sample k + 1
+            whole = likeliest_tracks(tracks) if followed is None else likeliest_tracks(tracks) | np.asarray(followed, bool)
+            scored = least_distance((near_k < near_term_steps) | whole[near_t])
+    else:
+        scored = clearance
     clearance[collides] = 0.0
+    if scored is not clearance:
+        scored[collides] = 0.0
     return ScreeningResult(collides, first, hit_agent, hit_mode, risk, clearance, first.copy(), world.calls,
-                           time.perf_counter() - started)
+                           time.perf_counter() - started, scored)
+
+
+def likeliest_tracks(tracks: AgentTracks) -> np.ndarray:
+    """(M,) bool: each agent's likeliest screened mode, one per agent: the first of equally likely
+    ones, which for the sensor's agents is the measured speed (its spread modes come after it)."""
+    mask = np.zeros(tracks.count, bool)
+    for start, count in zip(*tracks.groups):
+        mask[start + int(np.argmax(tracks.weight[start:start + count]))] = True
+    return mask
 
 
 def swept_bounds(xy: np.ndarray, yaw: np.ndarray, length, width) -> tuple[np.ndarray, np.ndarray]:

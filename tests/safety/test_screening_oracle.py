@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from shapely.geometry import Polygon
 
-from cogad.safety.screening import (ROTATION_TOLERANCE_M, box_distance, screen, step_clearance, swept_bounds,
-                                     swept_overlap)
+from cogad.safety.screening import (ROTATION_TOLERANCE_M, AgentTracks, box_distance, likeliest_tracks, screen,
+                                     step_clearance, swept_bounds, swept_overlap)
 
+from cogad.safety.scoring import in_lane_ahead
 from tests.safety.scenes import dense_from_poses, tracks_from_poses
 
 SUBSTEPS = 10  # the oracle looks every 0.01 s
@@ -202,3 +203,61 @@ def test_swept_bounds_hold_a_moving_turning_box_at_every_instant():
     still = np.zeros((1, 2))
     lo, hi = swept_bounds(np.array([[[0.0, 0.0], [10.0, 0.0]]]), still, np.array([[4.0]]), np.array([[2.0]]))
     assert lo[0, 0].tolist() == [-2.0, -1.0] and hi[0, 0].tolist() == [12.0, 1.0]
+
+
+def test_the_score_clearance_looks_at_less_likely_modes_over_the_near_term_only():
+    """One agent in the next lane with two modes: the likelier drives on beside the ego's path, the
+    other drifts towards it from 1 s on. Over the whole plan the candidate comes within
+    centimetres of the merging mode; the score's clearance, which looks at that mode over the first
+    second only, is the room to the likelier one. Made the likelier, the merge counts all the way."""
+    s1, dt = 31, 0.1
+    t = np.arange(s1) * dt
+    ego_xy = np.stack([20.0 * t, np.zeros(s1)], -1)[None]
+    dense = dense_from_poses(ego_xy, np.zeros((1, s1)))
+    beside = np.stack([20.0 * t, np.full(s1, 4.0)], -1)
+    merging = np.stack([20.0 * t, 4.0 - np.clip(t - 1.0, 0.0, None) * (4.0 - 2.1) / 2.0], -1)
+    for weights, expect_near_term in (((0.7, 0.3), True), ((0.3, 0.7), False)):
+        tracks = AgentTracks(np.stack([beside, merging]), np.zeros((2, s1)), np.full(2, 5.0), np.full(2, 2.0),
+                             np.zeros(2, int), np.arange(2), np.asarray(weights))
+        assert likeliest_tracks(tracks).tolist() == [weights[0] > weights[1], weights[1] > weights[0]]
+        result = screen(dense, tracks, 5.0, 2.0, 3.0, near_term_steps=10)
+        assert not result.collides[0]
+        assert result.min_clearance_m[0] == pytest.approx(0.1, abs=1e-6)
+        assert screen(dense, tracks, 5.0, 2.0, 3.0).score_clearance_m[0] == result.min_clearance_m[0]
+        if expect_near_term:
+            assert result.score_clearance_m[0] == pytest.approx(2.0, abs=1e-6)  # the lane between them
+        else:
+            assert result.score_clearance_m[0] == result.min_clearance_m[0]
+
+
+def test_every_mode_of_the_car_in_the_ego_lane_ahead_counts_over_the_whole_plan():
+    """The score's clearance keeps every mode of the car the ego follows over the whole plan: behind a
+    leader whose less likely mode brakes, the candidate that closes on that mode 2 s ahead scores the
+    room left to it (as the layer judged before the near term: the hand-over at 19 m/s behind a car
+    that then braked ended in a collision without it). The same car beside the ego's lane, or
+    heading across it, counts over the near term only."""
+    s1 = 31
+    t = np.arange(s1) * 0.1
+    dense = dense_from_poses(np.stack([19.0 * t, np.zeros(s1)], -1)[None], np.zeros((1, s1)))
+    cruising = np.stack([15.0 + 19.0 * t, np.zeros(s1)], -1)
+    braking = np.stack([15.0 + 19.0 * t - 0.5 * 2.8 * np.clip(t - 0.5, 0.0, None) ** 2, np.zeros(s1)], -1)
+
+    def tracks(offset_y: float, yaw: float = 0.0) -> AgentTracks:
+        xy = np.stack([cruising, braking]) + np.array([0.0, offset_y])
+        return AgentTracks(xy, np.full((2, s1), yaw), np.full(2, 5.0), np.full(2, 2.0), np.zeros(2, int),
+                           np.arange(2), np.array([0.7, 0.3]))
+
+    lane = np.stack([np.linspace(0.0, 100.0, 21), np.zeros(21)], -1)
+    leader = tracks(0.0)
+    assert in_lane_ahead(leader, lane).all() and in_lane_ahead(leader, None).all()
+    result = screen(dense, leader, 5.0, 2.0, 3.0, 10, in_lane_ahead(leader, lane))
+    assert not result.collides[0] and result.min_clearance_m[0] < 2.0
+    assert result.score_clearance_m[0] == result.min_clearance_m[0]
+    assert screen(dense, leader, 5.0, 2.0, 3.0, 10).score_clearance_m[0] > 2.0  # not followed: near term only
+    beside = tracks(4.0)
+    crossing = tracks(0.0, yaw=1.5)
+    for other in (beside, crossing):
+        assert not in_lane_ahead(other, lane).any()
+    behind = AgentTracks(leader.xy - np.array([40.0, 0.0]), leader.yaw, leader.length, leader.width, leader.agent,
+                         leader.mode, leader.weight)
+    assert not in_lane_ahead(behind, lane).any()
