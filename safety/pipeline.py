@@ -384,8 +384,8 @@ class SafetyLayer:
             return self._last_resort(ctx, ego, world, verdicts, previous, lane, failsafe)
         # 3 screen
         tracks = world.tracks.first(len(dense.t))
-        screening = screen(dense, tracks, *self._screen_box, cfg.near_distance_m, int(round(cfg.clearance_horizon_s / cfg.dt)),
-                           in_lane_ahead(tracks, lane))
+        screening = screen(dense, tracks, *self._screen_box, cfg.near_distance_m,
+                           int(round(cfg.clearance_horizon_s / cfg.dt)), in_lane_ahead(tracks, lane))
         mark = ctx.stage("screen", mark)
         # the road's own stage (the standalone screening has no road), on the candidates that do not
         # collide: a colliding one is out whatever the road says, and its verdict is the collision

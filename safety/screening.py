@@ -147,8 +147,8 @@ class ScreeningResult:
     colliding, inf when none is near); ttc_s: time to the first collision along the plan (inf if none).
     fcl_calls and timing_s describe the work done. score_clearance_m: the clearance that the score
     rewards (scoring.py): over screen()'s near_term_steps to every screened mode, and over the whole
-    plan to each agent's likeliest mode (likeliest_tracks) and to every mode of the agents it is
-    told the ego follows (min_clearance_m itself where screen() was given no near term)."""
+    plan to each agent's likeliest mode (likeliest_tracks) and to every mode of the agents screen()
+    is told the ego follows (min_clearance_m itself where screen() was given no near term)."""
 
     collides: np.ndarray
     first_collision_s: np.ndarray
@@ -237,9 +237,9 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
            followed: np.ndarray | None = None) -> ScreeningResult:
     """Screen every candidate (N) against every track (M) over every interval between samples (the
     present included: a collision right after now counts), continuously; clearances at every sample
-    but the present. With near_term_steps also the score's clearance (ScreeningResult), which looks
-    at the less likely modes over samples 1..near_term_steps only, but at every mode of the tracks
-    that followed (M,) bool marks over all of them."""
+    but the present. With near_term_steps also the score's clearance (ScreeningResult): every track
+    over samples 1..near_term_steps, and over all of them each agent's likeliest track and the tracks
+    that followed (M,) bool marks (the cars the ego follows)."""
     started = time.perf_counter()
     n, s1 = ego.xy.shape[:2]
     steps = s1 - 1
@@ -269,6 +269,7 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
         flat.tx, flat.ty, flat.tyaw, flat.tc, flat.ts, *flat.half_ego, flat.half_length, flat.half_width, reach,
         SAT_SLACK_M)
     world = _FclWorld()
+    scored = None  # the score's clearance, where it differs from the clearance
     if len(near_c):
         # 3-4. the separating-axis test over the interval, then FCL confirms
         ci, ti, ki = near_c[touch], near_t[touch], near_k[touch]
@@ -282,15 +283,15 @@ def screen(ego: DenseTrajectories, tracks: AgentTracks, ego_length: float, ego_w
                                       flat.half_length, flat.half_width, flat.s1, n)
 
         clearance = least_distance(slice(None))
-        scored = clearance
         if near_term_steps is not None and near_term_steps < steps:
-            # interval k ends at sample k + 1
-            whole = likeliest_tracks(tracks) if followed is None else likeliest_tracks(tracks) | np.asarray(followed, bool)
-            scored = least_distance((near_k < near_term_steps) | whole[near_t])
-    else:
-        scored = clearance
+            whole = likeliest_tracks(tracks)
+            if followed is not None:
+                whole |= np.asarray(followed, bool)
+            scored = least_distance((near_k < near_term_steps) | whole[near_t])  # interval k ends at sample k + 1
     clearance[collides] = 0.0
-    if scored is not clearance:
+    if scored is None:
+        scored = clearance
+    else:
         scored[collides] = 0.0
     return ScreeningResult(collides, first, hit_agent, hit_mode, risk, clearance, first.copy(), world.calls,
                            time.perf_counter() - started, scored)

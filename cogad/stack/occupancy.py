@@ -194,9 +194,9 @@ def occupancy_agents(raster: np.ndarray, spec: BevSpec, ego_speed: float, steps:
         if speed < MEASURED_MOTION_MPS:
             # below twice the fit's quantisation error the measured direction is noise: only the part
             # along that axis is kept, where a car creeps (it cannot slide sideways) and where the fit
-            # errs most. Kept whole, the fit gave the standing obstacle at a merge lane's end 1.5 m/s
-            # towards the ego's lane, forecast 4 m into it within 3 s, and the ego braked from
-            # 27 m/s to 8 beside it
+            # errs most. Kept whole, the fit gave the standing barrier at a merge lane's end 1.5 m/s
+            # towards the ego's lane (one pixel's shift over the history), forecast 4.5 m into it
+            # within 3 s, and up to 158 of the layer's 186 candidates ran into it
             along = float(velocity @ resting)
             velocity, speed = along * resting, abs(along)
         direction = velocity / speed if speed > 1.0 else resting
