@@ -44,8 +44,9 @@ class SafetyConfig:
     mode 2-3 s ahead, the score took a slower candidate than the network's likeliest on 8 of 15
     ticks of one merge. The car ahead in the lane keeps all its modes: without them the hand-over at
     19 m/s behind a car that then braked (its less likely mode) ended in a collision. Over 200
-    held-out episodes this took the intersections' driving score from 73 to 76 and the merges' from
-    88 to 86 (docs/benchmarks.md, "Slow blobs held to their axis").
+    held-out episodes (100 of them the seeds it was chosen on) this took the intersections' driving
+    score from 73 to 76 and the merges' from 88 to 86 (docs/benchmarks.md, "Slow blobs held to
+    their axis").
     max_refine_attempts: how many candidates refinement may try before the fallback.
     escape_attempts: how many more of the candidates that passed screening refinement may try when
     every stop would collide too (a stop is no refuge from a car that drives into it: a verified
