@@ -8,8 +8,8 @@ from shapely.geometry import Polygon
 
 from cogad.safety.screening import (ROTATION_TOLERANCE_M, AgentTracks, box_distance, likeliest_tracks, screen,
                                      step_clearance, swept_bounds, swept_overlap)
-
 from cogad.safety.scoring import in_lane_ahead
+
 from tests.safety.scenes import dense_from_poses, tracks_from_poses
 
 SUBSTEPS = 10  # the oracle looks every 0.01 s
