@@ -11,7 +11,8 @@ can be tested alone; this module only runs them in order, keeps time, and never 
        where the hand-off collides only past the candidate's horizon, refined and verified again with
        the continuation that brakes to a stop there (at once, where the candidate's own path
        continued at its end speed runs into an agent; not at all, and the next candidate looked at
-       in its place, where the stop runs into one too)
+       in its place, where the stop runs into one too: after the first such, the rest are judged so
+       all at once)
     6b when nothing new passes: the last verified plan, stitched into this tick and verified again
        (stitching), with the fail-safe check; then the best-ranked refinement refused only for being
        less clear than its candidate (collision-free over the hand-off, on the road, within every
@@ -41,7 +42,7 @@ from cogad.safety.fallback import STOP_COLLIDES, Fallback, StopCheck, stop_colli
 from cogad.safety.geometry import end_direction
 from cogad.safety.handoff import CandidateVerdict, PlanStatus, Trajectory, handoff_from_plan
 from cogad.safety.lane_twins import FOLLOWING_TWIN, TWIN_OF, with_lane_twins
-from cogad.safety.refine import RefinedPlan, Refiner
+from cogad.safety.refine import RefinedPlan, Refiner, continuation_paths
 from cogad.safety.road import RoadCheck, boundary_problems
 from cogad.safety.scoring import in_lane_ahead, score_candidates
 from cogad.safety import screening_kernels
@@ -155,6 +156,30 @@ class _Attempts:
         paths = DenseTrajectories(np.arange(xy.shape[1]) * cfg.dt, xy, yaw, zeros, zeros, zeros, zeros)
         hits = screen(paths, self.world.tracks.window(start, stop), layer.vehicle.length, layer.vehicle.width, 0.0).collides
         return bool(hits[0]), bool(hits[1])
+
+    def pass_over_colliding_continuations(self, locals_: list[int]) -> list[int]:
+        """Those of the candidates `locals_` whose own paths, continued past the horizon, do not both
+        run into an agent, in order; the others are recorded as failed (CONTINUATIONS_COLLIDE), without
+        a look of their own. One screening of every candidate's two continuations at once, timed as
+        refinement would time them, to within the jerk ramp (`continuation_paths`); a candidate
+        passed here is looked at exactly before it is refined. Why: in merges, the ramp car forecast
+        to cut in ahead ran into both continuations of the nine best-scored candidates, which hold
+        the speed to the horizon, on tick after tick, and each such tick ended in the fallback's stop
+        at 4 m/s^2 while a candidate that slowed in time had passed screening."""
+        layer, cfg = self.layer, self.layer.config
+        rows = np.array([local for local in locals_ if local not in self.failures], int)
+        if len(rows) == 0 or self.world.tracks.count == 0 or self.dense.xy.shape[1] - 1 != cfg.steps:
+            return [local for local in locals_ if local not in self.failures]
+        mark = time.perf_counter()
+        stop = min(layer.refiner.handoff_steps, self.world.tracks.xy.shape[1] - 1)
+        paths = continuation_paths(self.dense.take(rows), layer.refiner.profile_limits, cfg.dt, stop - cfg.steps)
+        hits = screen(paths, self.world.tracks.window(cfg.steps, stop + 1), layer.vehicle.length,
+                      layer.vehicle.width, 0.0).collides.reshape(2, len(rows))
+        doomed = set(rows[hits.all(axis=0)].tolist())
+        for local in doomed:
+            self.failures[local] = CONTINUATIONS_COLLIDE
+        self.ctx.stage("continuation", mark)
+        return [local for local in locals_ if local not in self.failures]
 
     def refine_and_verify(self, local: int):
         """The verified plan of candidate `local`, or None (its failure recorded)."""
@@ -398,16 +423,26 @@ class SafetyLayer:
         # 5 refine and 6 verify, best first, a bounded number of refinements: a candidate whose
         # continuations both collide is looked at (about 1 ms) and passed over without one, and the
         # next is looked at in its place, up to max_refine_attempts + escape_attempts candidates in
-        # all this tick (the escapes of 7b included)
+        # all this tick (the escapes of 7b included); after the first such, the continuations of all
+        # the rest are screened at once, and those that collide too are passed over without a look
         gated = [int(i) for i in scores.ranking if scores.score[i] > 0]
         attempts = _Attempts(self, ctx, dense, tracks, world, road, screening, ego, failsafe)
         looks = cfg.max_refine_attempts + cfg.escape_attempts
-        for local in gated[:looks]:
+        queue, looked, passed_over = list(gated), 0, False
+        while looked < min(len(queue), looks):
+            local = queue[looked]
             if attempts.refined >= cfg.max_refine_attempts or not attempts.fits_budget():
                 break
             plan = attempts.refine_and_verify(local)
             if plan is not None:
                 return self._handoff(plan, local, attempts, candidates, val, screening, scores, crossing)
+            looked += 1
+            if attempts.failures[local] == CONTINUATIONS_COLLIDE and not passed_over:
+                # the best-scored candidates tend to share their end speed: where one's continuations
+                # collide, every candidate's are looked at at once, and those that collide too are
+                # passed over without a look each
+                passed_over = True
+                queue = queue[:looked] + attempts.pass_over_colliding_continuations(queue[looked:])
         if not gated:
             ctx.reasons.append("every_candidate_collides" if screening.collides.all() else "no_candidate_passes_the_gates")
         elif "time_budget_exceeded" not in ctx.reasons:
@@ -420,7 +455,7 @@ class SafetyLayer:
                                                             scores, crossing)
 
         stop = self._last_resort(ctx, ego, world, verdicts, previous, lane, failsafe, reserve=reserve)
-        escapes = [local for local in gated if local not in attempts.tried][:looks - len(attempts.tried)]
+        escapes = [local for local in gated if local not in attempts.failures][:looks - len(attempts.tried)]
         if stop.status is not PlanStatus.FALLBACK or not stop_collides(stop) or not escapes:
             return stop
         # 7b every stop collides: a candidate that passed screening but was not tried may still be

@@ -47,6 +47,37 @@ def _continuation_profile(end_speed: float, end_accel: float, target: float, lim
     return result
 
 
+def continuation_paths(dense: DenseTrajectories, limits: ProfileLimits, dt: float, steps: int) -> DenseTrajectories:
+    """Each candidate's own path continued past its end for `steps` samples of dt, straight along its
+    last heading, the way Refiner.reference continues it: rows 0..N-1 hold the end speed, rows
+    N..2N-1 brake to a stop (sample 0 is the candidate's end). Timed in closed form for all at once:
+    the acceleration runs from the candidate's end acceleration at the jerk limit to zero (holding)
+    or to the braking limit (stopping), as ruckig's profile starts; ruckig's own profile, one solve
+    per candidate, costs a millisecond each. Speeds, accelerations and curvatures are not filled in
+    (zero): the paths are for screening."""
+    n = dense.count
+    t = np.arange(steps + 1) * dt
+    end_speed = np.maximum(dense.speed[:, -1], 0.0)
+    end_accel = np.clip(dense.accel[:, -1], -limits.max_brake, limits.max_accel)
+    ramp = limits.max_jerk * t  # (K+1,) how far the acceleration has moved at the jerk limit
+    holding = np.sign(end_accel)[:, None] * np.maximum(np.abs(end_accel)[:, None] - ramp, 0.0)
+    braking = np.maximum(end_accel[:, None] - ramp, -limits.max_brake)
+    accel = np.concatenate([holding, braking])  # (2N, K+1)
+    v0 = np.r_[end_speed, end_speed][:, None]
+    speed = np.maximum(v0 + np.c_[np.zeros(2 * n), np.cumsum(0.5 * (accel[:, 1:] + accel[:, :-1]) * dt, axis=1)], 0.0)
+    s = np.c_[np.zeros(2 * n), np.cumsum(0.5 * (speed[:, 1:] + speed[:, :-1]) * dt, axis=1)]
+    step = dense.xy[:, -1] - dense.xy[:, -2]
+    length = np.linalg.norm(step, axis=1, keepdims=True)
+    direction = np.where(length > 1e-6, step / np.maximum(length, 1e-6), np.array([[1.0, 0.0]]))
+    direction = np.r_[direction, direction]
+    end = np.r_[dense.xy[:, -1], dense.xy[:, -1]]
+    xy = end[:, None] + s[..., None] * direction[:, None]
+    yaw = np.repeat(np.arctan2(direction[:, 1], direction[:, 0])[:, None], steps + 1, axis=1)
+    yaw[:, 0] = np.r_[dense.yaw[:, -1], dense.yaw[:, -1]]
+    zeros = np.zeros(yaw.shape)
+    return DenseTrajectories(t, xy, yaw, zeros, zeros, zeros, zeros)
+
+
 @dataclass(frozen=True)
 class RefinedPlan:
     """A refined trajectory at config.dt over the hand-off horizon: t (S+1,) [s], states (S+1, 4)

@@ -170,6 +170,42 @@ def test_candidates_passed_over_on_their_continuations_leave_the_refinements_to_
     assert [v.verdict for v in plan.verdicts[:3]] == ["refine_failed:continuations_collide_past_horizon"] * 3
 
 
+def test_past_the_looks_a_tick_allows_candidates_whose_continuations_collide_are_passed_over_at_once():
+    # twelve straight candidates ranked first, each one's continuations reaching the parked car 80 m
+    # ahead, and the lane change last: a look each (nine in a tick) would end the tick in the
+    # fallback's stop behind the car; the first one's failure has every candidate's continuations
+    # screened at once, and the lane change is refined and handed off
+    layer = SafetyLayer(config=SafetyConfig(time_budget_s=0.0))
+    looks = layer.config.max_refine_attempts + layer.config.escape_attempts
+    straight = straight_candidates(list(np.linspace(19.0, 21.0, looks + 3)))
+    paths = np.concatenate([straight, np.stack([20.0 * T, 0.6 * T], -1)[None]])
+    n = len(paths)
+    probabilities = np.linspace(1.0, 0.5, n) / np.linspace(1.0, 0.5, n).sum()
+    plan = layer.plan(Candidates(paths, probabilities, np.arange(n), np.zeros(n, int)), EgoState(20.0), car(80.0))
+    assert plan.status == PlanStatus.OTHER_CANDIDATE, plan.reasons
+    assert plan.selected == n - 1
+    assert [v.verdict for v in plan.verdicts[:-1]] == ["refine_failed:continuations_collide_past_horizon"] * (n - 1)
+    assert overlap_at_any_instant(plan, car(80.0)) is None
+
+
+def test_the_continuations_screened_at_once_are_where_refinement_continues_each_candidate():
+    # the closed-form timing of continuation_paths against ruckig's profile in Refiner.reference,
+    # holding and braking, from end accelerations either side of zero and a near stop
+    from cogad.safety.refine import continuation_paths
+
+    cfg, refiner = LAYER.config, LAYER.refiner
+    steps = refiner.handoff_steps - cfg.steps
+    for speed, accel in ((20.0, 0.0), (26.0, 1.5), (26.0, -2.0), (3.0, -1.0), (12.0, 2.3)):
+        waypoints = np.stack([speed * T + 0.5 * accel * T ** 2, 0.3 * T ** 2], -1)[None]
+        one = within_speed_limits(densify(waypoints, 0.5, speed, cfg.dt, cfg.horizon_s), accel, VEHICLE.max_accel,
+                                  VEHICLE.max_brake, VEHICLE.max_jerk, VEHICLE.max_lateral_accel)
+        paths = continuation_paths(one, refiner.profile_limits, cfg.dt, steps)
+        for row, stopping in ((0, False), (1, True)):
+            exact = refiner.reference(one.xy[0], one, stopping)[0][cfg.steps:]
+            gap = np.linalg.norm(paths.xy[row] - exact, axis=-1).max()
+            assert gap < 0.5, (speed, accel, stopping, gap)
+
+
 def test_a_stop_that_clears_an_agent_by_less_than_the_margins_is_still_refined(monkeypatch):
     # the judgement that a continuation collides uses the car's own box: a stop that ends 0.25 m short
     # of a parked car clears the car but not the screening's 0.5 m margin, and refinement, which may
