@@ -29,7 +29,7 @@ from cogad.stack.inputs import to_safety_inputs
 from cogad.stack.lane_following import LaneGraph
 from cogad.stack.occupancy import (anchored, ego_arc_history, forecast_steps, lengthened, merged, occupancy_agents,
                                    supported, unseen_detections)
-from cogad.stack.yielding import right_of_way_agents, yielding_agents
+from cogad.stack.yielding import courteous_lane_changes, right_of_way_agents, yielding_agents
 
 def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpec, ego_speed: float,
                     sensor_occupancy: bool = True, lanes: LaneGraph | None = None,
@@ -49,7 +49,9 @@ def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpe
     they can (cogad.stack.yielding); with the route's lane centre too (route (P, 2) [m], from the
     ego on) and lanes that carry the map's priorities, the cars on a lane of lower priority than the
     ego's are forecast to stop short of its route where they can (the right of way,
-    cogad.stack.yielding.right_of_way_agents). At a junction (lanes that rank their right of way),
+    cogad.stack.yielding.right_of_way_agents); off junctions, with the route, a car's forecast change
+    into the ego's lane ahead that MOBIL's safety criterion forbids is screened in its own lane
+    (cogad.stack.yielding.courteous_lane_changes). At a junction (lanes that rank their right of way),
     a car the sensor sees whole is screened by its lane forecast alone, the network's detection of
     it dropped (cogad.stack.occupancy.unseen_detections). Without sensor_occupancy: the network's
     predicted agents as they are."""
@@ -68,7 +70,11 @@ def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpe
     if ego_box is None:
         return agents
     agents = yielding_agents(agents, *ego_box)
-    return agents if route is None else right_of_way_agents(agents, lanes, route, *ego_box)
+    if route is None:
+        return agents
+    if lanes is None or not lanes.ranked:  # off junctions: lane changes keep MOBIL's safety criterion
+        agents = courteous_lane_changes(agents, route, ego_speed, ego_box[0])
+    return right_of_way_agents(agents, lanes, route, *ego_box)
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,19 @@ simulator's rules have it do; its forecasts, which drive it on, crossed every ca
 and the ego, which had the right of way, stood beside it for the rest of the episode. A car with the
 same or a higher priority keeps its forecast, and so does one that can no longer stop in time or
 drives in the route already; one that waits there, at walking pace at most, is forecast to stand.
+
+Off junctions, a lane change keeps MOBIL's safety criterion (`courteous_lane_changes`): a car in
+another lane ahead of the ego changes into the ego's lane only where the ego, following it by IDM,
+would not have to brake harder than MOBIL_SAFE_BRAKING to keep its gap. A forecast mode that changes
+lanes in front of the ego closer than that keeps the car's offset from the route instead. Measured
+in merges: a ramp car 16 m ahead, 4 m slower, with the network's modes drifting it halfway into the
+ego's lane by 5 s, held the ego back tick after tick; the simulator's cars, like every MOBIL driver,
+do not change lanes so (Kesting, Treiber and Helbing 2007), and it stayed on its ramp. The hold is
+not a promise: highway-env's MOBIL looks for the new follower on the lane it changes into alone, so
+an ego still on the road segment before that lane is not seen, and a ramp car did change lanes 12 m
+ahead of it. A car is held only while its centre is OTHER_LANE_M or more off the route; once it
+leans into the lane line its forecasts stand again, every mode screened, and the layer brakes for it
+as for any cut-in (over 60 merge, highway and exit episodes: merges 87.9 -> 98.5, no collision).
 """
 from __future__ import annotations
 
@@ -34,6 +47,7 @@ from dataclasses import replace
 import numpy as np
 
 from cogad.safety.geometry import along_paths, along_polyline, arc_length, box_separation
+from cogad.safety.scoring import RouteLine
 from cogad.safety.types import BoxColumn, PredictedAgents
 from cogad.stack.lane_following import LaneGraph
 
@@ -47,6 +61,15 @@ ARC_STEP_M = 0.25  # [m] how finely a forecast path is searched for where it rea
 ROUTE_STEP_M = 1.0  # [m] the ego's box is placed this often along its route, for the right of way
 AGENT_MATCH_M, AGENT_MATCH_RAD = 2.0, 0.8  # [m], [rad] how far off a lane's centre and heading a car is still on it
 ROUTE_REACH_M = 60.0  # [m] how far along the route the right of way is kept (beyond a 5 s horizon at junction speeds)
+# MOBIL's safety criterion, with the IDM of the traffic the ego follows: a lane change is made only
+# where the new follower would brake at no more than MOBIL_SAFE_BRAKING behind the car. The IDM
+# figures are highway-env's traffic's: the largest acceleration, the comfortable braking, the time
+# gap, and the jam distance measured between centres (5 m between bumpers plus a car's length)
+MOBIL_SAFE_BRAKING = 2.0  # [m/s^2]
+IDM_MAX_ACCEL, IDM_COMFORT_BRAKE, IDM_TIME_GAP_S, IDM_JAM_GAP_M = 3.0, 5.0, 1.5, 10.0
+IN_LANE_M = 2.0  # [m] a car whose centre is this near the route's centre line drives in the ego's lane
+OTHER_LANE_M = 3.0  # [m] ... and one this far from it in another lane (between the two: changing lanes now)
+PARALLEL_RAD = 0.35  # [rad] a car this near the route's heading drives alongside it (beyond: it crosses or joins)
 
 
 def yielding_agents(agents: PredictedAgents, ego_length: float, ego_width: float,
@@ -178,3 +201,68 @@ def held_short(agents: PredictedAgents, centres: np.ndarray, headings: np.ndarra
                                           path[rows[held], :, :2], yaw[held])
     out[rows[held], :, :2], out[rows[held], :, 2] = held_xy, held_yaw
     return replace(agents, futures=out.reshape(futures.shape))
+
+
+def idm_interaction_braking(gap_m: np.ndarray, speed: float, closing: np.ndarray) -> np.ndarray:
+    """The IDM's braking term [m/s^2] (positive) of a follower at `speed` [m/s] behind a car gap_m
+    [m] ahead (centre to centre) that it closes on at `closing` [m/s]: a_max (s* / s)^2, with the
+    desired gap s* = s0 + v T + v dv / (2 sqrt(a_max b)). The follower's whole IDM acceleration is
+    at most a_max less this (its free-road term is at most a_max)."""
+    desired = IDM_JAM_GAP_M + speed * IDM_TIME_GAP_S + speed * closing / (2.0 * np.sqrt(IDM_MAX_ACCEL * IDM_COMFORT_BRAKE))
+    return IDM_MAX_ACCEL * (np.maximum(desired, 0.0) / np.maximum(gap_m, 0.1)) ** 2
+
+
+def courteous_lane_changes(agents: PredictedAgents, route: np.ndarray | None, ego_speed: float,
+                           ego_length: float) -> PredictedAgents:
+    """The agents, each forecast mode that changes into the ego's lane ahead of it held in the
+    agent's own lane where MOBIL's safety criterion forbids the change: the agent drives alongside
+    the route (heading within PARALLEL_RAD of it), in another lane now (its centre at least
+    OTHER_LANE_M from the route's centre line), ahead of the ego, and the ego following it by IDM
+    would brake harder than MOBIL_SAFE_BRAKING even at its largest free-road acceleration. Such a
+    mode keeps its progress along the route and the agent's offset from the route now. route (P, 2)
+    [m]: the ego's lane centre, ego frame. A car changing lanes already (nearer the route than
+    OTHER_LANE_M), one behind the ego, one that crosses or joins the route at an angle, and one far
+    enough ahead keep their forecasts."""
+    line = RouteLine.of(route)
+    if agents.count == 0 or line is None:
+        return agents
+    boxes, futures = agents.boxes, np.asarray(agents.futures, float)
+    a, k, steps = futures.shape[:3]
+    ego_s = float(line.nearest(np.zeros((1, 2)))[0][0])
+    along, across = _route_frame(line, boxes[:, :2])  # (A,)
+    _, tangent = line.at(along)
+    route_heading = np.arctan2(tangent[:, 1], tangent[:, 0])
+    parallel = np.abs(np.angle(np.exp(1j * (boxes[:, BoxColumn.YAW] - route_heading)))) <= PARALLEL_RAD
+    ahead = along - ego_s > 0.5 * (ego_length + boxes[:, BoxColumn.LENGTH])
+    candidates = parallel & ahead & (np.abs(across) >= OTHER_LANE_M)
+    if not candidates.any():
+        return agents
+    out = futures.copy()
+    changed = False
+    for i in np.flatnonzero(candidates):
+        m_along, m_across = _route_frame(line, futures[i, :, :, :2].reshape(-1, 2))
+        m_along, m_across = m_along.reshape(k, steps), m_across.reshape(k, steps)
+        enters = (np.abs(m_across) < IN_LANE_M).any(1)  # (K,) the modes that change into the ego's lane
+        if not enters.any():
+            continue
+        # its speed along the route now, from its likeliest mode's first step
+        likeliest = int(np.argmax(agents.mode_probs[i]))
+        speed = (m_along[likeliest, 0] - along[i]) / agents.dt
+        braking = idm_interaction_braking(np.array(along[i] - ego_s), ego_speed, np.array(ego_speed - speed))
+        if float(braking) - IDM_MAX_ACCEL <= MOBIL_SAFE_BRAKING:
+            continue  # the change is safe for the ego by MOBIL: the forecast stands
+        points, tangents = line.at(m_along[enters].ravel())
+        normal = np.stack([-tangents[:, 1], tangents[:, 0]], -1)
+        kept = points + normal * across[i]
+        out[i, enters, :, :2] = kept.reshape(int(enters.sum()), steps, 2)
+        out[i, enters, :, 2] = np.arctan2(tangents[:, 1], tangents[:, 0]).reshape(int(enters.sum()), steps)
+        changed = True
+    return replace(agents, futures=out) if changed else agents
+
+
+def _route_frame(line: RouteLine, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(distance along the route (P,), signed offset from it (P,), left positive) [m] of points (P, 2)."""
+    along, off = line.nearest(points)
+    on, tangent = line.at(along)
+    side = np.sign(tangent[:, 0] * (points[:, 1] - on[:, 1]) - tangent[:, 1] * (points[:, 0] - on[:, 0]))
+    return along, np.where(side == 0, 1.0, side) * off

@@ -9,7 +9,8 @@ from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.types import Candidates, EgoState, PredictedAgents
 from cogad.stack.lane_following import LaneGraph
 from cogad.stack.occupancy import merged
-from cogad.stack.yielding import RIGHT_OF_WAY_GAP_M, YIELD_GAP_M, right_of_way_agents, yielding_agents
+from cogad.stack.yielding import (RIGHT_OF_WAY_GAP_M, YIELD_GAP_M, courteous_lane_changes, right_of_way_agents,
+                                 yielding_agents)
 
 from tests.safety.scenes import car, straight_candidates
 
@@ -145,3 +146,64 @@ def test_only_the_mode_that_turns_onto_a_lower_lane_gives_way():
     np.testing.assert_array_equal(held.futures[0, 0], agent.futures[0, 0])
     assert agent.futures[0, 1, -1, 1] < -10.0  # forecast as it drives, the turn crosses the route
     assert held.futures[0, 1, :, 1].min() > WIDTH / 2  # held, it waits on the route's left
+
+
+ROUTE_X = np.stack([np.arange(-20.0, 200.0, 2.0), np.zeros(110)], -1)  # the ego's lane, straight along x
+
+
+def _ramp_car(x: float, y: float, speed: float, drift: float) -> PredictedAgents:
+    """A car at (x, y) driving +x at `speed` with two modes: holding its lane, and drifting towards
+    the ego's lane at `drift` [m/s] (ten 0.5 s steps)."""
+    t = np.arange(1, 11) * 0.5
+    stay = np.stack([x + speed * t, np.full(10, y), np.zeros(10)], -1)
+    cut = np.stack([x + speed * t, y + np.sign(-y) * np.minimum(drift * t, abs(y)), np.zeros(10)], -1)
+    return PredictedAgents(np.array([[x, y, 0.0, 4.5, 2.0]]), np.ones(1), np.zeros(1, int), np.stack([stay, cut])[None],
+                           np.array([[0.4, 0.6]]))
+
+
+def test_a_lane_change_that_would_make_the_ego_brake_hard_keeps_the_car_in_its_lane():
+    # a ramp car 16 m ahead, 4 m to the right, 4 m/s slower than the ego at 22 m/s: the ego behind it
+    # would brake at over 30 m/s^2 by IDM, so by MOBIL the car does not change lanes; both modes keep
+    # their progress and the lane
+    agent = _ramp_car(16.0, -4.0, 18.0, drift=1.5)
+    held = courteous_lane_changes(agent, ROUTE_X, 22.0, LENGTH)
+    assert np.abs(agent.futures[0, 1, :, 1]).min() < 1.0  # as forecast, it ends in the ego's lane
+    np.testing.assert_allclose(held.futures[0, 1, :, 1], -4.0, atol=1e-6)
+    np.testing.assert_allclose(held.futures[0, 1, :, 0], agent.futures[0, 1, :, 0], atol=1e-6)
+    np.testing.assert_array_equal(held.futures[0, 0], agent.futures[0, 0])
+
+
+@pytest.mark.parametrize("agent, ego_speed", [
+    (_ramp_car(70.0, -4.0, 22.0, drift=1.5), 22.0),   # far ahead at the ego's speed: a safe change by MOBIL
+    (_ramp_car(16.0, -2.5, 18.0, drift=1.5), 22.0),   # changing lanes already, across the lane line
+    (_ramp_car(-12.0, -4.0, 26.0, drift=1.5), 22.0),  # behind the ego
+], ids=["safe-gap", "changing-already", "behind"])
+def test_a_lane_change_mobil_allows_keeps_its_forecast(agent, ego_speed):
+    np.testing.assert_array_equal(courteous_lane_changes(agent, ROUTE_X, ego_speed, LENGTH).futures, agent.futures)
+
+
+def test_a_car_crossing_the_route_is_no_lane_change():
+    crossing = car(16.0, -12.0, vy=8.0, steps=10)
+    np.testing.assert_array_equal(courteous_lane_changes(crossing, ROUTE_X, 22.0, LENGTH).futures, crossing.futures)
+
+
+def test_the_stack_screens_a_cut_in_that_mobil_forbids_in_the_cars_own_lane():
+    """Through screened_agents on a two-lane road: the network's detection of a ramp car 16 m ahead,
+    whose likelier mode drifts into the ego's lane, is screened in its own lane once the ego's route
+    is given; without the route it is screened as forecast."""
+    from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
+    from cogad.sim.road_map import RoadMap
+    from cogad.stack.planner import screened_agents
+
+    spec = BevSpec()
+    # the car 4 m/s slower than the ego at 22 m/s: in the ego's frame it drew nearer over the history
+    boxes = [np.array([16.0 + 4.0 * h, -4.0, 0.0, 4.5, 2.0]) for h in spec.history_s]  # oldest first
+    renderer = BevRenderer(spec, RoadMap((), np.zeros(0, np.int8), np.zeros((0, 4, 2)), np.zeros((0, 2, 2))))
+    raster = renderer.render([SensorFrame(np.zeros(2), 0.0, b[None]) for b in boxes]).astype(np.float32)
+    lanes = [np.c_[np.linspace(-30.0, 200.0, 231), np.full(231, y)] for y in (0.0, -4.0)]
+    detection = _ramp_car(16.0, -4.0, 18.0, drift=1.5)
+    kwargs = dict(horizon_s=5.0, ego_box=(LENGTH, WIDTH), route=ROUTE_X)
+    road = screened_agents(detection, raster, spec, 22.0, lanes=LaneGraph.from_centrelines(lanes), **kwargs)
+    assert road.count >= 1 and np.abs(road.futures[..., 1]).min() > 3.0  # no mode enters the ego's lane
+    unheld = screened_agents(detection, raster, spec, 22.0, lanes=LaneGraph.from_centrelines(lanes), horizon_s=5.0)
+    assert np.abs(unheld.futures[..., 1]).min() < 1.0  # without the route, the cut-in mode is screened as forecast
