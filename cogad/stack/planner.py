@@ -73,7 +73,7 @@ def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpe
     if route is None:
         return agents
     if lanes is None or not lanes.ranked:  # off junctions: lane changes keep MOBIL's safety criterion
-        agents = courteous_lane_changes(agents, route, ego_speed, ego_box[0])
+        agents = courteous_lane_changes(agents, route, ego_speed, ego_box[0], lanes)
     return right_of_way_agents(agents, lanes, route, *ego_box)
 
 

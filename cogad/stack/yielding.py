@@ -30,7 +30,9 @@ drives in the route already; one that waits there, at walking pace at most, is f
 Off junctions, a lane change keeps MOBIL's safety criterion (`courteous_lane_changes`): a car in
 another lane ahead of the ego changes into the ego's lane only where the ego, following it by IDM,
 would not have to brake harder than MOBIL_SAFE_BRAKING to keep its gap. A forecast mode that changes
-lanes in front of the ego closer than that keeps the car's offset from the route instead. Measured
+lanes in front of the ego closer than that keeps the car's offset from the route instead. Only a
+lane change is held: a car on a lane that runs into the ego's (a roundabout's entry into its ring)
+follows its lane, and MOBIL does not judge it; nor can a car on none of the map's lanes. Measured
 in merges: a ramp car 16 m ahead, 4 m slower, with the network's modes drifting it halfway into the
 ego's lane by 5 s, held the ego back tick after tick; the simulator's cars, like every MOBIL driver,
 do not change lanes so (Kesting, Treiber and Helbing 2007), and it stayed on its ramp. The hold is
@@ -213,18 +215,22 @@ def idm_interaction_braking(gap_m: np.ndarray, speed: float, closing: np.ndarray
 
 
 def courteous_lane_changes(agents: PredictedAgents, route: np.ndarray | None, ego_speed: float,
-                           ego_length: float) -> PredictedAgents:
+                           ego_length: float, lanes: LaneGraph | None) -> PredictedAgents:
     """The agents, each forecast mode that changes into the ego's lane ahead of it held in the
     agent's own lane where MOBIL's safety criterion forbids the change: the agent drives alongside
     the route (heading within PARALLEL_RAD of it), in another lane now (its centre at least
     OTHER_LANE_M from the route's centre line), ahead of the ego, and the ego following it by IDM
     would brake harder than MOBIL_SAFE_BRAKING even at its largest free-road acceleration. Such a
     mode keeps its progress along the route and the agent's offset from the route now. route (P, 2)
-    [m]: the ego's lane centre, ego frame. A car changing lanes already (nearer the route than
-    OTHER_LANE_M), one behind the ego, one that crosses or joins the route at an angle, and one far
-    enough ahead keep their forecasts."""
+    [m]: the ego's lane centre, ego frame. Only a lane change is held: the car must be on one of
+    the map's lanes (lanes), and no way along that lane and the lanes that continue it may lead
+    into the route (a roundabout's entry runs into the ring, and a car following it does not
+    change lanes: MOBIL does not judge it). A car changing lanes already (nearer the route than
+    OTHER_LANE_M), one behind the ego, one that crosses or joins the route at an angle, one far
+    enough ahead, one on no lane of the map, and every car where no map is given keep their
+    forecasts."""
     line = RouteLine.of(route)
-    if agents.count == 0 or line is None:
+    if agents.count == 0 or line is None or lanes is None or lanes.count == 0:
         return agents
     boxes, futures = agents.boxes, np.asarray(agents.futures, float)
     a, k, steps = futures.shape[:3]
@@ -243,7 +249,7 @@ def courteous_lane_changes(agents: PredictedAgents, route: np.ndarray | None, eg
         m_along, m_across = _route_frame(line, futures[i, :, :, :2].reshape(-1, 2))
         m_along, m_across = m_along.reshape(k, steps), m_across.reshape(k, steps)
         enters = (np.abs(m_across) < IN_LANE_M).any(1)  # (K,) the modes that change into the ego's lane
-        if not enters.any():
+        if not enters.any() or not _keeps_beside(lanes, line, boxes[i], float(m_along[enters].max() - along[i]), ego_s):
             continue
         # its speed along the route now, from its likeliest mode's first step
         likeliest = int(np.argmax(agents.mode_probs[i]))
@@ -258,6 +264,20 @@ def courteous_lane_changes(agents: PredictedAgents, route: np.ndarray | None, eg
         out[i, enters, :, 2] = np.arctan2(tangents[:, 1], tangents[:, 0]).reshape(int(enters.sum()), steps)
         changed = True
     return replace(agents, futures=out) if changed else agents
+
+
+def _keeps_beside(lanes: LaneGraph, line: RouteLine, box: np.ndarray, reach_m: float, ego_s: float) -> bool:
+    """Whether the car (box (5,)) is on one of the map's lanes and every way along its lane and the
+    lanes that continue it, reach_m [m] on, stays out of the ego's lane ahead (IN_LANE_M or more
+    off the route): then it can reach the ego's lane only by changing lanes."""
+    paths = lanes.paths(box[:2], float(box[BoxColumn.YAW]), max(reach_m, 0.0) + IN_LANE_M)
+    if not paths:
+        return False
+    for path in paths:
+        along, across = _route_frame(line, path)
+        if ((np.abs(across) < IN_LANE_M) & (along > ego_s)).any():
+            return False
+    return True
 
 
 def _route_frame(line: RouteLine, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -149,6 +149,7 @@ def test_only_the_mode_that_turns_onto_a_lower_lane_gives_way():
 
 
 ROUTE_X = np.stack([np.arange(-20.0, 200.0, 2.0), np.zeros(110)], -1)  # the ego's lane, straight along x
+TWO_LANES = LaneGraph.from_centrelines([np.c_[np.linspace(-30.0, 200.0, 231), np.full(231, y)] for y in (0.0, -4.0)])
 
 
 def _ramp_car(x: float, y: float, speed: float, drift: float) -> PredictedAgents:
@@ -166,7 +167,7 @@ def test_a_lane_change_that_would_make_the_ego_brake_hard_keeps_the_car_in_its_l
     # would brake at over 30 m/s^2 by IDM, so by MOBIL the car does not change lanes; both modes keep
     # their progress and the lane
     agent = _ramp_car(16.0, -4.0, 18.0, drift=1.5)
-    held = courteous_lane_changes(agent, ROUTE_X, 22.0, LENGTH)
+    held = courteous_lane_changes(agent, ROUTE_X, 22.0, LENGTH, TWO_LANES)
     assert np.abs(agent.futures[0, 1, :, 1]).min() < 1.0  # as forecast, it ends in the ego's lane
     np.testing.assert_allclose(held.futures[0, 1, :, 1], -4.0, atol=1e-6)
     np.testing.assert_allclose(held.futures[0, 1, :, 0], agent.futures[0, 1, :, 0], atol=1e-6)
@@ -179,12 +180,26 @@ def test_a_lane_change_that_would_make_the_ego_brake_hard_keeps_the_car_in_its_l
     (_ramp_car(-12.0, -4.0, 26.0, drift=1.5), 22.0),  # behind the ego
 ], ids=["safe-gap", "changing-already", "behind"])
 def test_a_lane_change_mobil_allows_keeps_its_forecast(agent, ego_speed):
-    np.testing.assert_array_equal(courteous_lane_changes(agent, ROUTE_X, ego_speed, LENGTH).futures, agent.futures)
+    np.testing.assert_array_equal(courteous_lane_changes(agent, ROUTE_X, ego_speed, LENGTH, TWO_LANES).futures, agent.futures)
 
 
 def test_a_car_crossing_the_route_is_no_lane_change():
     crossing = car(16.0, -12.0, vy=8.0, steps=10)
-    np.testing.assert_array_equal(courteous_lane_changes(crossing, ROUTE_X, 22.0, LENGTH).futures, crossing.futures)
+    np.testing.assert_array_equal(courteous_lane_changes(crossing, ROUTE_X, 22.0, LENGTH, TWO_LANES).futures,
+                                  crossing.futures)
+
+
+def test_a_car_whose_lane_runs_into_the_route_is_no_lane_change():
+    """An entry lane 4 m to the right that bends into the ego's lane 20 m on (a roundabout's entry
+    into its ring): the car follows its lane there, MOBIL does not judge it, and its forecast
+    stands; so does every car where no map is given, and one on none of the map's lanes."""
+    x = np.linspace(-30.0, 40.0, 71)
+    entry = np.c_[x, np.where(x < 20.0, -4.0, -4.0 + 4.0 * np.minimum((x - 20.0) / 10.0, 1.0))]
+    joining = LaneGraph.from_centrelines([np.c_[np.linspace(-30.0, 200.0, 231), np.zeros(231)], entry])
+    agent = _ramp_car(16.0, -4.0, 18.0, drift=1.5)
+    for lanes in (joining, None, LaneGraph.from_centrelines([np.c_[np.linspace(-30.0, 200.0, 231), np.zeros(231)]])):
+        np.testing.assert_array_equal(courteous_lane_changes(agent, ROUTE_X, 22.0, LENGTH, lanes).futures, agent.futures)
+    assert not np.array_equal(courteous_lane_changes(agent, ROUTE_X, 22.0, LENGTH, TWO_LANES).futures, agent.futures)
 
 
 def test_the_stack_screens_a_cut_in_that_mobil_forbids_in_the_cars_own_lane():
@@ -200,10 +215,9 @@ def test_the_stack_screens_a_cut_in_that_mobil_forbids_in_the_cars_own_lane():
     boxes = [np.array([16.0 + 4.0 * h, -4.0, 0.0, 4.5, 2.0]) for h in spec.history_s]  # oldest first
     renderer = BevRenderer(spec, RoadMap((), np.zeros(0, np.int8), np.zeros((0, 4, 2)), np.zeros((0, 2, 2))))
     raster = renderer.render([SensorFrame(np.zeros(2), 0.0, b[None]) for b in boxes]).astype(np.float32)
-    lanes = [np.c_[np.linspace(-30.0, 200.0, 231), np.full(231, y)] for y in (0.0, -4.0)]
     detection = _ramp_car(16.0, -4.0, 18.0, drift=1.5)
     kwargs = dict(horizon_s=5.0, ego_box=(LENGTH, WIDTH), route=ROUTE_X)
-    road = screened_agents(detection, raster, spec, 22.0, lanes=LaneGraph.from_centrelines(lanes), **kwargs)
+    road = screened_agents(detection, raster, spec, 22.0, lanes=TWO_LANES, **kwargs)
     assert road.count >= 1 and np.abs(road.futures[..., 1]).min() > 3.0  # no mode enters the ego's lane
-    unheld = screened_agents(detection, raster, spec, 22.0, lanes=LaneGraph.from_centrelines(lanes), horizon_s=5.0)
+    unheld = screened_agents(detection, raster, spec, 22.0, lanes=TWO_LANES, horizon_s=5.0)
     assert np.abs(unheld.futures[..., 1]).min() < 1.0  # without the route, the cut-in mode is screened as forecast
