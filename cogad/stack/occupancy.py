@@ -140,11 +140,12 @@ def blob_motions(raster: np.ndarray, spec: BevSpec, ego_speed: float, ego_histor
         centroids = np.array([b.mean(0) for b, _ in blobs]).reshape(-1, 2)
         history.append((seen(centroids, k), [edge for _, edge in blobs]))
     out = []
-    for pts, _ in now:
+    for pts, cut_now in now:
         centre, yaw, length, width = _blob_pose(pts, spec)
         # the blob's centroids back in time; a blob cut by the raster's edge has a biased centroid,
-        # so it links the chain but does not enter the fit
-        track_t, track_xy, last = [times[-1]], [centre], centre
+        # so it links the chain but enters the fit only where fewer than two centroids are whole
+        # (a car driving into the raster from its edge is cut in every frame)
+        linked_t, linked_xy, whole, last = [times[-1]], [centre], [not cut_now], centre
         for k in range(len(history) - 1, -1, -1):  # newest history frame first
             centroids, cut = history[k]
             if not len(centroids):
@@ -155,14 +156,31 @@ def blob_motions(raster: np.ndarray, spec: BevSpec, ego_speed: float, ego_histor
             if gaps[j] > MAX_STEP_MATCH_M:
                 break
             last = centroids[j]
-            if not cut[j]:
-                track_t.append(times[k])
-                track_xy.append(last)
-        velocity = _fitted_velocity(np.array(track_t), np.array(track_xy)) if len(track_t) > 1 else np.zeros(2)
+            linked_t.append(times[k])
+            linked_xy.append(last)
+            whole.append(not cut[j])
+        if sum(whole) >= 2:
+            fit = np.array(whole)
+            velocity = _fitted_velocity(np.array(linked_t)[fit], np.array(linked_xy)[fit])
+        elif len(linked_t) >= 2:
+            # only cut centroids: the part of a car in view grows from (or shrinks to) the edge, and
+            # its centroid moves across that edge at half the car's speed
+            velocity = _fitted_velocity(np.array(linked_t), np.array(linked_xy)) * _edge_gain(pts, spec)
+        else:
+            velocity = np.zeros(2)
         velocity = velocity + np.array([ego_speed, 0.0])
         elongated = length > SQUARE_RATIO * width or width > SQUARE_RATIO * length
         out.append(dict(centre=centre, yaw=yaw, length=length, width=width, velocity=velocity, elongated=elongated))
     return out
+
+
+def _edge_gain(pts: np.ndarray, spec: BevSpec) -> np.ndarray:
+    """(2,) what a cut blob's centroid velocity is multiplied by to be its car's: 2 across each
+    raster edge that the blob (its pixel centres pts (N, 2)) touches, 1 along it."""
+    (x0, x1), (y0, y1), (rx, ry) = spec.x_range, spec.y_range, spec.resolution
+    cut_x = pts[:, 0].min() <= x0 + rx or pts[:, 0].max() >= x1 - rx
+    cut_y = pts[:, 1].min() <= y0 + ry or pts[:, 1].max() >= y1 - ry
+    return np.array([2.0 if cut_x else 1.0, 2.0 if cut_y else 1.0])
 
 
 def _fitted_velocity(t: np.ndarray, xy: np.ndarray) -> np.ndarray:

@@ -212,6 +212,23 @@ def test_a_slow_blob_keeps_only_its_motion_along_its_axis():
     assert (crossing.futures[0, 0, -1, 1] - crossing.boxes[0, 1]) > 10.0  # 6 m/s across: kept
 
 
+def test_a_car_driving_into_the_raster_from_its_edge_is_forecast_the_way_it_drives():
+    """A car crossing 15 m ahead of an ego at 10 m/s, coming from the right at 8 m/s, cut by the
+    raster's edge in every frame. Its motion was fitted from whole blobs only, of which it has
+    none, so it was taken to move with the ego: forecast 30 m along the ego's lane in 3 s, while it
+    crossed it (intersection 2 000 189). Fitted through its cut centroids, whose motion across the
+    edge is half the car's (the part in view grows from the edge), it is forecast across at about
+    its speed, never along."""
+    spec = BevSpec()
+    edge = spec.y_range[0]
+    raster = _drawn_blob(spec, 1.0, 2.5, lambda h: (15.0 + 10.0 * h, edge + 1.0 - 8.0 * h))
+    occ = occupancy_agents(raster, spec, 10.0)
+    assert occ.count == 1
+    moved = occ.futures[0, 0, -1, :2] - occ.boxes[0, :2]
+    assert 6.0 * 3.0 < moved[1] < 10.0 * 3.0  # across, the way it drives, at 8 m/s give or take the pixels
+    assert abs(moved[0]) < 3.0  # and not along the ego's lane at the ego's speed
+
+
 def test_a_forecast_that_stops_faster_than_a_car_can_is_driven_as_a_car_can():
     """A detection of a car measured at 26 m/s with a mode that stands still within the second (as
     the learned forecaster gives at the raster's far edge) brakes at most as hard as a car can, along
