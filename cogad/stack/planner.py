@@ -72,7 +72,7 @@ def screened_agents(predicted: PredictedAgents, raster: np.ndarray, spec: BevSpe
     agents = yielding_agents(agents, *ego_box)
     if route is None:
         return agents
-    if lanes is None or not lanes.ranked:  # off junctions: lane changes keep MOBIL's safety criterion
+    if lanes is not None and not lanes.ranked:  # off junctions: lane changes keep MOBIL's safety criterion
         agents = courteous_lane_changes(agents, route, ego_speed, ego_box[0], lanes)
     return right_of_way_agents(agents, lanes, route, *ego_box)
 

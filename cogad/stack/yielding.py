@@ -48,7 +48,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from cogad.safety.geometry import along_paths, along_polyline, arc_length, box_separation
+from cogad.safety.geometry import along_paths, along_polyline, arc_length, box_separation, wrap_angle
 from cogad.safety.scoring import RouteLine
 from cogad.safety.types import BoxColumn, PredictedAgents
 from cogad.stack.lane_following import LaneGraph
@@ -233,12 +233,12 @@ def courteous_lane_changes(agents: PredictedAgents, route: np.ndarray | None, eg
     if agents.count == 0 or line is None or lanes is None or lanes.count == 0:
         return agents
     boxes, futures = agents.boxes, np.asarray(agents.futures, float)
-    a, k, steps = futures.shape[:3]
+    k, steps = futures.shape[1:3]
     ego_s = float(line.nearest(np.zeros((1, 2)))[0][0])
     along, across = _route_frame(line, boxes[:, :2])  # (A,)
     _, tangent = line.at(along)
     route_heading = np.arctan2(tangent[:, 1], tangent[:, 0])
-    parallel = np.abs(np.angle(np.exp(1j * (boxes[:, BoxColumn.YAW] - route_heading)))) <= PARALLEL_RAD
+    parallel = np.abs(wrap_angle(boxes[:, BoxColumn.YAW] - route_heading)) <= PARALLEL_RAD
     ahead = along - ego_s > 0.5 * (ego_length + boxes[:, BoxColumn.LENGTH])
     candidates = parallel & ahead & (np.abs(across) >= OTHER_LANE_M)
     if not candidates.any():
