@@ -51,10 +51,11 @@ DISTINCT_PATH_M = 1.0  # two lane forecasts ending closer than this are one
 EIGHT_CONNECTED = np.ones((3, 3), bool)  # pixels that touch at a corner are one blob
 
 
-def _blobs(channel: np.ndarray, centres: np.ndarray) -> list[tuple[np.ndarray, bool]]:
-    """(pixel centres, whether the blob touches the raster's edge) of every connected blob, its pixels
-    in the raster's row-major order. The labelled pixels are grouped by label once (a mask of the
-    whole raster per blob cost most of a tick's sensor reading)."""
+def _blobs(channel: np.ndarray, centres: np.ndarray) -> list[tuple[np.ndarray, tuple[bool, bool]]]:
+    """(pixel centres, (whether the blob touches the raster's front or back edge, whether it touches
+    its left or right edge)) of every connected blob, its pixels in the raster's row-major order:
+    rows run along x, columns along y (BevSpec). The labelled pixels are grouped by label once (a
+    mask of the whole raster per blob cost most of a tick's sensor reading)."""
     labels, count = ndimage.label(channel, structure=EIGHT_CONNECTED)
     if count == 0:
         return []
@@ -64,9 +65,10 @@ def _blobs(channel: np.ndarray, centres: np.ndarray) -> list[tuple[np.ndarray, b
     bounds = np.searchsorted(flat[pixels], np.arange(1, count + 2)).tolist()  # label k: bounds[k-1]:bounds[k]
     height, width = channel.shape
     rows, cols = np.divmod(pixels, width)
-    on_edge = (rows == 0) | (rows == height - 1) | (cols == 0) | (cols == width - 1)
+    on_x_edge = (rows == 0) | (rows == height - 1)
+    on_y_edge = (cols == 0) | (cols == width - 1)
     flat_centres = centres.reshape(-1, 2)
-    return [(flat_centres[pixels[start:stop]], bool(on_edge[start:stop].any()))
+    return [(flat_centres[pixels[start:stop]], (bool(on_x_edge[start:stop].any()), bool(on_y_edge[start:stop].any())))
             for start, stop in zip(bounds[:-1], bounds[1:]) if stop - start >= MIN_PIXELS]
 
 
@@ -138,14 +140,14 @@ def blob_motions(raster: np.ndarray, spec: BevSpec, ego_speed: float, ego_histor
     for k, c in enumerate(channels[:-1]):
         blobs = _blobs(raster[c] > 0.5, centres)
         centroids = np.array([b.mean(0) for b, _ in blobs]).reshape(-1, 2)
-        history.append((seen(centroids, k), [edge for _, edge in blobs]))
+        history.append((seen(centroids, k), [any(edges) for _, edges in blobs]))
     out = []
-    for pts, cut_now in now:
+    for pts, edges_now in now:
         centre, yaw, length, width = _blob_pose(pts, spec)
         # the blob's centroids back in time; a blob cut by the raster's edge has a biased centroid,
         # so it links the chain but enters the fit only where fewer than two centroids are whole
         # (a car driving into the raster from its edge is cut in every frame)
-        linked_t, linked_xy, whole, last = [times[-1]], [centre], [not cut_now], centre
+        linked_t, linked_xy, whole, last = [times[-1]], [centre], [not any(edges_now)], centre
         for k in range(len(history) - 1, -1, -1):  # newest history frame first
             centroids, cut = history[k]
             if not len(centroids):
@@ -165,7 +167,7 @@ def blob_motions(raster: np.ndarray, spec: BevSpec, ego_speed: float, ego_histor
         elif len(linked_t) >= 2:
             # only cut centroids: the part of a car in view grows from (or shrinks to) the edge, and
             # its centroid moves across that edge at half the car's speed
-            velocity = _fitted_velocity(np.array(linked_t), np.array(linked_xy)) * _edge_gain(pts, spec)
+            velocity = _fitted_velocity(np.array(linked_t), np.array(linked_xy)) * _edge_gain(edges_now)
         else:
             velocity = np.zeros(2)
         velocity = velocity + np.array([ego_speed, 0.0])
@@ -174,13 +176,11 @@ def blob_motions(raster: np.ndarray, spec: BevSpec, ego_speed: float, ego_histor
     return out
 
 
-def _edge_gain(pts: np.ndarray, spec: BevSpec) -> np.ndarray:
+def _edge_gain(edges: tuple[bool, bool]) -> np.ndarray:
     """(2,) what a cut blob's centroid velocity is multiplied by to be its car's: 2 across each
-    raster edge that the blob (its pixel centres pts (N, 2)) touches, 1 along it."""
-    (x0, x1), (y0, y1), (rx, ry) = spec.x_range, spec.y_range, spec.resolution
-    cut_x = pts[:, 0].min() <= x0 + rx or pts[:, 0].max() >= x1 - rx
-    cut_y = pts[:, 1].min() <= y0 + ry or pts[:, 1].max() >= y1 - ry
-    return np.array([2.0 if cut_x else 1.0, 2.0 if cut_y else 1.0])
+    raster edge that the blob touches (edges: as _blobs reports them, front or back, left or right),
+    1 along it."""
+    return np.where(edges, 2.0, 1.0)
 
 
 def _fitted_velocity(t: np.ndarray, xy: np.ndarray) -> np.ndarray:

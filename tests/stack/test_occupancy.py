@@ -5,7 +5,7 @@ import pytest
 from cogad.sim.simulator import HighwayEnvSimulator
 from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
 from cogad.sim.road_map import RoadMap
-from cogad.stack.occupancy import (AGENT_MAX_BRAKE, MIN_PIXELS, _blobs, _fitted_velocity, anchored, drivable_forecasts,
+from cogad.stack.occupancy import (AGENT_MAX_BRAKE, MIN_PIXELS, _blobs, _edge_gain, _fitted_velocity, anchored, drivable_forecasts,
                                    ego_arc_history, merged, occupancy_agents, supported, unseen_detections)
 from cogad.safety.types import PredictedAgents
 
@@ -40,7 +40,7 @@ def test_occupancy_agents_match_the_simulators_agents(scene, seed):
 def test_blobs_are_the_connected_pixels_of_each_car_in_raster_order_with_their_edge_contact():
     """Each blob is read once, grouped from one labelling: its pixel centres in the raster's row-major
     order (the order its pose and centroid sum them in), corner-touching pixels one blob, blobs below
-    MIN_PIXELS dropped, and a blob that touches any of the raster's four edges says so."""
+    MIN_PIXELS dropped, and a blob that touches the raster's edges says which: front or back, left or right."""
     channel = np.zeros((12, 9), bool)
     channel[3:5, 2:5] = True  # inside
     channel[5, 5] = True  # touches the one above at a corner: the same blob
@@ -55,14 +55,36 @@ def test_blobs_are_the_connected_pixels_of_each_car_in_raster_order_with_their_e
     for k in range(1, count + 1):  # the mask of each label over the whole raster
         mask = labels == k
         if mask.sum() >= MIN_PIXELS:
-            expected.append((centres[mask], bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())))
+            expected.append((centres[mask], (bool(mask[0].any() or mask[-1].any()), bool(mask[:, 0].any() or mask[:, -1].any()))))
     blobs = _blobs(channel, centres)
     assert len(blobs) == len(expected) == 3
     for (pts, edge), (want, want_edge) in zip(blobs, expected):
         np.testing.assert_array_equal(pts, want)
         assert edge == want_edge
-    assert [len(pts) for pts, _ in blobs] == [6, 7, 3] and [edge for _, edge in blobs] == [True, False, True]
+    assert [len(pts) for pts, _ in blobs] == [6, 7, 3]
+    assert [edge for _, edge in blobs] == [(True, True), (False, False), (False, True)]
     assert _blobs(np.zeros((4, 4), bool), centres[:4, :4]) == []
+
+
+def test_a_blob_is_cut_only_where_it_reaches_the_rasters_last_pixel_on_that_axis():
+    """A car whose pixels end one row or column short of the raster's edge is whole: its centroid
+    moves with it, and only the axis whose edge a blob reaches doubles its centroid's velocity. (The
+    gain once tested the pixel centres in metres against the ranges' ends less a pixel, which the
+    centres' one-pixel shift made true on the back edge's and the right edge's last two rows and
+    columns.)"""
+    spec = BevSpec()
+    centres = spec.pixel_centres()
+    h, w = spec.height, spec.width
+    for rows, cols, edges in ((slice(h - 8, h - 1), slice(40, 44), (False, False)),  # one row short of the back
+                              (slice(h - 7, h), slice(40, 44), (True, False)),  # on the back edge
+                              (slice(60, 67), slice(w - 5, w - 1), (False, False)),  # one column short of the right
+                              (slice(60, 67), slice(w - 4, w), (False, True)),  # on the right edge
+                              (slice(0, 7), slice(0, 4), (True, True))):  # the front-left corner
+        channel = np.zeros((h, w), bool)
+        channel[rows, cols] = True
+        (_, found), = _blobs(channel, centres)
+        assert found == edges
+        np.testing.assert_array_equal(_edge_gain(found), np.where(edges, 2.0, 1.0))
 
 
 def test_the_fitted_velocity_is_the_least_squares_slope():
