@@ -5,8 +5,9 @@ import pytest
 from cogad.sim.simulator import HighwayEnvSimulator
 from cogad.sim.raster import BevRenderer, BevSpec, SensorFrame
 from cogad.sim.road_map import RoadMap
-from cogad.stack.occupancy import (AGENT_MAX_BRAKE, MIN_PIXELS, _blobs, _edge_gain, _fitted_velocity, anchored, drivable_forecasts,
-                                   ego_arc_history, merged, occupancy_agents, supported, unseen_detections)
+from cogad.stack.occupancy import (AGENT_MAX_BRAKE, MIN_PIXELS, _blobs, _edge_gain, _fitted_velocity, anchored,
+                                   drivable_forecasts, ego_arc_history, merged, occupancy_agents, supported,
+                                   unseen_detections)
 from cogad.safety.types import PredictedAgents
 
 
