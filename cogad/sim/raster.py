@@ -104,6 +104,23 @@ class BevSpec:
         return np.stack(np.meshgrid(x, y, indexing="ij"), axis=-1)
 
 
+def widened(spec: BevSpec, lateral_m: float) -> BevSpec:
+    """spec reaching at least lateral_m [m] to each side, at the same resolution, range ahead and
+    behind, and history: the same raster with more columns on both sides."""
+    _, ry = spec.resolution
+    low, high = min(spec.y_range[0], -lateral_m), max(spec.y_range[1], lateral_m)
+    extra_left = int(np.ceil((high - spec.y_range[1]) / ry - 1e-9))
+    extra_right = int(np.ceil((spec.y_range[0] - low) / ry - 1e-9))
+    width = spec.width + extra_left + extra_right
+    while (spec.height * width) % 8:  # rasters are bit-packed: a column more, on each side in turn (8 at most)
+        if extra_left <= extra_right:
+            extra_left += 1
+        else:
+            extra_right += 1
+        width += 1
+    return BevSpec(spec.x_range, (spec.y_range[0] - extra_right * ry, spec.y_range[1] + extra_left * ry), spec.height,
+                   width, spec.history_s)
+
 BEV_PRESETS = {
     "highway": BevSpec(),
     # the paper's BEV (nuScenes practice): 60 m x 30 m centred on the ego, 100 x 100 cells

@@ -75,7 +75,10 @@ class Observation:
     route's lane centre at cogad.sim.commands.ROUTE_POINT_DISTANCES_M ahead, ego frame, as the data
     engine records them (what a network with the route-points option reads); lane_priorities: each
     lane's right of way, aligned with `lanes` (highway-env's lane priority: where two cars' paths
-    cross, the one on the lower lane yields; cogad.stack.yielding.right_of_way_agents)."""
+    cross, the one on the lower lane yields; cogad.stack.yielding.right_of_way_agents); sensor_raster
+    (C, H', W') bool with sensor_spec: the occupancy the safety layer's own sensor reads, where the
+    simulator was given a sensor_spec (a wider view than the network's raster: the safety layer
+    screens what it shows, the network reads `raster`), else None."""
 
     raster: np.ndarray
     command: int
@@ -90,14 +93,21 @@ class Observation:
     ego_history: np.ndarray | None = None
     route_points: np.ndarray | None = None
     lane_priorities: tuple[int, ...] = ()
+    sensor_raster: np.ndarray | None = None
+    sensor_spec: BevSpec | None = None
 
 
 class HighwayEnvSimulator:
     def __init__(self, scene: str, seed: int, density: float = 1.0, spec: BevSpec = BevSpec(),
-                 expert_drives: bool = False):
+                 expert_drives: bool = False, sensor_spec: BevSpec | None = None):
+        """spec: the raster the planner's network reads; sensor_spec: a second raster for the safety
+        layer's own sensor, rendered from the same frames (None: none)."""
         from highway_env.vehicle.kinematics import Vehicle
 
-        self.scene, self.seed, self.spec = scene, int(seed), spec
+        self.scene, self.seed, self.spec, self.sensor_spec = scene, int(seed), spec, sensor_spec
+        if sensor_spec is not None and sensor_spec.history_s != spec.history_s:
+            raise ValueError(f"HighwayEnvSimulator: the sensor's history_s {sensor_spec.history_s} must be the "
+                             f"network raster's {spec.history_s}: both are rendered from the same frames")
         self.scene_spec = scene_spec(scene)
         self.env, expert = make_scene(scene, seed, density)
         self.road = self.env.road
@@ -108,6 +118,9 @@ class HighwayEnvSimulator:
         x0, y0 = expert.position
         self.road_map = extract_road_map(self.road, (x0 - reach, y0 - reach, x0 + reach, y0 + reach))
         self.renderer = BevRenderer(spec, self.road_map)
+        self.sensor_renderer = None if sensor_spec is None else BevRenderer(sensor_spec, self.road_map)
+        # the map's lanes and edges are cut to what either raster can reach
+        self._reach_m = max(spec.radius, 0.0 if sensor_spec is None else sensor_spec.radius)
         self._edges = drivable_edges(self.road_map)  # the safety layer's boundaries: static, cut once
         self._centrelines = [line for line, kind in zip(self.road_map.lines, self.road_map.line_classes)
                              if kind == MapClass.CENTRELINE]
@@ -210,7 +223,8 @@ class HighwayEnvSimulator:
         return Observation(raster, int(self.command()), ego, self.truth_agents(), self.boundaries(), self.centreline(),
                            self.time_s, pose, self.expert_rollout, lanes, ego_history,
                            world_to_ego(route_points(self.ego, self.route), np.array([pose.x, pose.y]), pose.yaw),
-                           priorities)
+                           priorities, None if self.sensor_renderer is None else self.sensor_renderer.render(frames),
+                           self.sensor_spec)
 
     def expert_rollout(self, steps: int = 6, dt: float = 0.5) -> np.ndarray:
         """(steps, 2) [m] ego frame: where the expert would drive from the ego's state now, at dt
@@ -257,7 +271,7 @@ class HighwayEnvSimulator:
             xy, yaw = from_highway_env(np.asarray(user.position, float), float(user.heading))
             local = world_to_ego(xy[None], origin, pose.yaw)[0]
             rel_yaw = float(wrap_angle(yaw - pose.yaw))
-            if np.hypot(*local) > self.spec.radius + 30:
+            if np.hypot(*local) > self._reach_m + 30:
                 continue
             speed = float(getattr(user, "speed", 0.0))
             path = local[None] + speed * t[:, None] * np.array([np.cos(rel_yaw), np.sin(rel_yaw)])
@@ -282,7 +296,7 @@ class HighwayEnvSimulator:
         origin = np.array([pose.x, pose.y])
         out, owners = [], []
         for i, line in enumerate(lines):
-            near = np.linalg.norm(line - origin, axis=1) < self.spec.radius + 20  # NaN: False
+            near = np.linalg.norm(line - origin, axis=1) < self._reach_m + 20  # NaN: False
             runs = clip_polyline_runs(line, near)
             out.extend(world_to_ego(run, origin, pose.yaw) for run in runs)
             owners.extend([i] * len(runs))

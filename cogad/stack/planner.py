@@ -23,7 +23,7 @@ from cogad.safety.config import SafetyConfig
 from cogad.safety.pipeline import SafetyLayer
 from cogad.safety.types import EgoState, PredictedAgents, RoadBoundaries
 from cogad.sim.commands import ROUTE_POINT_DISTANCES_M
-from cogad.sim.raster import BevSpec
+from cogad.sim.raster import BevSpec, widened
 from cogad.sim.simulator import HIGHWAY_ENV_VEHICLE
 from cogad.stack.inputs import to_safety_inputs
 from cogad.stack.lane_following import LaneGraph
@@ -103,7 +103,8 @@ def safe_handoff(safety: SafetyLayer, out: PlanOutput, raster: np.ndarray, ego: 
                  sensor_occupancy: bool = True, index: int = 0, boundaries: RoadBoundaries | None = None,
                  agents: PredictedAgents | None = None, previous: Trajectory | None = None,
                  lane: np.ndarray | None = None, deadline: float | None = None,
-                 lanes: LaneGraph | None = None, ego_history: np.ndarray | None = None) -> SafeTick:
+                 lanes: LaneGraph | None = None, ego_history: np.ndarray | None = None,
+                 sensor: tuple[np.ndarray, BevSpec] | None = None) -> SafeTick:
     """Sample `index` of a PlanOutput through the safety layer. agents: screen these (e.g. the
     simulator's ground truth, for diagnosis) instead of the network's predictions and the sensor
     occupancy; previous, lane: see SafetyLayer.plan; lanes: the map's lanes, along which the sensor's
@@ -111,13 +112,16 @@ def safe_handoff(safety: SafetyLayer, out: PlanOutput, raster: np.ndarray, ego: 
     their motion is told from the ego's (odometry; None: the arc of the ego's speed and curvature now;
     both screened_agents); deadline: time.perf_counter() by which the
     layer is to be done, when it has a wall-clock budget (its budget is then the lesser of its own
-    and what is left until the deadline)."""
+    and what is left until the deadline); sensor: (raster, spec) of the safety layer's own sensor,
+    a wider view than the network's raster of the same frames (SENSOR_LATERAL_M), which the sensor's
+    agents are read off and the detections checked against (None: the network's raster, spec)."""
     mark = time.perf_counter()
     candidates, predicted = to_safety_inputs(out, index)
     if agents is None:
         if ego_history is None:
             ego_history = ego_arc_history(spec.history_s, ego.speed, ego.speed * ego.curvature)
-        agents = screened_agents(predicted, raster, spec, ego.speed, sensor_occupancy, lanes, ego_history,
+        seen, seen_spec = (raster, spec) if sensor is None else sensor
+        agents = screened_agents(predicted, seen, seen_spec, ego.speed, sensor_occupancy, lanes, ego_history,
                                  safety.config.handoff_horizon_s, safety.screen_box, lane)
     now = time.perf_counter()
     inputs_s = now - mark
@@ -158,6 +162,24 @@ STACK_LANE_TWINS = 6
 # roundabouts (86 -> 78, 81 -> 78) and intersections, where constant velocity through the layer left
 # the road in two turns it had kept to without it (docs/benchmarks.md)
 STACK_FOLLOWING_TWIN = False
+
+
+# The safety layer's own sensor sees farther to the sides than the network's raster: a roundabout's
+# ring traffic at 14-17 m/s crosses the ego's entry from beyond the raster's 24 m, and entered it
+# 1.5-1.7 s before the crash in three traced roundabout collisions: the ego, half-way into the
+# entry, braked for the car it now saw and stopped in its path. 36 m shows such a car about 2.4 s
+# before it reaches the entry. 48 m held the ego at the entries for cars on the other approach
+# roads, whose lane forecasts branch into the ring: over 80 held-out roundabouts, 12 collisions at
+# 24 m, 6 at 48 m with 0.82 of the route (0.87 at 24 m), 7 at 36 m with 0.87 (docs/benchmarks.md,
+# "The safety layer's sensor"). A car's lidar and radar reach beyond what a planning network's BEV
+# crops
+SENSOR_LATERAL_M = 36.0
+
+
+def safety_sensor_spec(network_spec: BevSpec) -> BevSpec:
+    """The safety layer's sensor raster for a network that reads network_spec: the same raster
+    widened to SENSOR_LATERAL_M each side (cogad.sim.raster.widened)."""
+    return widened(network_spec, SENSOR_LATERAL_M)
 
 
 # A tick of the 10 Hz loop, and what of it the safety layer's budget leaves for the attempt under way
@@ -249,16 +271,17 @@ class NetworkPlanner:
     def plan(self, raster: np.ndarray, command: int, ego: EgoState, boundaries: RoadBoundaries | None = None,
              agents: PredictedAgents | None = None, previous: Trajectory | None = None,
              lane: np.ndarray | None = None, lanes: LaneGraph | None = None,
-             ego_history: np.ndarray | None = None, route_points: np.ndarray | None = None) -> SafePlan:
-        """One tick: propose, then safe_handoff (see there for agents, previous, lane, lanes and
-        ego_history; network for route_points). Where the safety layer has a wall-clock budget, the tick is held to tick_s: the
+             ego_history: np.ndarray | None = None, route_points: np.ndarray | None = None,
+             sensor: tuple[np.ndarray, BevSpec] | None = None) -> SafePlan:
+        """One tick: propose, then safe_handoff (see there for agents, previous, lane, lanes,
+        ego_history and sensor; network for route_points). Where the safety layer has a wall-clock budget, the tick is held to tick_s: the
         layer's budget is what the network and the input conversion left of tick_s - TICK_MARGIN_S,
         at most its own."""
         deadline = None if self.tick_s is None else time.perf_counter() + self.tick_s - TICK_MARGIN_S
         proposal = self.propose(raster, command, ego, route_points)
         tick = safe_handoff(self.safety, proposal.output, raster, ego, self.bev_spec, self.sensor_occupancy,
                             boundaries=boundaries, agents=agents, previous=previous, lane=lane, deadline=deadline,
-                            lanes=lanes, ego_history=ego_history)
+                            lanes=lanes, ego_history=ego_history, sensor=sensor)
         timings = {**tick.handoff.timings_s, "network": proposal.network_s, "safety_inputs": tick.inputs_s}
         handoff = replace(tick.handoff, timings_s=timings)
         return SafePlan(proposal.raw, proposal.intent, proposal.mode, handoff, proposal.network_s, proposal.output)

@@ -32,7 +32,7 @@ from cogad.safety.types import Candidates, PredictedAgents
 from cogad.model.network import PlanOutput
 from cogad.stack.inputs import PLAN_DT_S, densify_plan
 from cogad.stack.lane_following import LaneGraph
-from cogad.stack.planner import NetworkPlanner, screened_agents, stack_safety_layer
+from cogad.stack.planner import NetworkPlanner, safety_sensor_spec, screened_agents, stack_safety_layer
 
 HANDOFF_DT = 0.05
 HANDOFF_S = 5.0
@@ -57,15 +57,25 @@ class PlannerStep:
 class Planner(Protocol):
     """What the closed loop drives with. name: as listed in PLANNERS; drives_itself: the simulator's
     own expert moves the ego (no path to track); bev_spec: the raster geometry it reads (the
-    simulator renders that one)."""
+    simulator renders that one); sensor_spec: the raster its safety layer's own sensor reads, where
+    it has a safety layer (the simulator renders it too, as Observation.sensor_raster), else None."""
 
     name: str
     drives_itself: bool
     bev_spec: BevSpec
+    sensor_spec: BevSpec | None
 
     def plan(self, obs: Observation) -> PlannerStep:
         """One tick: the path to track from this observation."""
         ...
+
+
+def _sensor_view(obs: Observation, bev_spec: BevSpec) -> tuple[np.ndarray, BevSpec]:
+    """(raster, spec) that the safety layer's sensor reads: the observation's sensor raster where the
+    simulator rendered one, else the network's raster (bev_spec)."""
+    if obs.sensor_raster is None or obs.sensor_spec is None:
+        return obs.raster, bev_spec
+    return obs.sensor_raster, obs.sensor_spec
 
 
 def map_lanes(obs: Observation) -> LaneGraph:
@@ -90,6 +100,7 @@ def _extend(t: np.ndarray, x: np.ndarray, y: np.ndarray, speed: np.ndarray) -> T
 class ExpertPlanner:
     name = "expert"
     bev_spec = BevSpec()  # it reads no raster; the default one is rendered
+    sensor_spec = None
     drives_itself = True
 
     def plan(self, obs: Observation) -> PlannerStep:
@@ -134,6 +145,7 @@ def lane_keeping_path(obs: Observation, s: np.ndarray) -> np.ndarray:
 class ConstantVelocityPlanner:
     name = "constant-velocity"
     bev_spec = BevSpec()  # it reads no raster; the default one is rendered
+    sensor_spec = None
     drives_itself = False
 
     def __init__(self):
@@ -180,6 +192,7 @@ class SafetyFilteredPlanner:
 
     name = ""
     bev_spec = BevSpec()
+    sensor_spec = safety_sensor_spec(BevSpec())
     drives_itself = False
 
     def __init__(self, safety: SafetyLayer):
@@ -194,7 +207,8 @@ class SafetyFilteredPlanner:
         waypoints = self.waypoints(obs)
         candidates = Candidates(waypoints[None], np.ones(1), np.zeros(1, int), np.zeros(1, int), PLAN_DT_S)
         # the sensor's agents as the network planners screen them, with no detections of a network
-        agents = screened_agents(PredictedAgents.empty(dt=PLAN_DT_S), obs.raster, self.bev_spec, obs.ego.speed,
+        raster, spec = _sensor_view(obs, self.bev_spec)
+        agents = screened_agents(PredictedAgents.empty(dt=PLAN_DT_S), raster, spec, obs.ego.speed,
                                  lanes=map_lanes(obs), ego_history=obs.ego_history,
                                  horizon_s=self.safety.config.handoff_horizon_s, ego_box=self.safety.screen_box,
                                  route=obs.centreline)
@@ -237,6 +251,7 @@ class CogadRawPlanner:
 
     name = "cogad-raw"
     drives_itself = False
+    sensor_spec = None
 
     def __init__(self, network: NetworkPlanner):
         self.bev_spec = network.bev_spec
@@ -262,6 +277,7 @@ class CogadSafePlanner:
 
     def __init__(self, network: NetworkPlanner, truth_agents: bool = False, use_boundaries: bool = True):
         self.bev_spec = network.bev_spec
+        self.sensor_spec = safety_sensor_spec(network.bev_spec)
         self.network = network
         self.truth_agents = truth_agents
         self.use_boundaries = use_boundaries
@@ -271,7 +287,7 @@ class CogadSafePlanner:
         result = self.network.plan(obs.raster, obs.command, obs.ego, obs.boundaries if self.use_boundaries else None,
                                    obs.truth_agents if self.truth_agents else None, self.memory.previous(obs),
                                    obs.centreline, map_lanes(obs), obs.ego_history,
-                                   obs.route_points)
+                                   obs.route_points, _sensor_view(obs, self.bev_spec))
         return self.memory.step(result.handoff, obs, result.raw, result.output)
 
 

@@ -83,7 +83,7 @@ def run_episode(spec: EpisodeSpec, reference_distance_m: float | None = None, ma
     `simulator_observe` and `simulator_step`."""
     planner = make_planner(spec)
     sim = HighwayEnvSimulator(spec.scene, spec.seed, spec.density, spec=planner.bev_spec,
-                              expert_drives=planner.drives_itself)
+                              expert_drives=planner.drives_itself, sensor_spec=planner.sensor_spec)
     controller = PurePursuit(vehicle_length=HIGHWAY_ENV_VEHICLE.length)
     trace = EpisodeTrace.empty()
     timings: dict[str, list[float]] = {}
