@@ -170,9 +170,10 @@ STACK_FOLLOWING_TWIN = False
 # entry, braked for the car it now saw and stopped in its path. 36 m shows such a car about 2.4 s
 # before it reaches the entry. 48 m held the ego at the entries for cars on the other approach
 # roads, whose lane forecasts branch into the ring: over 80 held-out roundabouts, 12 collisions at
-# 24 m, 6 at 48 m with 0.82 of the route (0.87 at 24 m), 7 at 36 m with 0.87 (docs/benchmarks.md,
-# "The safety layer's sensor"). A car's lidar and radar reach beyond what a planning network's BEV
-# crops
+# 24 m, 6 at 48 m with 0.82 of the route (0.87 at 24 m), 7 at 36 m with 0.87. On 40 roundabouts
+# that nothing was chosen on it scored lower (87.7 against 92.0); intersections complete more of
+# their route on all six ranges measured (docs/benchmarks.md, "The safety layer's sensor"). A car's
+# lidar and radar reach beyond what a planning network's BEV crops
 SENSOR_LATERAL_M = 36.0
 
 
