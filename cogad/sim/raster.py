@@ -121,6 +121,7 @@ def widened(spec: BevSpec, lateral_m: float) -> BevSpec:
     return BevSpec(spec.x_range, (spec.y_range[0] - extra_right * ry, spec.y_range[1] + extra_left * ry), spec.height,
                    width, spec.history_s)
 
+
 BEV_PRESETS = {
     "highway": BevSpec(),
     # the paper's BEV (nuScenes practice): 60 m x 30 m centred on the ego, 100 x 100 cells
