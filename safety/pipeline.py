@@ -277,9 +277,9 @@ class SafetyLayer:
         box = np.array([[25.0, 3.5, 0.0, 4.5, 2.0]])
         fut = np.stack([np.c_[25.0 + 10 * t, np.full(6, 3.5), np.zeros(6)]])[:, None]
         agents = PredictedAgents(box, np.ones(1), np.zeros(1, int), fut, np.ones((1, 1)))
-        line = np.stack([np.linspace(-10, 60, 30), np.full(30, -5.0)], -1)[None]
+        line = np.stack([np.linspace(-10, 60, 30), np.full(30, -5.0)], -1)
         self.plan(Candidates(way, np.array([0.6, 0.4]), np.arange(2), np.zeros(2, int)), EgoState(10.0), agents,
-                  RoadBoundaries(line))
+                  RoadBoundaries(line[None], lanes=(line + [0.0, 5.0],), lane_widths=(4.0,)))
         self.fallbacks.stop(EgoState(10.0), (), (), {})  # its compiled integration, whatever the tick above ran
         mpc = self.refiner.mpc
         if mpc is not None:  # the quick solve too, which a tick short of time takes
@@ -575,7 +575,8 @@ def _turned(inputs: tuple, angle: float) -> tuple:
         futures[..., 2] += angle
         agents = replace(agents, boxes=boxes, futures=futures)
     if boundaries is not None:
-        boundaries = replace(boundaries, points=points(boundaries.points))
+        boundaries = replace(boundaries, points=points(boundaries.points),
+                             lanes=tuple(points(line) for line in boundaries.lanes))
     if previous is not None:
         previous = previous.rotated(angle)
     if lane is not None:

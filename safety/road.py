@@ -6,15 +6,27 @@ Two rules (SafetyConfig.road_check):
              line crossing a box at least SPACING_M wide leaves a point inside it). What a real car
              needs, and the default.
   centre     the car's centre never crosses a road edge between two steps: exact segment
-             intersection. What a simulator that judges the road by the car's centre on a lane
-             (highway-env) calls leaving the road.
+             intersection; and where the map's lane centrelines are given (RoadBoundaries.lanes),
+             the centre stays on its lane: at every step after the first, the lane it is nearest by
+             distance plus heading difference [m + rad] holds it within half that lane's width.
+             What a simulator that judges the road by the car's centre on a lane (highway-env:
+             the centre within half a width of the lane nearest by that same weighted distance)
+             calls leaving the road.
 A k-d tree (footprint) or a grid of the segments (centre, compiled) keeps each test to the boundary
 near the car.
+
+Why the lanes: a map's edges are cut where lanes join across them, and a roundabout's entry opens
+onto its ring there. Measured in highway-env's roundabouts (3 of 120 held-out episodes): the ego
+followed its last plan out of the entry lane where the ring begins, its centre 2.0 m off the
+entry's centre and 1.97 m off the ring lane's, headed 0.42 rad off the first and 0.62 rad off the
+second, so the entry was its lane, and the simulator took it off the road without an edge crossed.
+A car whose centre is already off every lane, where the map has none (a gap in it, or a car
+already off), is judged by the edges alone: the lanes then say nothing that could be trusted.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
@@ -47,10 +59,42 @@ def _segments(points: np.ndarray, starts: np.ndarray) -> np.ndarray:
 def boundary_problems(boundaries: RoadBoundaries | None) -> tuple[str, ...]:
     """What is wrong with road boundaries that were given: `boundaries_unusable:<why>` where not one
     finite segment is left (the road cannot be checked, which is not an empty road),
-    `boundaries_repaired:<n>_segments_not_finite_dropped` where some were dropped; () for None or
-    boundaries that are whole. Cheap: one pass over the points."""
+    `boundaries_repaired:<n>_segments_not_finite_dropped` where some were dropped; the same for the
+    lanes, where given; () for None or boundaries that are whole. Cheap: one pass over the points."""
     if boundaries is None:
         return ()
+    lanes = _lane_problems(boundaries)
+    if any(p.startswith("boundaries_unusable") for p in lanes):
+        return lanes
+    return _edge_problems(boundaries) + lanes
+
+
+def _lane_problems(boundaries: RoadBoundaries) -> tuple[str, ...]:
+    """boundary_problems of the lanes: unusable where they cannot be read, where their widths do not
+    pair with them or are not positive, or where not one finite segment is left of lanes given."""
+    if not len(boundaries.lanes):
+        return ()
+    if len(boundaries.lane_widths) != len(boundaries.lanes):
+        return (f"boundaries_unusable:{len(boundaries.lane_widths)}_lane_widths_for_{len(boundaries.lanes)}_lanes",)
+    try:
+        lines = [np.asarray(line, float) for line in boundaries.lanes]
+        widths = np.asarray(boundaries.lane_widths, float)
+    except (TypeError, ValueError):
+        return ("boundaries_unusable:lanes_not_numbers",)
+    bad = [line.shape for line in lines if line.ndim != 2 or line.shape[-1] != 2 or len(line) < 2]
+    if bad:
+        return (f"boundaries_unusable:lane_of_shape_{bad[0]}_not_(P>=2,2)",)
+    if not (np.isfinite(widths) & (widths > 0)).all():
+        return ("boundaries_unusable:lane_width_not_positive",)
+    finite = [np.isfinite(line).all(axis=1) for line in lines]
+    segments = sum(len(line) - 1 for line in lines)
+    kept = sum(int((ok[:-1] & ok[1:]).sum()) for ok in finite)
+    if kept == 0:
+        return ("boundaries_unusable:no_finite_lane_segment",)
+    return (f"boundaries_repaired:{segments - kept}_lane_segments_not_finite_dropped",) if kept < segments else ()
+
+
+def _edge_problems(boundaries: RoadBoundaries) -> tuple[str, ...]:
     try:
         lines = [np.asarray(line, float) for line in boundaries.valid_points()]
     except (TypeError, ValueError):
@@ -166,8 +210,8 @@ MAX_CELLS_PER_AXIS = 1 << 30  # a wider map gets larger cells: a cell's key (col
 
 @dataclass(frozen=True)
 class SegmentCells:
-    """Boundary segments (M, 2, 2) filed under the grid cells (`cell` wide, CELL_M unless the map is
-    wider than MAX_CELLS_PER_AXIS of them) that their bounding boxes cover: keys (P,) the cells in
+    """Boundary segments (M, 2, 2) filed under the grid cells (`cell` wide, CELL_M or the cell_m
+    asked for, unless the map is wider than MAX_CELLS_PER_AXIS of them) that their bounding boxes cover: keys (P,) the cells in
     increasing order (column x 2^31 + row, counted from origin, columns x rows in all), items (P,)
     the segment filed under each."""
 
@@ -180,10 +224,10 @@ class SegmentCells:
     items: np.ndarray
 
     @classmethod
-    def of(cls, segments: np.ndarray) -> "SegmentCells":
+    def of(cls, segments: np.ndarray, cell_m: float = CELL_M) -> "SegmentCells":
         segments = np.ascontiguousarray(segments, np.float64)
-        low, high = segments.reshape(-1, 2).min(0) - CELL_M, segments.reshape(-1, 2).max(0) + CELL_M
-        cell = max(CELL_M, float((high - low).max()) / MAX_CELLS_PER_AXIS)
+        low, high = segments.reshape(-1, 2).min(0) - cell_m, segments.reshape(-1, 2).max(0) + cell_m
+        cell = max(cell_m, float((high - low).max()) / MAX_CELLS_PER_AXIS)
         columns, rows = (int((high - low)[axis] // cell) + 1 for axis in (0, 1))
         keys, items = _segment_cells(segments, float(low[0]), float(low[1]), cell)
         return cls(segments, (float(low[0]), float(low[1])), cell, columns, rows, keys, items)
@@ -268,10 +312,144 @@ def _first_centre_crossing(xy, segments, keys, items, origin_x, origin_y, cell, 
     return first
 
 
+# A lane segment within LANE_CELL_M of the car's centre is always looked at (the 3 x 3 grid cells
+# around it). A lane farther off can be nearer by distance plus heading difference only where the
+# nearest one found is turned from the car by more than LANE_CELL_M less its distance [rad], i.e.
+# at least 2 rad for a centre still on its lane: a lane running the other way
+LANE_CELL_M = 4.0
+# Within LANE_MARGIN_M of its lane's edge the centre is on the road only where another lane runs
+# alongside it there (within LANE_MARGIN_M of that lane's edge, headed within ALONGSIDE_RAD of the
+# first): a lane change crosses the line between two lanes, while a car at an edge with nothing beside
+# it is about to leave the road. highway-env measures a sine lane's offset (a roundabout's entries)
+# across the lane's axis, not across the lane, up to 0.12 m more than the distance to its centre
+# (3 000 random poses, judged by its own closest lane and on_lane), and took a car off the road whose
+# centre was 1.99 m from the entry's centre
+LANE_MARGIN_M = 0.15
+ALONGSIDE_RAD = 0.3
+# a lane's polyline is a chord of its curve: on the line between two lanes of a roundabout's ring,
+# the centre lies up to a few millimetres beyond both half widths; this much beyond is still on
+# the road where a lane runs alongside
+CHORD_TOLERANCE_M = 0.05
+
+
+def lane_segments(boundaries: RoadBoundaries | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(M, 2, 2) the lane centrelines' segments between finite points, (M,) the heading [rad] of
+    each (its direction of travel), (M,) the half width [m] of its lane, (M,) the index of its lane;
+    empty without lanes."""
+    if boundaries is None or not len(boundaries.lanes):
+        return np.zeros((0, 2, 2)), np.zeros(0), np.zeros(0), np.zeros(0, np.int64)
+    # all lanes at once, each point's segment to the next kept where both are finite, distinct and
+    # of one lane (a loop over a map's dozens of lanes cost a millisecond a tick)
+    lines = [np.asarray(line, float) for line in boundaries.lanes]
+    points = np.concatenate(lines)
+    owner = np.repeat(np.arange(len(lines)), [len(line) for line in lines])
+    start, end = points[:-1], points[1:]
+    step = end - start
+    keep = (owner[:-1] == owner[1:]) & np.isfinite(start).all(-1) & np.isfinite(end).all(-1) & (np.abs(step).sum(-1) > 0)
+    owner = owner[:-1][keep]
+    step = step[keep]
+    return (np.stack([start[keep], end[keep]], 1), np.arctan2(step[:, 1], step[:, 0]),
+            0.5 * np.asarray(boundaries.lane_widths, float)[owner], owner.astype(np.int64))
+
+
+def first_lane_exit(ego: DenseTrajectories, segments: np.ndarray, headings: np.ndarray, half_widths: np.ndarray,
+                    owners: np.ndarray, cells: "SegmentCells | None" = None) -> np.ndarray:
+    """(N,) time [s] of the first step whose centre is off its lane (inf if none): the lane segment
+    (M, 2, 2) nearest by distance plus heading difference (headings (M,) [rad]) is farther than its
+    half width (half_widths (M,) [m]), or within LANE_MARGIN_M of it with no other lane (owners (M,):
+    each segment's lane) alongside, or no lane lies within LANE_CELL_M. A trajectory whose first
+    sample (the car now) is off its lane is not judged (inf). cells: the segments' SegmentCells of
+    LANE_CELL_M, when at hand. Compiled (_first_lane_exit)."""
+    n, s1 = ego.xy.shape[:2]
+    if len(segments) == 0 or n == 0:
+        return np.full(n, np.inf)
+    cells = SegmentCells.of(segments, LANE_CELL_M) if cells is None else cells
+    return _first_lane_exit(np.ascontiguousarray(ego.xy, np.float64), np.ascontiguousarray(ego.yaw, np.float64),
+                            cells.segments, np.ascontiguousarray(headings, np.float64),
+                            np.ascontiguousarray(half_widths, np.float64), np.ascontiguousarray(owners, np.int64),
+                            cells.keys, cells.items,
+                            cells.origin[0], cells.origin[1], cells.cell, cells.columns, cells.rows,
+                            float(ego.t[1] - ego.t[0]) if s1 > 1 else 0.0)
+
+
+@njit(cache=True)
+def _segment_distance(px, py, segments, seg):
+    ax, ay = segments[seg, 0, 0], segments[seg, 0, 1]
+    vx, vy = segments[seg, 1, 0] - ax, segments[seg, 1, 1] - ay
+    u = min(max(((px - ax) * vx + (py - ay) * vy) / (vx * vx + vy * vy), 0.0), 1.0)
+    dx, dy = px - ax - u * vx, py - ay - u * vy
+    return math.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True)
+def _turn(yaw, heading):
+    turn = yaw - heading
+    return abs(math.atan2(math.sin(turn), math.cos(turn)))
+
+
+@njit(cache=True)
+def _off_lane(px, py, yaw, segments, headings, half_widths, owners, keys, items, origin_x, origin_y, cell, columns,
+              rows):
+    """Whether the centre (px, py) headed `yaw` is off the lane nearest by distance plus heading
+    difference: beyond its half width, or within LANE_MARGIN_M of it with no other lane alongside;
+    also where no lane lies in the 3 x 3 cells."""
+    ix = int(math.floor((px - origin_x) / cell))
+    iy = int(math.floor((py - origin_y) / cell))
+    x0, x1 = max(ix - 1, 0), min(ix + 1, columns - 1)
+    y0, y1 = max(iy - 1, 0), min(iy + 1, rows - 1)
+    best, gap, lane, along = np.inf, np.inf, -1, 0.0
+    for gx in range(x0, x1 + 1):
+        for gy in range(y0, y1 + 1):
+            key = gx * _ROW_SPAN + gy
+            j = np.searchsorted(keys, key)
+            while j < keys.shape[0] and keys[j] == key:
+                seg = items[j]
+                j += 1
+                distance = _segment_distance(px, py, segments, seg)
+                if distance >= best:  # the heading can only add to it
+                    continue
+                cost = distance + _turn(yaw, headings[seg])
+                if cost < best:
+                    best, gap, lane, along = cost, distance - half_widths[seg], owners[seg], headings[seg]
+    if gap > CHORD_TOLERANCE_M:
+        return True
+    if gap <= -LANE_MARGIN_M:
+        return False
+    for gx in range(x0, x1 + 1):  # at the edge: on the road only with another lane alongside
+        for gy in range(y0, y1 + 1):
+            key = gx * _ROW_SPAN + gy
+            j = np.searchsorted(keys, key)
+            while j < keys.shape[0] and keys[j] == key:
+                seg = items[j]
+                j += 1
+                if owners[seg] != lane and _turn(along, headings[seg]) <= ALONGSIDE_RAD \
+                        and _segment_distance(px, py, segments, seg) <= half_widths[seg] + LANE_MARGIN_M:
+                    return False
+    return True
+
+
+@njit(cache=True)
+def _first_lane_exit(xy, yaw, segments, headings, half_widths, owners, keys, items, origin_x, origin_y, cell, columns,
+                     rows, dt):
+    n, s1 = xy.shape[0], xy.shape[1]
+    first = np.full(n, np.inf)
+    for c in range(n):
+        if _off_lane(xy[c, 0, 0], xy[c, 0, 1], yaw[c, 0], segments, headings, half_widths, owners, keys, items,
+                     origin_x, origin_y, cell, columns, rows):
+            continue  # off every lane now: the map has no lane here, and the edges alone judge
+        for k in range(1, s1):
+            if _off_lane(xy[c, k, 0], xy[c, k, 1], yaw[c, k], segments, headings, half_widths, owners, keys, items,
+                         origin_x, origin_y, cell, columns, rows):
+                first[c] = k * dt
+                break
+    return first
+
+
 @dataclass(frozen=True)
 class RoadCheck:
-    """One tick's road: the boundaries resampled once (with their k-d trees), and the rule that
-    judges a trajectory. length, width: the car's box (the footprint rule's)."""
+    """One tick's road: the boundaries resampled once (with their k-d trees), the lanes' segments
+    filed in their grid (the centre rule's, where lanes are given), and the rule that judges a
+    trajectory. length, width: the car's box (the footprint rule's)."""
 
     rule: str
     length: float
@@ -280,6 +458,10 @@ class RoadCheck:
     segments: np.ndarray
     point_tree: cKDTree | None
     segment_cells: SegmentCells | None
+    lane_headings: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    lane_half_widths: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    lane_owners: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    lane_cells: SegmentCells | None = None
 
     @classmethod
     def of(cls, boundaries: RoadBoundaries | None, rule: str, length: float, width: float) -> "RoadCheck":
@@ -287,9 +469,11 @@ class RoadCheck:
             raise ValueError(f"road_check must be one of {ROAD_RULES}, got {rule!r}")
         points, starts = _resampled(boundaries)
         segments = _segments(points, starts) if rule == "centre" else np.zeros((0, 2, 2))  # one resampling for both
+        lanes, headings, half_widths, owners = lane_segments(boundaries if rule == "centre" else None)
         return cls(rule, float(length), float(width), points, segments,
                    cKDTree(points) if len(points) else None,
-                   SegmentCells.of(segments) if len(segments) else None)
+                   SegmentCells.of(segments) if len(segments) else None,
+                   headings, half_widths, owners, SegmentCells.of(lanes, LANE_CELL_M) if len(lanes) else None)
 
     def first_exit(self, ego: DenseTrajectories, rows: np.ndarray | None = None) -> np.ndarray:
         """(N,) time [s] of the first step at which each trajectory leaves the road (inf if none).
@@ -301,7 +485,12 @@ class RoadCheck:
                 first[checked] = self.first_exit(ego.take(checked))
             return first
         if self.rule == "centre":
-            return first_centre_crossing(ego, self.segments, self.segment_cells)
+            crossing = first_centre_crossing(ego, self.segments, self.segment_cells)
+            if self.lane_cells is None:
+                return crossing
+            lanes = self.lane_cells
+            return np.minimum(crossing, first_lane_exit(ego, lanes.segments, self.lane_headings, self.lane_half_widths,
+                                                        self.lane_owners, lanes))
         return first_boundary_crossing(ego, self.points, self.length, self.width, self.point_tree)
 
     def room(self, xy: np.ndarray) -> np.ndarray:

@@ -42,6 +42,8 @@ class RoadMap:
     centreline_priorities: the right of way of each CENTRELINE line's lane, in the order those lines
     come in `lines` (highway-env's lane priority: at a junction the car on the lower one yields);
     empty where the map gives none.
+    centreline_widths: the width [m] of each CENTRELINE line's lane (its narrowest), in the same
+    order; empty where the map gives none.
     """
 
     lines: tuple[np.ndarray, ...]
@@ -49,6 +51,7 @@ class RoadMap:
     drivable_quads: np.ndarray
     dashes: np.ndarray
     centreline_priorities: tuple[int, ...] = ()
+    centreline_widths: tuple[float, ...] = ()
 
     def validate(self) -> None:
         if len(self.lines) != len(self.line_classes):
@@ -60,6 +63,8 @@ class RoadMap:
         centrelines = int(np.sum(self.line_classes == MapClass.CENTRELINE))
         if self.centreline_priorities and len(self.centreline_priorities) != centrelines:
             raise ValueError(f"RoadMap: {len(self.centreline_priorities)} centreline priorities for {centrelines} centrelines")
+        if self.centreline_widths and len(self.centreline_widths) != centrelines:
+            raise ValueError(f"RoadMap: {len(self.centreline_widths)} centreline widths for {centrelines} centrelines")
         for line in self.lines:
             if line.ndim != 2 or line.shape[1] != 2 or len(line) < 2:
                 raise ValueError(f"RoadMap: each line must be (P>=2, 2), got {line.shape}")
@@ -98,6 +103,7 @@ def extract_road_map(road, region: tuple[float, float, float, float] | None = No
     quads: list[np.ndarray] = []
     dashes: list[np.ndarray] = []
     priorities: list[int] = []
+    widths: list[float] = []
     seen: set[tuple] = set()
     for _from, tos in road.network.graph.items():
         for _to, lanes in tos.items():
@@ -118,6 +124,7 @@ def extract_road_map(road, region: tuple[float, float, float, float] | None = No
                 lines.append(centre_w)
                 classes.append(MapClass.CENTRELINE)
                 priorities.append(int(getattr(lane, "priority", 0)))
+                widths.append(float(2.0 * half_w.min()))
                 quads.append(np.stack([sides_w[0][:-1], sides_w[0][1:], sides_w[1][1:], sides_w[1][:-1]], axis=1))
                 for side in (0, 1):
                     cls = _LINE_TYPE_TO_CLASS.get(int(lane.line_types[side]))
@@ -142,6 +149,7 @@ def extract_road_map(road, region: tuple[float, float, float, float] | None = No
         drivable_quads=np.concatenate(quads) if quads else np.zeros((0, 4, 2)),
         dashes=np.stack(dashes) if dashes else np.zeros((0, 2, 2)),
         centreline_priorities=tuple(priorities),
+        centreline_widths=tuple(widths),
     )
     road_map.validate()
     return road_map

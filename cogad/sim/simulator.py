@@ -125,6 +125,7 @@ class HighwayEnvSimulator:
         self._centrelines = [line for line, kind in zip(self.road_map.lines, self.road_map.line_classes)
                              if kind == MapClass.CENTRELINE]
         self._centreline_priorities = self.road_map.centreline_priorities or (0,) * len(self._centrelines)
+        self._centreline_widths = self.road_map.centreline_widths
         self.ego = expert
         self._expert = expert  # its route and settings, for the expert's rollouts
         self._record()
@@ -219,8 +220,12 @@ class HighwayEnvSimulator:
         now = frames[-1]
         ego_history = np.array([[*world_to_ego(f.ego_xy[None], now.ego_xy, now.ego_yaw)[0],
                                  wrap_angle(f.ego_yaw - now.ego_yaw)] for f in frames])
-        lanes, priorities = self.lanes()
-        return Observation(raster, int(self.command()), ego, self.truth_agents(), self.boundaries(), self.centreline(),
+        # every lane's centre near the ego (the parts within the BEV's reach), in its direction of
+        # travel, and each one's right of way (the map's lane priority)
+        runs, owners = self._near_runs(self._centrelines, with_owners=True)
+        lanes, priorities = tuple(runs), tuple(self._centreline_priorities[i] for i in owners)
+        return Observation(raster, int(self.command()), ego, self.truth_agents(), self.boundaries((runs, owners)),
+                           self.centreline(),
                            self.time_s, pose, self.expert_rollout, lanes, ego_history,
                            world_to_ego(route_points(self.ego, self.route), np.array([pose.x, pose.y]), pose.yaw),
                            priorities, None if self.sensor_renderer is None else self.sensor_renderer.render(frames),
@@ -282,12 +287,6 @@ class HighwayEnvSimulator:
         a = len(boxes)
         return PredictedAgents(np.array(boxes), np.ones(a), np.zeros(a, int), np.array(futures), np.ones((a, 1)), dt)
 
-    def lanes(self) -> tuple[tuple[np.ndarray, ...], tuple[int, ...]]:
-        """Every lane's centre near the ego (the parts within the BEV's reach), in its direction of
-        travel, ego frame, and each one's right of way (the map's lane priority)."""
-        runs, owners = self._near_runs(self._centrelines, with_owners=True)
-        return tuple(runs), tuple(self._centreline_priorities[i] for i in owners)
-
     def _near_runs(self, lines, with_owners: bool = False):
         """The runs of each world-frame polyline within the BEV's reach of the ego (points that are
         no number, such as an edge's gaps, lie outside it), each in the ego frame; with_owners, also
@@ -302,15 +301,20 @@ class HighwayEnvSimulator:
             owners.extend([i] * len(runs))
         return (out, owners) if with_owners else out
 
-    def boundaries(self) -> RoadBoundaries:
-        """The road's edges near the ego, in its frame: the map's boundary lines cut where lanes join
-        across them (road_map.drivable_edges), each run of edge a polyline of its own."""
+    def boundaries(self, lane_runs: tuple[list, list] | None = None) -> RoadBoundaries:
+        """The road near the ego, in its frame: the map's boundary lines cut where lanes join across
+        them (road_map.drivable_edges), each run of edge a polyline of its own, and the lanes'
+        centrelines with their widths (highway-env judges the road by them). lane_runs: the
+        centrelines' runs near the ego and the line each was cut from, when already at hand."""
+        runs, owners = self._near_runs(self._centrelines, with_owners=True) if lane_runs is None else lane_runs
+        lanes = tuple(runs) if self._centreline_widths else ()
+        widths = tuple(self._centreline_widths[i] for i in owners) if lanes else ()
         lines = self._near_runs(self._edges)
         if not lines:
-            return RoadBoundaries(np.zeros((0, 2, 2)), np.zeros(0, bool))
+            return RoadBoundaries(np.zeros((0, 2, 2)), np.zeros(0, bool), lanes, widths)
         length = max(len(l) for l in lines)
         points = np.stack([np.vstack([l, np.repeat(l[-1:], length - len(l), 0)]) for l in lines])
-        return RoadBoundaries(points, np.ones(len(lines), bool))
+        return RoadBoundaries(points, np.ones(len(lines), bool), lanes, widths)
 
     def step(self, accel: float, steering: float) -> None:
         """Apply one 0.1 s control, ego frame convention (steering > 0 turns left) [m/s^2, rad]."""
