@@ -132,6 +132,32 @@ def test_road_edges_with_some_points_not_finite_are_checked_on_the_rest_and_said
     assert "boundaries_repaired:2_segments_not_finite_dropped" in plan.reasons
 
 
+_LANE = np.stack([np.linspace(-20.0, 120.0, 141), np.zeros(141)], -1)
+
+
+@pytest.mark.parametrize("lanes, widths, why", [
+    ((_LANE,), (), "boundaries_unusable:0_lane_widths_for_1_lanes"),
+    ((_LANE,), (0.0,), "boundaries_unusable:lane_width_not_positive"),
+    ((_LANE[:, :1],), (4.0,), "boundaries_unusable:lane_of_shape"),
+    ((np.full((5, 2), np.nan),), (4.0,), "boundaries_unusable:no_finite_lane_segment"),
+    ((["left", "lane"],), (4.0,), "boundaries_unusable:lanes_not_numbers"),
+])
+def test_lanes_that_cannot_be_read_stop_the_car_rather_than_leave_the_road_to_the_edges(lanes, widths, why):
+    """Lanes given and unreadable are not a road without lanes: the car stops, and says why."""
+    edges = RoadBoundaries(np.stack([_LANE + [0, 3.0], _LANE - [0, 3.0]]), lanes=lanes, lane_widths=widths)
+    plan = LAYER.plan(_straight(15.0), EgoState(15.0), None, edges)
+    assert plan.status == PlanStatus.FALLBACK
+    assert any(r.startswith(why) for r in plan.reasons), plan.reasons
+
+
+def test_a_lane_with_some_points_not_finite_is_checked_on_the_rest_and_said_so():
+    lane = _LANE.copy()
+    lane[50] = np.nan
+    road = RoadBoundaries(np.zeros((0, 2, 2)), np.zeros(0, bool), (lane,), (4.0,))
+    plan = LAYER.plan(_straight(15.0), EgoState(15.0), None, road)
+    assert "boundaries_repaired:2_lane_segments_not_finite_dropped" in plan.reasons
+
+
 @pytest.mark.parametrize("dt", [-0.5, 0.0, float("nan")])
 def test_a_candidate_time_step_that_is_not_a_time_step_is_not_taken_as_half_a_second(dt):
     c = _straight(15.0)

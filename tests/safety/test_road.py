@@ -1,5 +1,6 @@
-"""The road check's two rules, the corridor kept on the road, the road judged over the planned
-horizon, and the simulator's boundaries cut where lanes join across a painted line."""
+"""The road check's two rules (the centre rule with and without the map's lanes), the corridor kept
+on the road, the road judged over the planned horizon, and the simulator's boundaries cut where
+lanes join across a painted line."""
 import numpy as np
 import pytest
 
@@ -203,3 +204,96 @@ def test_a_boundary_far_away_widens_the_grid_cells_and_misses_no_crossing():
     assert first[0] == pytest.approx(2.0, abs=0.1 + 1e-9)
     assert np.isinf(check.first_exit(_path(lambda x: 0.0 * x)))[0]
     assert isinstance(check.segment_cells, SegmentCells)
+
+
+def _lanes(*lines, width: float = 4.0) -> RoadBoundaries:
+    return RoadBoundaries(np.zeros((0, 2, 2)), np.zeros(0, bool), tuple(lines), (width,) * len(lines))
+
+
+def test_the_centre_stays_on_the_lane_it_is_nearest_by_distance_and_heading():
+    from cogad.safety.road import LANE_MARGIN_M
+
+    lane = _line(0.0)
+    drift = _path(lambda x: 0.1 * x)  # 10 m/s, sideways at 1 m/s: y = t
+    alone = RoadCheck.of(_lanes(lane), "centre", VEHICLE.length, VEHICLE.width)
+    # no lane beside it: off once the centre is within LANE_MARGIN_M of the lane's edge
+    first = alone.first_exit(drift)[0]
+    assert first == pytest.approx(np.ceil((2.0 - LANE_MARGIN_M) / 0.1 - 1e-6) * 0.1)
+    # a lane change into a lane of the same way alongside is no exit; into one of the other way it is
+    same_way = RoadCheck.of(_lanes(lane, _line(4.0)), "centre", VEHICLE.length, VEHICLE.width)
+    assert np.isinf(same_way.first_exit(drift)[0])
+    other_way = RoadCheck.of(_lanes(lane, _line(4.0)[::-1]), "centre", VEHICLE.length, VEHICLE.width)
+    assert other_way.first_exit(drift)[0] == pytest.approx(first)
+    # the edges alone (no lanes) and the footprint rule do not judge by lanes
+    assert np.isinf(RoadCheck.of(RoadBoundaries(np.zeros((0, 2, 2))), "centre", 5, 2).first_exit(drift)[0])
+    assert np.isinf(RoadCheck.of(_lanes(lane), "footprint", VEHICLE.length, VEHICLE.width).first_exit(drift)[0])
+    # a car off every lane already is left to the edges: the map has no lane where it is
+    beside = _path(lambda x: 6.0 + 0.1 * x)
+    assert np.isinf(alone.first_exit(beside)[0])
+
+
+def test_a_lane_that_turns_off_is_no_lane_alongside():
+    # a roundabout entry meeting its ring: the centre drifts toward the ring lane, which runs 0.8 rad
+    # across the entry; the entry stays the lane nearest by distance and heading, and the car is off
+    # the road once its centre nears the entry's edge (highway-env took a car off the road so)
+    entry = _line(0.0, -20.0, 60.0, 81)
+    ring = np.stack([np.linspace(0.0, 60.0, 61), 3.9 + np.tan(0.8) * np.linspace(0.0, 60.0, 61)], -1)
+    drift = _path(lambda x: 0.1 * x)
+    check = RoadCheck.of(_lanes(entry, ring), "centre", VEHICLE.length, VEHICLE.width)
+    assert np.isfinite(check.first_exit(drift)[0])
+
+
+def test_the_lane_rule_judges_poses_as_highway_env_does():
+    """Random poses about highway-env's roundabout (3 m either side of a lane's centre, headings off
+    by 0.5 rad): the rule is off the road wherever highway-env's own closest lane and on_lane say so
+    (one pose in 1 000 at most: a sine lane's offset measured across its axis) and agrees with it
+    on most of the rest (it is stricter within LANE_MARGIN_M of an edge with no lane beside it)."""
+    pytest.importorskip("highway_env")
+    from cogad.sim.simulator import HighwayEnvSimulator
+
+    sim = HighwayEnvSimulator("roundabout", 2000100)
+    network = sim.road.network
+    lanes = [lane for tos in network.graph.values() for group in tos.values() for lane in group]
+    lines = [np.array([lane.position(s, 0.0) for s in np.linspace(0.0, lane.length, int(np.ceil(lane.length)) + 1)])
+             for lane in lanes]
+    road = RoadBoundaries(np.zeros((0, 2, 2)), np.zeros(0, bool), tuple(lines),
+                          tuple(float(lane.width_at(0.0)) for lane in lanes))
+    check = RoadCheck.of(road, "centre", VEHICLE.length, VEHICLE.width)
+    rng = np.random.default_rng(3)
+    n = 1500
+    start, pose = np.zeros((n, 2)), np.zeros((n, 3))
+    for i, line in enumerate(rng.choice(np.array(lines, dtype=object), n)):
+        k = rng.integers(len(line) - 1)
+        heading = float(np.arctan2(*(line[k + 1] - line[k])[::-1]))
+        start[i] = line[k]
+        pose[i, :2] = line[k] + rng.uniform(-3.0, 3.0) * np.array([-np.sin(heading), np.cos(heading)])
+        pose[i, 2] = heading + rng.normal(0.0, 0.5)
+    trajectories = DenseTrajectories(np.array([0.0, 0.1]), np.stack([start, pose[:, :2]], 1),
+                                     np.stack([pose[:, 2], pose[:, 2]], 1), *(np.zeros((n, 2)),) * 4)
+    ours = np.isfinite(check.first_exit(trajectories))
+    theirs = np.array([not network.get_lane(network.get_closest_lane_index(p[:2], p[2])).on_lane(p[:2])
+                       for p in pose])
+    sim.close()
+    assert theirs.mean() > 0.15  # the poses put the rule to the test
+    assert (~ours & theirs).sum() <= n // 1000, "on the road by the rule, off it in highway-env"
+    assert (ours == theirs).mean() >= 0.95
+
+
+def test_the_simulators_road_carries_its_lanes_with_their_widths():
+    pytest.importorskip("highway_env")
+    from cogad.sim.simulator import HighwayEnvSimulator
+
+    sim = HighwayEnvSimulator("intersection", 2000101)
+    obs = sim.observe()
+    sim.close()
+    road = obs.boundaries
+    assert len(road.lanes) == len(obs.lanes) > 0 and len(road.lane_widths) == len(road.lanes)
+    for ours, theirs in zip(road.lanes, obs.lanes):
+        np.testing.assert_array_equal(ours, theirs)
+    assert set(road.lane_widths) == {4.0}  # highway-env's lane width
+    # the ego where the expert left it, on its lane: holding its lane is no exit, leaving it sideways
+    # is, by the lanes alone
+    lanes_only = RoadBoundaries(np.zeros((0, 2, 2)), np.zeros(0, bool), road.lanes, road.lane_widths)
+    check = RoadCheck.of(lanes_only, "centre", VEHICLE.length, VEHICLE.width)
+    assert np.isinf(check.first_exit(_path(lambda x: np.zeros_like(x), speed=5.0))[0])
+    assert np.isfinite(check.first_exit(_path(lambda x: -0.4 * x, speed=5.0))[0])
