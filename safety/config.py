@@ -60,7 +60,8 @@ class SafetyConfig:
     while no new candidate passes; the ego must be within reuse_tolerance_m and reuse_speed_tolerance
     [m/s] of it.
     road_check: "footprint" (the car's whole box stays inside the road edges: the default, what a
-    real car needs) or "centre" (its centre never crosses an edge: the rule of a simulator that
+    real car needs) or "centre" (its centre never crosses an edge and, where the boundaries carry
+    the map's lanes, stays on the lane nearest by distance and heading: the rule of a simulator that
     judges the road by the car's centre on a lane, highway-env's); see road.py.
     lane_twins: how many of the likeliest candidates are also tried along the route lane, with their
     own distances travelled (lane_twins.py); only when a lane is given; 0: none.

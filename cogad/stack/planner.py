@@ -151,7 +151,8 @@ STACK_VEHICLE = HIGHWAY_ENV_VEHICLE
 # highway-env judges a car on the road while its centre is on a lane, and its roundabouts bring its
 # own expert's footprint up to 0.76 m over painted edges (the island corners at entries and exits,
 # which the lane centres pass within 0.1-0.4 m): the stack checks the road by the centre, the rule
-# the benchmark judges, not by the whole footprint
+# the benchmark judges, not by the whole footprint: across no edge, and on its lane (the simulator's
+# boundaries carry the lanes), which the edges alone do not see where they are cut for an entry
 STACK_ROAD_CHECK = "centre"
 # the six likeliest candidates are also tried along the route lane (cogad.safety.lane_twins): the
 # network's right and left turns cut junction corners by metres where its speed is sound
