@@ -322,8 +322,8 @@ LANE_CELL_M = 4.0
 # first): a lane change crosses the line between two lanes, while a car at an edge with nothing beside
 # it is about to leave the road. highway-env measures a sine lane's offset (a roundabout's entries)
 # across the lane's axis, not across the lane, up to 0.12 m more than the distance to its centre
-# (3 000 random poses, judged by its own closest lane and on_lane), and took a car off the road whose
-# centre was 1.99 m from the entry's centre
+# (3 000 random poses, judged by its own closest lane and on_lane): without the margin, the rule let
+# the ego of a held-out roundabout leave its entry as before, off the road at highway-env's 2.0004 m
 LANE_MARGIN_M = 0.15
 ALONGSIDE_RAD = 0.3
 # a lane's polyline is a chord of its curve: on the line between two lanes of a roundabout's ring,
