@@ -210,10 +210,10 @@ MAX_CELLS_PER_AXIS = 1 << 30  # a wider map gets larger cells: a cell's key (col
 
 @dataclass(frozen=True)
 class SegmentCells:
-    """Boundary segments (M, 2, 2) filed under the grid cells (`cell` wide, CELL_M or the cell_m
-    asked for, unless the map is wider than MAX_CELLS_PER_AXIS of them) that their bounding boxes cover: keys (P,) the cells in
-    increasing order (column x 2^31 + row, counted from origin, columns x rows in all), items (P,)
-    the segment filed under each."""
+    """Boundary (or lane) segments (M, 2, 2) filed under the grid cells (`cell` wide, CELL_M or the
+    cell_m asked for, unless the map is wider than MAX_CELLS_PER_AXIS of them) that their bounding
+    boxes cover: keys (P,) the cells in increasing order (column x 2^31 + row, counted from origin,
+    columns x rows in all), items (P,) the segment filed under each."""
 
     segments: np.ndarray
     origin: tuple[float, float]
@@ -326,18 +326,27 @@ LANE_CELL_M = 4.0
 # the ego of a held-out roundabout leave its entry as before, off the road at highway-env's 2.0004 m
 LANE_MARGIN_M = 0.15
 ALONGSIDE_RAD = 0.3
+# each lane reaches this far past either end, straight on, as highway-env's on_lane has it (its
+# vehicle length): past the end the centre is still on the lane within half its width of that line,
+# and the lane nearest by distance and heading counts the distance past its end too. highway-env's
+# roundabout entries end metres short of the ring lanes they join: without the reach, 112 to 144 of
+# the 180 plans a tick left the road at the entry's end, for an ego standing there (a held-out
+# roundabout, 2 000 163, that then completed 0.59 of its route against 0.87)
+LANE_END_REACH_M = 5.0
 # a lane's polyline is a chord of its curve: on the line between two lanes of a roundabout's ring,
-# the centre lies up to a few millimetres beyond both half widths; this much beyond is still on
-# the road where a lane runs alongside
-CHORD_TOLERANCE_M = 0.05
+# the centre lies a few millimetres beyond both half widths (1 m chords of a 20 m circle: 6 mm);
+# this much beyond is still on the road where a lane runs alongside
+CHORD_TOLERANCE_M = 0.01
 
 
-def lane_segments(boundaries: RoadBoundaries | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(M, 2, 2) the lane centrelines' segments between finite points, (M,) the heading [rad] of
-    each (its direction of travel), (M,) the half width [m] of its lane, (M,) the index of its lane;
-    empty without lanes."""
+def lane_segments(boundaries: RoadBoundaries | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                             np.ndarray]:
+    """(M, 2, 2) the lane centrelines' segments between finite points, with each lane's reach past
+    its ends (LANE_END_REACH_M, straight on, each from the lane's end outward), (M,) the heading
+    [rad] of each (its lane's direction of travel), (M,) the half width [m] of its lane, (M,) the
+    index of its lane, (M,) whether it is a reach past an end; empty without lanes."""
     if boundaries is None or not len(boundaries.lanes):
-        return np.zeros((0, 2, 2)), np.zeros(0), np.zeros(0), np.zeros(0, np.int64)
+        return np.zeros((0, 2, 2)), np.zeros(0), np.zeros(0), np.zeros(0, np.int64), np.zeros(0, bool)
     # all lanes at once, each point's segment to the next kept where both are finite, distinct and
     # of one lane (a loop over a map's dozens of lanes cost a millisecond a tick)
     lines = [np.asarray(line, float) for line in boundaries.lanes]
@@ -345,19 +354,31 @@ def lane_segments(boundaries: RoadBoundaries | None) -> tuple[np.ndarray, np.nda
     owner = np.repeat(np.arange(len(lines)), [len(line) for line in lines])
     start, end = points[:-1], points[1:]
     step = end - start
-    keep = (owner[:-1] == owner[1:]) & np.isfinite(start).all(-1) & np.isfinite(end).all(-1) & (np.abs(step).sum(-1) > 0)
+    keep = (owner[:-1] == owner[1:]) & np.isfinite(start).all(-1) & np.isfinite(end).all(-1) \
+        & (np.abs(step).sum(-1) > 0)
     owner = owner[:-1][keep]
-    step = step[keep]
-    return (np.stack([start[keep], end[keep]], 1), np.arctan2(step[:, 1], step[:, 0]),
-            0.5 * np.asarray(boundaries.lane_widths, float)[owner], owner.astype(np.int64))
+    segments, step = np.stack([start[keep], end[keep]], 1), step[keep]
+    if not len(segments):
+        return np.zeros((0, 2, 2)), np.zeros(0), np.zeros(0), np.zeros(0, np.int64), np.zeros(0, bool)
+    direction = step / np.linalg.norm(step, axis=-1, keepdims=True)
+    first = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])  # each lane's first segment
+    last = np.r_[first[1:] - 1, len(owner) - 1]  # and its last
+    before = np.stack([segments[first, 0], segments[first, 0] - LANE_END_REACH_M * direction[first]], 1)
+    after = np.stack([segments[last, 1], segments[last, 1] + LANE_END_REACH_M * direction[last]], 1)
+    owner = np.concatenate([owner, owner[first], owner[last]]).astype(np.int64)
+    headings = np.arctan2(step[:, 1], step[:, 0])
+    return (np.concatenate([segments, before, after]), np.concatenate([headings, headings[first], headings[last]]),
+            0.5 * np.asarray(boundaries.lane_widths, float)[owner], owner,
+            np.r_[np.zeros(len(segments), bool), np.ones(len(first) + len(last), bool)])
 
 
 def first_lane_exit(ego: DenseTrajectories, segments: np.ndarray, headings: np.ndarray, half_widths: np.ndarray,
-                    owners: np.ndarray, cells: "SegmentCells | None" = None) -> np.ndarray:
+                    owners: np.ndarray, beyond: np.ndarray, cells: "SegmentCells | None" = None) -> np.ndarray:
     """(N,) time [s] of the first step whose centre is off its lane (inf if none): the lane segment
     (M, 2, 2) nearest by distance plus heading difference (headings (M,) [rad]) is farther than its
     half width (half_widths (M,) [m]), or within LANE_MARGIN_M of it with no other lane (owners (M,):
-    each segment's lane) alongside, or no lane lies within LANE_CELL_M. A trajectory whose first
+    each segment's lane) alongside, or no lane lies within LANE_CELL_M; a segment that reaches past
+    a lane's end (beyond (M,)) adds the distance past the end to the lane's. A trajectory whose first
     sample (the car now) is off its lane is not judged (inf). cells: the segments' SegmentCells of
     LANE_CELL_M, when at hand. Compiled (_first_lane_exit)."""
     n, s1 = ego.xy.shape[:2]
@@ -367,18 +388,19 @@ def first_lane_exit(ego: DenseTrajectories, segments: np.ndarray, headings: np.n
     return _first_lane_exit(np.ascontiguousarray(ego.xy, np.float64), np.ascontiguousarray(ego.yaw, np.float64),
                             cells.segments, np.ascontiguousarray(headings, np.float64),
                             np.ascontiguousarray(half_widths, np.float64), np.ascontiguousarray(owners, np.int64),
-                            cells.keys, cells.items,
+                            np.ascontiguousarray(beyond, np.bool_), cells.keys, cells.items,
                             cells.origin[0], cells.origin[1], cells.cell, cells.columns, cells.rows,
                             float(ego.t[1] - ego.t[0]) if s1 > 1 else 0.0)
 
 
 @njit(cache=True)
 def _segment_distance(px, py, segments, seg):
+    """(distance [m] from (px, py) to the segment, how far along it [m] the nearest point lies)."""
     ax, ay = segments[seg, 0, 0], segments[seg, 0, 1]
     vx, vy = segments[seg, 1, 0] - ax, segments[seg, 1, 1] - ay
     u = min(max(((px - ax) * vx + (py - ay) * vy) / (vx * vx + vy * vy), 0.0), 1.0)
     dx, dy = px - ax - u * vx, py - ay - u * vy
-    return math.sqrt(dx * dx + dy * dy)
+    return math.sqrt(dx * dx + dy * dy), u * math.sqrt(vx * vx + vy * vy)
 
 
 @njit(cache=True)
@@ -388,8 +410,8 @@ def _turn(yaw, heading):
 
 
 @njit(cache=True)
-def _off_lane(px, py, yaw, segments, headings, half_widths, owners, keys, items, origin_x, origin_y, cell, columns,
-              rows):
+def _off_lane(px, py, yaw, segments, headings, half_widths, owners, beyond, keys, items, origin_x, origin_y, cell,
+              columns, rows):
     """Whether the centre (px, py) headed `yaw` is off the lane nearest by distance plus heading
     difference: beyond its half width, or within LANE_MARGIN_M of it with no other lane alongside;
     also where no lane lies in the 3 x 3 cells."""
@@ -397,7 +419,7 @@ def _off_lane(px, py, yaw, segments, headings, half_widths, owners, keys, items,
     iy = int(math.floor((py - origin_y) / cell))
     x0, x1 = max(ix - 1, 0), min(ix + 1, columns - 1)
     y0, y1 = max(iy - 1, 0), min(iy + 1, rows - 1)
-    best, gap, lane, along = np.inf, np.inf, -1, 0.0
+    best, gap, lane, lane_heading = np.inf, np.inf, -1, 0.0
     for gx in range(x0, x1 + 1):
         for gy in range(y0, y1 + 1):
             key = gx * _ROW_SPAN + gy
@@ -405,12 +427,13 @@ def _off_lane(px, py, yaw, segments, headings, half_widths, owners, keys, items,
             while j < keys.shape[0] and keys[j] == key:
                 seg = items[j]
                 j += 1
-                distance = _segment_distance(px, py, segments, seg)
-                if distance >= best:  # the heading can only add to it
+                distance, along = _segment_distance(px, py, segments, seg)
+                past = along if beyond[seg] else 0.0  # how far past its lane's end
+                if distance + past >= best:  # the heading can only add to it
                     continue
-                cost = distance + _turn(yaw, headings[seg])
+                cost = distance + past + _turn(yaw, headings[seg])
                 if cost < best:
-                    best, gap, lane, along = cost, distance - half_widths[seg], owners[seg], headings[seg]
+                    best, gap, lane, lane_heading = cost, distance - half_widths[seg], owners[seg], headings[seg]
     if gap > CHORD_TOLERANCE_M:
         return True
     if gap <= -LANE_MARGIN_M:
@@ -422,24 +445,24 @@ def _off_lane(px, py, yaw, segments, headings, half_widths, owners, keys, items,
             while j < keys.shape[0] and keys[j] == key:
                 seg = items[j]
                 j += 1
-                if owners[seg] != lane and _turn(along, headings[seg]) <= ALONGSIDE_RAD \
-                        and _segment_distance(px, py, segments, seg) <= half_widths[seg] + LANE_MARGIN_M:
+                if owners[seg] != lane and _turn(lane_heading, headings[seg]) <= ALONGSIDE_RAD \
+                        and _segment_distance(px, py, segments, seg)[0] <= half_widths[seg] + LANE_MARGIN_M:
                     return False
     return True
 
 
 @njit(cache=True)
-def _first_lane_exit(xy, yaw, segments, headings, half_widths, owners, keys, items, origin_x, origin_y, cell, columns,
-                     rows, dt):
+def _first_lane_exit(xy, yaw, segments, headings, half_widths, owners, beyond, keys, items, origin_x, origin_y, cell,
+                     columns, rows, dt):
     n, s1 = xy.shape[0], xy.shape[1]
     first = np.full(n, np.inf)
     for c in range(n):
-        if _off_lane(xy[c, 0, 0], xy[c, 0, 1], yaw[c, 0], segments, headings, half_widths, owners, keys, items,
-                     origin_x, origin_y, cell, columns, rows):
+        if _off_lane(xy[c, 0, 0], xy[c, 0, 1], yaw[c, 0], segments, headings, half_widths, owners, beyond, keys,
+                     items, origin_x, origin_y, cell, columns, rows):
             continue  # off every lane now: the map has no lane here, and the edges alone judge
         for k in range(1, s1):
-            if _off_lane(xy[c, k, 0], xy[c, k, 1], yaw[c, k], segments, headings, half_widths, owners, keys, items,
-                         origin_x, origin_y, cell, columns, rows):
+            if _off_lane(xy[c, k, 0], xy[c, k, 1], yaw[c, k], segments, headings, half_widths, owners, beyond, keys,
+                         items, origin_x, origin_y, cell, columns, rows):
                 first[c] = k * dt
                 break
     return first
@@ -461,6 +484,7 @@ class RoadCheck:
     lane_headings: np.ndarray = field(default_factory=lambda: np.zeros(0))
     lane_half_widths: np.ndarray = field(default_factory=lambda: np.zeros(0))
     lane_owners: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    lane_beyond: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     lane_cells: SegmentCells | None = None
 
     @classmethod
@@ -469,11 +493,11 @@ class RoadCheck:
             raise ValueError(f"road_check must be one of {ROAD_RULES}, got {rule!r}")
         points, starts = _resampled(boundaries)
         segments = _segments(points, starts) if rule == "centre" else np.zeros((0, 2, 2))  # one resampling for both
-        lanes, headings, half_widths, owners = lane_segments(boundaries if rule == "centre" else None)
+        lanes, headings, half_widths, owners, beyond = lane_segments(boundaries if rule == "centre" else None)
         return cls(rule, float(length), float(width), points, segments,
                    cKDTree(points) if len(points) else None,
                    SegmentCells.of(segments) if len(segments) else None,
-                   headings, half_widths, owners, SegmentCells.of(lanes, LANE_CELL_M) if len(lanes) else None)
+                   headings, half_widths, owners, beyond, SegmentCells.of(lanes, LANE_CELL_M) if len(lanes) else None)
 
     def first_exit(self, ego: DenseTrajectories, rows: np.ndarray | None = None) -> np.ndarray:
         """(N,) time [s] of the first step at which each trajectory leaves the road (inf if none).
@@ -490,7 +514,7 @@ class RoadCheck:
                 return crossing
             lanes = self.lane_cells
             return np.minimum(crossing, first_lane_exit(ego, lanes.segments, self.lane_headings, self.lane_half_widths,
-                                                        self.lane_owners, lanes))
+                                                        self.lane_owners, self.lane_beyond, lanes))
         return first_boundary_crossing(ego, self.points, self.length, self.width, self.point_tree)
 
     def room(self, xy: np.ndarray) -> np.ndarray:
