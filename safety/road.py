@@ -413,8 +413,9 @@ def _turn(yaw, heading):
 def _off_lane(px, py, yaw, segments, headings, half_widths, owners, beyond, keys, items, origin_x, origin_y, cell,
               columns, rows):
     """Whether the centre (px, py) headed `yaw` is off the lane nearest by distance plus heading
-    difference: beyond its half width, or within LANE_MARGIN_M of it with no other lane alongside;
-    also where no lane lies in the 3 x 3 cells."""
+    difference (a reach past a lane's end adds the distance past it): beyond its half width, or
+    within LANE_MARGIN_M of it with no other lane alongside; also where no lane lies in the 3 x 3
+    cells."""
     ix = int(math.floor((px - origin_x) / cell))
     iy = int(math.floor((py - origin_y) / cell))
     x0, x1 = max(ix - 1, 0), min(ix + 1, columns - 1)
@@ -428,27 +429,39 @@ def _off_lane(px, py, yaw, segments, headings, half_widths, owners, beyond, keys
                 seg = items[j]
                 j += 1
                 distance, along = _segment_distance(px, py, segments, seg)
+                if beyond[seg] and along >= LANE_END_REACH_M - 1e-9:
+                    continue  # past the reach: not on this lane
                 past = along if beyond[seg] else 0.0  # how far past its lane's end
                 if distance + past >= best:  # the heading can only add to it
                     continue
                 cost = distance + past + _turn(yaw, headings[seg])
                 if cost < best:
                     best, gap, lane, lane_heading = cost, distance - half_widths[seg], owners[seg], headings[seg]
-    if gap > CHORD_TOLERANCE_M:
-        return True
     if gap <= -LANE_MARGIN_M:
         return False
-    for gx in range(x0, x1 + 1):  # at the edge: on the road only with another lane alongside
+    if best == np.inf:
+        return True
+    # the lane's offset is the least over its segments and reaches (highway-env measures it across the
+    # lane, past its end too, where the nearest point of its last segment is its end), and at its edge
+    # a lane alongside keeps the car on the road
+    beside = np.inf
+    for gx in range(x0, x1 + 1):
         for gy in range(y0, y1 + 1):
             key = gx * _ROW_SPAN + gy
             j = np.searchsorted(keys, key)
             while j < keys.shape[0] and keys[j] == key:
                 seg = items[j]
                 j += 1
-                if owners[seg] != lane and _turn(lane_heading, headings[seg]) <= ALONGSIDE_RAD \
-                        and _segment_distance(px, py, segments, seg)[0] <= half_widths[seg] + LANE_MARGIN_M:
-                    return False
-    return True
+                distance, along = _segment_distance(px, py, segments, seg)
+                if beyond[seg] and along >= LANE_END_REACH_M - 1e-9:
+                    continue
+                if owners[seg] == lane:
+                    gap = min(gap, distance - half_widths[seg])
+                elif _turn(lane_heading, headings[seg]) <= ALONGSIDE_RAD:
+                    beside = min(beside, distance - half_widths[seg])
+    if gap <= -LANE_MARGIN_M:
+        return False
+    return not (gap <= CHORD_TOLERANCE_M and beside <= LANE_MARGIN_M)
 
 
 @njit(cache=True)

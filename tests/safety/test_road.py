@@ -297,3 +297,16 @@ def test_the_simulators_road_carries_its_lanes_with_their_widths():
     check = RoadCheck.of(lanes_only, "centre", VEHICLE.length, VEHICLE.width)
     assert np.isinf(check.first_exit(_path(lambda x: np.zeros_like(x), speed=5.0))[0])
     assert np.isfinite(check.first_exit(_path(lambda x: -0.4 * x, speed=5.0))[0])
+
+
+def test_a_lane_reaches_past_its_end_as_far_as_highway_env_has_it():
+    from cogad.safety.road import LANE_END_REACH_M
+
+    # a lane that ends at x = 20 m, nothing after it: straight on past the end the centre is on the
+    # road for LANE_END_REACH_M more (highway-env's roundabout entries end short of their ring)
+    check = RoadCheck.of(_lanes(_line(0.0, -20.0, 20.0, 41)), "centre", VEHICLE.length, VEHICLE.width)
+    first = check.first_exit(_path(lambda x: np.full_like(x, 0.5)))[0]  # 10 m/s, 0.5 m beside the centre
+    assert first == pytest.approx((20.0 + LANE_END_REACH_M) / 10.0, abs=0.1 + 1e-9)
+    # and as far only: a lane that ran on would have kept it
+    assert np.isinf(RoadCheck.of(_lanes(_line(0.0)), "centre", VEHICLE.length, VEHICLE.width).first_exit(
+        _path(lambda x: np.full_like(x, 0.5)))[0])
