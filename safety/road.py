@@ -8,10 +8,11 @@ Two rules (SafetyConfig.road_check):
   centre     the car's centre never crosses a road edge between two steps: exact segment
              intersection; and where the map's lane centrelines are given (RoadBoundaries.lanes),
              the centre stays on its lane: at every step after the first, the lane it is nearest by
-             distance plus heading difference [m + rad] holds it within half that lane's width.
-             What a simulator that judges the road by the car's centre on a lane (highway-env:
-             the centre within half a width of the lane nearest by that same weighted distance)
-             calls leaving the road.
+             distance plus heading difference [m + rad] holds it within half that lane's width
+             (LANE_MARGIN_M less at an edge with no lane alongside; each lane reaching
+             LANE_END_REACH_M past its ends). What a simulator that judges the road by the car's
+             centre on a lane (highway-env: the centre within half a width of the lane nearest by
+             that same weighted distance, its vehicle length past the ends) calls leaving the road.
 A k-d tree (footprint) or a grid of the segments (centre, compiled) keeps each test to the boundary
 near the car.
 
