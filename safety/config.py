@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-ROAD_RULES = ("footprint", "centre")  # SafetyConfig.road_check; road.py implements each
+ROAD_RULES = ("footprint", "centre", "lane")  # SafetyConfig.road_check; road.py implements each
 # The layer's budget behind a learned planner in a 10 Hz loop: the 100 ms tick less the network's p99
 # (20-30 ms on 2 cores), the conversion of its output into the layer's inputs (~5 ms) and what one
 # refinement attempt can run past its estimate (~10 ms: the budget stops attempts from starting, not
@@ -60,9 +60,10 @@ class SafetyConfig:
     while no new candidate passes; the ego must be within reuse_tolerance_m and reuse_speed_tolerance
     [m/s] of it.
     road_check: "footprint" (the car's whole box stays inside the road edges: the default, what a
-    real car needs) or "centre" (its centre never crosses an edge and, where the boundaries carry
-    the map's lanes, stays on the lane nearest by distance and heading: the rule of a simulator that
-    judges the road by the car's centre on a lane, highway-env's); see road.py.
+    real car needs), "centre" (its centre never crosses an edge: the rule of a simulator that judges
+    the road by the car's centre on a lane, highway-env's) or "lane" (the centre rule, and where the
+    boundaries carry the map's lanes, the centre stays on the lane nearest by distance and heading,
+    as highway-env judges it); see road.py.
     lane_twins: how many of the likeliest candidates are also tried along the route lane, with their
     own distances travelled (lane_twins.py); only when a lane is given; 0: none.
     following_twin: the likeliest candidate is also tried along the route lane at the speed that

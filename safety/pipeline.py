@@ -383,7 +383,7 @@ class SafetyLayer:
         val = with_lane_twins(val, lane, cfg.lane_twins, (ego, veh, cfg.min_confidence, cfg.min_mode_prob)
                               if cfg.following_twin else None)
         mark = ctx.stage("lane_twins", mark)
-        road_problems = boundary_problems(boundaries)
+        road_problems = boundary_problems(boundaries, lanes=cfg.road_check == "lane")
         ctx.reasons += road_problems
         if any(p.startswith("boundaries_unusable") for p in road_problems):
             # road edges were given and none can be read: the road cannot be checked, which is not a

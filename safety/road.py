@@ -1,28 +1,33 @@
 """Road-boundary check (part of step 3): does the car leave the road at any step?
 
-Two rules (SafetyConfig.road_check):
+Three rules (SafetyConfig.road_check):
   footprint  the car's whole box stays inside the road edges: boundary polylines are resampled every
              SPACING_M, and a step is off the road when one of those points falls inside the box (a
              line crossing a box at least SPACING_M wide leaves a point inside it). What a real car
              needs, and the default.
   centre     the car's centre never crosses a road edge between two steps: exact segment
-             intersection; and where the map's lane centrelines are given (RoadBoundaries.lanes),
+             intersection. What a simulator that judges the road by the car's centre on a lane
+             (highway-env) calls leaving the road, where its edges are painted.
+  lane       the centre rule, and where the map's lane centrelines are given (RoadBoundaries.lanes)
              the centre stays on its lane: at every step after the first, the lane it is nearest by
              distance plus heading difference [m + rad] holds it within half that lane's width
              (LANE_MARGIN_M less at an edge with no lane alongside; each lane reaching
-             LANE_END_REACH_M past its ends). What a simulator that judges the road by the car's
-             centre on a lane (highway-env: the centre within half a width of the lane nearest by
-             that same weighted distance, its vehicle length past the ends) calls leaving the road.
+             LANE_END_REACH_M past its ends). highway-env's own judgement (the centre within half a
+             width of the lane nearest by that same weighted distance, its vehicle length past the
+             ends), where the edges are cut.
 A k-d tree (footprint) or a grid of the segments (centre, compiled) keeps each test to the boundary
 near the car.
 
 Why the lanes: a map's edges are cut where lanes join across them, and a roundabout's entry opens
-onto its ring there. Measured in highway-env's roundabouts (3 of 120 held-out episodes): the ego
-followed its last plan out of the entry lane where the ring begins, its centre 2.0 m off the
-entry's centre and 1.97 m off the ring lane's, headed 0.42 rad off the first and 0.62 rad off the
-second, so the entry was its lane, and the simulator took it off the road without an edge crossed.
-A car whose centre is already off every lane, where the map has none (a gap in it, or a car
-already off), is judged by the edges alone: the lanes then say nothing that could be trusted.
+onto its ring there. Measured in highway-env's roundabouts (3 of 120 held-out episodes at the
+centre rule): the ego followed its last plan out of the entry lane where the ring begins, its
+centre 2.0 m off the entry's centre and 1.97 m off the ring lane's, headed 0.42 rad off the first
+and 0.62 rad off the second, so the entry was its lane, and the simulator took it off the road
+without an edge crossed. A car whose centre is already off every lane, where the map has none (a
+gap in it, or a car already off), is judged by the edges alone: the lanes then say nothing that
+could be trusted. The highway-env stack keeps the centre rule: with the lanes it left the road at
+the entries of two other held-out roundabouts the same way, following a last plan the rule had
+passed, and scored lower (docs/benchmarks.md, "The lane rule").
 """
 from __future__ import annotations
 
@@ -57,14 +62,15 @@ def _segments(points: np.ndarray, starts: np.ndarray) -> np.ndarray:
     return np.stack([points[starts], points[starts + 1]], 1) if len(starts) else np.zeros((0, 2, 2))
 
 
-def boundary_problems(boundaries: RoadBoundaries | None) -> tuple[str, ...]:
+def boundary_problems(boundaries: RoadBoundaries | None, lanes: bool = False) -> tuple[str, ...]:
     """What is wrong with road boundaries that were given: `boundaries_unusable:<why>` where not one
     finite segment is left (the road cannot be checked, which is not an empty road),
-    `boundaries_repaired:<n>_segments_not_finite_dropped` where some were dropped; the same for the
-    lanes, where given; () for None or boundaries that are whole. Cheap: one pass over the points."""
+    `boundaries_repaired:<n>_segments_not_finite_dropped` where some were dropped; with lanes (the
+    "lane" rule, which reads them), the same for the lanes where given; () for None or boundaries
+    that are whole. Cheap: one pass over the points."""
     if boundaries is None:
         return ()
-    lanes = _lane_problems(boundaries)
+    lanes = _lane_problems(boundaries) if lanes else ()
     if any(p.startswith("boundaries_unusable") for p in lanes):
         return lanes
     return _edge_problems(boundaries) + lanes
@@ -506,8 +512,9 @@ class RoadCheck:
         if rule not in ROAD_RULES:
             raise ValueError(f"road_check must be one of {ROAD_RULES}, got {rule!r}")
         points, starts = _resampled(boundaries)
-        segments = _segments(points, starts) if rule == "centre" else np.zeros((0, 2, 2))  # one resampling for both
-        lanes, headings, half_widths, owners, beyond = lane_segments(boundaries if rule == "centre" else None)
+        # one resampling for both the points and the segments
+        segments = _segments(points, starts) if rule in ("centre", "lane") else np.zeros((0, 2, 2))
+        lanes, headings, half_widths, owners, beyond = lane_segments(boundaries if rule == "lane" else None)
         return cls(rule, float(length), float(width), points, segments,
                    cKDTree(points) if len(points) else None,
                    SegmentCells.of(segments) if len(segments) else None,
@@ -522,7 +529,7 @@ class RoadCheck:
             if len(checked):
                 first[checked] = self.first_exit(ego.take(checked))
             return first
-        if self.rule == "centre":
+        if self.rule in ("centre", "lane"):
             crossing = first_centre_crossing(ego, self.segments, self.segment_cells)
             if self.lane_cells is None:
                 return crossing
@@ -538,4 +545,4 @@ class RoadCheck:
         if self.point_tree is None:
             return np.full(len(xy), np.inf)
         distance, _ = self.point_tree.query(xy)
-        return distance - (0.0 if self.rule == "centre" else 0.5 * self.width)
+        return distance - (0.5 * self.width if self.rule == "footprint" else 0.0)

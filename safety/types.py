@@ -229,7 +229,7 @@ class RoadBoundaries:
     """Road boundary polylines: points (E, P, 2) [m] with a validity mask (E,). Optional input.
 
     lanes: the map's directed lane centrelines, each (P_i >= 2, 2) [m], with lane_widths, one width
-    [m] per lane: under the "centre" road rule the car's centre must also stay on the lane it is
+    [m] per lane: under the "lane" road rule the car's centre must also stay on the lane it is
     nearest by distance and heading (road.py), as a simulator that judges the road by lanes has it.
     Empty: the edges alone are the road."""
 

@@ -151,8 +151,11 @@ STACK_VEHICLE = HIGHWAY_ENV_VEHICLE
 # highway-env judges a car on the road while its centre is on a lane, and its roundabouts bring its
 # own expert's footprint up to 0.76 m over painted edges (the island corners at entries and exits,
 # which the lane centres pass within 0.1-0.4 m): the stack checks the road by the centre, the rule
-# the benchmark judges, not by the whole footprint: across no edge, and on its lane (the simulator's
-# boundaries carry the lanes), which the edges alone do not see where they are cut for an entry
+# the benchmark judges, not by the whole footprint. The "lane" rule, which also keeps the centre on
+# the lane highway-env would judge it by (the simulator's boundaries carry the lanes), kept the ego
+# on the road at the roundabout entry where the centre rule let it off (2 000 180), left it at two
+# others, and scored lower over 240 held-out episodes of the five scenes (docs/benchmarks.md, "The
+# lane rule")
 STACK_ROAD_CHECK = "centre"
 # the six likeliest candidates are also tried along the route lane (cogad.safety.lane_twins): the
 # network's right and left turns cut junction corners by metres where its speed is sound

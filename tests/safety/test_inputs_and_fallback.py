@@ -133,6 +133,7 @@ def test_road_edges_with_some_points_not_finite_are_checked_on_the_rest_and_said
 
 
 _LANE = np.stack([np.linspace(-20.0, 120.0, 141), np.zeros(141)], -1)
+_LANE_LAYER = SafetyLayer(config=SafetyConfig(time_budget_s=0.0, road_check="lane"))
 
 
 @pytest.mark.parametrize("lanes, widths, why", [
@@ -143,18 +144,21 @@ _LANE = np.stack([np.linspace(-20.0, 120.0, 141), np.zeros(141)], -1)
     ((["left", "lane"],), (4.0,), "boundaries_unusable:lanes_not_numbers"),
 ])
 def test_lanes_that_cannot_be_read_stop_the_car_rather_than_leave_the_road_to_the_edges(lanes, widths, why):
-    """Lanes given and unreadable are not a road without lanes: the car stops, and says why."""
+    """Lanes given and unreadable are not a road without lanes, under the rule that reads them: the
+    car stops, and says why."""
     edges = RoadBoundaries(np.stack([_LANE + [0, 3.0], _LANE - [0, 3.0]]), lanes=lanes, lane_widths=widths)
-    plan = LAYER.plan(_straight(15.0), EgoState(15.0), None, edges)
+    plan = _LANE_LAYER.plan(_straight(15.0), EgoState(15.0), None, edges)
     assert plan.status == PlanStatus.FALLBACK
     assert any(r.startswith(why) for r in plan.reasons), plan.reasons
+    # a rule that reads no lanes does not stop for them
+    assert LAYER.plan(_straight(15.0), EgoState(15.0), None, edges).status == PlanStatus.REFINED_NOMINAL
 
 
 def test_a_lane_with_some_points_not_finite_is_checked_on_the_rest_and_said_so():
     lane = _LANE.copy()
     lane[50] = np.nan
     road = RoadBoundaries(np.zeros((0, 2, 2)), np.zeros(0, bool), (lane,), (4.0,))
-    plan = LAYER.plan(_straight(15.0), EgoState(15.0), None, road)
+    plan = _LANE_LAYER.plan(_straight(15.0), EgoState(15.0), None, road)
     assert "boundaries_repaired:2_lane_segments_not_finite_dropped" in plan.reasons
 
 

@@ -1,6 +1,6 @@
-"""The road check's two rules (the centre rule with and without the map's lanes), the corridor kept
-on the road, the road judged over the planned horizon, and the simulator's boundaries cut where
-lanes join across a painted line."""
+"""The road check's three rules (footprint, centre, and lane: the centre on the map's lanes), the
+corridor kept on the road, the road judged over the planned horizon, and the simulator's
+boundaries cut where lanes join across a painted line."""
 import numpy as np
 import pytest
 
@@ -129,13 +129,15 @@ def test_the_expert_keeps_its_centre_on_the_simulators_roads(scene, seed):
 
     # the ring's outer line is painted across every entry: before the cut, the expert's own plan
     # crossed it on entering; a junction's turns cross no centre line of the roads they leave or join
+    # (the lane rule too: the expert keeps its centre on its lanes)
     sim = HighwayEnvSimulator(scene, seed, 1.0, spec=BevSpec(), expert_drives=True)
     exits = []
     for _ in range(60):
         obs = sim.observe()
-        road = RoadCheck.of(obs.boundaries, "centre", VEHICLE.length, VEHICLE.width)
         plan = np.vstack([[0.0, 0.0], obs.expert_plan()])
-        exits.append(road.first_exit(from_positions(np.arange(7) * 0.5, plan[None]))[0])
+        for rule in ("centre", "lane"):
+            road = RoadCheck.of(obs.boundaries, rule, VEHICLE.length, VEHICLE.width)
+            exits.append(road.first_exit(from_positions(np.arange(7) * 0.5, plan[None]))[0])
         sim.step(0.0, 0.0)
     sim.close()
     assert np.isinf(exits).all(), exits
@@ -215,18 +217,19 @@ def test_the_centre_stays_on_the_lane_it_is_nearest_by_distance_and_heading():
 
     lane = _line(0.0)
     drift = _path(lambda x: 0.1 * x)  # 10 m/s, sideways at 1 m/s: y = t
-    alone = RoadCheck.of(_lanes(lane), "centre", VEHICLE.length, VEHICLE.width)
+    alone = RoadCheck.of(_lanes(lane), "lane", VEHICLE.length, VEHICLE.width)
     # no lane beside it: off once the centre is within LANE_MARGIN_M of the lane's edge
     first = alone.first_exit(drift)[0]
     assert first == pytest.approx(np.ceil((2.0 - LANE_MARGIN_M) / 0.1 - 1e-6) * 0.1)
     # a lane change into a lane of the same way alongside is no exit; into one of the other way it is
-    same_way = RoadCheck.of(_lanes(lane, _line(4.0)), "centre", VEHICLE.length, VEHICLE.width)
+    same_way = RoadCheck.of(_lanes(lane, _line(4.0)), "lane", VEHICLE.length, VEHICLE.width)
     assert np.isinf(same_way.first_exit(drift)[0])
-    other_way = RoadCheck.of(_lanes(lane, _line(4.0)[::-1]), "centre", VEHICLE.length, VEHICLE.width)
+    other_way = RoadCheck.of(_lanes(lane, _line(4.0)[::-1]), "lane", VEHICLE.length, VEHICLE.width)
     assert other_way.first_exit(drift)[0] == pytest.approx(first)
-    # the edges alone (no lanes) and the footprint rule do not judge by lanes
-    assert np.isinf(RoadCheck.of(RoadBoundaries(np.zeros((0, 2, 2))), "centre", 5, 2).first_exit(drift)[0])
-    assert np.isinf(RoadCheck.of(_lanes(lane), "footprint", VEHICLE.length, VEHICLE.width).first_exit(drift)[0])
+    # the edges alone (no lanes), and the centre and footprint rules, do not judge by lanes
+    assert np.isinf(RoadCheck.of(RoadBoundaries(np.zeros((0, 2, 2))), "lane", 5, 2).first_exit(drift)[0])
+    for rule in ("centre", "footprint"):
+        assert np.isinf(RoadCheck.of(_lanes(lane), rule, VEHICLE.length, VEHICLE.width).first_exit(drift)[0])
     # a car off every lane already is left to the edges: the map has no lane where it is
     beside = _path(lambda x: 6.0 + 0.1 * x)
     assert np.isinf(alone.first_exit(beside)[0])
@@ -239,7 +242,7 @@ def test_a_lane_that_turns_off_is_no_lane_alongside():
     entry = _line(0.0, -20.0, 60.0, 81)
     ring = np.stack([np.linspace(0.0, 60.0, 61), 3.9 + np.tan(0.8) * np.linspace(0.0, 60.0, 61)], -1)
     drift = _path(lambda x: 0.1 * x)
-    check = RoadCheck.of(_lanes(entry, ring), "centre", VEHICLE.length, VEHICLE.width)
+    check = RoadCheck.of(_lanes(entry, ring), "lane", VEHICLE.length, VEHICLE.width)
     assert np.isfinite(check.first_exit(drift)[0])
 
 
@@ -258,7 +261,7 @@ def test_the_lane_rule_judges_poses_as_highway_env_does():
              for lane in lanes]
     road = RoadBoundaries(np.zeros((0, 2, 2)), np.zeros(0, bool), tuple(lines),
                           tuple(float(lane.width_at(0.0)) for lane in lanes))
-    check = RoadCheck.of(road, "centre", VEHICLE.length, VEHICLE.width)
+    check = RoadCheck.of(road, "lane", VEHICLE.length, VEHICLE.width)
     rng = np.random.default_rng(3)
     n = 1500
     start, pose = np.zeros((n, 2)), np.zeros((n, 3))
@@ -294,7 +297,7 @@ def test_the_simulators_road_carries_its_lanes_with_their_widths():
     # the ego where the expert left it, on its lane: holding its lane is no exit, leaving it sideways
     # is, by the lanes alone
     lanes_only = RoadBoundaries(np.zeros((0, 2, 2)), np.zeros(0, bool), road.lanes, road.lane_widths)
-    check = RoadCheck.of(lanes_only, "centre", VEHICLE.length, VEHICLE.width)
+    check = RoadCheck.of(lanes_only, "lane", VEHICLE.length, VEHICLE.width)
     assert np.isinf(check.first_exit(_path(lambda x: np.zeros_like(x), speed=5.0))[0])
     assert np.isfinite(check.first_exit(_path(lambda x: -0.4 * x, speed=5.0))[0])
 
@@ -304,9 +307,9 @@ def test_a_lane_reaches_past_its_end_as_far_as_highway_env_has_it():
 
     # a lane that ends at x = 20 m, nothing after it: straight on past the end the centre is on the
     # road for LANE_END_REACH_M more (highway-env's roundabout entries end short of their ring)
-    check = RoadCheck.of(_lanes(_line(0.0, -20.0, 20.0, 41)), "centre", VEHICLE.length, VEHICLE.width)
+    check = RoadCheck.of(_lanes(_line(0.0, -20.0, 20.0, 41)), "lane", VEHICLE.length, VEHICLE.width)
     first = check.first_exit(_path(lambda x: np.full_like(x, 0.5)))[0]  # 10 m/s, 0.5 m beside the centre
     assert first == pytest.approx((20.0 + LANE_END_REACH_M) / 10.0, abs=0.1 + 1e-9)
     # and as far only: a lane that ran on would have kept it
-    assert np.isinf(RoadCheck.of(_lanes(_line(0.0)), "centre", VEHICLE.length, VEHICLE.width).first_exit(
+    assert np.isinf(RoadCheck.of(_lanes(_line(0.0)), "lane", VEHICLE.length, VEHICLE.width).first_exit(
         _path(lambda x: np.full_like(x, 0.5)))[0])
