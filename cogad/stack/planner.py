@@ -153,9 +153,9 @@ STACK_VEHICLE = HIGHWAY_ENV_VEHICLE
 # which the lane centres pass within 0.1-0.4 m): the stack checks the road by the centre, the rule
 # the benchmark judges, not by the whole footprint. The "lane" rule, which also keeps the centre on
 # the lane highway-env would judge it by (the simulator's boundaries carry the lanes), kept the ego
-# on the road at the roundabout entry where the centre rule let it off (2 000 180), left it at two
-# others, and scored lower over 240 held-out episodes of the five scenes (docs/benchmarks.md, "The
-# lane rule")
+# on the road at the two roundabout entries where the centre rule let it off (2 000 180 and 236),
+# left it at two others (203 and 220), and scored lower: roundabouts 83.4 against 85.4 over 80
+# held-out episodes, merges 93.7 against 93.9 (docs/benchmarks.md, "The lane rule")
 STACK_ROAD_CHECK = "centre"
 # the six likeliest candidates are also tried along the route lane (cogad.safety.lane_twins): the
 # network's right and left turns cut junction corners by metres where its speed is sound
