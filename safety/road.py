@@ -491,7 +491,7 @@ def _first_lane_exit(xy, yaw, segments, headings, half_widths, owners, beyond, k
 @dataclass(frozen=True)
 class RoadCheck:
     """One tick's road: the boundaries resampled once (with their k-d trees), the lanes' segments
-    filed in their grid (the centre rule's, where lanes are given), and the rule that judges a
+    filed in their grid (the lane rule's, where lanes are given), and the rule that judges a
     trajectory. length, width: the car's box (the footprint rule's)."""
 
     rule: str
