@@ -411,39 +411,57 @@ def _segment_distance(px, py, segments, seg):
 
 
 @njit(cache=True)
+def _lane_distance(px, py, segments, beyond, seg):
+    """(distance [m] from (px, py) to the lane segment, how far past its lane's end the nearest point
+    lies [m]: 0 on the lane itself); distance inf past the end of a lane's reach."""
+    distance, along = _segment_distance(px, py, segments, seg)
+    if not beyond[seg]:
+        return distance, 0.0
+    if along >= LANE_END_REACH_M - 1e-9:
+        return np.inf, along
+    return distance, along
+
+
+@njit(cache=True)
 def _turn(yaw, heading):
     turn = yaw - heading
     return abs(math.atan2(math.sin(turn), math.cos(turn)))
 
 
 @njit(cache=True)
+def _cell_spans(px, py, keys, origin_x, origin_y, cell, columns, rows, spans):
+    """Fill spans (9, 2) with the [first, last) indices into keys of the 3 x 3 grid cells around
+    (px, py) that lie in the grid; their count."""
+    ix = int(math.floor((px - origin_x) / cell))
+    iy = int(math.floor((py - origin_y) / cell))
+    count = 0
+    for gx in range(max(ix - 1, 0), min(ix + 1, columns - 1) + 1):
+        for gy in range(max(iy - 1, 0), min(iy + 1, rows - 1) + 1):
+            key = gx * _ROW_SPAN + gy
+            spans[count, 0] = np.searchsorted(keys, key)
+            spans[count, 1] = np.searchsorted(keys, key, side="right")
+            count += 1
+    return count
+
+
+@njit(cache=True)
 def _off_lane(px, py, yaw, segments, headings, half_widths, owners, beyond, keys, items, origin_x, origin_y, cell,
-              columns, rows):
+              columns, rows, spans):
     """Whether the centre (px, py) headed `yaw` is off the lane nearest by distance plus heading
     difference (a reach past a lane's end adds the distance past it): beyond its half width, or
     within LANE_MARGIN_M of it with no other lane alongside; also where no lane lies in the 3 x 3
-    cells."""
-    ix = int(math.floor((px - origin_x) / cell))
-    iy = int(math.floor((py - origin_y) / cell))
-    x0, x1 = max(ix - 1, 0), min(ix + 1, columns - 1)
-    y0, y1 = max(iy - 1, 0), min(iy + 1, rows - 1)
+    cells. spans: a (9, 2) buffer for _cell_spans."""
+    cells = _cell_spans(px, py, keys, origin_x, origin_y, cell, columns, rows, spans)
     best, gap, lane, lane_heading = np.inf, np.inf, -1, 0.0
-    for gx in range(x0, x1 + 1):
-        for gy in range(y0, y1 + 1):
-            key = gx * _ROW_SPAN + gy
-            j = np.searchsorted(keys, key)
-            while j < keys.shape[0] and keys[j] == key:
-                seg = items[j]
-                j += 1
-                distance, along = _segment_distance(px, py, segments, seg)
-                if beyond[seg] and along >= LANE_END_REACH_M - 1e-9:
-                    continue  # past the reach: not on this lane
-                past = along if beyond[seg] else 0.0  # how far past its lane's end
-                if distance + past >= best:  # the heading can only add to it
-                    continue
-                cost = distance + past + _turn(yaw, headings[seg])
-                if cost < best:
-                    best, gap, lane, lane_heading = cost, distance - half_widths[seg], owners[seg], headings[seg]
+    for k in range(cells):
+        for j in range(spans[k, 0], spans[k, 1]):
+            seg = items[j]
+            distance, past = _lane_distance(px, py, segments, beyond, seg)
+            if distance + past >= best:  # the heading can only add to it (past the reach: inf)
+                continue
+            cost = distance + past + _turn(yaw, headings[seg])
+            if cost < best:
+                best, gap, lane, lane_heading = cost, distance - half_widths[seg], owners[seg], headings[seg]
     if gap <= -LANE_MARGIN_M:
         return False
     if best == np.inf:
@@ -452,20 +470,14 @@ def _off_lane(px, py, yaw, segments, headings, half_widths, owners, beyond, keys
     # lane, past its end too, where the nearest point of its last segment is its end), and at its edge
     # a lane alongside keeps the car on the road
     beside = np.inf
-    for gx in range(x0, x1 + 1):
-        for gy in range(y0, y1 + 1):
-            key = gx * _ROW_SPAN + gy
-            j = np.searchsorted(keys, key)
-            while j < keys.shape[0] and keys[j] == key:
-                seg = items[j]
-                j += 1
-                distance, along = _segment_distance(px, py, segments, seg)
-                if beyond[seg] and along >= LANE_END_REACH_M - 1e-9:
-                    continue
-                if owners[seg] == lane:
-                    gap = min(gap, distance - half_widths[seg])
-                elif _turn(lane_heading, headings[seg]) <= ALONGSIDE_RAD:
-                    beside = min(beside, distance - half_widths[seg])
+    for k in range(cells):
+        for j in range(spans[k, 0], spans[k, 1]):
+            seg = items[j]
+            distance = _lane_distance(px, py, segments, beyond, seg)[0]
+            if owners[seg] == lane:
+                gap = min(gap, distance - half_widths[seg])
+            elif _turn(lane_heading, headings[seg]) <= ALONGSIDE_RAD:
+                beside = min(beside, distance - half_widths[seg])
     if gap <= -LANE_MARGIN_M:
         return False
     return not (gap <= CHORD_TOLERANCE_M and beside <= LANE_MARGIN_M)
@@ -476,13 +488,14 @@ def _first_lane_exit(xy, yaw, segments, headings, half_widths, owners, beyond, k
                      columns, rows, dt):
     n, s1 = xy.shape[0], xy.shape[1]
     first = np.full(n, np.inf)
+    spans = np.empty((9, 2), np.int64)
     for c in range(n):
         if _off_lane(xy[c, 0, 0], xy[c, 0, 1], yaw[c, 0], segments, headings, half_widths, owners, beyond, keys,
-                     items, origin_x, origin_y, cell, columns, rows):
+                     items, origin_x, origin_y, cell, columns, rows, spans):
             continue  # off every lane now: the map has no lane here, and the edges alone judge
         for k in range(1, s1):
             if _off_lane(xy[c, k, 0], xy[c, k, 1], yaw[c, k], segments, headings, half_widths, owners, beyond, keys,
-                         items, origin_x, origin_y, cell, columns, rows):
+                         items, origin_x, origin_y, cell, columns, rows, spans):
                 first[c] = k * dt
                 break
     return first
